@@ -1,0 +1,59 @@
+"""Rolling-friction moment of the wheels, eqs. (3.20)-(3.23) and (4.2).
+
+The moment resisting wheel ``i`` is ``N_i f_i sgn(phi_dot_i)`` with
+``N_i = G_r / 4`` (3.47) and one ``f`` for all wheels (3.39). The sign
+function is either exact (``sign="exact"``, ``jnp.sign``: zero at zero, and a
+zero gradient everywhere) or the paper's bipolar sigmoid (4.2)
+``g(x) = 2 / (1 + exp(-slope x)) - 1`` (``sign="smooth"``, the default, with
+the paper's ``slope = 10`` s/rad), which is smooth with a finite gradient at
+``phi_dot = 0``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .params import RobotParams
+
+SIGNS = ("smooth", "exact")
+DEFAULT_SLOPE = 10.0
+
+
+def bipolar_sigmoid(x: jax.Array, slope=DEFAULT_SLOPE) -> jax.Array:
+    """Bipolar sigmoid (4.2): ``2 / (1 + exp(-slope x)) - 1``.
+
+    Evaluated as the identical ``tanh(slope x / 2)``, which does not
+    overflow for large ``|slope x|``.
+
+    Args:
+        x: wheel speed(s) [rad/s], any shape.
+        slope: steepness [s/rad]; the paper uses 10.
+    """
+    return jnp.tanh(0.5 * slope * x)
+
+
+def sign(x: jax.Array, sign: str = "smooth", slope=DEFAULT_SLOPE) -> jax.Array:
+    """The sign function of (3.20)-(3.23): exact, or smooth by (4.2)."""
+    if sign == "smooth":
+        return bipolar_sigmoid(x, slope)
+    if sign == "exact":
+        return jnp.sign(x)
+    raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+
+
+def rolling_friction_moment(
+    params: RobotParams, phi_dot: jax.Array, sign: str = "smooth", slope=DEFAULT_SLOPE
+) -> jax.Array:
+    """Rolling-friction moments ``N f sgn(phi_dot_i)`` (4,) [N m], (3.20)-(3.23), (3.47).
+
+    Args:
+        params: robot parameters (``N = m_pc g / 4``, ``f``).
+        phi_dot: (4,) wheel speeds [rad/s].
+        sign: ``"smooth"`` (4.2) or ``"exact"``.
+        slope: slope of the smooth sign [s/rad].
+    """
+    return params.N * params.f * _sign(phi_dot, sign, slope)
+
+
+_sign = sign

@@ -1,0 +1,210 @@
+"""Kinematics of the mecanum platform (paper Section 2, and (3.31)-(3.32)).
+
+Conventions (ERRATA): wheel 1 front-left, 2 front-right, 3 rear-left,
+4 rear-right; body axes x forward, y left; ``beta`` counter-clockwise.
+The body velocity is ``v_body = [v_x, v_y, beta_dot]`` ([m/s, m/s, rad/s]),
+the velocity of the centre S in the platform frame ``x_p y_p`` and the yaw
+rate. Wheel speeds ``phi_dot`` are (4,) [rad/s].
+
+All functions are written for one robot; batch with ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .params import RobotParams
+
+# Direction of torques/wheel speeds that no slip-free motion can absorb:
+# J^T n = 0 (ERRATA, "genuine errors").
+NULL_SPACE = (1.0, 1.0, -1.0, -1.0)
+
+
+def null_space_direction(dtype=None) -> jax.Array:
+    """``n = [1, 1, -1, -1]``: the null space of ``J^T`` (``J^T n = 0``).
+
+    Wheel speeds along ``n`` do not satisfy the rolling constraints
+    (2.1)-(2.4) for any platform motion; torques along ``n`` do no work on
+    any slip-free motion.
+    """
+    return jnp.asarray(NULL_SPACE, dtype=dtype)
+
+
+def J(params: RobotParams) -> jax.Array:
+    """Inverse-kinematics matrix ``J`` (4, 3), eq. (2.11): ``phi_dot = J v_body``."""
+    rho, L = params.rho, params.L
+    one = jnp.ones_like(jnp.asarray(rho))
+    return (
+        jnp.stack(
+            [
+                jnp.stack([one, -one, -L * one]),
+                jnp.stack([one, one, L * one]),
+                jnp.stack([one, one, -L * one]),
+                jnp.stack([one, -one, L * one]),
+            ]
+        )
+        / rho
+    )
+
+
+def J_od(params: RobotParams) -> jax.Array:
+    """Forward-kinematics matrix ``J_od = (J^T J)^-1 J^T`` (3, 4), eq. (2.14).
+
+    The printed (2.13) reads ``J_od = J+ phi_dot J+``: OCR damage for
+    ``J_od = J+`` (ERRATA).
+    """
+    rho, L = params.rho, params.L
+    one = jnp.ones_like(jnp.asarray(rho))
+    return (
+        rho
+        / 4.0
+        * jnp.stack(
+            [
+                jnp.stack([one, one, one, one]),
+                jnp.stack([-one, one, one, -one]),
+                jnp.stack([-one / L, one / L, -one / L, one / L]),
+            ]
+        )
+    )
+
+
+def inverse(params: RobotParams, v_body: jax.Array) -> jax.Array:
+    """Wheel speeds from the body velocity, eqs. (2.5)-(2.8) / (2.9).
+
+    Args:
+        params: robot parameters.
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+
+    Returns:
+        (4,) wheel speeds ``phi_dot`` [rad/s].
+    """
+    v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
+    w = params.L * beta_dot
+    return jnp.stack([v_x - v_y - w, v_x + v_y + w, v_x + v_y - w, v_x - v_y + w]) / params.rho
+
+
+def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
+    """Body velocity from wheel speeds, eqs. (2.16)-(2.18) / (2.15).
+
+    Args:
+        params: robot parameters.
+        phi_dot: (4,) wheel speeds [rad/s].
+
+    Returns:
+        (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s]: the least-squares
+        body velocity (exact when ``phi_dot`` satisfies the rolling
+        constraints, i.e. has no component along ``n = [1, 1, -1, -1]``).
+    """
+    p1, p2, p3, p4 = phi_dot[0], phi_dot[1], phi_dot[2], phi_dot[3]
+    k = params.rho / 4.0
+    return jnp.stack(
+        [
+            k * (p1 + p2 + p3 + p4),
+            k * (-p1 + p2 + p3 - p4),
+            k / params.L * (-p1 + p2 - p3 + p4),
+        ]
+    )
+
+
+def slip_residual(phi_dot: jax.Array) -> jax.Array:
+    """``n . phi_dot / 4`` [rad/s]: how far ``phi_dot`` is from satisfying no slip.
+
+    Zero exactly when ``phi_dot`` lies in the range of ``J``: the only
+    integrable combination of (2.1)-(2.4), ``phi_1 + phi_2 - phi_3 - phi_4``.
+    """
+    return (phi_dot[0] + phi_dot[1] - phi_dot[2] - phi_dot[3]) / 4.0
+
+
+def rotation(beta: jax.Array) -> jax.Array:
+    """Planar rotation (2, 2) from the platform frame to the world frame."""
+    c, s = jnp.cos(beta), jnp.sin(beta)
+    return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
+
+
+def world_to_body(beta: jax.Array, v_world: jax.Array) -> jax.Array:
+    """Body velocity from world velocity, eqs. (3.31)-(3.32).
+
+    Args:
+        beta: platform heading [rad].
+        v_world: (3,) ``[x_dot, y_dot, beta_dot]`` in the world frame.
+
+    Returns:
+        (3,) ``[v_x, v_y, beta_dot]`` in the platform frame.
+    """
+    c, s = jnp.cos(beta), jnp.sin(beta)
+    x_dot, y_dot = v_world[0], v_world[1]
+    return jnp.stack([c * x_dot + s * y_dot, -s * x_dot + c * y_dot, v_world[2]])
+
+
+def body_to_world(beta: jax.Array, v_body: jax.Array) -> jax.Array:
+    """World velocity from body velocity: the inverse of (3.31)-(3.32).
+
+    Args:
+        beta: platform heading [rad].
+        v_body: (3,) ``[v_x, v_y, beta_dot]``.
+
+    Returns:
+        (3,) ``[x_dot, y_dot, beta_dot]``.
+    """
+    c, s = jnp.cos(beta), jnp.sin(beta)
+    v_x, v_y = v_body[0], v_body[1]
+    return jnp.stack([c * v_x - s * v_y, s * v_x + c * v_y, v_body[2]])
+
+
+def _se2_increment(d: jax.Array) -> jax.Array:
+    """Body-frame displacement of a constant body twist ``d = v_body * dt``.
+
+    Uses the SE(2) exponential: a straight step when ``d_beta = 0`` and an
+    arc otherwise, with series expansions near zero so gradients stay finite.
+    """
+    dx, dy, db = d[0], d[1], d[2]
+    small = jnp.abs(db) < 1e-4
+    db_safe = jnp.where(small, 1.0, db)
+    a = jnp.where(small, 1.0 - db**2 / 6.0, jnp.sin(db_safe) / db_safe)
+    b = jnp.where(small, db / 2.0 - db**3 / 24.0, (1.0 - jnp.cos(db_safe)) / db_safe)
+    return jnp.stack([a * dx - b * dy, b * dx + a * dy, db])
+
+
+def odometry(params: RobotParams, phi: jax.Array, pose0: jax.Array | None = None) -> jax.Array:
+    """Integrate the pose ``(x, y, beta)`` from wheel-angle histories.
+
+    Between samples the body twist is taken as constant, ``J_od dphi``
+    (2.15), and composed exactly on SE(2) (the platform moves along an arc),
+    so odometry of a constant-twist motion is exact at any sample rate.
+
+    Args:
+        params: robot parameters.
+        phi: (N, 4) wheel angles [rad] at the sample times.
+        pose0: (3,) initial pose ``[x, y, beta]`` [m, m, rad]; default zeros.
+
+    Returns:
+        (N, 3) poses at the sample times, starting at ``pose0``.
+    """
+    phi = jnp.asarray(phi)
+    if pose0 is None:
+        pose0 = jnp.zeros(3, dtype=phi.dtype)
+    pose0 = jnp.asarray(pose0, dtype=phi.dtype)
+    dphi = jnp.diff(phi, axis=0)
+
+    def step(pose, dp):
+        d_body = _se2_increment(forward(params, dp))
+        c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+        new = pose + jnp.stack(
+            [c * d_body[0] - s * d_body[1], s * d_body[0] + c * d_body[1], d_body[2]]
+        )
+        return new, new
+
+    _, poses = jax.lax.scan(step, pose0, dphi)
+    return jnp.concatenate([pose0[None], poses], axis=0)
+
+
+def world_acceleration(beta: jax.Array, v_body: jax.Array, v_body_dot: jax.Array) -> jax.Array:
+    """World acceleration ``[x_ddot, y_ddot, beta_ddot]`` from body velocity and its rate.
+
+    The time derivative of :func:`body_to_world`:
+    ``d/dt (R(beta) v) = R(beta) (dv/dt + beta_dot [-v_y, v_x])``, cf. (3.33)-(3.35).
+    """
+    bd = v_body[2]
+    a = jnp.stack([v_body_dot[0] - bd * v_body[1], v_body_dot[1] + bd * v_body[0], v_body_dot[2]])
+    return body_to_world(beta, a)

@@ -1,0 +1,24 @@
+"""Pieces both models share: the generalised forces and the body-space inertia."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..friction import DEFAULT_SLOPE, rolling_friction_moment
+from ..params import RobotParams
+
+
+def wheel_forces(params: RobotParams, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:
+    """Generalised forces of the wheel coordinates ``Q_i = tau_i - N f sgn(phi_dot_i)``
+    (4,) [N m], eqs. (3.20)-(3.23) with (3.39) and (3.47)."""
+    return tau - rolling_friction_moment(params, phi_dot, sign, slope)
+
+
+def body_mass_diagonal(params: RobotParams) -> jax.Array:
+    """Diagonal of the body-space inertia ``J^T M J`` (3,):
+    ``[m_pc + 4 I_k/rho^2, m_pc + 4 I_k/rho^2, I_pc + 4 I_k L^2/rho^2]``,
+    the left-hand coefficients of (3.48)-(3.50) [kg, kg, kg m^2]."""
+    wheel = 4.0 * params.I_k / params.rho**2
+    m = params.m_pc + wheel
+    return jnp.stack([m, m, params.I_pc + wheel * params.L**2])

@@ -1,0 +1,115 @@
+"""The rigid-body model: the platform as a rigid body with nonholonomic rolling constraints.
+
+Derived by Lagrange-d'Alembert with the body-frame quasi-velocities
+``V = [v_x, v_y, beta_dot]`` (see ``docs/rigid_body_model.md``). With
+``rho = R + r``, ``L = s_x + s_y`` and ``Q_i = tau_i - N f sgn(phi_dot_i)``:
+
+    (m_pc + 4 I_k/rho^2) dv_x/dt - m_pc beta_dot v_y = (Q1 + Q2 + Q3 + Q4) / rho
+    (m_pc + 4 I_k/rho^2) dv_y/dt + m_pc beta_dot v_x = (-Q1 + Q2 + Q3 - Q4) / rho
+    (I_pc + 4 I_k L^2/rho^2) d(beta_dot)/dt          = L (-Q1 + Q2 - Q3 + Q4) / rho
+
+i.e. ``M_V dV/dt + m_pc beta_dot [-v_y, v_x, 0] = J^T Q``. The wheel speeds
+follow the no-slip constraint ``phi_dot = J V``. Only ``J^T Q`` enters: torques
+along ``n = [1, 1, -1, -1]`` do nothing. Wheel-space arguments are read
+through ``V = J_od phi_dot``; returned accelerations satisfy no slip.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .. import kinematics
+from ..friction import DEFAULT_SLOPE, rolling_friction_moment
+from ..params import RobotParams
+from ._common import body_mass_diagonal, wheel_forces
+
+
+def mass_matrix(params: RobotParams) -> jax.Array:
+    """Body-space inertia ``M_V = diag(m_e, m_e, I_e)`` (3, 3) with
+    ``m_e = m_pc + 4 I_k/rho^2`` [kg], ``I_e = I_pc + 4 I_k L^2/rho^2`` [kg m^2].
+
+    Equal to ``J^T M J`` of the paper's wheel-space ``M`` (3.27).
+    """
+    return jnp.diag(body_mass_diagonal(params))
+
+
+def coriolis(params: RobotParams, v_body) -> jax.Array:
+    """Velocity-product force ``m_pc beta_dot [-v_y, v_x, 0]`` (3,) [N, N, N m].
+
+    The term the paper's model lacks: ``m_pc`` times the body-frame
+    components of ``omega x v``. Only the platform's (and the wheels' carried)
+    mass appears, not the wheel spin inertia.
+    """
+    v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
+    m = params.m_pc
+    return jnp.stack([-m * beta_dot * v_y, m * beta_dot * v_x, jnp.zeros_like(v_x)])
+
+
+def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """Body-frame generalised forces ``J^T Q`` (3,) [N, N, N m] of the quasi-velocities."""
+    return kinematics.J(params).T @ wheel_forces(params, phi_dot, tau, sign, slope)
+
+
+def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """``dV/dt`` (3,) [m/s^2, m/s^2, rad/s^2] from the body velocity and the torques.
+
+    Args:
+        v_body: (3,) ``[v_x, v_y, beta_dot]``.
+        tau: (4,) driving torques [N m].
+    """
+    phi_dot = kinematics.inverse(params, v_body)
+    F = generalized_forces(params, phi_dot, tau, sign, slope)
+    return (F - coriolis(params, v_body)) / body_mass_diagonal(params)
+
+
+def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAULT_SLOPE, null_space=0.0):
+    """Torques (4,) [N m] that produce ``dV/dt`` at ``V``: the minimum-norm solution
+    plus ``null_space * n``.
+
+    All torques ``tau_min + lambda n`` (``n = [1, 1, -1, -1]``) give the same
+    motion; ``tau_min`` is the one with no component along ``n``.
+    """
+    phi_dot = kinematics.inverse(params, v_body)
+    F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
+    fr = rolling_friction_moment(params, phi_dot, sign, slope)
+    n = kinematics.null_space_direction(dtype=jnp.result_type(fr))
+    fr_range = fr - n * (n @ fr) / 4.0
+    return kinematics.J_od(params).T @ F + fr_range + null_space * n
+
+
+def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLOPE, null_space=0.0):
+    """Minimum-norm driving torques (4,) [N m] for wheel speeds and accelerations.
+
+    The wheel quantities are read as the body motion ``V = J_od phi_dot``,
+    ``dV/dt = J_od phi_ddot``. Add ``null_space * n`` with the argument of that
+    name; see :func:`body_inverse_dynamics`.
+    """
+    Jod = kinematics.J_od(params)
+    return body_inverse_dynamics(params, Jod @ phi_dot, Jod @ phi_ddot, sign, slope, null_space)
+
+
+def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """Wheel accelerations ``J dV/dt`` (4,) [rad/s^2] (they satisfy no slip),
+    with ``V = J_od phi_dot``."""
+    v_body = kinematics.J_od(params) @ phi_dot
+    return kinematics.J(params) @ body_acceleration(params, v_body, tau, sign, slope)
+
+
+def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """World-frame ``[x_ddot, y_ddot, beta_ddot]`` (3,) of the rigid model.
+
+    Args:
+        beta: heading [rad].
+        v_world: (3,) ``[x_dot, y_dot, beta_dot]``.
+        tau: (4,) torques [N m].
+    """
+    v_body = kinematics.world_to_body(beta, v_world)
+    return kinematics.world_acceleration(beta, v_body, body_acceleration(params, v_body, tau, sign, slope))
+
+
+def kinetic_energy(params, phi_dot):
+    """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``."""
+    v = kinematics.J_od(params) @ phi_dot
+    w = kinematics.J(params) @ v
+    return 0.5 * params.m_pc * (v[0] ** 2 + v[1] ** 2) + 0.5 * params.I_pc * v[2] ** 2 + 0.5 * params.I_k * (w @ w)

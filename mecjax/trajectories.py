@@ -1,0 +1,116 @@
+"""Set trajectories: the velocity profile (4.1) and the paper's scenario (Section 5).
+
+The paper prints neither the profile's constants nor the duration; the
+defaults here (``v_ust = 0.5 m/s, c = 5 1/s, t_r = 2 s, t_h = 8 s, T = 10 s``)
+are ours. Derivatives of a set trajectory come from forward-mode
+differentiation (``jax.jvp``) of the analytic position, never from finite
+differences.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from . import dynamics, kinematics
+from .friction import DEFAULT_SLOPE
+from .params import RobotParams
+
+
+def velocity_profile(t, v_ust=0.5, c=5.0, t_r=2.0, t_h=8.0):
+    """Speed of the centre S along the path [m/s], eq. (4.1):
+    ``v_ust (1/(1 + exp(-c (t - t_r))) - 1/(1 + exp(-c (t - t_h))))``.
+
+    Args:
+        t: time(s) [s].
+        v_ust: steady-state set speed [m/s].
+        c: rate of acceleration and braking [1/s].
+        t_r, t_h: mid-times of acceleration and braking [s].
+    """
+    return v_ust * (jax.nn.sigmoid(c * (t - t_r)) - jax.nn.sigmoid(c * (t - t_h)))
+
+
+def distance_profile(t, v_ust=0.5, c=5.0, t_r=2.0, t_h=8.0):
+    """Distance travelled along the path since ``t = 0`` [m]: the integral of (4.1),
+    ``v_ust/c [softplus(c (t - t_r)) - softplus(c (t - t_h))]`` minus its value at 0."""
+
+    def antiderivative(s):
+        return v_ust / c * (jax.nn.softplus(c * (s - t_r)) - jax.nn.softplus(c * (s - t_h)))
+
+    return antiderivative(t) - antiderivative(jnp.zeros_like(t))
+
+
+@dataclasses.dataclass(frozen=True)
+class StraightLine:
+    """The paper's Section 5 scenario: S moves on a straight line at angle ``alpha``
+    to the world x axis with speed (4.1), the heading held at ``beta0``.
+
+    Starts at the origin (5.1); since (4.1) is not exactly zero at ``t = 0``,
+    the initial velocity is the profile's own (about 2.3e-5 m/s by default).
+
+    Attributes:
+        alpha: direction of the path [rad] (paper: pi/6).
+        beta0: constant heading [rad] (paper: -pi/4).
+        v_ust, c, t_r, t_h: profile (4.1) [m/s, 1/s, s, s].
+        T: duration [s].
+    """
+
+    alpha: float = math.pi / 6
+    beta0: float = -math.pi / 4
+    v_ust: float = 0.5
+    c: float = 5.0
+    t_r: float = 2.0
+    t_h: float = 8.0
+    T: float = 10.0
+
+    def pose(self, t):
+        """Set pose ``[x, y, beta]`` (3,) at time ``t`` [s]."""
+        s = distance_profile(t, self.v_ust, self.c, self.t_r, self.t_h)
+        return jnp.stack(
+            [s * math.cos(self.alpha), s * math.sin(self.alpha), jnp.full_like(s, self.beta0)]
+        )
+
+
+def pose_derivatives(pose_fn: Callable, t):
+    """``(pose, pose_dot, pose_ddot)`` (each (3,)) of a set trajectory at time ``t``,
+    by nested ``jax.jvp``."""
+    t = jnp.asarray(t)
+    one = jnp.ones_like(t)
+
+    def vel(s):
+        return jax.jvp(pose_fn, (s,), (one,))
+
+    (pose, pose_dot), (_, pose_ddot) = jax.jvp(vel, (t,), (one,))
+    return pose, pose_dot, pose_ddot
+
+
+def wheel_motion(params: RobotParams, pose_fn: Callable, t):
+    """Inverse kinematics along a set trajectory at time ``t``.
+
+    Returns:
+        ``(phi_dot, phi_ddot)`` (each (4,)) [rad/s, rad/s^2]: wheel speeds from
+        (3.31)-(3.32) and (2.5)-(2.8), and their time derivative (by ``jvp``).
+    """
+
+    def phi_dot_at(s):
+        _, pose_dot = jax.jvp(pose_fn, (s,), (jnp.ones_like(s),))
+        pose = pose_fn(s)
+        return kinematics.inverse(params, kinematics.world_to_body(pose[2], pose_dot))
+
+    t = jnp.asarray(t)
+    return jax.jvp(phi_dot_at, (t,), (jnp.ones_like(t),))
+
+
+def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+    """The torque history ``tau(t) -> (4,)`` [N m] that drives the set trajectory:
+    inverse kinematics then inverse dynamics (3.28) (or the rigid model's)."""
+
+    def tau(t):
+        phi_dot, phi_ddot = wheel_motion(params, pose_fn, t)
+        return dynamics.inverse_dynamics(params, phi_dot, phi_ddot, model=model, sign=sign, slope=slope)
+
+    return tau
