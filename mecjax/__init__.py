@@ -7,7 +7,7 @@ JAX's configuration; for float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays.
 """
 
-from . import dynamics, friction, integrators, kinematics, models, trajectories
+from . import dynamics, friction, integrators, kinematics, models, params, trajectories
 from .params import MODELS, RobotParams
 from .rollout import rollout
 from .state import State, Trajectory
@@ -25,5 +25,6 @@ __all__ = [
     "integrators",
     "kinematics",
     "models",
+    "params",
     "trajectories",
 ]

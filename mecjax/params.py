@@ -233,3 +233,20 @@ def check_for_model(params: RobotParams, model: str) -> None:
                     "RobotParams.I_k must be positive for model='paper' "
                     f"(its mass matrix (3.27) is singular at I_k = 0), got {v}{where}"
                 )
+
+
+def broadcast(params: RobotParams, n: int) -> RobotParams:
+    """A batch of ``n`` copies of ``params``: every field an ``(n,)`` array.
+
+    Change single fields afterwards with ``.replace(m_p=masses)``; the result
+    can be ``jax.vmap``-ed over with ``in_axes=0``.
+    """
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
+
+
+def stack(robots) -> RobotParams:
+    """Stack a sequence of :class:`RobotParams` into one batch (leading axis)."""
+    robots = list(robots)
+    if not robots:
+        raise ValueError("stack needs at least one RobotParams")
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *robots)
