@@ -1,0 +1,558 @@
+"""Recordings of wheel torques and motion: the data that identification consumes.
+
+A :class:`Recording` holds the sample times ``t`` (N,) [s], the wheel
+torques ``tau`` (N, 4) [N m], and at least one motion group: wheel angles
+``phi`` (N, 4) [rad] (encoders), wheel speeds ``phi_dot`` (N, 4) [rad/s],
+and/or the platform pose ``pose`` (N, 3) = ``[x, y, beta]`` [m, m, rad]
+(motion capture). The known geometry ``R, r, s_x, s_y`` [m] and ``g``
+[m/s^2] travel with it, plus free metadata.
+
+On disk a recording is a data file, ``NAME.npz`` (arrays ``t, tau, phi,
+phi_dot, pose``) or ``NAME.csv`` (a header row, then one row per sample,
+columns ``t, tau1..tau4, phi1..phi4, phi_dot1..phi_dot4, x, y, beta``; an
+absent motion group is absent columns), and a JSON sidecar ``NAME.json``
+beside it with the keys ``R, r, s_x, s_y, g`` and optionally ``"meta"``.
+
+Validation is strict and never repairs data: rows are never dropped,
+reordered or clipped. Errors are ``ValueError`` naming the field, the row
+(the 0-based sample index) and, where it applies, the column.
+
+Wheel angles are checked for plausible units: consecutive samples of one
+wheel may differ by at most ``pi`` (a larger jump means degrees logged as
+radians, wrapped angles, or a speed the wheel cannot reach at that sample
+rate). The heading ``beta`` is not checked this way, since motion-capture
+systems often wrap it to ``(-pi, pi]``; :meth:`Recording.unwrapped_pose`
+unwraps it.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "Recording",
+    "load",
+    "save",
+    "validate_recording",
+    "sidecar_path",
+    "GEOMETRY_KEYS",
+    "MOTION_GROUPS",
+    "CSV_COLUMNS",
+    "MAX_WHEEL_SPEED",
+]
+
+GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g")
+MOTION_GROUPS = ("phi", "phi_dot", "pose")
+ARRAYS = ("t", "tau") + MOTION_GROUPS
+WIDTHS = {"tau": 4, "phi": 4, "phi_dot": 4, "pose": 3}
+UNITS = {
+    "t": "s",
+    "tau": "N m",
+    "phi": "rad",
+    "phi_dot": "rad/s",
+    "pose": "m, m, rad",
+    "R": "m",
+    "r": "m",
+    "s_x": "m",
+    "s_y": "m",
+    "g": "m/s^2",
+}
+# CSV column names of each array (in the order written).
+CSV_COLUMNS = {
+    "t": ("t",),
+    "tau": ("tau1", "tau2", "tau3", "tau4"),
+    "phi": ("phi1", "phi2", "phi3", "phi4"),
+    "phi_dot": ("phi_dot1", "phi_dot2", "phi_dot3", "phi_dot4"),
+    "pose": ("x", "y", "beta"),
+}
+# Wheel speeds above this [rad/s] (about 95 000 rpm) are taken for a unit error.
+MAX_WHEEL_SPEED = 1.0e4
+# Geometry above these [m] looks like millimetres.
+_MAX_GEOMETRY = {"R": 1.0, "r": 1.0, "s_x": 10.0, "s_y": 10.0}
+_MAX_G = 100.0  # [m/s^2]; 9810 would be mm/s^2
+
+
+def _column_names(field: str) -> tuple[str, ...]:
+    return CSV_COLUMNS[field]
+
+
+def _as_array(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)  # a copy: the recording owns its data
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Recording.{name} must be an array of numbers: {exc}") from None
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Recording:
+    """Wheel torques and measured motion of one run of one robot.
+
+    Attributes:
+        t: (N,) sample times [s], strictly increasing (need not be uniform).
+        tau: (N, 4) wheel torques [N m], wheels 1..4 = front-left,
+            front-right, rear-left, rear-right.
+        phi: (N, 4) wheel angles [rad] (encoders), or ``None``.
+        phi_dot: (N, 4) wheel speeds [rad/s], or ``None``.
+        pose: (N, 3) ``[x, y, beta]`` [m, m, rad] of the centre S in the
+            world frame (motion capture), or ``None``.
+        geometry: the known geometry, any of ``R, r, s_x, s_y`` [m] and
+            ``g`` [m/s^2].
+        meta: free metadata, e.g. ``"sample_rate_hz"``, ``"notes"``,
+            ``"truth"`` (the true :class:`~mecjax.RobotParams` fields of a
+            simulated recording), ``"model"``, ``"dt"``, ``"noise"``.
+
+    Arrays are stored as read-only float64 numpy copies. Construction
+    validates everything (:func:`validate_recording`); at least one motion
+    group is required.
+
+    Examples:
+        >>> import numpy as np
+        >>> t = np.arange(5) * 1e-3
+        >>> rec = Recording(t, np.zeros((5, 4)), phi=np.zeros((5, 4)),
+        ...                 geometry=dict(R=0.035, r=0.015, s_x=0.095, s_y=0.158, g=9.81))
+        >>> rec.n, round(rec.sample_rate)
+        (5, 1000)
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    phi: np.ndarray | None = None
+    phi_dot: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    geometry: dict = dataclasses.field(default_factory=dict)
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in ARRAYS:
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _as_array(name, value))
+        if not isinstance(self.geometry, dict):
+            raise ValueError(f"Recording.geometry must be a dict, got {type(self.geometry).__name__}")
+        if not isinstance(self.meta, dict):
+            raise ValueError(f"Recording.meta must be a dict, got {type(self.meta).__name__}")
+        geometry = {}
+        for key, value in self.geometry.items():
+            try:
+                geometry[key] = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"Recording.geometry[{key!r}] must be a number [m], got {value!r}") from None
+        object.__setattr__(self, "geometry", geometry)
+        object.__setattr__(self, "meta", dict(self.meta))
+        validate_recording(self)
+
+    # ------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of samples ``N``."""
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def sample_rate(self) -> float:
+        """Mean sample rate ``(N - 1) / (t[-1] - t[0])`` [Hz]."""
+        return (self.n - 1) / self.duration
+
+    @property
+    def dt(self) -> float:
+        """Mean sample interval ``1 / sample_rate`` [s]."""
+        return self.duration / (self.n - 1)
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        """The motion groups present, in the order ``phi, phi_dot, pose``."""
+        return tuple(g for g in MOTION_GROUPS if getattr(self, g) is not None)
+
+    def known_params(self) -> dict:
+        """The known geometry (a copy): any of ``R, r, s_x, s_y`` [m], ``g`` [m/s^2]."""
+        return dict(self.geometry)
+
+    def is_uniform(self, rtol: float = 1e-6) -> bool:
+        """Whether the sample intervals are all equal to within ``rtol``."""
+        d = np.diff(self.t)
+        return bool(np.all(np.abs(d - d.mean()) <= rtol * d.mean()))
+
+    def unwrapped_pose(self) -> np.ndarray | None:
+        """``pose`` with ``beta`` unwrapped (jumps of more than pi removed by
+        multiples of 2 pi), or ``None`` without a pose."""
+        if self.pose is None:
+            return None
+        pose = np.array(self.pose)
+        pose[:, 2] = np.unwrap(pose[:, 2])
+        return pose
+
+    def replace(self, **changes) -> "Recording":
+        """A copy with some fields changed (validated like the constructor)."""
+        return dataclasses.replace(self, **changes)
+
+    def slice(self, start: int | None = None, stop: int | None = None) -> "Recording":
+        """The samples ``start:stop`` (a contiguous part, e.g. a held-out segment)."""
+        s = slice(start, stop)
+        arrays = {name: (None if getattr(self, name) is None else getattr(self, name)[s]) for name in ARRAYS}
+        return Recording(**arrays, geometry=self.geometry, meta=self.meta)
+
+    def arrays(self) -> dict:
+        """Name -> array of the fields present (``t``, ``tau`` and the motion groups)."""
+        return {name: getattr(self, name) for name in ARRAYS if getattr(self, name) is not None}
+
+    def __repr__(self) -> str:
+        groups = ", ".join(self.groups)
+        return f"Recording(n={self.n}, duration={self.duration:g} s, groups=({groups}), geometry={self.geometry})"
+
+
+# ----------------------------------------------------------------------
+# Validation
+
+
+def _check_finite(name: str, arr: np.ndarray) -> None:
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        row = int(idx[0])
+        if arr.ndim == 1:
+            raise ValueError(f"Recording.{name}: row {row} is {arr[row]} (values must be finite)")
+        col = int(idx[1])
+        raise ValueError(
+            f"Recording.{name}: row {row}, column {col} ({_column_names(name)[col]}) is "
+            f"{arr[row, col]} (values must be finite)"
+        )
+
+
+def _check_geometry(geometry: dict) -> None:
+    for key, value in geometry.items():
+        if key not in GEOMETRY_KEYS:
+            raise ValueError(f"Recording.geometry has an unknown key {key!r}; expected some of {GEOMETRY_KEYS}")
+        if not math.isfinite(value):
+            raise ValueError(f"Recording.geometry[{key!r}] must be finite, got {value}")
+        if key == "r":
+            if value < 0:
+                raise ValueError(f"Recording.geometry['r'] (roller radius) must be non-negative [m], got {value}")
+        elif value <= 0:
+            unit = "m/s^2" if key == "g" else "m"
+            raise ValueError(f"Recording.geometry[{key!r}] must be positive [{unit}], got {value}")
+        if key in _MAX_GEOMETRY and value > _MAX_GEOMETRY[key]:
+            raise ValueError(
+                f"Recording.geometry[{key!r}] = {value} m is implausibly large (more than "
+                f"{_MAX_GEOMETRY[key]:g} m): millimetres given instead of metres?"
+            )
+        if key == "g" and value > _MAX_G:
+            raise ValueError(
+                f"Recording.geometry['g'] = {value} m/s^2 is implausibly large (more than {_MAX_G:g}): "
+                "mm/s^2 given instead of m/s^2?"
+            )
+
+
+def validate_recording(rec: Recording) -> None:
+    """Raise ``ValueError`` if ``rec`` is not a valid recording.
+
+    Checks, in order: shapes (``t`` (N,) with N >= 2, ``tau`` (N, 4),
+    ``phi``/``phi_dot`` (N, 4), ``pose`` (N, 3)); at least one motion group;
+    finite values; ``t`` strictly increasing; plausible units (wheel angles
+    jump by at most pi between consecutive samples, ``|phi_dot| <=``
+    :data:`MAX_WHEEL_SPEED`); the geometry (known keys, positive, ``r``
+    non-negative, not in millimetres). Messages name the field, the row
+    (0-based sample index) and the column.
+
+    Args:
+        rec: the recording.
+    """
+    t = rec.t
+    if t is None:
+        raise ValueError("Recording.t is required: (N,) sample times [s]")
+    if t.ndim != 1:
+        raise ValueError(f"Recording.t must have shape (N,), got {t.shape}")
+    n = t.shape[0]
+    if n < 2:
+        raise ValueError(f"Recording.t needs at least 2 samples, got {n}")
+    if rec.tau is None:
+        raise ValueError("Recording.tau is required: (N, 4) wheel torques [N m]")
+    for name in ("tau",) + MOTION_GROUPS:
+        arr = getattr(rec, name)
+        if arr is None:
+            continue
+        expected = (n, WIDTHS[name])
+        if arr.ndim != 2 or arr.shape[1] != WIDTHS[name]:
+            raise ValueError(f"Recording.{name} must have shape (N, {WIDTHS[name]}) = {expected}, got {arr.shape}")
+        if arr.shape[0] != n:
+            raise ValueError(
+                f"Recording.{name} has {arr.shape[0]} rows but t has {n}: expected shape {expected}, got {arr.shape}"
+            )
+    if not rec.groups:
+        raise ValueError(
+            "Recording needs at least one motion group: phi (wheel angles), phi_dot (wheel speeds) "
+            "or pose (x, y, beta); got none"
+        )
+    for name in ARRAYS:
+        arr = getattr(rec, name)
+        if arr is not None:
+            _check_finite(name, arr)
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        kind = "a duplicate of" if dt[i - 1] == 0 else "earlier than"
+        raise ValueError(
+            f"Recording.t must be strictly increasing: row {i} (t = {t[i]!r} s) is {kind} "
+            f"row {i - 1} (t = {t[i - 1]!r} s)"
+        )
+    if rec.phi is not None:
+        jumps = np.abs(np.diff(rec.phi, axis=0))
+        big = np.argwhere(jumps > math.pi)
+        if big.size:
+            row, col = (int(v) for v in big[0])
+            raise ValueError(
+                f"Recording.phi: wheel {col + 1} ({_column_names('phi')[col]}) jumps by {jumps[row, col]:.4g} rad "
+                f"between rows {row} and {row + 1} (more than pi in {dt[row]:.4g} s): wheel angles must be "
+                "continuous (unwrapped) and in radians, not degrees or counts"
+            )
+    if rec.phi_dot is not None:
+        fast = np.argwhere(np.abs(rec.phi_dot) > MAX_WHEEL_SPEED)
+        if fast.size:
+            row, col = (int(v) for v in fast[0])
+            raise ValueError(
+                f"Recording.phi_dot: row {row}, column {col} ({_column_names('phi_dot')[col]}) is "
+                f"{rec.phi_dot[row, col]:.4g} rad/s, more than the plausible {MAX_WHEEL_SPEED:g} rad/s: "
+                "wheel speeds must be in rad/s (not deg/s or counts/s)"
+            )
+    _check_geometry(rec.geometry)
+
+
+# ----------------------------------------------------------------------
+# Files
+
+
+def sidecar_path(path) -> Path:
+    """The JSON sidecar ``NAME.json`` of the data file ``NAME.npz`` or ``NAME.csv``."""
+    return Path(path).with_suffix(".json")
+
+
+def _format(path) -> str:
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".npz", ".csv"):
+        raise ValueError(f"recording file must end in .npz or .csv, got {str(path)!r}")
+    return suffix[1:]
+
+
+def _read_sidecar(path: Path) -> tuple[dict, dict]:
+    side = sidecar_path(path)
+    if not side.exists():
+        return {}, {}
+    try:
+        content = json.loads(side.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{side}: not valid JSON ({exc})") from None
+    if not isinstance(content, dict):
+        raise ValueError(f"{side}: expected a JSON object with keys {GEOMETRY_KEYS} (and 'meta')")
+    meta = content.pop("meta", {})
+    if not isinstance(meta, dict):
+        raise ValueError(f"{side}: 'meta' must be a JSON object, got {type(meta).__name__}")
+    unknown = sorted(set(content) - set(GEOMETRY_KEYS))
+    if unknown:
+        raise ValueError(f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} and optionally 'meta'")
+    for key, value in content.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{side}: {key!r} must be a number [{UNITS[key]}], got {value!r}")
+    return content, meta
+
+
+def _load_npz(path: Path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            names = list(data.files)
+            unknown = sorted(set(names) - set(ARRAYS))
+            if unknown:
+                raise ValueError(f"{path}: unknown array(s) {unknown}; expected some of {ARRAYS}")
+            arrays = {name: data[name] for name in names}
+    except ValueError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: cannot read as .npz ({exc})") from None
+    except (OSError, EOFError) as exc:
+        raise ValueError(f"{path}: cannot read as .npz ({exc})") from None
+    for name in ("t", "tau"):
+        if name not in arrays:
+            raise ValueError(f"{path}: missing the required array {name!r}")
+    return arrays
+
+
+def _load_csv(path: Path) -> dict:
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise ValueError(f"{path}: empty file (expected a header row)") from None
+        known = {c: (field, j) for field, cols in CSV_COLUMNS.items() for j, c in enumerate(cols)}
+        seen = set()
+        for c in header:
+            if c not in known:
+                raise ValueError(
+                    f"{path}: unknown column {c!r} in the header; expected t, tau1..tau4, "
+                    "phi1..phi4, phi_dot1..phi_dot4, x, y, beta"
+                )
+            if c in seen:
+                raise ValueError(f"{path}: column {c!r} appears twice in the header")
+            seen.add(c)
+        for field, cols in CSV_COLUMNS.items():
+            present = [c for c in cols if c in seen]
+            if field in ("t", "tau") and len(present) < len(cols):
+                missing = [c for c in cols if c not in seen]
+                raise ValueError(f"{path}: missing required column(s) {missing}")
+            if 0 < len(present) < len(cols):
+                missing = [c for c in cols if c not in seen]
+                raise ValueError(
+                    f"{path}: the {field} group is only partly present (has {present}, lacks {missing}); "
+                    "give all its columns or none"
+                )
+        rows = []
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                raise ValueError(f"{path}: line {line_no} (row {line_no - 2}) is empty")
+            if len(row) != len(header):
+                raise ValueError(
+                    f"{path}: line {line_no} (row {line_no - 2}) has {len(row)} values, expected {len(header)}"
+                )
+            values = []
+            for c, cell in zip(header, row):
+                try:
+                    values.append(float(cell))
+                except ValueError:
+                    raise ValueError(
+                        f"{path}: line {line_no} (row {line_no - 2}), column {c!r}: cannot read {cell!r} as a number"
+                    ) from None
+            rows.append(values)
+    if not rows:
+        raise ValueError(f"{path}: no data rows after the header")
+    table = np.asarray(rows, dtype=np.float64)
+    col = {c: i for i, c in enumerate(header)}
+    arrays = {}
+    for field, cols in CSV_COLUMNS.items():
+        if cols[0] in col:
+            idx = [col[c] for c in cols]
+            arrays[field] = table[:, idx[0]] if field == "t" else table[:, idx]
+    return arrays
+
+
+def load(path) -> Recording:
+    """Read a recording from ``NAME.npz`` or ``NAME.csv`` and its sidecar ``NAME.json``.
+
+    A missing sidecar gives an empty geometry (supply it elsewhere, e.g. by
+    CLI flags). The result is validated like the constructor.
+
+    Args:
+        path: the data file.
+
+    Returns:
+        The :class:`Recording`.
+
+    Raises:
+        FileNotFoundError: no such data file.
+        ValueError: unreadable or invalid data (the message names the file,
+            field, row and column).
+    """
+    path = Path(path)
+    fmt = _format(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such recording file: {str(path)!r}")
+    geometry, meta = _read_sidecar(path)
+    arrays = _load_npz(path) if fmt == "npz" else _load_csv(path)
+    try:
+        return Recording(**arrays, geometry=geometry, meta=meta)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (str, bool, int, float)) or x is None:
+        return x
+    if hasattr(x, "__array__") or isinstance(x, np.generic):
+        arr = np.asarray(x)
+        return arr.item() if arr.ndim == 0 else arr.tolist()
+    if dataclasses.is_dataclass(x):
+        return _jsonable(dataclasses.asdict(x))
+    raise ValueError(f"recording meta value {x!r} of type {type(x).__name__} cannot be written to JSON")
+
+
+def _write_atomic(target: Path, write) -> Path:
+    """Write to a temporary file in the target's folder; returns the temp path."""
+    fd, tmp = tempfile.mkstemp(prefix="." + target.name + ".", suffix=".tmp" + target.suffix, dir=target.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a data file is an ordinary file
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return tmp
+
+
+def save(rec: Recording, path, overwrite: bool = False) -> None:
+    """Write ``rec`` to ``NAME.npz`` or ``NAME.csv`` plus the sidecar ``NAME.json``.
+
+    Nothing is written if either file exists (unless ``overwrite=True``) or
+    if anything fails: both files are written to temporary names first and
+    then moved into place.
+
+    Args:
+        rec: the recording.
+        path: the data file, ending in ``.npz`` or ``.csv``.
+        overwrite: replace existing files.
+
+    Raises:
+        FileExistsError: the data file or its sidecar exists and ``overwrite`` is false.
+        ValueError: a bad suffix or a ``meta`` that JSON cannot hold.
+    """
+    if not isinstance(rec, Recording):
+        raise ValueError(f"save needs a Recording, got {type(rec).__name__}")
+    path = Path(path)
+    fmt = _format(path)
+    side = sidecar_path(path)
+    if not overwrite:
+        for p in (path, side):
+            if p.exists():
+                raise FileExistsError(f"{str(p)!r} exists; pass overwrite=True (CLI: --overwrite) to replace it")
+    if not path.parent.exists():
+        raise FileNotFoundError(f"folder {str(path.parent)!r} does not exist")
+    content = dict(rec.geometry)
+    if rec.meta:
+        content["meta"] = _jsonable(rec.meta)
+    text = json.dumps(content, indent=2, allow_nan=True) + "\n"
+
+    def write_data(tmp: Path):
+        if fmt == "npz":
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **rec.arrays())
+        else:
+            fields = [f for f in ARRAYS if getattr(rec, f) is not None]
+            header = [c for f in fields for c in CSV_COLUMNS[f]]
+            table = np.column_stack([getattr(rec, f) for f in fields])
+            np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+
+    tmp_data = _write_atomic(path, write_data)
+    try:
+        tmp_side = _write_atomic(side, lambda p: p.write_text(text))
+    except BaseException:
+        tmp_data.unlink(missing_ok=True)
+        raise
+    os.replace(tmp_side, side)
+    os.replace(tmp_data, path)
