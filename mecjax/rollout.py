@@ -83,6 +83,7 @@ def rollout(
     sign: str = "smooth",
     slope=DEFAULT_SLOPE,
     checkpoint_every: int | None = None,
+    save_every: int = 1,
 ) -> Trajectory:
     """Simulate one robot from ``state0`` under the given wheel torques.
 
@@ -110,9 +111,14 @@ def rollout(
             many steps (``jax.checkpoint``): reverse-mode memory then grows
             with ``n / checkpoint_every + checkpoint_every`` instead of ``n``,
             at the cost of one more forward pass.
+        save_every: keep every ``save_every``-th state only (it must divide
+            the number of steps ``n``); ``save_every=n`` keeps the initial and
+            the final state, so a large batch does not materialise its
+            trajectories. The integration itself is unchanged.
 
     Returns:
-        :class:`~mecjax.Trajectory` with ``n + 1`` samples (the initial state first).
+        :class:`~mecjax.Trajectory` with ``n // save_every + 1`` samples (the
+        initial state first; ``n + 1`` by default) at ``t0 + j save_every dt``.
 
     Examples:
         >>> import jax.numpy as jnp, mecjax
@@ -130,18 +136,30 @@ def rollout(
     _check_dt(dt)
     if checkpoint_every is not None and (int(checkpoint_every) != checkpoint_every or checkpoint_every < 1):
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+    if int(save_every) != save_every or save_every < 1:
+        raise ValueError(f"save_every must be a positive integer, got {save_every!r}")
+    save_every = int(save_every)
     if callable(torques):
         if n_steps is None or int(n_steps) != n_steps or n_steps < 1:
             raise ValueError("n_steps (a positive integer) is required when torques is a function")
+        _check_save_every(save_every, int(n_steps))
         return _rollout_function(
-            params, state0, dt, t0, torques, int(n_steps), model, integrator.name, sign, slope, checkpoint_every
+            params, state0, dt, t0, torques, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
+            save_every,
         )
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
     _check_array_input(torques, hold)
+    _check_save_every(save_every, np.shape(torques)[0] - (1 if hold == "linear" else 0))
     return _rollout_samples(
-        params, state0, jnp.asarray(torques), dt, t0, model, integrator.name, hold, sign, slope, checkpoint_every
+        params, state0, jnp.asarray(torques), dt, t0, model, integrator.name, hold, sign, slope, checkpoint_every,
+        save_every,
     )
+
+
+def _check_save_every(save_every, n):
+    if n % save_every:
+        raise ValueError(f"save_every must divide the number of steps n = {n}, got {save_every}")
 
 
 def _scan(step, carry, xs, checkpoint_every):
@@ -166,7 +184,28 @@ def _scan(step, carry, xs, checkpoint_every):
     return carry, ys
 
 
-def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every):
+def _scan_saving_every(step, carry, xs, save_every, checkpoint_every):
+    """Scan ``step`` over blocks of ``save_every`` steps, keeping each block's last carry.
+
+    Checkpointing acts across blocks (``checkpoint_every // save_every`` blocks
+    per chunk) when ``checkpoint_every >= save_every``, else inside each block.
+    """
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    blocks = jax.tree_util.tree_map(lambda x: x.reshape((n // save_every, save_every) + x.shape[1:]), xs)
+    inner = checkpoint_every if checkpoint_every is not None and checkpoint_every < save_every else None
+    outer = None if checkpoint_every is None or inner is not None else checkpoint_every // save_every
+
+    def no_output(c, x):
+        return step(c, x)[0], None
+
+    def block(c, xb):
+        c, _ = _scan(no_output, c, xb, inner)
+        return c, c
+
+    return _scan(block, carry, blocks, outer)
+
+
+def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every=1):
     system = _System(params, model, sign, slope)
     step_fn = integrators.get(method).step
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
@@ -182,17 +221,20 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
         return (q, v), (q, v)
 
     q0 = (state0.pose, state0.phi)
-    _, (qs, vs) = _scan(step, (q0, state0.phi_dot), (ks, inputs), checkpoint_every)
+    if save_every == 1:
+        _, (qs, vs) = _scan(step, (q0, state0.phi_dot), (ks, inputs), checkpoint_every)
+    else:
+        _, (qs, vs) = _scan_saving_every(step, (q0, state0.phi_dot), (ks, inputs), save_every, checkpoint_every)
     pose = jnp.concatenate([state0.pose[None], qs[0]])
     phi = jnp.concatenate([state0.phi[None], qs[1]])
     phi_dot = jnp.concatenate([state0.phi_dot[None], vs])
-    t = t0 + jnp.arange(n + 1, dtype=dtype) * dt
+    t = t0 + jnp.arange(n // save_every + 1, dtype=dtype) * (save_every * dt)
     v_body = jax.vmap(lambda w: kinematics.forward(params, w))(phi_dot)
     return Trajectory(t, pose, phi, phi_dot, v_body)
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "hold", "sign", "checkpoint_every"))
-def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign, slope, checkpoint_every):
+@functools.partial(jax.jit, static_argnames=("model", "method", "hold", "sign", "checkpoint_every", "save_every"))
+def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign, slope, checkpoint_every, save_every=1):
     if hold == "zoh":
         inputs = torques
 
@@ -207,12 +249,16 @@ def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign,
             return a + c * (b - a)
 
     n = torques.shape[0] - (1 if hold == "linear" else 0)
-    return _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every)
+    return _integrate(
+        params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every
+    )
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "n", "model", "method", "sign", "checkpoint_every"))
-def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every):
+@functools.partial(jax.jit, static_argnames=("fn", "n", "model", "method", "sign", "checkpoint_every", "save_every"))
+def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every=1):
     def input_at(t, dt, u_k, c):
         return fn(t + c * dt)
 
-    return _integrate(params, state0, dt, t0, n, None, input_at, model, method, sign, slope, checkpoint_every)
+    return _integrate(
+        params, state0, dt, t0, n, None, input_at, model, method, sign, slope, checkpoint_every, save_every
+    )
