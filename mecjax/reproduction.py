@@ -17,13 +17,19 @@ The torques reach the integrator as the function ``tau(t)`` evaluated at
 the integrator's stage times (``hold="function"``, the default), or as
 samples at the step times ``t_k = k dt`` held by zero-order or linear hold
 (``hold="zoh"``/``"linear"``). What each choice costs, with the paper's
-robot and the default scenario over 10 s (float64)::
+robot and the default scenario over 10 s (float64, measured)::
 
-    method  dt     hold      max position error
-    rk4     1 ms   function  ~1.4e-12 m   (order 4: 1.4e-8 m at 10 ms)
-    rk4     1 ms   linear    ~5.1e-7 m    (order 2)
-    rk4     1 ms   zoh       ~2.5e-4 m    (order 1)
-    euler   1 ms   function  ~4.4e-4 m    (order 1)
+    method               dt     hold      max position error  max velocity error
+    rk4                  1 ms   function  1.4e-12 m           7.7e-13 m/s
+    rk4                  10 ms  function  1.4e-8 m            8.8e-9 m/s    (order 4)
+    rk4                  1 ms   linear    5.1e-7 m            1.7e-7 m/s    (order 2)
+    rk4                  1 ms   zoh       2.5e-4 m            3.1e-4 m/s    (order 1)
+    euler                1 ms   function  4.4e-4 m            3.4e-4 m/s    (order 1)
+    semi_implicit_euler  1 ms   function  2.3e-4 m            3.4e-4 m/s    (order 1)
+
+The rigid-body model gives the same numbers (this scenario has
+``beta_dot = 0``, where the two models agree). Use the function input to
+verify a model; use samples with zero-order hold to mimic logged torques.
 
 As ERRATA notes, the check runs inverse and forward dynamics of the same
 model, so it verifies the integrator and the consistency of (3.28) with

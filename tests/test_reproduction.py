@@ -4,8 +4,10 @@ Coarse settings keep this file fast; the 1e-9 m requirement itself is checked
 at the real setting (RK4, dt = 1 ms, 10 s) without figures.
 """
 
+import importlib.util
 import json
 import math
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -104,6 +106,15 @@ def test_holds_order_the_errors(coarse):
     assert errs["zoh"] > 1e-4
 
 
+def _script():
+    """experiments/paper_reproduction.py as a module."""
+    path = Path(__file__).resolve().parents[1] / "experiments" / "paper_reproduction.py"
+    spec = importlib.util.spec_from_file_location("paper_reproduction", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["reproduce-paper", "--out", str(out), "--dt", "0.01", "--duration", "2", "--no-figures"]
@@ -116,9 +127,12 @@ def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     assert cli_main(argv) == 1
     assert "not empty" in capsys.readouterr().err
     assert (out / "summary.json").read_text() == "old"
-    assert cli_main(argv + ["--overwrite"]) == 0
+    # The experiment script (same options), here with the rigid-body model.
+    assert _script().main(argv[1:] + ["--overwrite", "--model", "rigid"]) == 0
     assert (out / "notes.txt").read_text() == "mine"
-    assert json.loads((out / "summary.json").read_text())["n_steps"] == 200
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model"] == "rigid" and summary["n_steps"] == 200
+    assert summary["max_position_error_m"] <= 1e-9 * 10**4  # RK4 at 10 ms, as above
     # --out naming a file is refused too.
     assert cli_main(["reproduce-paper", "--out", str(out / "notes.txt"), "--no-figures"]) == 1
 
