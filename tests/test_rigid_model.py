@@ -136,8 +136,8 @@ def test_models_agree_on_straight_lines(alpha, beta0):
     p = mecjax.RobotParams.paper()  # with friction
     line = StraightLine(alpha=alpha, beta0=beta0, t_r=0.5, t_h=1.5, T=2.0, c=8.0)
     ts = jnp.linspace(0.0, 2.0, 101)
-    tau_p = jax.vmap(set_torques(p, line.pose, model="paper"))(ts)
-    tau_r = jax.vmap(set_torques(p, line.pose, model="rigid"))(ts)
+    tau_p = jax.jit(jax.vmap(set_torques(p, line.pose, model="paper")))(ts)
+    tau_r = jax.jit(jax.vmap(set_torques(p, line.pose, model="rigid")))(ts)
     np.testing.assert_allclose(tau_r, tau_p, rtol=0, atol=1e-14)
     pose0, pose_dot0, _ = mecjax.trajectories.pose_derivatives(line.pose, ts[0])
     s0 = mecjax.State.from_world(p, pose0, pose_dot0)

@@ -1,0 +1,85 @@
+"""experiments/turning_comparison.py at a coarse setting."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mecjax
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def script():
+    path = Path(__file__).resolve().parents[1] / "experiments" / "turning_comparison.py"
+    spec = importlib.util.spec_from_file_location("turning_comparison", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def ran(script, tmp_path_factory):
+    out = tmp_path_factory.mktemp("turning") / "out"
+    # dt = 10 ms: at 50 ms RK4 is unstable on the paper model's counter-spin
+    # mode (rate N f slope / (2 I_k) ~ 177 1/s with friction), not a model gap.
+    argv = ["--out", str(out), "--dt", "0.01", "--duration", "2", "--straight-duration", "2"]
+    assert script.main(argv) == 0
+    return out, json.loads((out / "summary.json").read_text()), argv
+
+
+def test_writes_figures_and_summary(script, ran):
+    out, summary, _ = ran
+    assert sorted(p.name for p in out.iterdir()) == sorted(script.FIGURES + (script.SUMMARY,))
+    for name in script.FIGURES:
+        data = (out / name).read_bytes()
+        assert data[:8] == PNG_MAGIC and len(data) > 10_000, name
+    turn, straight = summary["turn"], summary["straight"]
+    # Straight line: the models agree to rounding, in torques and in paths.
+    assert straight["torque_difference_max_Nm"] < 1e-15
+    for key in ("paper_torques", "rigid_torques"):
+        assert straight["open_loop"][key]["max_position_difference_m"] < 1e-12
+    # Turn: the same torques give clearly different paths (tens of cm in 2 s).
+    for key in ("paper_torques", "rigid_torques"):
+        assert turn["open_loop"][key]["final_position_difference_m"] > 0.1
+    # Each model follows the set path with its own torques (linear hold at 10 ms).
+    for m in ("paper", "rigid"):
+        assert turn["closed_loop_tracking"][m]["max_position_difference_m"] < 1e-4
+        assert straight["closed_loop_tracking"][m]["max_position_difference_m"] < 1e-4
+
+
+def test_refuses_non_empty_out(script, ran, capsys):
+    out, summary, argv = ran
+    assert script.main(argv) == 1
+    assert "not empty" in capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text()) == summary  # untouched
+
+
+def test_circle_set_path_and_torque_gap(script, ran):
+    """The set path is a circle of radius v / beta_dot, and the torques of the
+    two models differ by the centripetal force ``m_pc r beta_dot^2`` spread over
+    the wheels by ``J_od^T``: ``(rho / 4) m_pc r beta_dot^2 [-1, 1, 1, -1]``."""
+    p = mecjax.RobotParams.paper()
+    radius, yaw_rate = 0.5, 1.0
+    pose_fn = script.circle_pose(radius, yaw_rate)
+    res = script.run_manoeuvre(p, pose_fn, 2.0, 0.01)  # the fixture's shapes: compiled once
+    sp = np.asarray(res["set_pose"])
+    np.testing.assert_allclose(np.hypot(sp[:, 0], sp[:, 1] - radius), radius, rtol=1e-12)
+    beta_dot = np.asarray(jax.vmap(lambda t: mecjax.trajectories.pose_derivatives(pose_fn, t)[1][2])(res["t"]))
+    np.testing.assert_allclose(beta_dot, yaw_rate * jax.nn.sigmoid(5.0 * (res["t"] - 1.0)), rtol=1e-12)
+    gap = np.asarray(res["tau"]["rigid"] - res["tau"]["paper"])
+    expected = float(p.rho) / 4 * float(p.m_pc) * radius * beta_dot[:, None] ** 2 * np.array([-1.0, 1, 1, -1])
+    np.testing.assert_allclose(gap, expected, rtol=1e-10, atol=1e-15)
+
+
+def test_bad_arguments(script, tmp_path, capsys):
+    assert script.main(["--out", str(tmp_path / "a"), "--dt", "0.03", "--duration", "1"]) == 1
+    assert "multiple" in capsys.readouterr().err
+    assert script.main(["--out", str(tmp_path / "b"), "--yaw-rate", "0"]) == 1
+    assert "yaw_rate" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
