@@ -1,0 +1,187 @@
+"""Sensor models: what a real robot's logs add to the true signals.
+
+:class:`SensorNoise` describes the sensors; :func:`apply_noise` turns a
+noise-free :class:`~mecjax.recording.Recording` into a measured one:
+
+- torques: Gaussian noise with standard deviation
+  ``sqrt(torque_sd^2 + (torque_sd_rel * rms(tau))^2)`` [N m], where
+  ``rms(tau)`` is the root mean square of all the clean torque samples (all
+  wheels together);
+- wheel angles: quantised by an encoder with ``encoder_counts`` counts per
+  revolution, ``phi_q = 2 pi / counts * round(phi / (2 pi / counts))``
+  (the nearest count: an error uniform in ``+-pi / counts``);
+- wheel speeds: Gaussian noise ``speed_sd`` [rad/s];
+- pose: Gaussian noise ``pose_sd = (sd_x [m], sd_y [m], sd_beta [rad])``.
+
+Each channel draws from its own stream of a ``numpy`` ``SeedSequence``,
+so the same seed gives the same noise, and changing one channel's level
+does not change another channel's realisation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .recording import Recording
+
+__all__ = ["SensorNoise", "apply_noise", "quantize_angle", "make_rng"]
+
+_CHANNELS = ("tau", "phi_dot", "pose")
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorNoise:
+    """Noise levels of the robot's sensors (all zero: perfect sensors).
+
+    Attributes:
+        torque_sd: absolute torque noise standard deviation [N m].
+        torque_sd_rel: torque noise standard deviation as a fraction of the
+            RMS of the clean torques (e.g. 0.02 for 2 %); combined with
+            ``torque_sd`` as independent variances.
+        encoder_counts: encoder resolution [counts/rev] (quantises ``phi``
+            to steps of ``2 pi / encoder_counts``), or ``None`` for none.
+        speed_sd: wheel speed noise standard deviation [rad/s].
+        pose_sd: pose noise standard deviations ``(x [m], y [m], beta [rad])``
+            (a single number applies to all three).
+    """
+
+    torque_sd: float = 0.0
+    torque_sd_rel: float = 0.0
+    encoder_counts: int | None = None
+    speed_sd: float = 0.0
+    pose_sd: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        for name in ("torque_sd", "torque_sd_rel", "speed_sd"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
+                raise ValueError(f"SensorNoise.{name} must be a finite number, got {value!r}")
+            if value < 0:
+                raise ValueError(f"SensorNoise.{name} must be non-negative, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        counts = self.encoder_counts
+        if counts is not None:
+            if isinstance(counts, bool) or int(counts) != counts or counts < 1:
+                raise ValueError(f"SensorNoise.encoder_counts must be a positive integer [counts/rev] or None, got {counts!r}")
+            object.__setattr__(self, "encoder_counts", int(counts))
+        sd = self.pose_sd
+        sd = (sd, sd, sd) if np.ndim(sd) == 0 else tuple(sd)
+        if len(sd) != 3:
+            raise ValueError(f"SensorNoise.pose_sd must be one number or (x [m], y [m], beta [rad]), got {self.pose_sd!r}")
+        for i, v in enumerate(sd):
+            if not math.isfinite(float(v)) or float(v) < 0:
+                raise ValueError(f"SensorNoise.pose_sd[{i}] must be finite and non-negative, got {v!r}")
+        object.__setattr__(self, "pose_sd", tuple(float(v) for v in sd))
+
+    @classmethod
+    def realistic(cls) -> "SensorNoise":
+        """The issue's reference sensors: torque noise 2 % of the RMS torque,
+        4096-count encoders, exact speeds and pose."""
+        return cls(torque_sd_rel=0.02, encoder_counts=4096)
+
+    @property
+    def is_zero(self) -> bool:
+        """Whether these sensors are perfect (no noise, no quantisation)."""
+        return (
+            self.torque_sd == 0
+            and self.torque_sd_rel == 0
+            and self.encoder_counts is None
+            and self.speed_sd == 0
+            and not any(self.pose_sd)
+        )
+
+    def to_dict(self) -> dict:
+        """Field name -> value (JSON-friendly)."""
+        d = dataclasses.asdict(self)
+        d["pose_sd"] = list(self.pose_sd)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SensorNoise":
+        """Inverse of :meth:`to_dict`."""
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"SensorNoise: unknown field(s) {sorted(unknown)}")
+        return cls(**d)
+
+    def torque_sd_for(self, tau) -> float:
+        """The total torque noise standard deviation [N m] for clean torques ``tau``."""
+        rms = float(np.sqrt(np.mean(np.square(np.asarray(tau, dtype=np.float64)))))
+        return math.hypot(self.torque_sd, self.torque_sd_rel * rms)
+
+
+def quantize_angle(phi, counts: int) -> np.ndarray:
+    """Wheel angles [rad] as read by an encoder of ``counts`` counts/rev:
+    the nearest multiple of ``2 pi / counts``."""
+    step = 2.0 * math.pi / counts
+    return np.round(np.asarray(phi, dtype=np.float64) / step) * step
+
+
+def make_rng(key_or_seed, n_streams: int = len(_CHANNELS)) -> list[np.random.Generator]:
+    """Independent generators from an ``int`` seed, a ``numpy`` Generator or
+    SeedSequence, or a ``jax.random`` key."""
+    if isinstance(key_or_seed, np.random.Generator):
+        return list(key_or_seed.spawn(n_streams))
+    if isinstance(key_or_seed, np.random.SeedSequence):
+        seq = key_or_seed
+    elif isinstance(key_or_seed, (int, np.integer)) and not isinstance(key_or_seed, bool):
+        seq = np.random.SeedSequence(int(key_or_seed))
+    elif hasattr(key_or_seed, "dtype") and hasattr(key_or_seed, "shape"):
+        import jax
+
+        key = key_or_seed
+        if not jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+            key = jax.random.wrap_key_data(np.asarray(key, dtype=np.uint32))
+        seq = np.random.SeedSequence(np.asarray(jax.random.key_data(key), dtype=np.uint32).ravel().tolist())
+    else:
+        raise ValueError(f"seed must be an int, a numpy Generator/SeedSequence or a jax.random key, got {key_or_seed!r}")
+    return [np.random.default_rng(s) for s in seq.spawn(n_streams)]
+
+
+def apply_noise(rec: Recording, noise: SensorNoise, key_or_seed=0) -> Recording:
+    """The recording as the given sensors would measure it.
+
+    ``t`` and the geometry are unchanged; ``tau``, ``phi``, ``phi_dot`` and
+    ``pose`` get the noise described by ``noise`` (groups the recording
+    lacks are skipped); ``meta["noise"]`` and ``meta["noise_seed"]`` record
+    the settings. Zero noise returns the data unchanged.
+
+    Args:
+        rec: the clean recording.
+        noise: the sensors.
+        key_or_seed: ``int`` seed, ``numpy`` Generator/SeedSequence, or
+            ``jax.random`` key.
+
+    Returns:
+        A new :class:`~mecjax.recording.Recording`.
+
+    Examples:
+        >>> import numpy as np
+        >>> from mecjax.recording import Recording
+        >>> rec = Recording(np.arange(3.0), np.ones((3, 4)), phi=np.full((3, 4), 0.1))
+        >>> noisy = apply_noise(rec, SensorNoise(encoder_counts=4), 0)
+        >>> noisy.phi[0, 0]
+        0.0
+    """
+    if not isinstance(noise, SensorNoise):
+        raise ValueError(f"noise must be a SensorNoise, got {type(noise).__name__}")
+    rng_tau, rng_speed, rng_pose = make_rng(key_or_seed)
+    changes = {}
+    sd_tau = noise.torque_sd_for(rec.tau)
+    if sd_tau > 0:
+        changes["tau"] = rec.tau + rng_tau.normal(0.0, sd_tau, rec.tau.shape)
+    if rec.phi is not None and noise.encoder_counts is not None:
+        changes["phi"] = quantize_angle(rec.phi, noise.encoder_counts)
+    if rec.phi_dot is not None and noise.speed_sd > 0:
+        changes["phi_dot"] = rec.phi_dot + rng_speed.normal(0.0, noise.speed_sd, rec.phi_dot.shape)
+    if rec.pose is not None and any(noise.pose_sd):
+        changes["pose"] = rec.pose + rng_pose.normal(0.0, 1.0, rec.pose.shape) * np.asarray(noise.pose_sd)
+    meta = dict(rec.meta)
+    meta["noise"] = noise.to_dict()
+    meta["noise"]["torque_sd_total"] = sd_tau
+    seed = key_or_seed if isinstance(key_or_seed, (int, np.integer)) and not isinstance(key_or_seed, bool) else None
+    meta["noise_seed"] = None if seed is None else int(seed)
+    return rec.replace(meta=meta, **changes)

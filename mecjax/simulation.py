@@ -1,0 +1,265 @@
+"""Simulated recordings with known truth: :func:`mecjax.rollout` written as a
+:class:`~mecjax.recording.Recording`, optionally through noisy sensors.
+
+Sampling convention. A log records, at each sample time ``t_k``, the state
+and the torque applied from ``t_k`` on. With torque *samples* and
+``hold="zoh"``, ``N`` samples drive ``N`` steps and the recording keeps the
+``N`` states at which they were applied (the final state, which no logged
+torque follows, is not part of the log); replaying the recording with
+``mecjax.rollout(..., hold="zoh")`` from its first state reproduces it.
+With ``hold="linear"`` ``N`` samples give ``N - 1`` steps and ``N`` states.
+With a torque *function* and ``n_steps``, the recording has ``n_steps + 1``
+samples and ``tau[k] = tau(t_k)`` (the function itself drives the
+integrator at its stage times, so RK4 keeps fourth order).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import trajectories
+from .friction import DEFAULT_SLOPE
+from .params import FIELDS, RobotParams, check_for_model
+from .recording import MOTION_GROUPS, Recording
+from .rollout import rollout
+from .sensors import SensorNoise, apply_noise
+from .state import State
+
+__all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth"]
+
+
+def params_truth(params: RobotParams) -> dict:
+    """All :class:`~mecjax.RobotParams` fields as floats (for ``meta["truth"]``)."""
+    out = {}
+    for name in FIELDS:
+        value = np.asarray(getattr(params, name))
+        if value.ndim:
+            raise ValueError(f"simulate one robot at a time: RobotParams.{name} has shape {value.shape}")
+        out[name] = float(value)
+    return out
+
+
+def _check_record(record) -> tuple[str, ...]:
+    if isinstance(record, str):
+        record = (record,)
+    record = tuple(record)
+    if not record:
+        raise ValueError(f"record must name at least one motion group of {MOTION_GROUPS}")
+    for g in record:
+        if g not in MOTION_GROUPS:
+            raise ValueError(f"record: unknown motion group {g!r}; expected some of {MOTION_GROUPS}")
+    return tuple(g for g in MOTION_GROUPS if g in record)
+
+
+def _check_finite_trajectory(traj, dt):
+    for name in ("pose", "phi", "phi_dot"):
+        arr = np.asarray(getattr(traj, name))
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            raise ValueError(
+                f"the simulation diverged: {name} is not finite from step {step} (t = {step * dt:g} s) on; "
+                "try a smaller dt"
+            )
+
+
+def simulate_recording(
+    params: RobotParams,
+    torques,
+    dt,
+    *,
+    model: str = "rigid",
+    state0: State | None = None,
+    sample_every: int = 1,
+    noise: SensorNoise | None = None,
+    seed=0,
+    hold: str = "zoh",
+    record=("phi", "phi_dot", "pose"),
+    method: str = "rk4",
+    n_steps: int | None = None,
+    t0=0.0,
+    sign: str = "smooth",
+    slope=DEFAULT_SLOPE,
+    meta: dict | None = None,
+) -> Recording:
+    """Simulate one robot and return what its logger would record.
+
+    Args:
+        params: the true :class:`~mecjax.RobotParams` (one robot).
+        torques: ``(N, 4)`` torque samples [N m] at ``t0 + k dt``, or a
+            function ``tau(t) -> (4,)`` (then ``n_steps`` is required).
+        dt: integration step [s].
+        model: ``"rigid"`` (default) or ``"paper"``.
+        state0: initial :class:`~mecjax.State` (default: at rest at the origin).
+        sample_every: keep every ``sample_every``-th step (log rate
+            ``1 / (sample_every dt)``); the torque column is the torque at
+            the kept sample times.
+        noise: :class:`~mecjax.sensors.SensorNoise` (default: perfect sensors).
+        seed: seed of the noise (``int``, numpy Generator or jax key).
+        hold: ``"zoh"`` or ``"linear"`` for torque samples (see the module
+            docstring for how many samples are recorded).
+        record: motion groups to record, some of ``("phi", "phi_dot", "pose")``.
+        method: integrator, ``"rk4"`` (default), ``"semi_implicit_euler"``, ``"euler"``.
+        n_steps: number of steps for a torque function.
+        t0: initial time [s].
+        sign, slope: friction sign (``"smooth"`` (4.2) or ``"exact"``) and slope [s/rad].
+        meta: extra metadata to store.
+
+    Returns:
+        A :class:`~mecjax.recording.Recording` with ``geometry`` from ``params``
+        and ``meta`` holding ``truth`` (all parameter fields), ``model``,
+        ``method``, ``dt``, ``hold``, ``sample_every``, ``sample_rate_hz``,
+        ``noise`` and ``noise_seed``.
+
+    Examples:
+        >>> import numpy as np, mecjax
+        >>> from mecjax.simulation import simulate_recording
+        >>> p = mecjax.RobotParams.paper()
+        >>> rec = simulate_recording(p, np.full((100, 4), 0.05), 1e-2)
+        >>> rec.n, rec.tau.shape
+        (100, (100, 4))
+    """
+    truth = params_truth(params)
+    check_for_model(params, model)
+    record = _check_record(record)
+    if isinstance(sample_every, bool) or int(sample_every) != sample_every or sample_every < 1:
+        raise ValueError(f"sample_every must be a positive integer, got {sample_every!r}")
+    sample_every = int(sample_every)
+    if noise is not None and not isinstance(noise, SensorNoise):
+        raise ValueError(f"noise must be a SensorNoise or None, got {type(noise).__name__}")
+    if state0 is None:
+        dtype = jnp.result_type(float) if callable(torques) else jnp.result_type(jnp.asarray(torques).dtype, float)
+        state0 = State.zeros(dtype)
+    traj = rollout(
+        params, state0, torques, dt, model=model, method=method, hold=hold, t0=t0, n_steps=n_steps,
+        sign=sign, slope=slope,
+    )
+    _check_finite_trajectory(traj, float(dt))
+    t = np.asarray(traj.t, dtype=np.float64)
+    if callable(torques):
+        tau = np.asarray(jax.vmap(torques)(traj.t), dtype=np.float64)
+        keep = np.arange(t.shape[0])
+    else:
+        tau = np.asarray(torques, dtype=np.float64)
+        keep = np.arange(tau.shape[0])  # zoh: N states; linear: N states (N - 1 steps)
+    keep = keep[::sample_every]
+    groups = {g: np.asarray(getattr(traj, g), dtype=np.float64)[keep] for g in record}
+    info = {
+        "source": "mecjax.simulation.simulate_recording",
+        "truth": truth,
+        "model": model,
+        "method": method,
+        "dt": float(dt),
+        "hold": None if callable(torques) else hold,
+        "sample_every": sample_every,
+        "sample_rate_hz": 1.0 / (float(dt) * sample_every),
+        "sign": sign,
+        "slope": float(slope),
+        "units": {"t": "s", "tau": "N m", "phi": "rad", "phi_dot": "rad/s", "pose": "m, m, rad"},
+        "noise": None,
+        "noise_seed": None,
+    }
+    info.update(meta or {})
+    geometry = {k: truth[k] for k in ("R", "r", "s_x", "s_y", "g")}
+    rec = Recording(t[keep], tau[keep], geometry=geometry, meta=info, **groups)
+    if noise is not None:
+        rec = apply_noise(rec, noise, seed)
+    return rec
+
+
+def _n_steps(duration, dt) -> int:
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    n = int(round(duration / dt))
+    if n < 1 or not math.isclose(n * dt, duration, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"duration {duration!r} s must be a whole number of steps dt = {dt!r} s")
+    return n
+
+
+def simulate_excitation(
+    params: RobotParams,
+    excitation=None,
+    dt: float = 1e-3,
+    *,
+    model: str = "rigid",
+    duration: float | None = None,
+    torque_model: str | None = None,
+    **kwargs,
+) -> Recording:
+    """Simulate the torques that drive an excitation trajectory (one call).
+
+    The torques come from the inverse dynamics of ``torque_model``
+    (default: ``model``) along the excitation's body velocity
+    (:meth:`~mecjax.excitation.FourierExcitation.torques`), and drive the
+    forward simulation of ``model`` from the excitation's initial state.
+    With the same model both ways the simulated motion follows the design.
+
+    Args:
+        params: the true parameters.
+        excitation: a :class:`~mecjax.excitation.FourierExcitation`
+            (default: :func:`~mecjax.excitation.default_excitation`).
+        dt: step and sample interval [s] (sample rate ``1 / dt``).
+        model: the simulated model, ``"rigid"`` or ``"paper"``.
+        duration: simulated time [s] (default: the excitation's duration).
+        torque_model: the model whose inverse dynamics gives the torques.
+        **kwargs: passed on to :func:`simulate_recording` (``noise``,
+            ``seed``, ``record``, ``sample_every``, ``method``, ``sign``, ``slope``, ``meta``).
+
+    Returns:
+        The :class:`~mecjax.recording.Recording`; ``meta["excitation"]``
+        describes the excitation.
+    """
+    from . import excitation as _excitation
+
+    exc = _excitation.default_excitation() if excitation is None else excitation
+    duration = exc.duration if duration is None else duration
+    n = _n_steps(duration, dt)
+    sign = kwargs.get("sign", "smooth")
+    slope = kwargs.get("slope", DEFAULT_SLOPE)
+    tau = exc.torques(params, model=torque_model or model, sign=sign, slope=slope)
+    meta = {"excitation": exc.describe(), "torque_model": torque_model or model}
+    meta.update(kwargs.pop("meta", None) or {})
+    return simulate_recording(
+        params, tau, dt, model=model, state0=exc.initial_state(params), n_steps=n, meta=meta, **kwargs
+    )
+
+
+def simulate_set_trajectory(
+    params: RobotParams,
+    pose_fn: Callable,
+    duration: float,
+    dt: float = 1e-3,
+    *,
+    model: str = "rigid",
+    torque_model: str | None = None,
+    **kwargs,
+) -> Recording:
+    """Simulate the torques that drive a world-frame set trajectory
+    ``pose_fn(t) -> [x, y, beta]`` (e.g. :class:`mecjax.trajectories.StraightLine`'s
+    ``pose``), via :func:`mecjax.trajectories.set_torques`.
+
+    Args:
+        params: the true parameters.
+        pose_fn: the set pose as a function of time [s] -> (3,).
+        duration: simulated time [s].
+        dt: step and sample interval [s].
+        model, torque_model: simulated model and the model of the inverse dynamics.
+        **kwargs: passed on to :func:`simulate_recording`.
+    """
+    n = _n_steps(duration, dt)
+    sign = kwargs.get("sign", "smooth")
+    slope = kwargs.get("slope", DEFAULT_SLOPE)
+    tau = trajectories.set_torques(params, pose_fn, model=torque_model or model, sign=sign, slope=slope)
+    t0 = jnp.asarray(kwargs.get("t0", 0.0), jnp.result_type(float))
+    pose0, pose_dot0, _ = trajectories.pose_derivatives(pose_fn, t0)
+    state0 = State.from_world(params, pose0, pose_dot0)
+    meta = {"torque_model": torque_model or model}
+    meta.update(kwargs.pop("meta", None) or {})
+    return simulate_recording(params, tau, dt, model=model, state0=state0, n_steps=n, meta=meta, **kwargs)
