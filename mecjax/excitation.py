@@ -49,6 +49,7 @@ from .state import State
 __all__ = [
     "BOUNDARIES",
     "FourierExcitation",
+    "ExcitationTorques",
     "fourier_body_velocity",
     "scale_to_bounds",
     "peaks",
@@ -185,13 +186,14 @@ class FourierExcitation:
     def torques(self, params: RobotParams, model: str = "rigid", sign: str = "smooth", slope=DEFAULT_SLOPE):
         """The torque history ``tau(t) -> (4,)`` [N m] that drives this motion:
         :func:`mecjax.dynamics.inverse_dynamics` of ``model`` (the rigid model's
-        minimum-norm torques, or the paper's (3.28))."""
+        minimum-norm torques, or the paper's (3.28)) at ``phi_dot = J V(t)``,
+        ``phi_ddot = J dV/dt``.
 
-        def tau(t):
-            phi_dot, phi_ddot = self.wheel_motion(params, t)
-            return dynamics.inverse_dynamics(params, phi_dot, phi_ddot, model=model, sign=sign, slope=slope)
-
-        return tau
+        The returned callable compares equal (and hashes alike) to another
+        built from equal concrete values, so :func:`mecjax.rollout`, which
+        compiles per torque function, reuses its compilation.
+        """
+        return ExcitationTorques(self, params, model, sign, slope)
 
     def torque_samples(self, params: RobotParams, t, model: str = "rigid", sign="smooth", slope=DEFAULT_SLOPE):
         """Torques (M, 4) [N m] at the times ``t`` (M,)."""
@@ -232,6 +234,47 @@ class FourierExcitation:
             duration=d["duration"],
             boundary=d["boundary"],
         )
+
+
+def _key(tree):
+    """A hashable value of a pytree of concrete numbers (None if any leaf is traced)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    if not all(_concrete(x) for x in leaves):
+        return None
+    return treedef, tuple(np.asarray(x).tobytes() + str(np.asarray(x).dtype).encode() for x in leaves)
+
+
+class ExcitationTorques:
+    """``tau(t)`` of :meth:`FourierExcitation.torques`: a callable with value equality.
+
+    Attributes:
+        excitation, params, model, sign, slope: as given.
+    """
+
+    def __init__(self, excitation, params, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
+        self.excitation = excitation
+        self.params = params
+        self.model = model
+        self.sign = sign
+        self.slope = slope
+        key = _key((excitation, params, slope))
+        self._key = None if key is None else (key, model, sign)
+
+    def __call__(self, t):
+        phi_dot, phi_ddot = self.excitation.wheel_motion(self.params, t)
+        return dynamics.inverse_dynamics(
+            self.params, phi_dot, phi_ddot, model=self.model, sign=self.sign, slope=self.slope
+        )
+
+    def __hash__(self):
+        return hash(self._key) if self._key is not None else id(self)
+
+    def __eq__(self, other):
+        if not isinstance(other, ExcitationTorques):
+            return NotImplemented
+        if self._key is None or other._key is None:
+            return self is other
+        return self._key == other._key
 
 
 def _flatten(e: FourierExcitation):

@@ -420,9 +420,13 @@ def _load_csv(path: Path) -> dict:
                     "give all its columns or none"
                 )
         rows = []
+        blank = None  # first blank line: allowed only at the end of the file
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not cell.strip() for cell in row):
-                raise ValueError(f"{path}: line {line_no} (row {line_no - 2}) is empty")
+                blank = line_no if blank is None else blank
+                continue
+            if blank is not None:
+                raise ValueError(f"{path}: line {blank} is empty, between data rows")
             if len(row) != len(header):
                 raise ValueError(
                     f"{path}: line {line_no} (row {line_no - 2}) has {len(row)} values, expected {len(header)}"

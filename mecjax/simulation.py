@@ -15,6 +15,7 @@ integrator at its stage times, so RK4 keeps fourth order).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable
 
@@ -31,6 +32,11 @@ from .sensors import SensorNoise, apply_noise
 from .state import State
 
 __all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth"]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _torques_at(fn, t):
+    return jax.vmap(fn)(t)
 
 
 def params_truth(params: RobotParams) -> dict:
@@ -142,7 +148,7 @@ def simulate_recording(
     _check_finite_trajectory(traj, float(dt))
     t = np.asarray(traj.t, dtype=np.float64)
     if callable(torques):
-        tau = np.asarray(jax.vmap(torques)(traj.t), dtype=np.float64)
+        tau = np.asarray(_torques_at(torques, traj.t), dtype=np.float64)
         keep = np.arange(t.shape[0])
     else:
         tau = np.asarray(torques, dtype=np.float64)

@@ -1,0 +1,356 @@
+"""Recording: validation (each bad case names field, row, column), and
+.npz/.csv round trips with the JSON sidecar."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mecjax import recording
+from mecjax.recording import Recording, load, save, sidecar_path
+
+GEOMETRY = dict(R=0.035, r=0.015, s_x=0.095, s_y=0.158, g=9.81)
+
+
+def make(n=6, groups=("phi", "phi_dot", "pose"), **changes):
+    rng = np.random.default_rng(0)
+    t = np.arange(n) * 1e-3
+    arrays = dict(
+        t=t,
+        tau=rng.normal(size=(n, 4)),
+        phi=np.cumsum(rng.uniform(-0.1, 0.1, size=(n, 4)), axis=0),
+        phi_dot=rng.normal(size=(n, 4)),
+        pose=rng.normal(size=(n, 3)),
+    )
+    arrays = {k: v for k, v in arrays.items() if k in ("t", "tau") + tuple(groups)}
+    kwargs = dict(arrays, geometry=dict(GEOMETRY), meta={"notes": "test", "truth": {"m_p": 2.0}})
+    kwargs.update(changes)
+    return Recording(**kwargs)
+
+
+def assert_same(a: Recording, b: Recording):
+    for name in ("t", "tau", "phi", "phi_dot", "pose"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            np.testing.assert_array_equal(x, y, err_msg=name)
+    assert a.geometry == b.geometry
+    assert a.meta == b.meta
+
+
+# ----------------------------------------------------------------------
+# The type
+
+
+def test_properties_and_copies():
+    src = np.arange(5) * 0.01
+    rec = make(5, groups=("phi",), t=src)
+    assert rec.n == 5
+    assert rec.sample_rate == pytest.approx(100.0)
+    assert rec.dt == pytest.approx(0.01)
+    assert rec.groups == ("phi",)
+    assert rec.known_params() == GEOMETRY
+    assert rec.t.dtype == np.float64
+    # The recording owns read-only copies: the caller's array is not aliased.
+    src[0] = -1.0
+    assert rec.t[0] == 0.0
+    with pytest.raises(ValueError):
+        rec.t[0] = 1.0
+    rec.known_params()["R"] = 99.0
+    assert rec.geometry["R"] == GEOMETRY["R"]
+
+
+def test_slice_keeps_rows_in_order():
+    rec = make(8)
+    part = rec.slice(2, 6)
+    np.testing.assert_array_equal(part.t, rec.t[2:6])
+    np.testing.assert_array_equal(part.phi, rec.phi[2:6])
+    assert part.geometry == rec.geometry
+
+
+def test_unwrapped_pose_removes_2pi_jumps():
+    n = 50
+    beta_true = np.linspace(0, 3 * np.pi, n)
+    pose = np.zeros((n, 3))
+    pose[:, 2] = np.angle(np.exp(1j * beta_true))  # wrapped to (-pi, pi]
+    rec = make(n, groups=("pose",), pose=pose)
+    np.testing.assert_allclose(rec.unwrapped_pose()[:, 2], beta_true, atol=1e-12)
+    assert np.array_equal(rec.pose[:, 2], pose[:, 2])  # the data itself untouched
+
+
+# ----------------------------------------------------------------------
+# Validation errors
+
+
+@pytest.mark.parametrize(
+    "t, pattern",
+    [
+        ([0.0, 0.1, 0.1, 0.3], r"strictly increasing: row 2 .* duplicate of row 1"),
+        ([0.0, 0.2, 0.1, 0.3], r"strictly increasing: row 2 .* earlier than row 1"),
+    ],
+)
+def test_bad_time(t, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        make(4, t=np.array(t))
+
+
+@pytest.mark.parametrize("field, row, col, colname", [("tau", 3, 2, "tau3"), ("phi_dot", 1, 0, "phi_dot1"), ("pose", 4, 2, "beta")])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_names_field_row_column(field, row, col, colname, bad):
+    rec = make(6)
+    arr = np.array(getattr(rec, field))
+    arr[row, col] = bad
+    with pytest.raises(ValueError, match=rf"Recording\.{field}: row {row}, column {col} \({colname}\) is {bad}"):
+        make(6, **{field: arr})
+
+
+def test_non_finite_time():
+    t = np.arange(5) * 1e-3
+    t[3] = np.nan
+    with pytest.raises(ValueError, match=r"Recording\.t: row 3 is nan"):
+        make(5, t=t)
+
+
+@pytest.mark.parametrize(
+    "field, shape, pattern",
+    [
+        ("tau", (6, 3), r"tau must have shape \(N, 4\) = \(6, 4\), got \(6, 3\)"),
+        ("phi", (5, 4), r"phi has 5 rows but t has 6: expected shape \(6, 4\), got \(5, 4\)"),
+        ("pose", (6, 4), r"pose must have shape \(N, 3\) = \(6, 3\), got \(6, 4\)"),
+        ("phi_dot", (6,), r"phi_dot must have shape \(N, 4\) = \(6, 4\), got \(6,\)"),
+    ],
+)
+def test_wrong_shapes(field, shape, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        make(6, **{field: np.zeros(shape)})
+
+
+def test_time_shape_and_length():
+    with pytest.raises(ValueError, match=r"t must have shape \(N,\), got \(6, 1\)"):
+        make(6, t=np.zeros((6, 1)))
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        Recording(np.zeros(1), np.zeros((1, 4)), phi=np.zeros((1, 4)))
+
+
+def test_missing_motion_groups():
+    with pytest.raises(ValueError, match="at least one motion group"):
+        make(6, groups=())
+
+
+def test_wheel_angles_in_degrees_are_rejected():
+    # A wheel at 100 rad/s logged at 1 kHz in degrees: 0.1 rad = 5.73 deg
+    # per sample, read as 5.73 rad, a jump of more than pi.
+    n = 10
+    t = np.arange(n) * 1e-3
+    phi = np.zeros((n, 4))
+    phi[:, 1] = np.rad2deg(np.arange(n) * 0.1)  # 0.1 rad per sample, logged in degrees
+    with pytest.raises(ValueError, match=r"wheel 2 \(phi2\) jumps by 5\.73 rad between rows 0 and 1"):
+        make(n, t=t, phi=phi)
+    # The same motion in radians is accepted, unchanged.
+    rec = make(n, t=t, phi=np.deg2rad(phi))
+    np.testing.assert_array_equal(rec.phi, np.deg2rad(phi))
+
+
+def test_impossible_speed_at_1khz_is_rejected():
+    n = 5
+    phi = np.zeros((n, 4))
+    phi[3:, 3] = 4.0  # 4 rad in 1 ms = 4000 rad/s, a jump of more than pi
+    with pytest.raises(ValueError, match=r"wheel 4 \(phi4\) jumps by 4 rad between rows 2 and 3"):
+        make(n, phi=phi)
+
+
+def test_wheel_speed_bound():
+    w = np.zeros((6, 4))
+    w[2, 1] = 2.0e4
+    with pytest.raises(ValueError, match=r"phi_dot: row 2, column 1 \(phi_dot2\) is 2e\+04 rad/s"):
+        make(6, phi_dot=w)
+
+
+@pytest.mark.parametrize(
+    "key, value, pattern",
+    [
+        ("R", 35.0, r"geometry\['R'\] = 35.0 m is implausibly large .* millimetres"),
+        ("s_y", 158.0, r"geometry\['s_y'\] = 158.0 m is implausibly large"),
+        ("r", 15.0, r"geometry\['r'\] = 15.0 m is implausibly large"),
+        ("g", 9810.0, r"geometry\['g'\] = 9810.0 m/s\^2 is implausibly large"),
+        ("R", 0.0, r"geometry\['R'\] must be positive"),
+        ("s_x", -0.1, r"geometry\['s_x'\] must be positive"),
+        ("r", -0.01, r"geometry\['r'\] \(roller radius\) must be non-negative"),
+        ("g", math.nan, r"geometry\['g'\] must be finite"),
+        ("mass", 1.0, r"unknown key 'mass'"),
+        ("R", "abc", r"geometry\['R'\] must be a number"),
+    ],
+)
+def test_bad_geometry(key, value, pattern):
+    geometry = dict(GEOMETRY)
+    geometry[key] = value
+    with pytest.raises(ValueError, match=pattern):
+        make(6, geometry=geometry)
+
+
+def test_partial_geometry_is_allowed():
+    rec = make(6, geometry=dict(R=0.035))
+    assert rec.known_params() == {"R": 0.035}
+
+
+# ----------------------------------------------------------------------
+# Files
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+@pytest.mark.parametrize("groups", [("phi", "phi_dot", "pose"), ("phi",), ("pose",), ("phi_dot", "pose")])
+def test_round_trip(tmp_path, suffix, groups):
+    rec = make(7, groups=groups)
+    path = tmp_path / f"run{suffix}"
+    save(rec, path)
+    assert sidecar_path(path).exists()
+    side = json.loads(sidecar_path(path).read_text())
+    assert {k: side[k] for k in GEOMETRY} == GEOMETRY
+    assert side["meta"] == rec.meta
+    back = load(path)
+    assert_same(rec, back)  # bit-exact, also through CSV text
+
+
+def test_csv_header_and_columns(tmp_path):
+    rec = make(3, groups=("phi", "pose"))
+    path = tmp_path / "run.csv"
+    save(rec, path)
+    lines = path.read_text().splitlines()
+    assert lines[0] == "t,tau1,tau2,tau3,tau4,phi1,phi2,phi3,phi4,x,y,beta"
+    assert len(lines) == 4
+
+
+def test_csv_any_column_order(tmp_path):
+    path = tmp_path / "run.csv"
+    path.write_text("tau4,tau3,tau2,tau1,t,x,y,beta\n4,3,2,1,0,0,0,0\n8,7,6,5,0.5,1,1,1\n")
+    rec = load(path)
+    np.testing.assert_array_equal(rec.tau, [[1, 2, 3, 4], [5, 6, 7, 8]])
+    np.testing.assert_array_equal(rec.t, [0, 0.5])
+    assert rec.groups == ("pose",)
+    assert rec.geometry == {}  # no sidecar: no geometry
+
+
+def test_metadata_with_numpy_values(tmp_path):
+    rec = make(4, meta={"dt": np.float64(1e-3), "coeffs": np.ones((2, 2)), "n": np.int64(3)})
+    path = tmp_path / "run.npz"
+    save(rec, path)
+    assert load(path).meta == {"dt": 1e-3, "coeffs": [[1.0, 1.0], [1.0, 1.0]], "n": 3}
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_save_refuses_to_overwrite(tmp_path, suffix):
+    rec = make(4)
+    path = tmp_path / f"run{suffix}"
+    save(rec, path)
+    before = path.read_bytes(), sidecar_path(path).read_bytes()
+    with pytest.raises(FileExistsError, match="overwrite"):
+        save(make(5), path)
+    assert (path.read_bytes(), sidecar_path(path).read_bytes()) == before
+    save(make(5), path, overwrite=True)
+    assert load(path).n == 5
+
+
+def test_save_refuses_when_only_the_sidecar_exists(tmp_path):
+    path = tmp_path / "run.csv"
+    sidecar_path(path).write_text("{}")
+    with pytest.raises(FileExistsError, match=r"run\.json"):
+        save(make(4), path)
+    assert not path.exists()
+    assert sidecar_path(path).read_text() == "{}"
+
+
+def test_save_leaves_nothing_on_failure(tmp_path):
+    rec = make(4, meta={"bad": object()})
+    path = tmp_path / "run.npz"
+    with pytest.raises(ValueError, match="cannot be written to JSON"):
+        save(rec, path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_suffix_and_missing_file(tmp_path):
+    with pytest.raises(ValueError, match=r"\.npz or \.csv"):
+        save(make(4), tmp_path / "run.txt")
+    with pytest.raises(ValueError, match=r"\.npz or \.csv"):
+        load(tmp_path / "run.h5")
+    with pytest.raises(FileNotFoundError, match="no such recording"):
+        load(tmp_path / "absent.npz")
+
+
+def write_csv(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
+
+
+BASE = ["t", "tau1", "tau2", "tau3", "tau4"]
+
+
+@pytest.mark.parametrize(
+    "header, rows, pattern",
+    [
+        (BASE + ["phi1", "phi2", "phi3"], [[0, 0, 0, 0, 0, 0, 0, 0]] * 2, r"phi group is only partly present .* lacks \['phi4'\]"),
+        (["t", "tau1", "tau2", "tau3", "x", "y", "beta"], [[0] * 7] * 2, r"missing required column\(s\) \['tau4'\]"),
+        (BASE + ["x", "y", "yaw"], [[0] * 8] * 2, r"unknown column 'yaw'"),
+        (BASE + ["x", "y", "beta", "x"], [[0] * 9] * 2, r"column 'x' appears twice"),
+        (BASE, [[0] * 5, [1] * 5], r"at least one motion group"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1] * 7], r"line 3 \(row 1\) has 7 values, expected 8"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "abc", 0, 0, 0, 0]], r"line 3 \(row 1\), column 'tau3': cannot read 'abc'"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "nan", 0, 0, 0, 0]], r"Recording\.tau: row 1, column 2 \(tau3\) is nan"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [0] * 8], r"row 1 .* duplicate of row 0"),
+        (BASE + ["x", "y", "beta"], [], r"no data rows"),
+    ],
+)
+def test_bad_csv(tmp_path, header, rows, pattern):
+    path = tmp_path / "bad.csv"
+    write_csv(path, header, rows)
+    with pytest.raises(ValueError, match=pattern):
+        load(path)
+
+
+def test_bad_npz(tmp_path):
+    path = tmp_path / "bad.npz"
+    np.savez(path, t=np.arange(3.0), tau=np.zeros((3, 4)), phidot=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"unknown array\(s\) \['phidot'\]"):
+        load(path)
+    np.savez(path, t=np.arange(3.0), phi=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"missing the required array 'tau'"):
+        load(path)
+    np.savez(path, t=np.arange(3.0), tau=np.zeros((3, 4)), pose=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match=r"bad\.npz: Recording\.pose must have shape"):
+        load(path)
+    path.write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="cannot read as .npz"):
+        load(path)
+
+
+@pytest.mark.parametrize(
+    "content, pattern",
+    [
+        ("{not json", "not valid JSON"),
+        ('[1, 2]', "expected a JSON object"),
+        ('{"R": 0.035, "mass": 3}', r"unknown key\(s\) \['mass'\]"),
+        ('{"R": "35 mm"}', r"'R' must be a number \[m\]"),
+        ('{"R": 35}', r"geometry\['R'\] = 35.0 m is implausibly large"),
+        ('{"R": 0.035, "meta": [1]}', "'meta' must be a JSON object"),
+    ],
+)
+def test_bad_sidecar(tmp_path, content, pattern):
+    path = tmp_path / "run.npz"
+    save(make(4), path)
+    sidecar_path(path).write_text(content)
+    with pytest.raises(ValueError, match=pattern):
+        load(path)
+
+
+def test_constants_match_the_contract():
+    assert recording.CSV_COLUMNS["pose"] == ("x", "y", "beta")
+    assert recording.GEOMETRY_KEYS == ("R", "r", "s_x", "s_y", "g")
+    assert recording.MOTION_GROUPS == ("phi", "phi_dot", "pose")
+
+
+def test_csv_blank_lines(tmp_path):
+    path = tmp_path / "run.csv"
+    path.write_text("t,tau1,tau2,tau3,tau4,x,y,beta\n0,0,0,0,0,0,0,0\n1,0,0,0,0,0,0,0\n\n\n")
+    assert load(path).n == 2  # trailing blank lines are fine
+    path.write_text("t,tau1,tau2,tau3,tau4,x,y,beta\n0,0,0,0,0,0,0,0\n\n1,0,0,0,0,0,0,0\n")
+    with pytest.raises(ValueError, match="line 3 is empty, between data rows"):
+        load(path)
