@@ -132,6 +132,7 @@ class BaseParameters:
 
     @property
     def size(self) -> int:
+        """Number of base parameters ``p``."""
         return len(self.names)
 
     def transform(self, geometry: Mapping) -> np.ndarray:

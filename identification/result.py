@@ -34,6 +34,7 @@ class ParameterEstimate:
     note: str = ""
 
     def to_json(self) -> dict:
+        """A JSON-ready ``dict`` (``value, stderr, ci95, identifiable, fixed, note``); non-finite numbers become ``None``."""
         def num(x):
             x = float(x)
             return x if np.isfinite(x) else None

@@ -73,6 +73,7 @@ class Conditioning:
 
     @property
     def full_rank(self) -> bool:
+        """Whether the numerical rank equals the number of parameters (columns)."""
         return self.rank == self.singular_values.shape[0]
 
 
@@ -235,6 +236,7 @@ class Covariance:
 
     @property
     def stderr(self) -> np.ndarray:
+        """(p,) standard errors, the square roots of the covariance's diagonal."""
         return standard_errors(self.cov)
 
 

@@ -76,6 +76,9 @@ def inverse_dynamics(
         sign: ``"smooth"`` (4.2, default) or ``"exact"``.
         slope: slope of the smooth sign [s/rad] (paper: 10).
         null_space: rigid model only: the coefficient of ``n`` to add [N m].
+
+    Returns:
+        (4,) driving torques ``tau`` [N m].
     """
     if model == "paper":
         if not (isinstance(null_space, (int, float)) and null_space == 0):
@@ -102,6 +105,9 @@ def forward_dynamics(
         phi_dot: (4,) wheel speeds [rad/s].
         tau: (4,) driving torques [N m].
         model, sign, slope: as in :func:`inverse_dynamics`.
+
+    Returns:
+        (4,) wheel accelerations ``phi_ddot`` [rad/s^2].
     """
     return _model(model).forward_dynamics(params, phi_dot, tau, sign, slope)
 

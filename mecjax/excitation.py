@@ -120,6 +120,7 @@ class FourierExcitation:
 
     @property
     def n_harmonics(self) -> int:
+        """Number of harmonics ``K`` of each body-velocity component."""
         return int(np.shape(self.a)[1])
 
     def replace(self, **changes) -> "FourierExcitation":

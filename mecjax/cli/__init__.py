@@ -18,6 +18,7 @@ COMMANDS = ("demo", "reproduce", "simulate", "identify", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``mecjax`` argument parser, with a sub-command for each module of :data:`COMMANDS` that exists."""
     parser = argparse.ArgumentParser(
         prog="mecjax",
         description="Differentiable simulation and parameter identification of a mecanum robot.",

@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_parser(subparsers) -> None:
+    """Register the ``reproduce-paper`` sub-command (``func=run``)."""
     parser = subparsers.add_parser(
         NAME,
         help="reproduce the paper's numerical study (Figs 8-17) into a folder",
