@@ -1,0 +1,81 @@
+"""The documentation site builds with ``mkdocs build --strict``.
+
+Strict mode turns every warning into an error: a missing page in the nav, a
+broken link between pages, an API reference (``::: mecjax.x``) to a name
+that does not exist, or a cross-reference that does not resolve. Links in
+the notebooks' markdown are not checked by mkdocs, so this test checks them
+in the built site. Skipped only when mkdocs is not installed (CI installs the
+``docs`` extra).
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    pytest.importorskip("mkdocs")
+    out = tmp_path_factory.mktemp("site")
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
+    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr}"
+    return out
+
+
+def test_site_has_the_pages(site):
+    for page in ("index.html", "getting-started/index.html", "models/index.html", "faq/index.html",
+                 "api/rollout/index.html", "examples/batch_simulation/index.html"):
+        assert (site / page).is_file(), page
+
+
+def test_api_reference_renders_docstrings(site):
+    html = (site / "api" / "rollout" / "index.html").read_text()
+    assert "mecjax.rollout.rollout" in html
+    assert "Simulate one robot" in html  # the first line of rollout's docstring
+
+
+def _relative_links(html):
+    for href in re.findall(r'href="([^"]+)"', html):
+        parts = urlsplit(href)
+        if parts.scheme or parts.netloc or href.startswith(("#", "mailto:", "data:", "javascript:")):
+            continue
+        if parts.path:
+            yield href, parts.path
+
+
+def test_notebook_links_resolve(site):
+    """Markdown links inside the rendered notebooks point at pages that exist."""
+    pages = sorted((site / "examples").glob("*/index.html"))
+    assert pages
+    broken = []
+    for page in pages:
+        for href, path in _relative_links(page.read_text()):
+            target = (page.parent / path).resolve()
+            if path.endswith("/"):
+                target = target / "index.html"
+            if not target.exists():
+                broken.append(f"{page.relative_to(site)}: {href}")
+    assert not broken, "broken links in notebooks:\n" + "\n".join(broken)
+
+
+def test_every_notebook_is_in_the_nav():
+    yaml = pytest.importorskip("yaml")
+    text = (ROOT / "mkdocs.yml").read_text()
+    notebooks = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs" / "examples").glob("*.ipynb")}
+    missing = [nb for nb in sorted(notebooks) if nb not in text]
+    assert not missing, f"notebooks missing from the mkdocs nav: {missing}"
