@@ -524,11 +524,17 @@ _DEFAULT_B = np.array(
 _DEFAULT_OFFSET = np.array([0.40, 0.0, 1.20])
 
 
+def _default_period(duration):
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    return min(10.0, float(duration))
+
+
 def default_excitation(duration: float = 30.0, bounds: dict | None = None) -> FourierExcitation:
     """The fixed, rich excitation of ``mecjax demo`` and the identification tests.
 
-    Six harmonics of fundamental period ``duration / 3`` (10 s at the default
-    30 s, so 0.1-0.6 Hz), a constant forward speed and yaw rate (the robot
+    Six harmonics of fundamental period ``min(10 s, duration)`` (0.1-0.6 Hz;
+    three periods in the default 30 s), a constant forward speed and yaw rate (the robot
     drives loops while its speed and yaw rate vary), windowed to start and
     end at rest, scaled to :data:`DEFAULT_BOUNDS` (0.5 m/s, 1.5 rad/s,
     1 m/s^2, 3 rad/s^2) unless ``bounds`` is given. Deterministic: no seed.
@@ -539,7 +545,7 @@ def default_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fo
     """
     return fourier_body_velocity(
         6,
-        duration / 3.0,
+        _default_period(duration),
         duration=duration,
         boundary="rest",
         coefficients=(_DEFAULT_A, _DEFAULT_B, _DEFAULT_OFFSET),
@@ -551,7 +557,7 @@ def straight_excitation(duration: float = 30.0, direction: float = math.pi / 6, 
     """A poor excitation: back and forth along one straight line, never turning.
 
     The body velocity is ``u(t) [cos(direction), sin(direction), 0]`` with a
-    multi-sine ``u`` (the same six harmonics as :func:`default_excitation`'s
+    multi-sine ``u`` (the same six harmonics and period as :func:`default_excitation`'s
     ``v_x``), so ``beta_dot = 0``: no Coriolis force, and in the rigid model
     ``m_pc`` and ``I_k`` enter only through ``m_pc + 4 I_k / rho^2`` (and
     ``I_pc`` not at all).
@@ -565,7 +571,7 @@ def straight_excitation(duration: float = 30.0, direction: float = math.pi / 6, 
     a = d[:, None] * _DEFAULT_A[0][None, :]
     b = d[:, None] * _DEFAULT_B[0][None, :]
     return fourier_body_velocity(
-        6, duration / 3.0, duration=duration, boundary="rest", coefficients=(a, b, np.zeros(3)),
+        6, _default_period(duration), duration=duration, boundary="rest", coefficients=(a, b, np.zeros(3)),
         **(DEFAULT_BOUNDS if bounds is None else bounds),
     )
 
@@ -583,6 +589,6 @@ def turn_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fouri
     b = np.zeros((3, 6))
     a[2], b[2] = _DEFAULT_A[2], _DEFAULT_B[2]
     return fourier_body_velocity(
-        6, duration / 3.0, duration=duration, boundary="rest", coefficients=(a, b, np.array([0.0, 0.0, 1.2])),
+        6, _default_period(duration), duration=duration, boundary="rest", coefficients=(a, b, np.array([0.0, 0.0, 1.2])),
         **(DEFAULT_BOUNDS if bounds is None else bounds),
     )
