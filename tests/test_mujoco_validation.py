@@ -1,0 +1,88 @@
+"""experiments/mujoco_validation.py, briefly (1 s of simulated time per case).
+
+Skipped only when mujoco (the ``validation`` extra) is not installed.
+"""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+import mecjax  # noqa: E402
+from mecjax import kinematics  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def mv():
+    path = Path(__file__).resolve().parents[1] / "experiments" / "mujoco_validation.py"
+    spec = importlib.util.spec_from_file_location("mujoco_validation", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def sim(mv):
+    return mv.Sim(mecjax.RobotParams.paper())
+
+
+def test_model_mass_and_inertia(mv, sim):
+    p = mecjax.RobotParams.paper()
+    assert float(np.sum(sim.model.body_mass)) == pytest.approx(float(p.m_pc), rel=1e-12)
+    # The wheel envelope is round: depth R + r to ~40 um, contact lever < 0.3 mm.
+    a = mv.roller_semi_axis(float(p.R), float(p.r), 12)
+    _, depth, lever = mv.envelope(float(p.R), float(p.r), 12, a)
+    assert np.abs(depth - float(p.rho)).max() < 5e-5
+    assert np.abs(lever).max() < 3e-4
+
+
+def test_kinematic_directions_and_magnitudes(mv, sim):
+    """Torques along ``kinematics.inverse`` of a unit forward, sideways and yaw
+    velocity move the MuJoCo robot that way, and (from rest, 0.5 s) as far as the
+    rigid model says to within 5 %."""
+    p = mecjax.RobotParams.paper()
+    moved = mv.direction_check(sim, torque=0.05, seconds=0.5)
+    for axis, name in enumerate(("forward", "sideways", "rotation")):
+        d = np.asarray(moved[name])
+        assert d[axis] > 0, name
+        others = np.delete(np.abs(d), axis)
+        assert np.all(others < 1e-3 * d[axis]), (name, d)
+        v = np.zeros(3)
+        v[axis] = 1.0
+        pattern = np.asarray(kinematics.inverse(p, jnp.asarray(v)))
+        tau = 0.05 * pattern / np.abs(pattern).max()
+        n = int(0.5 / sim.dt)
+        traj = mecjax.rollout(p, mecjax.State.zeros(jnp.float64), jnp.tile(jnp.asarray(tau), (n // 10, 1)), 10 * sim.dt, model="rigid")
+        ours = float(traj.pose[-1, axis])
+        assert d[axis] == pytest.approx(ours, rel=0.05), name
+
+
+def test_rigid_model_is_closer_to_mujoco_while_turning(mv, tmp_path):
+    cases = ("straight line, paper torques", "turn in motion, rigid-model torques", "turn in motion, paper-model torques")
+    summary, results = mv.compute(duration=1.0, cases=cases)
+    line = summary["straight line, paper torques"]["distance_from_mujoco"]
+    # No turning: the two models agree with each other to rounding ...
+    assert line["paper"]["max_position_m"] == pytest.approx(line["rigid"]["max_position_m"], abs=1e-9)
+    # ... and with MuJoCo to ~1 cm (at rest MuJoCo's Coulomb friction sticks,
+    # the models' smooth sign (4.2) does not: measured 8 mm at 1 s).
+    assert line["rigid"]["max_position_m"] < 0.02
+    for name in cases[1:]:
+        d = summary[name]["distance_from_mujoco"]
+        # Measured at 1 s: rigid 0.9 and 2.5 cm, paper 20 cm from MuJoCo's path.
+        assert d["rigid"]["final_position_m"] < 0.05, name
+        assert d["rigid"]["final_position_m"] < 0.3 * d["paper"]["final_position_m"], name
+    files = mv.plot(results, tmp_path)
+    assert Path(files[0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    json.dumps(summary)  # the summary is plain JSON
+
+
+def test_cli_refuses_non_empty_out(mv, tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert mv.main(["--out", str(tmp_path), "--duration", "0.1"]) == 1
+    assert "not empty" in capsys.readouterr().err
+    assert (tmp_path / "keep.txt").read_text() == "mine"
