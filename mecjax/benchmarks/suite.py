@@ -1,0 +1,518 @@
+"""The benchmark suite: sections, the printed table and the JSON report.
+
+:func:`run` measures, in one process and one run:
+
+* ``rates``: this machine's ``sin``/``cos``/``tanh``/flop rates (:mod:`.ceiling`);
+* ``forward``: batched forward rollouts of the workload (robot-steps/s),
+  both models, RK4 and semi-implicit Euler, float64 and float32;
+* ``baselines``: NumPy (vectorised), diffrax (RK4, jitted and vmapped) and
+  SciPy ``solve_ivp`` (DOP853, rtol 1e-8, one trajectory at a time), each
+  with its ratio to mecjax on the same configuration and batch;
+* ``accuracy``: the final-state error of mecjax's RK4 at 1 ms and of SciPy
+  against a tight DOP853 reference, showing the comparison is at equal accuracy;
+* ``gradient``: reverse- and forward-mode gradients with respect to all
+  physical parameters through a rollout, as a ratio to the forward rollout;
+* ``memory``: XLA's buffer assignment for that gradient at 1e4-1e6 steps,
+  with and without checkpointing (and the time trade-off where run);
+* ``identification``: wall time of each estimator on the standard
+  30 s, 1 kHz recording (where the estimators are importable);
+* ``ceiling``: flops and transcendentals per robot-step and the fraction
+  of this machine's arithmetic ceiling the rollouts reach.
+
+Each figure is the median after a warm-up run; compile times are separate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..rollout import rollout
+from . import ceiling as ceiling_mod
+from . import external, numpy_baseline, workload
+from .timing import compile_and_time, cost, machine, memory, time_calls
+
+MODELS = ("paper", "rigid")
+METHODS = ("rk4", "semi_implicit_euler")
+DTYPES = ("float64", "float32")
+HEADLINE = ("paper", "rk4")
+SECTIONS = ("rates", "forward", "baselines", "accuracy", "gradient", "memory", "identification", "ceiling")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What to measure. :meth:`quick` finishes in under 3 minutes on 2 cores."""
+
+    n_steps: int = workload.N_STEPS
+    batches: tuple = (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536)
+    other_batches: tuple = (1, 16, 256, 4096)  # for the configurations other than HEADLINE
+    numpy_batches: tuple = (1, 16, 256, 4096, 65536)
+    numpy_work: float = 1e7  # robot-steps per NumPy run (fewer steps at large batch)
+    diffrax_batches: tuple = (1, 256, 4096)
+    diffrax_work: float = 4e6
+    scipy_trajectories: int = 3
+    scipy_t1: float = workload.N_STEPS * workload.DT
+    gradient_steps: int = workload.N_STEPS
+    memory_steps: tuple = (10_000, 100_000, 1_000_000)
+    memory_time_max_steps: int = 100_000
+    identification_repeat: bool = True  # time a second, warm call of each estimator
+    budget_s: float = 2.0
+    huge_work: float = 1e8  # above this many robot-steps per run: one timed run after the warm-up
+    sections: tuple = SECTIONS
+
+    @classmethod
+    def quick(cls, **changes) -> "Settings":
+        values = dict(
+            n_steps=1000,
+            batches=(1, 16, 256, 4096),
+            other_batches=(1, 256),
+            numpy_batches=(1, 16, 256, 4096),
+            numpy_work=2e6,
+            diffrax_batches=(256,),
+            diffrax_work=1e6,
+            scipy_trajectories=1,
+            scipy_t1=1.0,
+            gradient_steps=1000,
+            memory_steps=(10_000, 1_000_000),
+            memory_time_max_steps=10_000,
+            identification_repeat=False,
+            budget_s=0.5,
+        )
+        values.update(changes)
+        return cls(**values)
+
+
+def _dtype(name):
+    return {"float64": jnp.float64, "float32": jnp.float32}[name]
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------- mecjax
+def mecjax_final_state(model: str, method: str, n_steps: int, dt: float = workload.DT):
+    """``(params_batch, state_batch) -> final State batch``: the workload through :func:`mecjax.rollout`."""
+
+    def one(params, state0):
+        traj = rollout(params, state0, workload.torque, dt, n_steps=n_steps, model=model, method=method,
+                       save_every=n_steps)
+        return jax.tree_util.tree_map(lambda x: x[-1], traj.state)
+
+    return jax.vmap(one)
+
+
+def _runs_for(work, settings):
+    return dict(min_runs=1, max_runs=1) if work > settings.huge_work else dict(budget_s=settings.budget_s)
+
+
+def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
+    dtype = _dtype(dtype_name)
+    fn = mecjax_final_state(model, method, n_steps)
+    args = (workload.batch_params(batch, dtype), workload.batch_state(batch, dtype))
+    t = compile_and_time(fn, *args, **_runs_for(batch * n_steps, settings))
+    row = dict(impl="mecjax", model=model, method=method, dtype=dtype_name, batch=batch, n_steps=n_steps,
+               compile_s=t["compile_s"], median_s=t["median_s"], runs=t["runs"],
+               robot_steps_per_s=batch * n_steps / t["median_s"])
+    return row
+
+
+def section_forward(settings) -> list:
+    rows = []
+    for dtype_name in DTYPES:
+        for model in MODELS:
+            for method in METHODS:
+                batches = settings.batches if (model, method) == HEADLINE else settings.other_batches
+                for batch in batches:
+                    row = forward_row(model, method, dtype_name, batch, settings.n_steps, settings)
+                    _log(f"forward {model} {method} {dtype_name} B={batch}: "
+                         f"{row['robot_steps_per_s']:.3g} robot-steps/s (compile {row['compile_s']:.2f} s)")
+                    rows.append(row)
+    return rows
+
+
+def _lookup(rows, **key):
+    for r in rows:
+        if all(r.get(k) == v for k, v in key.items()):
+            return r
+    return None
+
+
+# -------------------------------------------------------------- baselines
+def section_baselines(settings, forward_rows) -> list:
+    rows = []
+
+    def ratio(row):
+        ref = _lookup(forward_rows, impl="mecjax", model=row["model"], method=row["method"], dtype=row["dtype"],
+                      batch=row["batch"])
+        if ref is not None:
+            row["mecjax_speedup"] = ref["robot_steps_per_s"] / row["robot_steps_per_s"]
+        return row
+
+    # NumPy, vectorised over the batch.
+    for dtype_name in DTYPES:
+        np_dtype = np.float64 if dtype_name == "float64" else np.float32
+        for model in MODELS:
+            for method in METHODS:
+                if (model, method) != HEADLINE and dtype_name != "float64":
+                    continue
+                for batch in settings.numpy_batches:
+                    n = int(min(settings.n_steps, max(50, settings.numpy_work // batch)))
+                    robots = numpy_baseline.NumpyRobots(workload.params_values(batch), model, dtype=np_dtype)
+                    y0 = numpy_baseline.initial_state(batch, np_dtype)
+                    t = time_calls(lambda: robots.rollout(y0, workload.DT, n, method), min_runs=3, max_runs=3)
+                    row = ratio(dict(impl="numpy", model=model, method=method, dtype=dtype_name, batch=batch,
+                                     n_steps=n, median_s=t["median_s"], runs=t["runs"],
+                                     robot_steps_per_s=batch * n / t["median_s"]))
+                    _log(f"numpy {model} {method} {dtype_name} B={batch}: {row['robot_steps_per_s']:.3g} "
+                         f"(mecjax x{row.get('mecjax_speedup', float('nan')):.1f})")
+                    rows.append(row)
+
+    # diffrax RK4, jitted and vmapped.
+    if external.available("diffrax"):
+        for model in MODELS:
+            for batch in settings.diffrax_batches:
+                n = int(min(settings.n_steps, max(100, settings.diffrax_work // batch)))
+                fn = external.diffrax_final_states(model, n)
+                args = (workload.batch_params(batch), jnp.zeros((batch, 11)))
+                t = compile_and_time(fn, *args, budget_s=settings.budget_s)
+                row = dict(impl="diffrax", model=model, method="rk4", dtype="float64", batch=batch, n_steps=n,
+                           compile_s=t["compile_s"], median_s=t["median_s"], runs=t["runs"],
+                           robot_steps_per_s=batch * n / t["median_s"])
+                # mecjax on exactly the same number of steps
+                ref = forward_row(model, "rk4", "float64", batch, n, settings)
+                row["mecjax_robot_steps_per_s"] = ref["robot_steps_per_s"]
+                row["mecjax_speedup"] = ref["robot_steps_per_s"] / row["robot_steps_per_s"]
+                _log(f"diffrax {model} B={batch}: {row['robot_steps_per_s']:.3g} (mecjax x{row['mecjax_speedup']:.1f})")
+                rows.append(row)
+    else:
+        rows.append(dict(impl="diffrax", available=False))
+
+    # SciPy solve_ivp DOP853, looped over trajectories.
+    if external.available("scipy"):
+        values = workload.params_values(max(settings.scipy_trajectories, 1))
+        n = int(round(settings.scipy_t1 / workload.DT))
+        for model in MODELS:
+            times, nfev = [], []
+            for i in range(settings.scipy_trajectories + 1):  # the first one warms up
+                t0 = time.perf_counter()
+                _, nf = external.scipy_final_state(values, i % settings.scipy_trajectories, settings.scipy_t1, model)
+                if i:
+                    times.append(time.perf_counter() - t0)
+                    nfev.append(nf)
+            median = float(np.median(times))
+            ref = forward_row(model, "rk4", "float64", 1, n, settings)
+            row = dict(impl="scipy", model=model, method="DOP853 rtol=1e-8", dtype="float64", batch=1, n_steps=n,
+                       median_s=median, runs=len(times), nfev=int(np.median(nfev)),
+                       robot_steps_per_s=n / median, mecjax_robot_steps_per_s=ref["robot_steps_per_s"],
+                       mecjax_speedup=ref["robot_steps_per_s"] * median / n)
+            _log(f"scipy {model}: {median:.3f} s per trajectory (mecjax x{row['mecjax_speedup']:.0f})")
+            rows.append(row)
+    else:
+        rows.append(dict(impl="scipy", available=False))
+    return rows
+
+
+# --------------------------------------------------------------- accuracy
+def section_accuracy(settings) -> list:
+    """Final-state errors of mecjax RK4 (1 ms) and SciPy DOP853 (rtol 1e-8) against DOP853 at rtol 1e-13."""
+    if not external.available("scipy"):
+        return [dict(available=False)]
+    rows = []
+    values = workload.params_values(1)
+    t1 = settings.scipy_t1
+    n = int(round(t1 / workload.DT))
+    for model in MODELS:
+        ref, _ = external.scipy_final_state(values, 0, t1, model, rtol=1e-13, atol=1e-13)
+        sp, _ = external.scipy_final_state(values, 0, t1, model)
+        fn = jax.jit(mecjax_final_state(model, "rk4", n))
+        s = fn(workload.batch_params(1), workload.batch_state(1))
+        mj = np.concatenate([np.asarray(s.pose[0]), np.asarray(s.phi[0]), np.asarray(s.phi_dot[0])])
+        scale = np.abs(ref).max()
+        rows.append(dict(model=model, t1=t1, max_abs_state=float(scale),
+                         mecjax_rk4_1ms_error=float(np.abs(mj - ref).max()),
+                         scipy_dop853_error=float(np.abs(sp - ref).max())))
+        _log(f"accuracy {model}: mecjax {rows[-1]['mecjax_rk4_1ms_error']:.2e}, scipy {rows[-1]['scipy_dop853_error']:.2e}")
+    return rows
+
+
+# --------------------------------------------------------------- gradient
+def _loss_fn(n_steps, checkpoint_every=None, model="paper"):
+    """Mean squared pose error of a rollout against the nominal robot's: a function of all parameters."""
+    from ..params import RobotParams
+
+    nominal = RobotParams.paper()
+    state0 = workload.batch_state(1)
+    state0 = jax.tree_util.tree_map(lambda x: x[0], state0)
+    ref = rollout(nominal, state0, workload.torque, workload.DT, n_steps=n_steps, model=model).pose
+
+    def loss(params):
+        traj = rollout(params, state0, workload.torque, workload.DT, n_steps=n_steps, model=model,
+                       checkpoint_every=checkpoint_every)
+        return jnp.mean((traj.pose - ref) ** 2)
+
+    return loss
+
+
+def _robot0():
+    return jax.tree_util.tree_map(lambda x: x[0], workload.batch_params(1))
+
+
+def section_gradient(settings) -> list:
+    rows = []
+    n = settings.gradient_steps
+    p = _robot0()
+    for model in MODELS:
+        loss = _loss_fn(n, model=model)
+        fwd = compile_and_time(loss, p, budget_s=settings.budget_s)
+        rev = compile_and_time(jax.grad(loss), p, budget_s=settings.budget_s)
+        jf = compile_and_time(jax.jacfwd(loss), p, budget_s=settings.budget_s)
+        g_rev = rev["compiled"](p)
+        g_fwd = jf["compiled"](p)
+        diff = max(float(jnp.abs(a - b) / (jnp.abs(a) + 1e-300)) for a, b in
+                   zip(jax.tree_util.tree_leaves(g_rev), jax.tree_util.tree_leaves(g_fwd)))
+        row = dict(model=model, n_steps=n, n_params=len(jax.tree_util.tree_leaves(p)),
+                   forward_s=fwd["median_s"], reverse_s=rev["median_s"], jacfwd_s=jf["median_s"],
+                   forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
+                   jacfwd_compile_s=jf["compile_s"],
+                   reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
+                   max_relative_difference=diff)
+        row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
+        _log(f"gradient {model}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
+             f"(agree to {diff:.1e})")
+        rows.append(row)
+    return rows
+
+
+def section_memory(settings) -> list:
+    rows = []
+    p = _robot0()
+    for n in settings.memory_steps:
+        for k in (None, int(round(math.sqrt(n)))):
+            for mode in ("reverse", "jacfwd"):
+                if mode == "jacfwd" and k is not None:
+                    continue  # forward mode stores nothing per step: checkpointing changes nothing
+                loss = _loss_fn(n, checkpoint_every=k)
+                grad = jax.grad(loss) if mode == "reverse" else jax.jacfwd(loss)
+                t = time.perf_counter()
+                compiled = jax.jit(grad).lower(p).compile()
+                row = dict(mode=mode, n_steps=n, checkpoint_every=k, compile_s=time.perf_counter() - t,
+                           **memory(compiled))
+                if n <= settings.memory_time_max_steps:
+                    row["median_s"] = time_calls(lambda: compiled(p), budget_s=settings.budget_s)["median_s"]
+                _log(f"memory {mode} n={n} checkpoint={k}: {row['peak_bytes'] / 2**20:.1f} MiB")
+                rows.append(row)
+    return rows
+
+
+# --------------------------------------------------------- identification
+def section_identification(settings) -> list:
+    """Wall time of each estimator on the standard 30 s, 1 kHz recording (see :mod:`.identify_bench`)."""
+    from . import identify_bench
+
+    return identify_bench.run(settings)
+
+
+# ---------------------------------------------------------------- ceiling
+def section_ceiling(settings, rates, forward_rows) -> list:
+    rows = []
+    for dtype_name in DTYPES:
+        if dtype_name not in rates:
+            continue
+        dtype = _dtype(dtype_name)
+        for model, method in ((m, me) for m in MODELS for me in METHODS):
+            b, n = 256, 10
+            args = (workload.batch_params(b, dtype), workload.batch_state(b, dtype))
+            fn = mecjax_final_state(model, method, n)
+            ops = {k: v / (b * n) for k, v in ceiling_mod.count_ops(fn, *args).items()}
+            xla = {k: v / b for k, v in cost(jax.jit(fn).lower(*args).compile()).items()}
+            c = ceiling_mod.ceiling(ops, xla["flops"], rates[dtype_name])
+            measured = [r for r in forward_rows if r["impl"] == "mecjax" and r["model"] == model
+                        and r["method"] == method and r["dtype"] == dtype_name and r["batch"] >= 256]
+            row = dict(model=model, method=method, dtype=dtype_name, ops_per_robot_step=ops,
+                       xla_flops_per_robot_step=xla["flops"], xla_transcendentals_per_robot_step=xla["transcendentals"],
+                       ceiling_robot_steps_per_s=c["steps_per_s"], seconds_per_step=c["seconds_per_step"])
+            if measured:
+                best = max(measured, key=lambda r: r["robot_steps_per_s"])
+                worst = min(measured, key=lambda r: r["robot_steps_per_s"])
+                row.update(best_batch=best["batch"], best_robot_steps_per_s=best["robot_steps_per_s"],
+                           fraction_best=best["robot_steps_per_s"] / c["steps_per_s"],
+                           fraction_min_from_256=worst["robot_steps_per_s"] / c["steps_per_s"],
+                           achieved_gflops=best["robot_steps_per_s"] * xla["flops"] / 1e9)
+            rows.append(row)
+            _log(f"ceiling {model} {method} {dtype_name}: {c['steps_per_s']:.3g} robot-steps/s, "
+                 f"fraction {row.get('fraction_best', float('nan')):.2f}")
+    return rows
+
+
+# ------------------------------------------------------------------ report
+def goals(report) -> dict:
+    """The issue's goals, each as the ratio measured in this run."""
+    fwd = report.get("forward", [])
+    base = report.get("baselines", [])
+    out = {}
+
+    def speedup(impl, batch, dtype="float64"):
+        r = _lookup(base, impl=impl, model="paper", method="rk4", dtype=dtype, batch=batch)
+        return None if r is None else r.get("mecjax_speedup")
+
+    for b, goal in ((4096, 3), (16, 20), (1, 100)):
+        s = speedup("numpy", b)
+        if s is not None:
+            out[f"numpy_speedup_batch_{b}"] = dict(value=s, goal=goal, met=s >= goal)
+    dx = [r["mecjax_speedup"] for r in base if r.get("impl") == "diffrax" and "mecjax_speedup" in r]
+    if dx:
+        out["diffrax_speedup_min"] = dict(value=min(dx), goal=5, met=min(dx) >= 5)
+    sp = [r["mecjax_speedup"] for r in base if r.get("impl") == "scipy" and "mecjax_speedup" in r]
+    if sp:
+        out["scipy_speedup_min"] = dict(value=min(sp), goal=50, met=min(sp) >= 50)
+    grad = report.get("gradient", [])
+    if grad:
+        best = max(min(r["reverse_ratio"], r["jacfwd_ratio"]) for r in grad)
+        out["gradient_cost_ratio"] = dict(value=best, goal=4, met=best <= 4)
+    mem = [r for r in report.get("memory", []) if r["n_steps"] == 1_000_000]
+    if mem:
+        best = min(r["peak_bytes"] for r in mem) / 1e9
+        out["gradient_memory_1e6_GB"] = dict(value=best, goal=1, met=best <= 1)
+    comp = [r["compile_s"] for r in fwd]
+    if comp:
+        out["rollout_compile_s_max"] = dict(value=max(comp), goal=2, met=max(comp) <= 2)
+    for r in report.get("ceiling", []):
+        if (r["model"], r["method"]) == HEADLINE and "fraction_min_from_256" in r:
+            v = r["fraction_min_from_256"]
+            out[f"ceiling_fraction_{r['dtype']}"] = dict(value=v, best=r["fraction_best"], goal=0.6, met=v >= 0.6)
+    return out
+
+
+def _fmt(x, unit=""):
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.3g}{unit}"
+    return f"{x}{unit}"
+
+
+def table(report) -> str:
+    """The report as one plain-text table: section | case | value."""
+    lines = []
+    m = report["machine"]
+    lines.append(f"device: {m['device']} ({m['backend']}, {m.get('cpu_model', m['processor'])}, "
+                 f"{m['cpu_count']} cores), jax {m['jax']}, load {m.get('load_average')}")
+    rows = []
+    for dtype_name, r in report.get("rates", {}).items():
+        rows.append(("rates", dtype_name, ", ".join(f"{k} {v:.3g}/s" for k, v in r.items())))
+    for r in report.get("forward", []):
+        rows.append(("forward", f"{r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
+                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  (compile {r['compile_s']:.2f} s, {r['runs']} runs)"))
+    for r in report.get("baselines", []):
+        if r.get("available") is False:
+            rows.append(("baseline", r["impl"], "not available"))
+            continue
+        rows.append(("baseline", f"{r['impl']} {r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
+                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  mecjax x{_fmt(r.get('mecjax_speedup'))}"))
+    for r in report.get("accuracy", []):
+        if r.get("available") is False:
+            continue
+        rows.append(("accuracy", f"{r['model']} t1={r['t1']} s",
+                     f"mecjax RK4 1 ms {r['mecjax_rk4_1ms_error']:.2e}, SciPy DOP853 {r['scipy_dop853_error']:.2e}"))
+    for r in report.get("gradient", []):
+        rows.append(("gradient", f"{r['model']} n={r['n_steps']} ({r['n_params']} params)",
+                     f"reverse x{r['reverse_ratio']:.2f}, jacfwd x{r['jacfwd_ratio']:.2f} of forward "
+                     f"{r['forward_s'] * 1e3:.1f} ms"))
+    for r in report.get("memory", []):
+        t = f", {r['median_s']:.2f} s" if "median_s" in r else ""
+        rows.append(("memory", f"{r['mode']} n={r['n_steps']} checkpoint={r['checkpoint_every']}",
+                     f"{r['peak_bytes'] / 2**20:.1f} MiB{t}"))
+    for r in report.get("identification", []):
+        rows.append(("identification", r["estimator"],
+                     "not available" if not r.get("available") else
+                     f"{r['wall_s']:.2f} s (compile+first {r.get('first_s', float('nan')):.2f} s)"))
+    for r in report.get("ceiling", []):
+        ops = ", ".join(f"{k} {v:.3g}" for k, v in r["ops_per_robot_step"].items())
+        frac = (f"; best {r['best_robot_steps_per_s']:.3g} at B={r['best_batch']} = {r['fraction_best']:.0%}, "
+                f"min from B=256 {r['fraction_min_from_256']:.0%}") if "fraction_best" in r else ""
+        rows.append(("ceiling", f"{r['model']} {r['method']} {r['dtype']}",
+                     f"{r['xla_flops_per_robot_step']:.0f} flops + {ops} per robot-step -> "
+                     f"{r['ceiling_robot_steps_per_s']:.3g} robot-steps/s{frac}"))
+    for name, g in report.get("goals", {}).items():
+        rows.append(("goal", name, f"{g['value']:.3g} (goal {g['goal']}) {'met' if g['met'] else 'NOT met'}"))
+    w0 = max((len(r[0]) for r in rows), default=8)
+    w1 = max((len(r[1]) for r in rows), default=8)
+    lines.append(f"{'section':<{w0}}  {'case':<{w1}}  value")
+    lines.append("-" * (w0 + w1 + 40))
+    lines += [f"{a:<{w0}}  {b:<{w1}}  {c}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items() if k != "compiled"}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    return x
+
+
+def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = False,
+        settings: Settings | None = None, sections=None) -> dict:
+    """Run the suite, print the table and write the JSON report to ``out``.
+
+    Args:
+        quick: the short form (:meth:`Settings.quick`), under 3 minutes.
+        out: path of the JSON report (``None``: do not write).
+        overwrite: replace an existing ``out``.
+        settings: explicit :class:`Settings` (overrides ``quick``).
+        sections: names from :data:`SECTIONS` to run (default all).
+
+    Returns:
+        the report (a dict, as written).
+    """
+    if not jax.config.jax_enable_x64:
+        raise ValueError("the benchmark needs float64: call jax.config.update('jax_enable_x64', True) first")
+    settings = settings or (Settings.quick() if quick else Settings())
+    sections = tuple(sections or settings.sections)
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown section(s) {sorted(unknown)}; expected some of {SECTIONS}")
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not overwrite:
+            raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
+    start = time.perf_counter()
+    report = dict(machine=machine(), settings=dataclasses.asdict(settings), quick=quick,
+                  started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    if "rates" in sections or "ceiling" in sections:
+        report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in DTYPES}
+        _log(f"rates: {report['rates']}")
+    if "forward" in sections:
+        report["forward"] = section_forward(settings)
+    if "baselines" in sections:
+        report["baselines"] = section_baselines(settings, report.get("forward", []))
+    if "accuracy" in sections:
+        report["accuracy"] = section_accuracy(settings)
+    if "gradient" in sections:
+        report["gradient"] = section_gradient(settings)
+    if "memory" in sections:
+        report["memory"] = section_memory(settings)
+    if "identification" in sections:
+        report["identification"] = section_identification(settings)
+    if "ceiling" in sections:
+        report["ceiling"] = section_ceiling(settings, report["rates"], report.get("forward", []))
+    report["goals"] = goals(report)
+    report["machine"]["load_average_end"] = machine().get("load_average")
+    report["wall_s"] = time.perf_counter() - start
+    report = _jsonable(report)
+    print(table(report))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report, indent=1))
+    return report

@@ -1,0 +1,37 @@
+"""``mecjax bench``: the benchmark suite (see ``docs/performance.md``).
+
+Prints one table and writes the JSON report; ``--quick`` is the short form
+(under 3 minutes on 2 cores), ``--plot`` draws throughput against batch size.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(subparsers):
+    from ..benchmarks.suite import SECTIONS
+
+    p = subparsers.add_parser("bench", help="benchmark rollouts, baselines, gradients and memory",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer batch sizes and steps (under 3 minutes)")
+    p.add_argument("--out", required=True, type=Path, help="the JSON report to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (and --plot) file")
+    p.add_argument("--sections", nargs="+", choices=SECTIONS, metavar="SECTION",
+                   help=f"run only these sections (of {', '.join(SECTIONS)})")
+    p.add_argument("--plot", type=Path, help="also draw throughput against batch size to this PNG")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from ..benchmarks import plot, suite
+
+    if args.plot is not None and args.plot.exists() and not args.overwrite:
+        raise FileExistsError(f"{args.plot} exists (pass --overwrite to replace it)")
+    report = suite.run(quick=args.quick, out=args.out, overwrite=args.overwrite, sections=args.sections)
+    print(f"wrote {args.out}")
+    if args.plot is not None:
+        plot.throughput(report, args.plot)
+        print(f"wrote {args.plot}")
+    return 0

@@ -1,0 +1,296 @@
+"""Shard the batch axis of rollouts, Monte Carlo studies and identification across devices.
+
+Everything here is JAX's own machinery (``jax.sharding.Mesh`` over one
+``"batch"`` axis, ``NamedSharding``, ``jax.distributed``); nothing is
+home-made. A batched function is ``jax.vmap``-ed as usual and compiled once
+with its batched inputs and outputs split along the batch axis, so XLA runs
+one slice of the batch on each device with no communication (a reduction,
+as in :func:`sharded_sum`, adds one all-reduce at the end).
+
+* :func:`batch_mesh`, :func:`batch_sharding`: the mesh and the sharding.
+* :func:`pad_batch`, :func:`unpad_batch`: make a batch divisible by the
+  device count (padding repeats the last element, so padded lanes hold
+  valid robots and produce no NaNs) and drop the padding again.
+* :func:`shard_batch`: pad and place a batched pytree on the mesh.
+* :func:`sharded_vmap`: ``vmap`` a function over the batch, sharded.
+* :func:`rollout_batch`: :func:`mecjax.rollout` of a batch of robots, sharded.
+* :func:`sharded_sum`: ``sum_i fn(shared, item_i)`` over a sharded batch with
+  the padding masked out, e.g. the loss of an identification over many
+  recordings; differentiable with ``jax.grad``.
+* :func:`initialize_distributed`: ``jax.distributed.initialize`` for clusters;
+  after it the same code spans the devices of every host.
+
+The results equal the single-device run: each robot is computed by the
+same operations, only on another device (``tests/test_sharding.py``
+checks it on 4 forced host devices).
+
+On CPU, test with several host devices by setting, before JAX is imported,
+``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .rollout import rollout
+
+AXIS = "batch"
+"""Name of the mesh axis the batch is split along."""
+
+
+def batch_mesh(devices=None, axis_name: str = AXIS) -> Mesh:
+    """A one-dimensional :class:`~jax.sharding.Mesh` over ``devices`` (default: all, of every host).
+
+    Args:
+        devices: a sequence of devices (default ``jax.devices()``).
+        axis_name: the mesh axis name.
+    """
+    devices = jax.devices() if devices is None else list(devices)
+    if not devices:
+        raise ValueError("devices must name at least one device")
+    return Mesh(np.asarray(devices), (axis_name,))
+
+
+def batch_sharding(mesh: Mesh | None = None) -> NamedSharding:
+    """A :class:`~jax.sharding.NamedSharding` splitting the leading axis over the mesh's batch axis."""
+    mesh = batch_mesh() if mesh is None else mesh
+    return NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
+
+
+def _batch_size(tree) -> int:
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in jax.tree_util.tree_leaves(tree)}
+    if None in sizes or len(sizes) != 1:
+        raise ValueError(f"every leaf of a batch needs the same leading (batch) axis, got sizes {sorted(map(str, sizes))}")
+    return sizes.pop()
+
+
+def pad_batch(tree, multiple: int):
+    """Pad the leading axis of every leaf to a multiple of ``multiple`` by repeating the last element.
+
+    Args:
+        tree: a pytree of arrays with a common leading batch axis of size ``n >= 1``.
+        multiple: e.g. the device count.
+
+    Returns:
+        ``(padded_tree, n)``; :func:`unpad_batch` undoes it.
+    """
+    if int(multiple) != multiple or multiple < 1:
+        raise ValueError(f"multiple must be a positive integer, got {multiple!r}")
+    n = _batch_size(tree)
+    if n < 1:
+        raise ValueError("cannot pad an empty batch (batch size 0)")
+    extra = -n % int(multiple)
+    if extra == 0:
+        return tree, n
+
+    def pad(x):
+        x = jnp.asarray(x)
+        return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+
+    return jax.tree_util.tree_map(pad, tree), n
+
+
+def unpad_batch(tree, n: int):
+    """The first ``n`` elements along the leading axis of every leaf (undoes :func:`pad_batch`)."""
+    return jax.tree_util.tree_map(lambda x: x[:n], tree)
+
+
+def shard_batch(tree, mesh: Mesh | None = None):
+    """Pad a batched pytree to the device count and place it split along the batch axis.
+
+    Every process passes the whole batch (e.g. made from the same seed);
+    each device receives only its slice, also across hosts.
+
+    Returns:
+        ``(sharded_tree, n)`` with ``n`` the batch size before padding.
+    """
+    mesh = batch_mesh() if mesh is None else mesh
+    padded, n = pad_batch(tree, mesh.size)
+    sharding = batch_sharding(mesh)
+
+    def place(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    return jax.tree_util.tree_map(place, padded), n
+
+
+def _gather(tree):
+    """Fully addressable copies of global arrays (a no-op on one host)."""
+    if jax.process_count() == 1:
+        return tree
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def _split_args(args, in_axes):
+    if isinstance(in_axes, int) or in_axes is None:
+        in_axes = (in_axes,) * len(args)
+    if len(in_axes) != len(args):
+        raise ValueError(f"in_axes has {len(in_axes)} entries for {len(args)} arguments")
+    for a in in_axes:
+        if a not in (0, None):
+            raise ValueError(f"in_axes entries must be 0 (batched) or None (shared), got {a!r}")
+    return tuple(in_axes)
+
+
+def sharded_vmap(fn: Callable, in_axes=0, mesh: Mesh | None = None) -> Callable:
+    """``jax.vmap(fn, in_axes)`` with the batch split across the devices of ``mesh``.
+
+    Args:
+        fn: a function of one item (one robot, one sample, one recording).
+        in_axes: ``0`` (batched along the leading axis) or ``None`` (shared,
+            replicated) for each positional argument, or one value for all.
+        mesh: default :func:`batch_mesh` of all devices.
+
+    Returns:
+        A function of the batched arguments returning ``fn``'s outputs with a
+        leading batch axis, equal to ``jax.vmap(fn, in_axes)(*args)``.
+        Batches that do not divide the device count are padded and unpadded.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> f = sharded_vmap(lambda x, a: a * x**2, in_axes=(0, None))
+        >>> f(jnp.arange(5.0), 2.0).tolist()
+        [0.0, 2.0, 8.0, 18.0, 32.0]
+    """
+    mesh = batch_mesh() if mesh is None else mesh
+
+    def run(*args):
+        axes = _split_args(args, in_axes)
+        batched = [a for a, ax in zip(args, axes) if ax == 0]
+        if not batched:
+            raise ValueError("sharded_vmap needs at least one batched argument (in_axes 0)")
+        sharded, n = shard_batch(tuple(batched), mesh)
+        it = iter(sharded)
+        full = [next(it) if ax == 0 else a for a, ax in zip(args, axes)]
+        out = _compiled(fn, axes, mesh)(*full)
+        return unpad_batch(_gather(out), n)
+
+    return run
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(fn, axes, mesh):
+    out_sharding = batch_sharding(mesh)
+    return jax.jit(jax.vmap(fn, in_axes=axes), out_shardings=out_sharding)
+
+
+def rollout_batch(params, state0, torques, dt, *, mesh: Mesh | None = None, torques_batched: bool | None = None,
+                  **kwargs):
+    """:func:`mecjax.rollout` of a batch of robots, the batch split across devices.
+
+    Args:
+        params: :class:`~mecjax.RobotParams` with a leading batch axis on every field.
+        state0: :class:`~mecjax.State` with a leading batch axis.
+        torques: ``(N, 4)`` samples shared by all robots, ``(B, N, 4)`` per
+            robot, or a function ``tau(t)`` shared by all (with ``n_steps=``).
+        dt: step [s] (shared).
+        mesh: default all devices.
+        torques_batched: whether ``torques`` has a batch axis (default: an
+            array with 3 dimensions has one).
+        **kwargs: the keywords of :func:`mecjax.rollout` (``model``, ``method``,
+            ``n_steps``, ``save_every``, ...).
+
+    Returns:
+        The batched :class:`~mecjax.Trajectory` (leading batch axis), equal to
+        ``jax.vmap`` of :func:`mecjax.rollout` on one device.
+    """
+    if not isinstance(dt, (int, float)):
+        dt = float(dt)  # shared and static: one compiled function per (dt, keywords)
+    items = tuple(sorted(kwargs.items()))
+    if callable(torques):
+        return sharded_vmap(_rollout_item(torques, dt, items), in_axes=(0, 0), mesh=mesh)(params, state0)
+    if torques_batched is None:
+        torques_batched = np.ndim(torques) == 3
+    fn = _rollout_item(None, dt, items)
+    return sharded_vmap(fn, in_axes=(0, 0, 0 if torques_batched else None), mesh=mesh)(params, state0, torques)
+
+
+@functools.lru_cache(maxsize=64)
+def _rollout_item(torque_fn, dt, items):
+    """One robot's rollout as a function of its arrays (cached, so repeated calls reuse the compilation)."""
+    if torque_fn is not None:
+        return lambda params, state0: rollout(params, state0, torque_fn, dt, **dict(items))
+    return lambda params, state0, torques: rollout(params, state0, torques, dt, **dict(items))
+
+
+def sharded_sum(fn: Callable, mesh: Mesh | None = None) -> Callable:
+    """``(shared, batch) -> sum_i fn(shared, batch_i)`` with the batch split across devices.
+
+    The padding added to make the batch divide the device count is masked
+    out (weight 0), so the result is the sum over the real items only. Use it
+    for losses over many recordings (identification) or Monte Carlo means;
+    it is differentiable in ``shared`` (``jax.grad`` gives the all-reduced
+    gradient).
+
+    Args:
+        fn: ``fn(shared, item) -> scalar or pytree of arrays``.
+        mesh: default all devices.
+
+    Returns:
+        ``total(shared, batch)``. The batch is padded and placed on every call;
+        to differentiate, pre-shard once with :func:`prepare_sum` and
+        differentiate the function it returns.
+    """
+    mesh = batch_mesh() if mesh is None else mesh
+
+    def total(shared, batch):
+        return prepare_sum(fn, batch, mesh)(shared)
+
+    return total
+
+
+def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None) -> Callable:
+    """Shard ``batch`` once; return the jitted ``shared -> sum_i fn(shared, batch_i)`` (padding masked).
+
+    The returned function can be passed to ``jax.grad``/``jax.value_and_grad``
+    and to optimisers; the batch stays on its devices between calls.
+    """
+    mesh = batch_mesh() if mesh is None else mesh
+    sharded, n = shard_batch(batch, mesh)
+    size = _batch_size(sharded)
+    weights = shard_batch(jnp.asarray(np.arange(size) < n, dtype=float), mesh)[0]
+
+    @jax.jit
+    def total(shared):
+        values = jax.vmap(fn, in_axes=(None, 0))(shared, sharded)
+        return jax.tree_util.tree_map(
+            lambda v: jnp.tensordot(weights.astype(v.dtype), v, axes=(0, 0)), values
+        )
+
+    return total
+
+
+def initialize_distributed(coordinator_address: str | None = None, num_processes: int | None = None,
+                           process_id: int | None = None, **kwargs) -> dict:
+    """Join a multi-host JAX cluster: :func:`jax.distributed.initialize`, then report where we are.
+
+    Call it once per process, before any other JAX call. On SLURM, Open MPI
+    and Cloud TPU the arguments are detected automatically (call it without
+    arguments); elsewhere give the coordinator's ``host:port``, the number of
+    processes and this process's index. Afterwards :func:`batch_mesh` spans
+    the devices of all hosts, and :func:`sharded_vmap` / :func:`rollout_batch`
+    / :func:`prepare_sum` run unchanged across them (each process passes the
+    whole batch; each device computes its slice).
+
+    Args:
+        coordinator_address: ``"host:port"`` of process 0.
+        num_processes: total number of processes.
+        process_id: this process's index in ``0 .. num_processes - 1``.
+        **kwargs: passed on (e.g. ``local_device_ids``, ``initialization_timeout``).
+
+    Returns:
+        ``{"process_id", "process_count", "local_devices", "global_devices"}``.
+    """
+    jax.distributed.initialize(coordinator_address=coordinator_address, num_processes=num_processes,
+                               process_id=process_id, **kwargs)
+    return dict(process_id=jax.process_index(), process_count=jax.process_count(),
+                local_devices=jax.local_device_count(), global_devices=jax.device_count())
