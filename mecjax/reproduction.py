@@ -314,11 +314,11 @@ def plot(study: Study, out_dir, outline_every=1.0) -> list[str]:
     wheels("Fig 12: wheel accelerations", study.phi_ddot, "d2phi_i/dt2 [rad/s^2]", FIGURES[4])
     wheels(f"Fig 13: driving torques (inverse dynamics, {study.settings['model']} model)", study.tau,
            "tau_i [N m]", FIGURES[5])
-    three(f"Fig 14: forward dynamics, pose ({how})", fp, pose_labels, FIGURES[6])
-    three(f"Fig 15: forward dynamics, velocity ({how})", fv, vel_labels, FIGURES[7])
-    three(f"Fig 16: pose errors, set - simulated ({how})", ep, ("e_x [m]", "e_y [m]", "e_beta [rad]"),
+    three(f"Fig 14: forward dynamics, pose\n({how})", fp, pose_labels, FIGURES[6])
+    three(f"Fig 15: forward dynamics, velocity\n({how})", fv, vel_labels, FIGURES[7])
+    three(f"Fig 16: pose errors, set - simulated\n({how})", ep, ("e_x [m]", "e_y [m]", "e_beta [rad]"),
           FIGURES[8])
-    three(f"Fig 17: velocity errors, set - simulated ({how})", ev,
+    three(f"Fig 17: velocity errors, set - simulated\n({how})", ev,
           ("e_dx/dt [m/s]", "e_dy/dt [m/s]", "e_dbeta/dt [rad/s]"), FIGURES[9])
     return paths
 
