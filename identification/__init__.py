@@ -1,11 +1,54 @@
 """identification: estimate a mecanum robot's masses, inertias and rolling friction
 from recorded wheel torques and motion, on top of the mecjax models.
 
+* :mod:`~identification.base_parameters`: the combinations each model is linear in,
+  fixing known values, the map back to physical parameters.
+* :mod:`~identification.differentiation`: wheel speeds/accelerations by zero-phase filtering.
+* :mod:`~identification.regressor`: the inverse-dynamics regressor.
+* :mod:`~identification.least_squares`: IDIM-LS (ordinary / weighted, batched).
+* :mod:`~identification.output_error`: simulation-error fitting.
+* :mod:`~identification.uncertainty`: covariance, Cramer-Rao bound, conditioning.
+* :mod:`~identification.identifiability`: what the data determine.
+* :mod:`~identification.validation`: prediction of held-out recordings.
+* :mod:`~identification.report`: tables, ``result.json`` and figures.
+
 Importing this package does not change JAX's configuration; the estimators
 compute in float64, so call ``jax.config.update("jax_enable_x64", True)``
 first (the ``mecjax identify`` command does).
 """
 
-from .result import Estimate, ParameterEstimate
+from . import base_parameters, differentiation, identifiability, least_squares, regressor, uncertainty, validation
+from .base_parameters import PAPER, RIGID, BaseParameters, parse_fixed, resolve_fixed
+from .differentiation import FilterSpec
+from .least_squares import fit_least_squares
+from .result import REPORTED, Estimate, ParameterEstimate
+from .validation import validate
 
-__all__ = ["Estimate", "ParameterEstimate"]
+__all__ = [
+    "Estimate",
+    "ParameterEstimate",
+    "REPORTED",
+    "BaseParameters",
+    "RIGID",
+    "PAPER",
+    "FilterSpec",
+    "fit_least_squares",
+    "fit_output_error",
+    "validate",
+    "parse_fixed",
+    "resolve_fixed",
+    "base_parameters",
+    "differentiation",
+    "identifiability",
+    "least_squares",
+    "regressor",
+    "uncertainty",
+    "validation",
+]
+
+
+def fit_output_error(*args, **kwargs):
+    """Output-error fit: :func:`identification.output_error.fit_output_error` (imported on first use)."""
+    from .output_error import fit_output_error as _fit
+
+    return _fit(*args, **kwargs)

@@ -396,15 +396,20 @@ def _combination_note(name, structure: BaseParameters, fixed, partners) -> str:
     if name in ("I_pzp", "I_kzp") and not ({"I_pzp", "I_kzp"} & set(fixed)):
         return "enters only through I_pc = I_pzp + 4 I_kzp; fix I_pzp or I_kzp to separate"
     combos = [
-        f"{b} = {e}" for b, e in zip(structure.names, structure.expressions) if b in structure.enters.get(name, ())
+        f"{b} = {e}" if b != e else b
+        for b, e in zip(structure.names, structure.expressions)
+        if b in structure.enters.get(name, ())
     ]
     note = "not determined by this data"
     if partners:
         note += f"; not separable from {', '.join(partners)}"
     if combos:
         note += "; enters " + "; ".join(combos)
-    if structure.model == "rigid" and name in ("m_pc", "I_k", "I_pc", "f", "m_p", "m_k", "I_pzp", "I_kzp"):
-        note += " (m_pc is told from I_k only by turning while translating)"
+    if name in ("m_pc", "I_k"):
+        if structure.model == "rigid":
+            note += " (the rigid model tells m_pc from I_k only by turning while translating)"
+        else:
+            note += " (the paper's model tells I_k from m_pc only by counter-spinning wheels, n^T phi_ddot != 0)"
     return note
 
 

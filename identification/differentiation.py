@@ -1,0 +1,297 @@
+r"""Wheel speeds and accelerations from sampled motion, by zero-phase filtering.
+
+The inverse-dynamics regression needs ``phi_dot`` and ``phi_ddot`` at every
+sample, while a robot logs encoder angles ``phi`` (quantised to
+``2 pi / counts``), perhaps speeds, perhaps a motion-capture pose. The
+scheme (:func:`wheel_motion`) is:
+
+1. Low-pass the measured signal with a Butterworth filter of order ``order``
+   (default 4) and cut-off ``cutoff_hz`` applied forward and backward
+   (``scipy.signal.sosfiltfilt``). The forward-backward pass has the
+   magnitude response ``|H(f)|^2 = 1 / (1 + (f/f_c)^(2 order))`` and **zero
+   phase**: no time lag between the filtered motion and the torques.
+2. Differentiate the filtered samples with second-order central differences
+   (``numpy.gradient``): ``phi_dot_k = (phi_{k+1} - phi_{k-1}) / (2 dt)`` and
+   the same again for ``phi_ddot``. Their error is
+   ``dt^2 phi''' / 6`` per derivative, i.e. a relative
+   ``(2 pi f dt)^2 / 6`` at frequency ``f`` (7e-6 at 1 Hz and 1 kHz).
+   Differencing is also zero-phase.
+
+Why this cut-off. A mecanum wheel with ``n_rollers`` rollers shows a torque
+and speed ripple at the roller-passing frequency
+``f_roll = n_rollers |phi_dot| / (2 pi)`` (8 rollers at 10 rad/s: 12.7 Hz),
+while the rigid-body excitation lives below about 1 Hz. The default
+``cutoff_hz = 5`` Hz passes the excitation unchanged (the gain at 1 Hz is
+``1 - 2.6e-6``, at 0.6 Hz ``1 - 4e-8``), attenuates the ripple by 48 dB
+(a factor 257) at 10 Hz and by 96 dB at 20 Hz, and keeps the amplified quantisation noise of
+the second derivative small. :func:`ripple_frequency` and
+:func:`attenuation` quantify this for a given recording.
+
+Unbiased regression ("parallel filtering"). The least-squares fit applies
+the *same* zero-phase filter to the measured torques and to every column of
+the regressor (computed from the filtered motion), so the regression
+equation ``F tau = F W theta`` holds exactly for the linear filter ``F``,
+whatever the nonlinearity in the friction sign or the Coriolis term: the
+filter removes noise and ripple from both sides equally and moves nothing
+in time. Filtering only the motion (not the torques) would instead leave the
+ripple in the torques and lag nothing; filtering the torques alone, or with
+a filter with phase, would bias the fit.
+
+Ends. Before the forward-backward pass the signal is extended at each end
+by its odd reflection (value and slope continue, the curvature flips: a
+recording that starts and ends at rest has none). The start-up transient
+this excites decays with the filter's slowest pole, time constant
+``1 / (2 pi f_c 0.38)`` (0.08 s at 5 Hz); :func:`edge_samples` leaves out
+``4 / cutoff_hz`` at each end, where it is below 1e-4 of the signal's
+second derivative even for a signal that ends mid-swing. (A cubic
+extrapolation instead would continue the curvature but amplify noise and
+ripple at the ends.) :func:`edge_samples` gives the
+number of samples the fit leaves out at each end (reported, never silent).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+DEFAULT_CUTOFF_HZ = 5.0
+DEFAULT_ORDER = 4
+DEFAULT_N_ROLLERS = 8
+METHODS = ("butterworth", "savgol", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterSpec:
+    """The zero-phase low-pass used on motion and torques.
+
+    Attributes:
+        method: ``"butterworth"`` (forward-backward Butterworth, default),
+            ``"savgol"`` (Savitzky-Golay smoothing/differentiating window,
+            also zero-phase) or ``"none"`` (no filtering; exact derivatives
+            must then be supplied, or central differences of raw samples are used).
+        cutoff_hz: cut-off frequency [Hz] (Butterworth -3 dB point of one
+            pass; for Savitzky-Golay the window is chosen so its -3 dB
+            point is about ``cutoff_hz``).
+        order: Butterworth order (per pass) or Savitzky-Golay polynomial order.
+    """
+
+    method: str = "butterworth"
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ
+    order: int = DEFAULT_ORDER
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"filter method must be one of {METHODS}, got {self.method!r}")
+        if self.method != "none":
+            c = float(self.cutoff_hz)
+            if not math.isfinite(c) or c <= 0:
+                raise ValueError(f"cutoff_hz must be a positive frequency [Hz], got {self.cutoff_hz!r}")
+            if int(self.order) != self.order or self.order < 1:
+                raise ValueError(f"filter order must be a positive integer, got {self.order!r}")
+
+    def check_rate(self, sample_rate: float) -> None:
+        """Raise ``ValueError`` if the cut-off is not below the Nyquist frequency."""
+        if self.method != "none" and not self.cutoff_hz < 0.5 * sample_rate:
+            raise ValueError(
+                f"cutoff_hz = {self.cutoff_hz} Hz must be below the Nyquist frequency "
+                f"{0.5 * sample_rate:g} Hz of the {sample_rate:g} Hz recording"
+            )
+
+    def savgol_window(self, sample_rate: float) -> int:
+        """Odd Savitzky-Golay window [samples] whose -3 dB point is near ``cutoff_hz``.
+
+        For polynomial order ``p`` and window ``w`` samples the -3 dB
+        frequency is about ``(p + 1) / (3.2 w - 4.6) * fs`` (Schafer, 2011).
+        """
+        w = int(round(((self.order + 1) * sample_rate / self.cutoff_hz + 4.6) / 3.2))
+        w = max(w, self.order + 2)
+        return w + 1 if w % 2 == 0 else w
+
+    def describe(self) -> dict:
+        return {"method": self.method, "cutoff_hz": float(self.cutoff_hz), "order": int(self.order)}
+
+
+def _check_uniform(t) -> float:
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or t.shape[0] < 3:
+        raise ValueError(f"t must be a 1-D array of at least 3 sample times, got shape {t.shape}")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        row = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise ValueError(f"t must be strictly increasing: row {row} ({t[row]}) follows {t[row - 1]}")
+    dt = float(np.mean(d))
+    bad = np.abs(d - dt) > 1e-6 * dt
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0]) + 1
+        raise ValueError(
+            f"differentiation needs uniform sampling: the interval before row {row} is {d[row - 1]:.9g} s, "
+            f"the mean is {dt:.9g} s (resample the recording first)"
+        )
+    return dt
+
+
+def lowpass(x, sample_rate: float, spec: FilterSpec = FilterSpec(), axis: int = 0) -> np.ndarray:
+    """Zero-phase low-pass of ``x`` along ``axis`` (samples at ``sample_rate`` [Hz]).
+
+    Args:
+        x: array with the time axis ``axis``.
+        sample_rate: [Hz].
+        spec: the :class:`FilterSpec`.
+
+    Returns:
+        The filtered array (same shape); ``x`` itself for ``method="none"``.
+    """
+    from scipy import signal
+
+    x = np.asarray(x, dtype=np.float64)
+    if spec.method == "none":
+        return x
+    spec.check_rate(sample_rate)
+    n = x.shape[axis]
+    if spec.method == "butterworth":
+        sos = signal.butter(spec.order, spec.cutoff_hz, btype="low", fs=sample_rate, output="sos")
+        padlen = min(n - 1, edge_samples(sample_rate, spec))
+        return signal.sosfiltfilt(sos, x, axis=axis, padtype="odd", padlen=padlen)
+    w = spec.savgol_window(sample_rate)
+    if w > n:
+        raise ValueError(f"the recording ({n} samples) is shorter than the Savitzky-Golay window ({w})")
+    return signal.savgol_filter(x, w, spec.order, axis=axis, mode="interp")
+
+
+def derivative(x, dt: float, axis: int = 0) -> np.ndarray:
+    """Second-order central difference ``(x_{k+1} - x_{k-1}) / (2 dt)`` (one-sided second-order at the ends)."""
+    return np.gradient(np.asarray(x, dtype=np.float64), dt, axis=axis, edge_order=2)
+
+
+def edge_samples(sample_rate: float, spec: FilterSpec = FilterSpec()) -> int:
+    """Samples at each end where the filter's start-up transient is not negligible.
+
+    About ``4 / cutoff_hz`` seconds (0.8 s at 5 Hz) for the Butterworth
+    filter: by then the start-up error of the second derivative of a signal
+    that does not start at rest is about 1e-5 of its amplitude,
+    half a window for Savitzky-Golay, 1 sample without a filter (the
+    one-sided end differences).
+    """
+    if spec.method == "none":
+        return 1
+    if spec.method == "savgol":
+        return spec.savgol_window(sample_rate) // 2 + 1
+    return int(math.ceil(4.0 * sample_rate / spec.cutoff_hz))
+
+
+@dataclasses.dataclass(frozen=True)
+class WheelMotion:
+    """Wheel speeds and accelerations at the samples of a recording.
+
+    Attributes:
+        t: (N,) [s].
+        phi_dot: (N, 4) [rad/s].
+        phi_ddot: (N, 4) [rad/s^2].
+        source: which recorded group they came from (``"phi"``, ``"phi_dot"``, ``"pose"``, ``"given"``).
+        spec: the filter used.
+        edge: samples at each end affected by the filter's start-up.
+    """
+
+    t: np.ndarray
+    phi_dot: np.ndarray
+    phi_ddot: np.ndarray
+    source: str
+    spec: FilterSpec
+    edge: int
+
+
+def _pose_to_wheel_speeds(pose, dt, geometry, spec, fs):
+    """Wheel speeds (N, 4) of the no-slip motion through the given poses."""
+    import jax
+    import jax.numpy as jnp
+
+    from mecjax import kinematics
+    from .base_parameters import check_geometry, params_from_physical
+
+    pose = np.array(pose, dtype=np.float64)
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    pf = lowpass(pose, fs, spec)
+    v_world = derivative(pf, dt)
+    g = check_geometry(geometry)
+    p = params_from_physical({"m_pc": 1.0, "I_pc": 1.0, "I_k": 1.0, "f": 0.0}, g)  # kinematics only
+    v_body = jax.vmap(kinematics.world_to_body)(jnp.asarray(pf[:, 2]), jnp.asarray(v_world))
+    return np.asarray(jax.vmap(lambda v: kinematics.inverse(p, v))(v_body))
+
+
+def wheel_motion(recording, spec: FilterSpec = FilterSpec(), source: str = "auto") -> WheelMotion:
+    """Filtered wheel speeds and accelerations of a recording (see the module docstring).
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
+        spec: the zero-phase filter.
+        source: ``"phi"`` (encoder angles, differentiated twice), ``"phi_dot"``
+            (speeds, filtered and differentiated once), ``"pose"``
+            (motion capture: the no-slip wheel speeds of the pose's body
+            velocity; the wheels' counter-spin is unobservable), or
+            ``"auto"``: the first present of ``phi``, ``phi_dot``, ``pose``.
+
+    Returns:
+        :class:`WheelMotion`.
+    """
+    dt = _check_uniform(recording.t)
+    fs = 1.0 / dt
+    groups = [g for g in ("phi", "phi_dot", "pose") if getattr(recording, g, None) is not None]
+    if source == "auto":
+        if not groups:
+            raise ValueError("the recording has no motion (phi, phi_dot or pose)")
+        source = groups[0]
+    elif source not in ("phi", "phi_dot", "pose"):
+        raise ValueError(f"motion source must be 'auto', 'phi', 'phi_dot' or 'pose', got {source!r}")
+    elif source not in groups:
+        raise ValueError(f"the recording has no {source!r} to take the motion from (it has {groups})")
+    if source == "phi":
+        phi_f = lowpass(recording.phi, fs, spec)
+        phi_dot = derivative(phi_f, dt)
+    elif source == "phi_dot":
+        phi_dot = lowpass(recording.phi_dot, fs, spec)
+    else:
+        phi_dot = _pose_to_wheel_speeds(recording.pose, dt, recording.geometry, spec, fs)
+    phi_ddot = derivative(phi_dot, dt)
+    edge = edge_samples(fs, spec) + (1 if source == "phi" else 0)
+    return WheelMotion(np.asarray(recording.t, dtype=np.float64), phi_dot, phi_ddot, source, spec, edge)
+
+
+def ripple_frequency(phi_dot, n_rollers: int = DEFAULT_N_ROLLERS) -> np.ndarray:
+    """Roller-passing frequency ``n_rollers |phi_dot| / (2 pi)`` [Hz] of each wheel and sample."""
+    return n_rollers * np.abs(np.asarray(phi_dot, dtype=np.float64)) / (2.0 * math.pi)
+
+
+def attenuation(f_hz, spec: FilterSpec = FilterSpec(), sample_rate: float | None = None) -> np.ndarray:
+    """Amplitude gain of the zero-phase filter at ``f_hz`` [Hz] (1 = passed unchanged).
+
+    For the Butterworth filter run forward and backward the gain is
+    ``1 / (1 + (f/f_c)^(2 order))`` (the square of one pass' magnitude).
+    For Savitzky-Golay it is computed numerically and needs ``sample_rate``.
+    """
+    f = np.asarray(f_hz, dtype=np.float64)
+    if spec.method == "none":
+        return np.ones_like(f)
+    if spec.method == "butterworth":
+        return 1.0 / (1.0 + (f / spec.cutoff_hz) ** (2 * spec.order))
+    if sample_rate is None:
+        raise ValueError("attenuation of the Savitzky-Golay filter needs the sample rate")
+    from scipy import signal
+
+    w = spec.savgol_window(sample_rate)
+    h = signal.savgol_coeffs(w, spec.order)
+    _, resp = signal.freqz(h, worN=np.atleast_1d(f), fs=sample_rate)
+    return np.abs(resp).reshape(f.shape)
+
+
+def noise_gain(spec: FilterSpec, sample_rate: float, n: int = 4097) -> float:
+    """``sum_k g_k^2`` of the filter's impulse response ``g``: white noise of
+    variance ``s^2`` has variance ``s^2 sum g_k^2`` after filtering (1 without a filter)."""
+    if spec.method == "none":
+        return 1.0
+    n = max(n, 8 * edge_samples(sample_rate, spec) + 1)
+    delta = np.zeros(n)
+    delta[n // 2] = 1.0
+    g = lowpass(delta, sample_rate, spec)
+    return float(np.sum(g * g))

@@ -1,0 +1,422 @@
+r"""Inverse-dynamics least squares (IDIM-LS) on the base-parameter regressor.
+
+For recordings ``i = 1..R`` of one robot the fit solves
+
+    min_z  sum_i w_i || F y_i - F W_i (T S z + T c) ||^2
+
+where ``y_i`` are the measured torques (rigid model: their range part
+``P tau``, :func:`identification.regressor.target`), ``W_i`` the regressor
+evaluated on the filtered wheel motion (:mod:`identification.differentiation`),
+``F`` the zero-phase low-pass applied *in parallel* to torques and regressor
+columns, ``theta = T q`` the base parameters and ``q = S z + c`` the
+substitution of the user's fixed values (with nothing fixed, ``z = theta``
+directly). The stacked problem is solved by SVD in column-scaled
+coordinates, truncated at the numerical rank, so undetermined combinations
+are reported as such instead of being guessed.
+
+Weights: ``weighting="ols"`` (all rows equal), ``"per_recording"`` (two
+stages: an ordinary fit, then each recording weighted by the inverse of its
+residual variance: for logs of different noise levels), or explicit
+per-recording weights.
+
+Covariance. The torque noise is assumed white (variance ``sigma_i^2`` in
+recording ``i``) before filtering; after filtering it is coloured, so the
+naive ``sigma^2 (A^T A)^-1`` would be wrong. With ``A_i = F W_i M`` (``M``
+the substitution) the estimate ``z = H^+ sum_i w_i A_i^T F e_i`` has the
+sandwich covariance
+
+    cov z = H^+ ( sum_i w_i^2 sigma_i^2 (F^T A_i)^T (F^T A_i) ) H^+,   H = sum_i w_i A_i^T A_i,
+
+(``F^T`` = the same zero-phase filter, it is symmetric up to its end
+padding) and ``sigma_i^2`` is estimated from the filtered residuals through
+``E ||F e||^2 = sigma^2 tr(F^T F)`` (:func:`identification.differentiation.noise_gain`).
+Without filtering this is the textbook ``sigma^2 (A^T A)^-1``. The
+Cramer-Rao bound for a known torque noise sd uses the unfiltered regressor
+of all samples: ``sd^2 (sum_i M^T W_i^T W_i M)^-1``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Mapping, Sequence
+
+import jax
+import numpy as np
+
+from mecjax.friction import DEFAULT_SLOPE
+
+from . import differentiation, regressor, uncertainty
+from .base_parameters import (
+    LINEAR,
+    BaseParameters,
+    base_parameters,
+    check_geometry,
+    physical_estimates,
+    resolve_fixed,
+    substitution,
+)
+from .differentiation import FilterSpec
+from .result import Estimate
+
+WEIGHTINGS = ("ols", "per_recording")
+
+
+@dataclasses.dataclass(frozen=True)
+class RegressionData:
+    """One recording's filtered regression problem.
+
+    Attributes:
+        t: (n,) sample times kept [s].
+        y: (n, 4) filtered target torques [N m].
+        W: (n, 4, p) filtered base regressor.
+        W_raw: (n, 4, p) unfiltered regressor (for the Cramer-Rao bound).
+        y_raw: (n, 4) unfiltered target torques.
+        keep: (n,) indices of the kept samples in the recording.
+        n_total: samples in the recording.
+        spec: the filter.
+        noise_gain: ``sum g^2`` of the filter's impulse response.
+        source: where the motion came from.
+        name: a label for reports.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    W: np.ndarray
+    W_raw: np.ndarray
+    y_raw: np.ndarray
+    keep: np.ndarray
+    n_total: int
+    spec: FilterSpec
+    noise_gain: float
+    source: str
+    name: str = ""
+
+
+def _geometry_of(recording, geometry=None) -> dict:
+    g = dict(getattr(recording, "geometry", {}) or {})
+    g.update(geometry or {})
+    return check_geometry(g)
+
+
+def prepare(
+    recording,
+    model: str,
+    *,
+    spec: FilterSpec = FilterSpec(),
+    source: str = "auto",
+    sign: str = "smooth",
+    slope=DEFAULT_SLOPE,
+    geometry: Mapping | None = None,
+    trim: int | None = None,
+    name: str = "",
+) -> RegressionData:
+    """Filter, differentiate and build the regression rows of one recording.
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
+        model: ``"rigid"`` or ``"paper"``.
+        spec: the zero-phase filter (:class:`~identification.differentiation.FilterSpec`).
+        source: motion source for :func:`~identification.differentiation.wheel_motion`.
+        sign, slope: the model's friction sign.
+        geometry: overrides of the recording's geometry.
+        trim: samples left out at each end (default: the filter's start-up,
+            :func:`~identification.differentiation.edge_samples`).
+        name: label.
+    """
+    g = _geometry_of(recording, geometry)
+    motion = differentiation.wheel_motion(recording, spec, source)
+    return prepare_arrays(
+        motion.t, recording.tau, motion.phi_dot, motion.phi_ddot, model, g,
+        spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
+        source=motion.source, name=name,
+    )
+
+
+def prepare_arrays(
+    t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
+    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "",
+) -> RegressionData:
+    """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
+
+    Args:
+        t: (N,) [s]; tau: (N, 4) [N m]; phi_dot: (N, 4) [rad/s]; phi_ddot: (N, 4) [rad/s^2].
+        model, geometry, sign, slope: as in :func:`prepare`.
+        spec: filter applied in parallel to torques and regressor (default: none).
+        trim: samples left out at each end.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    tau = np.asarray(tau, dtype=np.float64)
+    n = t.shape[0]
+    if tau.shape != (n, 4):
+        raise ValueError(f"tau must have shape ({n}, 4) [N m], got {tau.shape}")
+    for label, a in (("phi_dot", phi_dot), ("phi_ddot", phi_ddot)):
+        if np.shape(a) != (n, 4):
+            raise ValueError(f"{label} must have shape ({n}, 4), got {np.shape(a)}")
+    g = check_geometry(geometry)
+    trim = int(trim)
+    if trim < 0:
+        raise ValueError(f"trim must be a non-negative number of samples, got {trim}")
+    if 2 * trim >= n - 1:
+        raise ValueError(
+            f"the recording {name!r} is too short ({n} samples) for the filter's start-up ({trim} samples at each end); "
+            "use a higher cut-off or a longer recording"
+        )
+    W_raw = regressor.base_regressor(model, g, phi_dot, phi_ddot, sign=sign, slope=slope)
+    y_raw = regressor.target(model, tau)
+    if spec.method != "none":
+        fs = 1.0 / float(np.mean(np.diff(t)))
+        W = differentiation.lowpass(W_raw, fs, spec)
+        y = differentiation.lowpass(y_raw, fs, spec)
+        gain = differentiation.noise_gain(spec, fs)
+    else:
+        W, y, gain = W_raw, y_raw, 1.0
+    keep = np.arange(trim, n - trim)
+    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name)
+
+
+def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
+    """Typical magnitudes of a unit-mass robot, to recognise empty columns (see uncertainty)."""
+    rho, L = geometry["R"] + geometry["r"], geometry["s_x"] + geometry["s_y"]
+    typ = {"m_e": 1.0, "m_pc": 1.0, "I_e": L**2, "I_pc": L**2, "I_k": rho**2 / 10.0, "m_pc_f": rho / 20.0}
+    return np.array([typ[n] for n in names])
+
+
+def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
+    """``F^T A`` for the trimmed rows ``A`` (n, 4, k): zero-pad to the full record and filter."""
+    if data.spec.method == "none":
+        return A_trim
+    full = np.zeros((data.n_total,) + A_trim.shape[1:])
+    full[data.keep] = A_trim
+    fs = 1.0 / float(np.mean(np.diff(data.t))) if data.t.shape[0] > 1 else 1.0
+    return differentiation.lowpass(full, fs, data.spec)
+
+
+def fit_least_squares(
+    recordings,
+    *,
+    model: str = "rigid",
+    fixed: Mapping | None = None,
+    spec: FilterSpec | None = None,
+    source: str = "auto",
+    sign: str = "smooth",
+    slope=DEFAULT_SLOPE,
+    weighting="ols",
+    geometry: Mapping | None = None,
+    noise_sd=None,
+    level: float = 0.95,
+    rtol: float = uncertainty.DEFAULT_RTOL,
+    cond_warn: float = uncertainty.DEFAULT_COND_WARN,
+    max_rel_stderr: float = 0.5,
+    data: Sequence[RegressionData] | None = None,
+) -> Estimate:
+    """Identify the base parameters of one robot from one or more recordings by least squares.
+
+    Args:
+        recordings: a :class:`mecjax.recording.Recording` or a sequence of them
+            (one robot: the same geometry), uniformly sampled.
+        model: ``"rigid"`` or ``"paper"``.
+        fixed: known physical values, e.g. ``{"m_pc": 3.6}`` (see
+            :func:`~identification.base_parameters.resolve_fixed`).
+        spec: the zero-phase filter (default Butterworth, 5 Hz, order 4).
+        source: the motion group to differentiate (``"auto"``: phi, else phi_dot, else pose).
+        sign, slope: the friction sign of the model.
+        weighting: ``"ols"``, ``"per_recording"``, or a sequence of one weight per recording.
+        geometry: overrides of the recordings' geometry.
+        noise_sd: known torque noise sd [N m] (one number, or one per recording)
+            for the Cramer-Rao bound in ``extra``; the covariance itself always
+            uses the estimated noise.
+        level: confidence level of the intervals.
+        rtol, cond_warn: rank tolerance and ill-conditioning threshold (column-scaled).
+        max_rel_stderr: see :func:`~identification.base_parameters.physical_estimates`.
+        data: prepared :class:`RegressionData` instead of recordings (e.g.
+            from :func:`prepare_arrays` with exact derivatives); then
+            ``geometry`` is required.
+
+    Returns:
+        :class:`~identification.result.Estimate` with ``method="ls"``.
+    """
+    if not jax.config.jax_enable_x64:
+        warnings.warn("identification computes in float64: call jax.config.update('jax_enable_x64', True) first",
+                      stacklevel=2)
+    structure = base_parameters(model)
+    fixed = resolve_fixed(fixed or {})
+    spec = FilterSpec() if spec is None else spec
+    if data is None:
+        if recordings is None:
+            raise ValueError("give recordings or prepared data")
+        recs = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
+        if not recs:
+            raise ValueError("give at least one recording")
+        geoms = [_geometry_of(r, geometry) for r in recs]
+        g = geoms[0]
+        for i, gi in enumerate(geoms[1:], start=1):
+            for k in g:
+                if not math.isclose(g[k], gi[k], rel_tol=1e-9):
+                    raise ValueError(
+                        f"recording {i} has geometry {k} = {gi[k]}, recording 0 has {g[k]}: "
+                        "recordings fitted together must be of one robot"
+                    )
+        data = [
+            prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry, name=f"recording {i}")
+            for i, r in enumerate(recs)
+        ]
+    else:
+        if geometry is None:
+            raise ValueError("prepared data need the geometry")
+        g = check_geometry(geometry)
+        data = list(data)
+    n_rec = len(data)
+
+    # free coordinates: theta itself, or z of the substitution q = S z + c
+    T = structure.transform(g)
+    if fixed:
+        sub = substitution(fixed)
+        M = T @ sub.S  # theta = M z + T c
+        offset = T @ sub.c
+        z_names = sub.free
+        linear_fn = sub.linear
+    else:
+        M = np.eye(structure.size)
+        offset = np.zeros(structure.size)
+        z_names = structure.names
+        linear_fn = lambda z: structure.linear_from_base(z, g)  # noqa: E731
+    k = M.shape[1]
+    if k == 0:
+        raise ValueError("every parameter is fixed: nothing to identify")
+    A = [d.W @ M for d in data]  # (n, 4, k)
+    b = [d.y - d.W @ offset for d in data]  # (n, 4)
+    rows_info = regressor.ROWS_OF_INFORMATION[model]
+    n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
+    scale = _typical_scale(structure, z_names, g)
+
+    def solve(w):
+        As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
+        bs = np.concatenate([math.sqrt(wi) * bi.reshape(-1) for wi, bi in zip(w, b)])
+        cond = uncertainty.conditioning(As, names=z_names, rtol=rtol, scale=scale, zero_tol=1e-10,
+                                        cond_warn=cond_warn)
+        d_ = cond.column_scale
+        a_s = As * d_[None, :]
+        a_s[:, list(cond.zero_columns)] = 0.0
+        u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+        r = cond.rank
+        z_s = vt[:r].T @ ((u[:, :r].T @ bs) / s[:r])
+        return d_ * z_s, cond
+
+    if isinstance(weighting, str):
+        if weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS} or one weight per recording, got {weighting!r}")
+        w = np.ones(n_rec)
+    else:
+        w = np.asarray(weighting, dtype=np.float64).reshape(-1)
+        if w.shape[0] != n_rec or np.any(~np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(f"weighting must be {n_rec} positive finite weights, one per recording, got {weighting!r}")
+    z, cond = solve(w)
+    residuals = [bi - a @ z for a, bi in zip(A, b)]
+    ss = np.array([float(np.sum(r * r)) for r in residuals])
+    dof_share = n_eff / n_eff.sum() * cond.rank
+    if np.any(n_eff - dof_share <= 0):
+        raise ValueError("too few samples to estimate the noise level of the torques")
+    sigma2_i = ss / (n_eff - dof_share)  # each recording's raw torque noise variance
+    if isinstance(weighting, str) and weighting == "per_recording" and n_rec > 1:
+        w = 1.0 / np.maximum(sigma2_i, 1e-300)
+        w = w / w.max()
+        z, cond = solve(w)
+        residuals = [bi - a @ z for a, bi in zip(A, b)]
+        ss = np.array([float(np.sum(r * r)) for r in residuals])
+        sigma2_i = ss / (n_eff - dof_share)
+    # pooled variance of a row of unit weight, and the sandwich covariance
+    dof_total = float(n_eff.sum() - cond.rank)
+    sigma2 = float(np.sum(w * ss) / dof_total)
+    P, _ = uncertainty.information_pinv(
+        np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)]), cond=cond
+    )
+    meat = np.zeros((k, k))
+    for wi, a, di in zip(w, A, data):
+        fa = _filter_transpose(a, di).reshape(-1, k)
+        meat += wi * (fa.T @ fa)
+    cov_z = sigma2 * (P @ meat @ P)
+    dof = int(dof_total) if dof_total >= 1 else None
+
+    parameters, base = physical_estimates(
+        structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr
+    )
+    warn = []
+    if cond.warning:
+        warn.append(cond.warning)
+    for name, pe in parameters.items():
+        if not pe.identifiable and pe.note.startswith("poorly"):
+            warn.append(f"{name}: {pe.note}")
+
+    # fit statistics
+    fit = {"recordings": []}
+    fitted = []
+    for i, (d, r, bi) in enumerate(zip(data, residuals, b)):
+        rms_r = float(np.sqrt(np.mean(r * r)))
+        rms_y = float(np.sqrt(np.mean(bi * bi)))
+        fit["recordings"].append(
+            {
+                "name": d.name or f"recording {i}",
+                "samples": int(d.n_total),
+                "samples_used": int(d.y.shape[0]),
+                "trimmed_each_end": int(d.keep[0]) if d.keep.size else 0,
+                "motion_source": d.source,
+                "torque_rms": rms_y,
+                "residual_rms": rms_r,
+                "residual_relative": rms_r / rms_y if rms_y > 0 else math.nan,
+                "noise_sd_estimate": math.sqrt(max(sigma2_i[i], 0.0)),
+                "weight": float(w[i]),
+            }
+        )
+        pred = d.y - r  # filtered model torques (with fixed contributions)
+        fitted.append({"t": d.t, "measured": d.y, "predicted": pred})
+    all_r = np.concatenate([r.reshape(-1) for r in residuals])
+    all_y = np.concatenate([bi.reshape(-1) for bi in b])
+    fit["residual_rms"] = float(np.sqrt(np.mean(all_r**2)))
+    fit["residual_relative"] = fit["residual_rms"] / float(np.sqrt(np.mean(all_y**2)))
+    fit["noise_sd_estimate"] = math.sqrt(sigma2)
+    fit["filter"] = spec.describe() if data and data[0].spec is spec else data[0].spec.describe()
+    fit["target"] = "P tau (range part of the torques)" if model == "rigid" else "tau"
+
+    extra = {
+        "free": tuple(z_names),
+        "z": z,
+        "cov_z": cov_z,
+        "singular_values": cond.singular_values,
+        "condition_number_determined": cond.condition_number_determined,
+        "base_identifiable": base["identifiable"],
+        "base_stderr": base["stderr"],
+        "base_ci95": base["ci95"],
+        "base_expressions": structure.expressions,
+        "fixed": fixed,
+        "geometry": g,
+        "fitted": fitted,
+        "sign": sign,
+        "slope": float(slope),
+    }
+    if noise_sd is not None:
+        sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
+        if np.any(~np.isfinite(sds)) or np.any(sds <= 0):
+            raise ValueError(f"noise_sd must be positive torque standard deviations [N m], got {noise_sd!r}")
+        a_raw = np.concatenate([(d.W_raw @ M).reshape(-1, k) / sd for sd, d in zip(sds, data)])
+        crb_z = uncertainty.cramer_rao_bound(a_raw, 1.0, rtol=rtol)
+        crb_theta = uncertainty.propagate(crb_z, M)
+        extra["crb_cov_z"] = crb_z
+        extra["crb_base_cov"] = crb_theta
+        extra["crb_base_stderr"] = uncertainty.standard_errors(crb_theta)
+
+    return Estimate(
+        model=model,
+        method="ls",
+        base_names=structure.names,
+        base_values=base["values"],
+        base_cov=base["cov"],
+        parameters=parameters,
+        rank=cond.rank,
+        condition_number=cond.condition_number,
+        fit=fit,
+        trace=[],
+        warnings=warn,
+        extra=extra,
+    )

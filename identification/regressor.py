@@ -1,0 +1,119 @@
+r"""The inverse-dynamics regressor: torques as a linear function of the base parameters.
+
+For each sample the model's inverse dynamics is linear in its base parameters
+``theta`` (see :mod:`identification.base_parameters`):
+
+    rigid:  P tau = J_od^T (diag(m_e, m_e, I_e) dV/dt + m_pc beta_dot [-v_y, v_x, 0])
+                    + (m_pc f)(g/4) P sgn(phi_dot),       P = J J_od = I - n n^T / 4,
+    paper:  tau   = J_od^T diag(m_e, m_e, I_e) J_od phi_ddot + I_k n (n^T phi_ddot)/4
+                    + (m_pc f)(g/4) sgn(phi_dot),
+
+with ``V = J_od phi_dot``. So ``tau_model = W(phi_dot, phi_ddot) theta`` with
+the (4, p) regressor ``W = d tau_model / d theta``. Rather than writing the
+columns out a second time, :func:`base_regressor` takes ``W`` as the exact
+forward-mode Jacobian (``jax.jacfwd``) of the models' own inverse dynamics
+(``mecjax.models.rigid.inverse_dynamics``, the minimum-norm torques ``P tau``,
+and ``mecjax.models.paper.inverse_dynamics``) with respect to ``theta``; the
+map is linear, so the Jacobian is the regressor at any point. The tests
+compare it with the columns above written by hand.
+
+The rigid model says nothing about the null-space part ``n^T tau`` of the
+torques (``J^T n = 0``), so its regression target is the projection
+``P tau`` (:func:`target`): for independent torque noise of variance
+``sigma^2`` this is the best linear unbiased estimator, and its residuals have
+three degrees of freedom per sample.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mecjax import dynamics, kinematics
+from mecjax.friction import DEFAULT_SLOPE, SIGNS
+from mecjax.params import RobotParams, check_model
+
+from .base_parameters import BaseParameters, base_parameters, check_geometry
+
+ROWS_OF_INFORMATION = {"rigid": 3, "paper": 4}
+
+
+def _params_from_theta(structure: BaseParameters, theta, geometry: Mapping) -> RobotParams:
+    """Traceable RobotParams with base parameters ``theta`` (split of m_pc, I_pc arbitrary)."""
+    q = structure.linear_from_base(theta, geometry)
+    m_pc, I_pc, I_k, mf = q[0], q[1], q[2], q[3]
+    g = geometry
+    return RobotParams(
+        R=g["R"], r=g["r"], s_x=g["s_x"], s_y=g["s_y"], g=g["g"],
+        m_p=m_pc / 2.0, m_k=m_pc / 8.0, I_pzp=I_pc / 2.0, I_kzp=I_pc / 8.0, I_k=I_k, f=mf / m_pc,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("model", "sign", "geometry_items"))
+def _regressor(phi_dot, phi_ddot, slope, *, model, sign, geometry_items):
+    geometry = dict(geometry_items)
+    structure = base_parameters(model)
+    dtype = jnp.result_type(phi_dot)
+    # any point with m_pc != 0 will do: the torques are linear in theta
+    theta0 = structure.base_from_linear(jnp.ones(4, dtype), geometry)
+
+    def tau_of(theta, w, wd):
+        p = _params_from_theta(structure, theta, geometry)
+        return dynamics.inverse_dynamics(p, w, wd, model=model, sign=sign, slope=slope)
+
+    jac = jax.jacfwd(tau_of)
+    return jax.vmap(lambda w, wd: jac(theta0, w, wd))(phi_dot, phi_ddot)
+
+
+def base_regressor(model: str, geometry: Mapping, phi_dot, phi_ddot, *, sign: str = "smooth", slope=DEFAULT_SLOPE):
+    """The regressor ``W`` (N, 4, p) with ``tau_model[k] = W[k] @ theta``.
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+        geometry: known ``R, r, s_x, s_y`` [m], ``g`` [m/s^2].
+        phi_dot: (N, 4) wheel speeds [rad/s].
+        phi_ddot: (N, 4) wheel accelerations [rad/s^2].
+        sign, slope: the friction sign of the model (``"smooth"`` (4.2) with
+            ``slope`` [s/rad], or ``"exact"``).
+
+    Returns:
+        (N, 4, p) array (NumPy, the dtype of ``phi_dot``); column ``j`` multiplies
+        ``base_parameters(model).names[j]``.
+    """
+    check_model(model)
+    if sign not in SIGNS:
+        raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+    g = check_geometry(geometry)
+    phi_dot = jnp.asarray(phi_dot)
+    phi_ddot = jnp.asarray(phi_ddot, dtype=phi_dot.dtype)
+    for name, a in (("phi_dot", phi_dot), ("phi_ddot", phi_ddot)):
+        if a.ndim != 2 or a.shape[1] != 4:
+            raise ValueError(f"{name} must have shape (N, 4), got {a.shape}")
+    if phi_dot.shape != phi_ddot.shape:
+        raise ValueError(f"phi_dot {phi_dot.shape} and phi_ddot {phi_ddot.shape} must have the same shape")
+    out = _regressor(phi_dot, phi_ddot, slope, model=model, sign=sign, geometry_items=tuple(sorted(g.items())))
+    return np.asarray(out)
+
+
+def target(model: str, tau) -> np.ndarray:
+    """The part of the measured torques (N, 4) the model explains.
+
+    ``"paper"``: all of ``tau``. ``"rigid"``: ``P tau = tau - lambda n`` with
+    ``lambda = n . tau / 4`` (:func:`mecjax.dynamics.null_space_component`),
+    the projection onto the range of ``J``.
+    """
+    check_model(model)
+    tau = np.asarray(tau, dtype=np.float64)
+    if model == "paper":
+        return tau
+    lam = np.asarray(dynamics.null_space_component(jnp.asarray(tau)))
+    return tau - lam[..., None] * np.asarray(kinematics.NULL_SPACE)
+
+
+def predict(model: str, geometry: Mapping, theta, phi_dot, phi_ddot, **kw) -> np.ndarray:
+    """Model torques (N, 4) ``W theta`` (rigid: the minimum-norm torques ``P tau``)."""
+    return base_regressor(model, geometry, phi_dot, phi_ddot, **kw) @ np.asarray(theta, dtype=np.float64)
