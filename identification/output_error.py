@@ -1,0 +1,868 @@
+"""Output-error (simulation-error) identification.
+
+The model is simulated from the recorded wheel torques (zero-order hold, what
+a log records: ``tau_k`` acts over ``[t_k, t_k+1)``) with
+:func:`mecjax.rollout`, and its parameters are chosen to minimise the
+weighted mismatch between the simulated and the recorded motion (wheel angles
+``phi``, wheel speeds ``phi_dot`` and/or the pose ``x, y, beta``, whichever
+the recording has), each channel divided by its noise standard deviation::
+
+    cost(theta, s) = 1/2 sum_k |(y_k - y_model(t_k; theta, s)) / sigma|^2
+                   + 1/2 sum_j |(x_end,j - s_j+1) / sigma_c|^2
+
+The free quantities are parameterised by their logarithms: with nothing
+fixed, the model's base parameters (``z = log [m_e, m_pc, I_e, m_pc f]`` for
+the rigid model, ``log [m_e, I_e, m_pc f, I_k]`` for the paper's, see
+:mod:`identification.base_parameters`), so the body-space inertias, the wheel
+inertia and the friction stay positive without clipping and the mass matrix
+stays positive definite; with known values fixed, the logarithms of the
+remaining linear coordinates ``m_pc, I_pc, I_k, m_pc f``. The dynamics of
+both models depend on the masses and inertias only through
+``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` (3.7)-(3.8), so those are
+what can be estimated.
+
+Multiple shooting: a recording can be split into ``segments``, each simulated
+from its own initial state ``s_j`` (estimated, initialised from the data),
+with continuity penalties (second sum, ``sigma_c`` small) between the end of
+one segment and the start of the next. Short segments keep the sensitivities
+of long logs bounded and the residuals of errors-in-the-torques short-lived.
+
+The default optimiser is Levenberg-Marquardt on the residual Jacobian, which
+forward mode (``jax.jvp`` pushed along the few parameter directions, vmapped
+over segments) gives at the cost of a few rollouts; the normal equations are
+assembled from per-segment blocks, so memory grows with the segment length,
+not with the number of parameters times samples. ``method="lbfgs"`` or
+``"adam"`` uses optax on the same cost with reverse-mode gradients
+(preconditioned by the Gauss-Newton diagonal); see the benchmark in
+``docs/identification_study.md`` for why LM is the default.
+
+Uncertainty at the optimum comes from the Gauss-Newton information
+``J^T J`` (the residuals are already divided by the noise levels, so this is
+the Fisher information): the Cramer-Rao bound at the given noise levels is
+its inverse; the reported covariance scales it by the a-posteriori variance
+factor ``2 cost / (n - p)``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+import time
+import warnings
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mecjax import kinematics
+from mecjax.params import RobotParams, check_model
+from mecjax.rollout import rollout
+
+from .result import REPORTED, Estimate, ParameterEstimate
+
+__all__ = ["fit_output_error", "PHYSICAL", "METHODS", "simulate_outputs"]
+
+# The physical quantities the models depend on (besides the known geometry).
+PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
+METHODS = ("lm", "lbfgs", "adam")
+GEOMETRY = ("R", "r", "s_x", "s_y", "g")
+# Output channels, in this order: phi (4), phi_dot (4), pose (3).
+_GROUPS = {"phi": slice(0, 4), "phi_dot": slice(4, 8), "pose": slice(8, 11)}
+_N_OUT = 11
+# Default noise levels [SI] when neither the caller nor the recording's meta
+# gives one (the fit itself does not need them; the covariance is rescaled by
+# the a-posteriori variance factor anyway).
+_DEFAULT_SD = {"phi": 2 * math.pi / 4096 / math.sqrt(12.0), "phi_dot": 1e-2, "pose": (1e-3, 1e-3, 1e-3)}
+# Continuity sd of multiple shooting, relative to the noise sd of the channel.
+CONTINUITY_REL = 1.0
+
+
+# ----------------------------------------------------------------------------
+# The model as a function of (log-parameters, initial state)
+
+
+def _robot(geometry, q) -> RobotParams:
+    """A :class:`RobotParams` with the given ``geometry`` (5,) ``[R, r, s_x, s_y, g]``
+    and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``. The split of
+    ``m_pc`` into ``m_p + 4 m_k`` (and of ``I_pc``) is arbitrary: neither model
+    depends on it."""
+    m_pc, I_pc, I_k = q[0], q[1], q[2]
+    f = q[3] / m_pc
+    R, r, s_x, s_y, g = (geometry[i] for i in range(5))
+    return RobotParams(R=R, r=r, s_x=s_x, s_y=s_y, m_p=0.5 * m_pc, m_k=0.125 * m_pc, I_k=I_k,
+                       I_pzp=0.5 * I_pc, I_kzp=0.125 * I_pc, f=f, g=g)
+
+
+def _n_state(model: str) -> int:
+    """Size of the native initial-state vector: ``[phi (4), v (3 rigid: v_body; 4 paper: phi_dot), pose (3)]``."""
+    return 10 if model == "rigid" else 11
+
+
+def _state_slices(model: str):
+    nv = 3 if model == "rigid" else 4
+    return slice(0, 4), slice(4, 4 + nv), slice(4 + nv, 7 + nv)
+
+
+def _state_from_native(params, model, s):
+    from mecjax.state import State
+
+    sp, sv, sq = _state_slices(model)
+    v = s[sv]
+    phi_dot = kinematics.inverse(params, v) if model == "rigid" else v
+    return State(s[sq], s[sp], phi_dot)
+
+
+def _native_from(params, model, phi, phi_dot, pose):
+    v = kinematics.J_od(params) @ phi_dot if model == "rigid" else phi_dot
+    return jnp.concatenate([phi, v, pose])
+
+
+def _linear(z, lin):
+    """Linear coordinates ``q = M exp(z) + c`` (4,) of the log-coordinates ``z``."""
+    M, c = lin
+    return M @ jnp.exp(z) + c
+
+
+def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin):
+    """Weighted residuals (Ls, 11) of one segment and its end state (native)."""
+    params = _robot(geometry, _linear(z, lin))
+    traj = rollout(params, _state_from_native(params, model, s), tau, dt, model=model, method=method,
+                   hold="zoh", sign=sign, slope=slope)
+    pred = jnp.concatenate([traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1]], axis=1)
+    r = (pred - y) * w
+    end = _native_from(params, model, traj.phi[-1], traj.phi_dot[-1], traj.pose[-1])
+    return r, end
+
+
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
+def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+    """Per-segment normal-equation blocks by forward mode.
+
+    Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns) and
+    ``J_end`` (K, ns, P), with ``P = p + ns`` the (free physical, state) variables.
+    """
+    p = theta_free.shape[0]
+
+    def one(s, tau_k, y_k, w_k):
+        def f(x):
+            return _segment(x[:p], x[p:], tau_k, y_k, w_k, geometry, dt, slope, model, method, sign, lin)
+
+        x0 = jnp.concatenate([theta_free, s])
+        basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
+        (r, end), (Jr, Je) = jax.vmap(lambda v: jax.jvp(f, (x0,), (v,)), out_axes=(None, -1))(basis)
+        A = jnp.einsum("tcp,tcq->pq", Jr, Jr)
+        g = jnp.einsum("tcp,tc->p", Jr, r)
+        return A, g, 0.5 * jnp.sum(r**2), end, Je
+
+    return jax.vmap(one)(S, tau, y, w)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
+def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+    """Weighted residuals (K, Ls, 11) and end states (K, ns) of all segments."""
+    th = theta_free
+    return jax.vmap(lambda s, a, b, c: _segment(th, s, a, b, c, geometry, dt, slope, model, method, sign, lin))(
+        S, tau, y, w
+    )
+
+
+def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="rk4", sign="smooth", slope=10.0,
+                     state0=None):
+    """Simulate a recording's motion channels from its torques (zero-order hold).
+
+    Args:
+        params: the robot's parameters.
+        recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
+        model, method, sign, slope: as in :func:`mecjax.rollout`.
+        state0: initial :class:`~mecjax.State`; by default estimated from the
+            recording's first samples.
+
+    Returns:
+        dict ``phi`` (N, 4), ``phi_dot`` (N, 4), ``pose`` (N, 3) of the simulation
+        at the recording's sample times.
+    """
+    check_model(model)
+    dt = _uniform_dt(recording, 0)
+    if state0 is None:
+        s0 = _initial_states(recording, model, [0], dt, params)[0]
+        state0 = _state_from_native(params, model, jnp.asarray(s0))
+    traj = rollout(params, state0, jnp.asarray(recording.tau[:-1]), dt, model=model, method=method, hold="zoh",
+                   sign=sign, slope=slope)
+    return {"phi": np.asarray(traj.phi), "phi_dot": np.asarray(traj.phi_dot), "pose": np.asarray(traj.pose)}
+
+
+# ----------------------------------------------------------------------------
+# Data preparation
+
+
+def _uniform_dt(rec, i) -> float:
+    if rec.n < 3:
+        raise ValueError(f"recording {i}: output-error fitting needs at least 3 samples, got {rec.n}")
+    d = np.diff(rec.t)
+    if np.any(np.abs(d - d.mean()) > 1e-6 * d.mean()):
+        row = int(np.argmax(np.abs(d - d.mean())))
+        raise ValueError(
+            f"recording {i}: output-error fitting needs uniformly sampled t; interval at row {row + 1} is "
+            f"{d[row]:g} s, the mean is {d.mean():g} s (resample the log first)"
+        )
+    return float(d.mean())
+
+
+def _geometry(rec, i) -> np.ndarray:
+    missing = [k for k in GEOMETRY if k not in rec.geometry]
+    if missing:
+        raise ValueError(f"recording {i}: geometry is missing {missing} (give them in the JSON sidecar)")
+    return np.array([rec.geometry[k] for k in GEOMETRY], dtype=np.float64)
+
+
+def _noise_sd(rec, weights, i) -> dict:
+    """Noise sd per motion group: the caller's ``weights``, else the
+    recording's ``meta["noise"]``, else defaults."""
+    noise = rec.meta.get("noise", {}) if isinstance(rec.meta, dict) else {}
+    noise = noise if isinstance(noise, dict) else {}
+    sd = {}
+    counts = noise.get("encoder_counts")
+    sd["phi"] = 2 * math.pi / float(counts) / math.sqrt(12.0) if counts else noise.get("phi_sd")
+    sd["phi_dot"] = noise.get("speed_sd")
+    pose_sd = noise.get("pose_sd")
+    sd["pose"] = tuple(pose_sd) if pose_sd is not None and np.any(np.asarray(pose_sd) > 0) else None
+    for k in sd:
+        if sd[k] is not None and np.all(np.asarray(sd[k]) == 0):
+            sd[k] = None
+    for k, v in (weights or {}).items():
+        if k not in _GROUPS:
+            raise ValueError(f"weights: unknown motion group {k!r}; expected one of {tuple(_GROUPS)}")
+        sd[k] = v
+    out = {}
+    for k in _GROUPS:
+        v = sd.get(k)
+        v = _DEFAULT_SD[k] if v is None else v
+        n = _GROUPS[k].stop - _GROUPS[k].start
+        arr = np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)) if np.ndim(v) == 0 else np.asarray(v, float)
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise ValueError(f"recording {i}: noise sd of {k!r} must be positive and finite with {n} entries, got {v!r}")
+        out[k] = arr
+    return out
+
+
+def _smooth_speed(phi, k, dt, half=5):
+    """Wheel speeds (4,) at sample ``k`` from a local linear fit of the angles."""
+    lo, hi = max(0, k - half), min(phi.shape[0], k + half + 1)
+    if hi - lo < 2:
+        return np.zeros(4)
+    tt = (np.arange(lo, hi) - k) * dt
+    A = np.stack([np.ones_like(tt), tt], axis=1)
+    coef, *_ = np.linalg.lstsq(A, phi[lo:hi], rcond=None)
+    return coef[1]
+
+
+def _initial_states(rec, model, starts, dt, params) -> np.ndarray:
+    """Native initial states (K, ns) at the given sample indices, from the data."""
+    ns = _n_state(model)
+    sp, sv, sq = _state_slices(model)
+    S = np.zeros((len(starts), ns))
+    pose = rec.unwrapped_pose()
+    Jod = np.asarray(kinematics.J_od(params))
+    Jm = np.asarray(kinematics.J(params))
+    for j, k in enumerate(starts):
+        if rec.phi is not None:
+            S[j, sp] = rec.phi[k]
+        if pose is not None:
+            S[j, sq] = pose[k]
+        if rec.phi_dot is not None:
+            w = rec.phi_dot[k]
+        elif rec.phi is not None:
+            w = _smooth_speed(rec.phi, k, dt)
+        else:
+            vw = _smooth_speed(pose, k, dt)
+            w = Jm @ np.asarray(kinematics.world_to_body(pose[k, 2], vw))
+        S[j, sv] = Jod @ w if model == "rigid" else w
+    return S
+
+
+class _Rec(NamedTuple):
+    """One recording, cut into K equal segments of Ls samples (padded, weight 0)."""
+
+    tau: np.ndarray  # (K, Ls, 4)
+    y: np.ndarray  # (K, Ls, 11)
+    w: np.ndarray  # (K, Ls, 11)
+    S0: np.ndarray  # (K, ns)
+    free_state: np.ndarray  # (ns,) bool
+    wc: np.ndarray  # (ns,) continuity weights
+    geometry: np.ndarray  # (5,)
+    dt: float
+    n_obs: int
+
+
+def _prepare(rec, i, model, segments, weights, ref_params) -> _Rec:
+    dt = _uniform_dt(rec, i)
+    geometry = _geometry(rec, i)
+    if not rec.groups:
+        raise ValueError(f"recording {i}: needs at least one motion group (phi, phi_dot or pose)")
+    N = rec.n
+    K = 1 if segments is None else int(segments)
+    if segments is not None and (K != segments or K < 1):
+        raise ValueError(f"segments must be None or a positive integer, got {segments!r}")
+    Ls = -(-N // K)
+    if Ls < 2:
+        raise ValueError(f"recording {i}: {K} segments of {N} samples leave fewer than 2 samples per segment")
+    K = -(-N // Ls)
+    total = K * Ls
+    sd = _noise_sd(rec, weights, i)
+    y = np.zeros((total, _N_OUT))
+    w = np.zeros((total, _N_OUT))
+    pose = rec.unwrapped_pose()
+    for name, arr in (("phi", rec.phi), ("phi_dot", rec.phi_dot), ("pose", pose)):
+        if arr is not None:
+            y[:N, _GROUPS[name]] = arr
+            w[:N, _GROUPS[name]] = 1.0 / sd[name]
+    tau = np.zeros((total, 4))
+    tau[:N] = rec.tau
+    starts = list(range(0, total, Ls))
+    ns = _n_state(model)
+    sp, sv, sq = _state_slices(model)
+    free_state = np.zeros(ns, bool)
+    free_state[sv] = True
+    free_state[sp] = rec.phi is not None
+    free_state[sq] = pose is not None
+    # continuity sd: a small fraction of one sample's noise in each native coordinate
+    wc = np.zeros(ns)
+    rho = geometry[0] + geometry[1]
+    L = geometry[2] + geometry[3]
+    speed_sd = min(float(np.min(sd["phi_dot"])), float(np.min(sd["phi"])) / dt)
+    wc[sp] = 1.0 / (CONTINUITY_REL * sd["phi"])
+    wc[sq] = 1.0 / (CONTINUITY_REL * sd["pose"])
+    if model == "rigid":
+        wc[sv] = 1.0 / (CONTINUITY_REL * speed_sd * rho * np.array([0.5, 0.5, 0.5 / L]))
+    else:
+        wc[sv] = 1.0 / (CONTINUITY_REL * speed_sd)
+    wc = wc * free_state
+    return _Rec(
+        tau=tau.reshape(K, Ls, 4),
+        y=y.reshape(K, Ls, _N_OUT),
+        w=w.reshape(K, Ls, _N_OUT),
+        S0=_initial_states(rec, model, starts, dt, ref_params),
+        free_state=free_state,
+        wc=wc,
+        geometry=geometry,
+        dt=dt,
+        n_obs=int(np.count_nonzero(w)),
+    )
+
+
+# ----------------------------------------------------------------------------
+# Normal equations over all recordings and segments
+
+
+class _Layout(NamedTuple):
+    p: int  # free physical parameters
+    offsets: tuple  # per recording, index of its first state variable
+    index: tuple  # per recording, (K, n_free_state) variable indices of its free states
+    n_var: int
+
+
+def _layout(recs, p) -> _Layout:
+    offsets, index, k = [], [], p
+    for r in recs:
+        nf = int(r.free_state.sum())
+        K = r.S0.shape[0]
+        offsets.append(k)
+        index.append(k + np.arange(K * nf).reshape(K, nf))
+        k += K * nf
+    return _Layout(p, tuple(offsets), tuple(index), k)
+
+
+def _pack(theta_free, S_list, recs) -> np.ndarray:
+    parts = [np.asarray(theta_free)]
+    for S, r in zip(S_list, recs):
+        parts.append(np.asarray(S)[:, r.free_state].reshape(-1))
+    return np.concatenate(parts)
+
+
+def _unpack(x, recs, S_ref, p):
+    theta = np.asarray(x[:p])
+    S_list, k = [], p
+    for S, r in zip(S_ref, recs):
+        K, nf = S.shape[0], int(r.free_state.sum())
+        S = np.array(S)
+        S[:, r.free_state] = x[k : k + K * nf].reshape(K, nf)
+        S_list.append(S)
+        k += K * nf
+    return theta, S_list
+
+
+class _Eval(NamedTuple):
+    cost: float
+    A: np.ndarray | None
+    g: np.ndarray | None
+
+
+def _static(opts):
+    return dict(model=opts["model"], method=opts["integrator"], sign=opts["sign"])
+
+
+def _continuity(end, S, r):
+    """Continuity residuals (K-1, ns): ``wc * (end_j - s_j+1)``."""
+    return r.wc * (end[:-1] - S[1:])
+
+
+def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Eval:
+    p, n = layout.p, layout.n_var
+    A = np.zeros((n, n)) if with_jacobian else None
+    g = np.zeros(n) if with_jacobian else None
+    cost = 0.0
+    th = jnp.asarray(theta_free)
+    for r, S, idx in zip(recs, S_list, layout.index):
+        args = (th, opts["lin"], jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts["slope"])
+        if not with_jacobian:
+            res, end = _residuals(*args, **_static(opts))
+            end = np.asarray(end)
+            cost += 0.5 * float(jnp.sum(res**2)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
+            continue
+        Ak, gk, ck, end, Je = (np.asarray(a) for a in _blocks(*args, **_static(opts)))
+        fs = r.free_state
+        cols = np.concatenate([np.arange(p), p + np.flatnonzero(fs)])  # block columns that are free
+        K = S.shape[0]
+        for k in range(K):
+            vi = np.concatenate([np.arange(p), idx[k]])
+            A[np.ix_(vi, vi)] += Ak[k][np.ix_(cols, cols)]
+            g[vi] += gk[k][cols]
+        cost += float(np.sum(ck))
+        # continuity between segment k (its theta and state) and the next state
+        c = _continuity(end, S, r)
+        cost += 0.5 * float(np.sum(c**2))
+        for k in range(K - 1):
+            Jc_own = (r.wc[:, None] * Je[k])[fs][:, cols]  # (nf, p + nf)
+            Jc_next = -np.diag(r.wc)[fs][:, fs]  # (nf, nf)
+            ck_ = c[k][fs]
+            vi = np.concatenate([np.arange(p), idx[k]])
+            vj = idx[k + 1]
+            A[np.ix_(vi, vi)] += Jc_own.T @ Jc_own
+            A[np.ix_(vj, vj)] += Jc_next.T @ Jc_next
+            cross = Jc_own.T @ Jc_next
+            A[np.ix_(vi, vj)] += cross
+            A[np.ix_(vj, vi)] += cross.T
+            g[vi] += Jc_own.T @ ck_
+            g[vj] += Jc_next.T @ ck_
+    return _Eval(cost, A, g)
+
+
+# ----------------------------------------------------------------------------
+# Optimisers
+
+
+def _say(progress, msg):
+    if progress:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def _levenberg_marquardt(x0, recs, layout, opts, S_ref):
+    p = layout.p
+    x = np.array(x0)
+    lam = 1e-3
+    t0 = time.perf_counter()
+    ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
+    trace = [dict(iteration=0, cost=ev.cost, time=0.0, lam=lam)]
+    _say(opts["progress"], f"[output-error lm] iter   0  cost {ev.cost:.6e}")
+    converged, n_eval = False, 1
+    for it in range(1, opts["max_iter"] + 1):
+        A, g = ev.A, ev.g
+        d = np.diag(A).copy()
+        d = np.maximum(d, 1e-12 * max(d.max(), 1e-300))
+        accepted = False
+        for _ in range(30):
+            step = np.linalg.solve(A + lam * np.diag(d), -g)
+            x_new = x + step
+            c_new = _evaluate(*_unpack(x_new, recs, S_ref, p), recs, layout, opts, with_jacobian=False).cost
+            n_eval += 1
+            if np.isfinite(c_new) and c_new <= ev.cost:
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            break
+        old = ev.cost
+        x = x_new
+        lam = max(lam * 0.3, 1e-12)
+        ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
+        n_eval += 1
+        dt_ = time.perf_counter() - t0
+        trace.append(dict(iteration=it, cost=ev.cost, time=dt_, lam=lam))
+        _say(opts["progress"], f"[output-error lm] iter {it:3d}  cost {ev.cost:.6e}  lambda {lam:.1e}  "
+                               f"max|d theta| {np.max(np.abs(step[:p])) if p else 0:.2e}  {dt_:.1f} s")
+        small_step = p == 0 or np.max(np.abs(step[:p])) < opts["xtol"]
+        if ev.cost <= 1e-300 or small_step or (old - ev.cost) <= opts["ftol"] * old:
+            converged = True
+            break
+    return x, ev, trace, converged, n_eval
+
+
+def _total_cost_fn(recs, opts):
+    """The cost as a jax function of the flat variable vector (for optax)."""
+    p = opts["p"]
+    st = _static(opts)
+    masks = [jnp.asarray(r.free_state) for r in recs]
+
+    def cost(x, S_ref):
+        theta = x[:p]
+        total = 0.0
+        k = p
+        for r, S0, m in zip(recs, S_ref, masks):
+            K, nf = S0.shape[0], int(r.free_state.sum())
+            S = S0.at[:, np.flatnonzero(r.free_state)].set(x[k : k + K * nf].reshape(K, nf))
+            k += K * nf
+            th = theta
+            res, end = jax.vmap(
+                lambda s, a, b, c: _segment(th, s, a, b, c, r.geometry, r.dt, opts["slope"], st["model"],
+                                            st["method"], st["sign"], opts["lin"])
+            )(S, r.tau, r.y, r.w)
+            total = total + 0.5 * jnp.sum(res**2) + 0.5 * jnp.sum((r.wc * (end[:-1] - S[1:])) ** 2)
+        return total
+
+    return cost
+
+
+def _optax_fit(x0, recs, layout, opts, S_ref):
+    import optax
+
+    p = layout.p
+    ev0 = _evaluate(*_unpack(x0, recs, S_ref, p), recs, layout, opts)
+    scale = np.sqrt(np.maximum(np.diag(ev0.A), 1e-12 * np.max(np.diag(ev0.A))))  # Jacobi preconditioner
+    cost_x = _total_cost_fn(recs, opts)
+    S_ref_j = [jnp.asarray(S) for S in S_ref]
+    x0j, scale_j = jnp.asarray(x0), jnp.asarray(scale)
+
+    def f(u):  # u: scaled offsets
+        return cost_x(x0j + u / scale_j, S_ref_j)
+
+    if opts["optimizer"] == "lbfgs":
+        opt = optax.lbfgs()
+        vg = optax.value_and_grad_from_state(f)
+
+        @jax.jit
+        def step(u, state):
+            value, grad = vg(u, state=state)
+            updates, state = opt.update(grad, state, u, value=value, grad=grad, value_fn=f)
+            return optax.apply_updates(u, updates), state, value
+    else:
+        opt = optax.adam(opts.get("learning_rate", 1e-2))
+        vg = jax.value_and_grad(f)
+
+        @jax.jit
+        def step(u, state):
+            value, grad = vg(u)
+            updates, state = opt.update(grad, state, u)
+            return optax.apply_updates(u, updates), state, value
+
+    u = jnp.zeros_like(x0j)
+    state = opt.init(u)
+    t0 = time.perf_counter()
+    trace = [dict(iteration=0, cost=ev0.cost, time=0.0)]
+    _say(opts["progress"], f"[output-error {opts['optimizer']}] iter   0  cost {ev0.cost:.6e}")
+    converged, prev = False, ev0.cost
+    for it in range(1, opts["max_iter"] + 1):
+        u_new, state, value = step(u, state)
+        value = float(value)  # cost at u (before this update)
+        dt_ = time.perf_counter() - t0
+        if it > 1:
+            trace.append(dict(iteration=it - 1, cost=value, time=dt_))
+            _say(opts["progress"], f"[output-error {opts['optimizer']}] iter {it - 1:3d}  cost {value:.6e}  {dt_:.1f} s")
+        if not np.all(np.isfinite(np.asarray(u_new))):
+            break
+        du = np.max(np.abs(np.asarray(u_new - u))) if it > 1 else np.inf
+        u = u_new
+        if it > 2 and (abs(prev - value) <= opts["ftol"] * max(prev, 1e-300) and du < 1e-8):
+            converged = True
+            break
+        prev = value
+    x = np.asarray(x0j + u / scale_j)
+    ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
+    return x, ev, trace, converged, len(trace)
+
+
+# ----------------------------------------------------------------------------
+# The public function
+
+
+def _physical_values(init, what) -> dict:
+    if init is None:
+        return {}
+    if isinstance(init, RobotParams):
+        return {"m_pc": float(init.m_pc), "I_pc": float(init.I_pc), "I_k": float(init.I_k), "f": float(init.f)}
+    if isinstance(init, Estimate):
+        return {k: float(init.parameters[k].value) for k in PHYSICAL if np.isfinite(init.parameters[k].value)}
+    if not isinstance(init, dict):
+        raise ValueError(f"{what} must be a dict of {PHYSICAL}, a RobotParams or an Estimate, got {type(init).__name__}")
+    out = dict(init)
+    # a pair of individual masses/inertias determines the combination
+    if "m_pc" not in out and "m_p" in out and "m_k" in out:
+        out["m_pc"] = out["m_p"] + 4 * out["m_k"]
+    if "I_pc" not in out and "I_pzp" in out and "I_kzp" in out:
+        out["I_pc"] = out["I_pzp"] + 4 * out["I_kzp"]
+    for k in ("m_p", "m_k", "I_pzp", "I_kzp"):
+        out.pop(k, None)
+    unknown = set(out) - set(PHYSICAL)
+    if unknown:
+        raise ValueError(f"{what}: unknown parameter(s) {sorted(unknown)}; expected some of {PHYSICAL}")
+    for k, v in out.items():
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{what}[{k!r}] must be positive and finite (log-parameterised), got {v!r}")
+    return {k: float(v) for k, v in out.items()}
+
+
+# Rough start when no init is given: the paper's robot, then least squares if it is available.
+_GENERIC = {"m_pc": 3.6, "I_pc": 0.0734, "I_k": 5e-4, "f": 2e-3}
+
+
+def _default_init(recordings, model, fixed):
+    try:
+        from . import least_squares  # noqa: F401  (owned by the least-squares estimator)
+
+        est = least_squares.fit_least_squares(recordings, model=model, fixed=fixed or None)
+        vals = {k: est.parameters[k].value for k in PHYSICAL}
+        if all(np.isfinite(v) and v > 0 for v in vals.values()):
+            return vals, "least squares"
+    except Exception:  # noqa: BLE001 - any failure falls back to the generic start
+        pass
+    return dict(_GENERIC), "generic (paper's robot)"
+
+
+def fit_output_error(
+    recordings,
+    model: str = "rigid",
+    init=None,
+    fixed=None,
+    method: str = "lm",
+    segments: int | None = None,
+    weights: dict | None = None,
+    max_iter: int = 100,
+    progress: bool = False,
+    *,
+    integrator: str = "rk4",
+    sign: str = "smooth",
+    slope: float = 10.0,
+    ftol: float = 1e-12,
+    xtol: float = 1e-10,
+    learning_rate: float = 1e-2,
+) -> Estimate:
+    """Fit the model's parameters to recorded motion by simulation error.
+
+    Args:
+        recordings: a :class:`mecjax.recording.Recording`, or a sequence of them
+            (several runs of one robot, fitted together with shared parameters),
+            each uniformly sampled, with geometry ``R, r, s_x, s_y, g``.
+        model: ``"rigid"`` or ``"paper"``.
+        init: start values, a dict with some of ``m_pc, I_pc, I_k, f`` (SI), a
+            :class:`~mecjax.RobotParams` or an :class:`Estimate` (e.g. from
+            least squares). Missing values come from least squares when it is
+            available, else the paper's robot.
+        fixed: known values, a dict with some of ``m_pc, I_pc, I_k, f`` (or the
+            pairs ``m_p, m_k`` / ``I_pzp, I_kzp``); they are held, not fitted.
+        method: ``"lm"`` (Levenberg-Marquardt, default), ``"lbfgs"`` or
+            ``"adam"`` (optax).
+        segments: ``None`` (single shooting) or the number of multiple-shooting
+            segments per recording.
+        weights: noise standard deviations per motion group, e.g.
+            ``{"phi": 4e-4, "pose": (1e-3, 1e-3, 2e-3)}`` [rad, rad/s, m, rad];
+            residuals are divided by them. Default: from the recording's
+            ``meta["noise"]`` (encoder counts, speed and pose sd), else defaults.
+        max_iter: iteration limit.
+        progress: print one line per iteration to stderr.
+        integrator: the rollout's method (``"rk4"`` default, as the simulator).
+        sign, slope: the friction sign function (as :func:`mecjax.rollout`).
+        ftol, xtol: stop when the relative cost decrease is below ``ftol`` and
+            the largest log-parameter step below ``xtol``.
+        learning_rate: Adam's step size (scaled variables).
+
+    Returns:
+        :class:`~identification.Estimate` with ``method="output-error"``; its
+        ``extra`` holds the Cramer-Rao bound, the variance factor, the
+        optimiser's statistics and the estimated initial states.
+    """
+    check_model(model)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if int(max_iter) != max_iter or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    recs_in = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
+    if not recs_in:
+        raise ValueError("recordings: need at least one recording")
+    warn = []
+    if jnp.zeros(()).dtype != jnp.float64:
+        warn.append("float64 is disabled (jax_enable_x64): the fit runs in float32 and is less accurate")
+
+    from .base_parameters import resolve_fixed
+
+    fixed_all = resolve_fixed(fixed or {})
+    fixed_v = {k: fixed_all[k] for k in PHYSICAL if k in fixed_all}
+    init_v = {k: v for k, v in _physical_values(init, "init").items() if k not in fixed_v}
+    source = "user"
+    if any(k not in init_v and k not in fixed_v for k in PHYSICAL):
+        default, source = _default_init(recs_in, model, fixed_all)
+        init_v = {**default, **init_v}
+    start = {k: fixed_v.get(k, init_v.get(k)) for k in PHYSICAL}
+    geometry0 = dict(zip(GEOMETRY, _geometry(recs_in[0], 0)))
+    coords, M, c, z0 = _coordinates(model, fixed_all, start, geometry0)
+    if not coords:
+        raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
+    ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
+    recs = [_prepare(r, i, model, segments, weights, ref) for i, r in enumerate(recs_in)]
+    opts = dict(model=model, integrator=integrator, sign=sign, slope=slope, p=len(coords), progress=progress,
+                max_iter=int(max_iter), ftol=ftol, xtol=xtol, optimizer=method, learning_rate=learning_rate,
+                lin=(jnp.asarray(M), jnp.asarray(c)))
+    layout = _layout(recs, len(coords))
+    S_ref = [r.S0 for r in recs]
+    x0 = _pack(z0, S_ref, recs)
+
+    t_start = time.perf_counter()
+    if method == "lm":
+        x, ev, trace, converged, n_eval = _levenberg_marquardt(x0, recs, layout, opts, S_ref)
+    else:
+        x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, S_ref)
+    elapsed = time.perf_counter() - t_start
+    if not converged:
+        warn.append(f"the {method} optimiser stopped after {len(trace) - 1} iterations without meeting the tolerances")
+
+    z, S_fit = _unpack(x, recs, S_ref, layout.p)
+    q = M @ np.exp(z) + c
+    values = {"m_pc": q[0], "I_pc": q[1], "I_k": q[2], "f": q[3] / q[0]}
+    n_obs = sum(r.n_obs for r in recs) + sum(int(r.free_state.sum()) * (r.S0.shape[0] - 1) for r in recs)
+    return _make_estimate(
+        model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
+        dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
+             time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs]),
+        opts,
+    )
+
+
+def _coordinates(model, fixed, start, geometry):
+    """The fit's free coordinates ``z`` and the map ``q = M exp(z) + c`` to the
+    linear coordinates ``q = [m_pc, I_pc, I_k, m_pc f]``.
+
+    With nothing fixed, ``z`` are the logarithms of the model's base parameters
+    (e.g. ``log [m_e, m_pc, I_e, m_pc f]`` for the rigid model): positive base
+    parameters keep both models' mass matrices positive definite and the
+    friction dissipative, and what the data determine poorly (``m_pc`` against
+    ``I_k`` without turning) is a coordinate direction of its own. With known
+    values, ``z`` are the logarithms of the remaining free linear coordinates.
+
+    Returns:
+        ``(names, M (4, k), c (4,), z0 (k,))``.
+    """
+    from . import base_parameters as bp
+
+    q0 = np.array([start["m_pc"], start["I_pc"], start["I_k"], start["m_pc"] * start["f"]], dtype=np.float64)
+    sub = bp.substitution(fixed)
+    if len(sub.free) == 4:
+        structure = bp.base_parameters(model)
+        T = structure.transform(geometry)
+        return tuple(f"log {n}" for n in structure.names), np.linalg.inv(T), np.zeros(4), np.log(T @ q0)
+    z = sub.free_from_linear(q0)
+    if np.any(z <= 0):
+        raise ValueError(f"init: the free coordinates {sub.free} must be positive, got {z}")
+    return tuple(f"log {n}" for n in sub.free), np.asarray(sub.S, float), np.asarray(sub.c, float), np.log(z)
+
+
+def _marginal_information(A, p):
+    """Information of the first ``p`` variables with the others (initial states)
+    marginalised out: the Schur complement ``A_tt - A_ts A_ss^+ A_st``."""
+    if A.shape[0] == p:
+        return A
+    Att, Ats, Ass = A[:p, :p], A[:p, p:], A[p:, p:]
+    d = np.sqrt(np.maximum(np.diag(Ass), np.finfo(float).tiny))
+    Ass_s = Ass / d[:, None] / d[None, :]
+    sol = np.linalg.lstsq(Ass_s, (Ats / d[None, :]).T, rcond=1e-13)[0] / d[:, None]
+    F = Att - Ats @ sol
+    return 0.5 * (F + F.T)
+
+
+def _surrogate_jacobian(F):
+    """A (p, p) matrix ``B`` with ``B^T B = F`` (for the SVD-based helpers)."""
+    e, V = np.linalg.eigh(F)
+    return np.sqrt(np.clip(e, 0.0, None))[:, None] * V.T
+
+
+def _fit_statistics(theta_free, S_fit, recs, opts):
+    """Unweighted RMS residual and relative RMS (residual / signal) per motion group."""
+    sums = {k: [0.0, 0.0, 0] for k in _GROUPS}
+    for r, S in zip(recs, S_fit):
+        res, _ = _residuals(jnp.asarray(theta_free), opts["lin"], jnp.asarray(S), r.tau, r.y, r.w,
+                            r.geometry, r.dt, opts["slope"], **_static(opts))
+        res, w, y = np.asarray(res), r.w, r.y
+        for k, sl in _GROUPS.items():
+            m = w[..., sl] > 0
+            if m.any():
+                e = res[..., sl][m] / w[..., sl][m]
+                sums[k][0] += float(np.sum(e**2))
+                sums[k][1] += float(np.sum(y[..., sl][m] ** 2))
+                sums[k][2] += int(m.sum())
+    out = {}
+    for k, (se, sy, n) in sums.items():
+        if n:
+            rms = math.sqrt(se / n)
+            out[k] = {"rms": rms, "relative": rms / math.sqrt(sy / n) if sy > 0 else math.nan, "n": n}
+    return out
+
+
+def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts):
+    from . import base_parameters as bp
+    from . import uncertainty as unc
+
+    p = layout.p
+    free_names = coords
+    F = _marginal_information(ev.A, p)  # information of the log-parameters (states marginalised)
+    dof = max(n_obs - layout.n_var, 1)
+    sigma2 = 2.0 * ev.cost / dof  # a-posteriori variance factor (about 1 when the noise levels are right)
+    geometry = dict(zip(GEOMETRY, (float(g) for g in recs[0].geometry)))
+    B = _surrogate_jacobian(F) if p else np.zeros((1, 0))
+    # log-coordinates all have unit scale: a column below 1e-12 of the largest carries no information
+    cond = unc.conditioning(B, names=free_names, scale=np.ones(p))
+    P, _ = unc.information_pinv(B, cond=cond)  # Cramer-Rao bound at the given noise levels
+    cov_z = sigma2 * P
+    def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
+        return _linear(zz, opts["lin"])
+
+    structure = bp.base_parameters(model)
+    q = unc.quantile(0.95, None)  # thousands of residual degrees of freedom: normal quantile
+    parameters, base = bp.physical_estimates(structure, geometry, z, cov_z, cond, linear_fn, fixed=fixed_all)
+    _, base_crb = bp.physical_estimates(structure, geometry, z, P, cond, linear_fn, fixed=fixed_all)
+    if cond.warning:
+        warn.append(cond.warning)
+    for w in warn:
+        warnings.warn(w, stacklevel=3)
+    extra = dict(info)
+    extra.update(
+        variance_factor=sigma2,
+        dof=dof,
+        n_residuals=n_obs,
+        n_variables=layout.n_var,
+        free=free_names,
+        cov_log=cov_z,
+        cramer_rao_log=P,
+        cramer_rao_base=base_crb["cov"],
+        base_stderr_crb=base_crb["stderr"],
+        base_ci95=base["ci95"],
+        base_identifiable=base["identifiable"],
+        base_expressions=base["expressions"],
+        initial_states=S_fit,
+        values=dict(values),
+        quantile=q,
+    )
+    fit = _fit_statistics(z, S_fit, recs, opts)
+    fit["cost"] = ev.cost
+    return Estimate(
+        model=model,
+        method="output-error",
+        base_names=tuple(structure.names),
+        base_values=np.asarray(base["values"], dtype=np.float64),
+        base_cov=np.asarray(base["cov"], dtype=np.float64),
+        parameters=parameters,
+        rank=cond.rank,
+        condition_number=cond.condition_number,
+        fit=fit,
+        trace=trace,
+        warnings=warn,
+        extra=extra,
+    )
