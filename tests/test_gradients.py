@@ -25,18 +25,25 @@ X0 = jnp.ones(len(FIELDS))
 @pytest.mark.parametrize("model", ["paper", "rigid"])
 def test_gradient_every_parameter(model):
     f = functools.partial(rollout_loss, model=model)
+    basis = jnp.eye(len(FIELDS))
     # Both modes in a random direction of all parameters at once (central differences, eps = 1e-4).
     check_grads(f, (X0,), order=1, modes=("fwd", "rev"))
-    # Per field: reverse mode, forward mode (the columns of jacfwd), central differences.
+    # And along each field alone.
+    for i, name in enumerate(FIELDS):
+        e = basis[i]
+        try:
+            check_grads(lambda s: f(X0 + s * e), (jnp.asarray(0.0),), order=1, modes=("fwd", "rev"))
+        except AssertionError as err:
+            raise AssertionError(f"gradient with respect to {name} ({model}): {err}") from None
+    # Forward mode (the columns of jacfwd) equals reverse mode (jacrev of a scalar is grad),
+    # and both equal central differences (relative step 1e-5) to 1e-6 for every field.
     g_rev = np.asarray(jax.grad(f)(X0))
-    g_fwd = np.array([float(jax.jvp(f, (X0,), (e,))[1]) for e in jnp.eye(len(FIELDS))])
+    g_fwd = np.array([float(jax.jvp(f, (X0,), (e,))[1]) for e in basis])
     np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-10, atol=1e-14)
     value = float(f(X0))
     h = 1e-5
     for i, name in enumerate(FIELDS):
-        e = np.zeros(len(FIELDS))
-        e[i] = h
-        fd = (float(f(X0 + e)) - float(f(X0 - e))) / (2 * h)
+        fd = (float(f(X0 + h * basis[i])) - float(f(X0 - h * basis[i]))) / (2 * h)
         assert g_rev[i] == pytest.approx(fd, rel=1e-6, abs=1e-12 * value), name
         # Every parameter matters to this loss: the check is not of a zero.
         assert abs(g_rev[i]) > 1e-6 * value, name

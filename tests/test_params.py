@@ -119,7 +119,7 @@ def test_I_k_zero_valid_for_rigid_rejected_for_paper():
 def test_I_k_zero_in_rollout():
     p = RobotParams.paper(I_k=0.0)
     state0 = mecjax.State.from_body(p, jnp.zeros(3), jnp.array([0.3, 0.1, 0.2]))
-    tau = jnp.full((5, 4), 0.01)
+    tau = jnp.full((50, 4), 0.01)  # the shape other tests use: one compilation for all
     with pytest.raises(ValueError, match=r"I_k"):
         mecjax.rollout(p, state0, tau, 0.01, model="paper")
     traj = mecjax.rollout(p, state0, tau, 0.01, model="rigid")
