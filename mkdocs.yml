@@ -19,6 +19,7 @@ nav:
   - Getting started: getting-started.md
   - The models:
       - Overview: models.md
+      - The rigid-body model: rigid_body_model.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb

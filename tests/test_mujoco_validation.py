@@ -44,7 +44,7 @@ def test_model_mass_and_inertia(mv, sim):
 def test_kinematic_directions_and_magnitudes(mv, sim):
     """Torques along ``kinematics.inverse`` of a unit forward, sideways and yaw
     velocity move the MuJoCo robot that way, and (from rest, 0.5 s) as far as the
-    rigid model says to within 5 %."""
+    rigid model says to within 5 % (measured 3-4 % short: stiction at the start)."""
     p = mecjax.RobotParams.paper()
     moved = mv.direction_check(sim, torque=0.05, seconds=0.5)
     for axis, name in enumerate(("forward", "sideways", "rotation")):
