@@ -117,10 +117,12 @@ def _script():
 
 def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     out = tmp_path / "out"
-    argv = ["reproduce-paper", "--out", str(out), "--dt", "0.01", "--duration", "2", "--no-figures"]
+    # Zero-order hold at the setting of test_holds_order_the_errors: the compiled rollout is reused.
+    argv = ["reproduce-paper", "--out", str(out), "--dt", "0.01", "--duration", "2", "--no-figures", "--hold", "zoh"]
     assert cli_main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_steps"] == 200 and summary["duration"] == 2.0
+    assert summary["n_steps"] == 200 and summary["duration"] == 2.0 and summary["hold"] == "zoh"
+    zoh_paper = summary["max_position_error_m"]
     # A user's file in the folder: refused without --overwrite, and left alone with it.
     (out / "notes.txt").write_text("mine")
     (out / "summary.json").write_text("old")
@@ -132,7 +134,8 @@ def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     assert (out / "notes.txt").read_text() == "mine"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["model"] == "rigid" and summary["n_steps"] == 200
-    assert summary["max_position_error_m"] <= 1e-9 * 10**4  # RK4 at 10 ms, as above
+    # With beta_dot = 0 the rigid-body model moves exactly like the paper's (ERRATA).
+    np.testing.assert_allclose(summary["max_position_error_m"], zoh_paper, rtol=1e-6)
     # --out naming a file is refused too.
     assert cli_main(["reproduce-paper", "--out", str(out / "notes.txt"), "--no-figures"]) == 1
 
