@@ -67,6 +67,7 @@ class Settings:
     budget_s: float = 2.0
     huge_work: float = 1e8  # above this many robot-steps per run: one timed run after the warm-up
     sections: tuple = SECTIONS
+    dtypes: tuple = DTYPES
 
     @classmethod
     def quick(cls, **changes) -> "Settings":
@@ -127,7 +128,7 @@ def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
 
 def section_forward(settings) -> list:
     rows = []
-    for dtype_name in DTYPES:
+    for dtype_name in settings.dtypes:
         for model in MODELS:
             for method in METHODS:
                 batches = settings.batches if (model, method) == HEADLINE else settings.other_batches
@@ -158,7 +159,7 @@ def section_baselines(settings, forward_rows) -> list:
         return row
 
     # NumPy, vectorised over the batch.
-    for dtype_name in DTYPES:
+    for dtype_name in settings.dtypes:
         np_dtype = np.float64 if dtype_name == "float64" else np.float32
         for model in MODELS:
             for method in METHODS:
@@ -491,7 +492,7 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
     report = dict(machine=machine(), settings=dataclasses.asdict(settings), quick=quick,
                   started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     if "rates" in sections or "ceiling" in sections:
-        report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in DTYPES}
+        report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in settings.dtypes}
         _log(f"rates: {report['rates']}")
     if "forward" in sections:
         report["forward"] = section_forward(settings)
