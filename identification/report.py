@@ -1,0 +1,237 @@
+"""Reporting an :class:`~identification.result.Estimate`: the table, ``result.json`` and figures."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import identifiability
+from .base_parameters import UNITS
+from .result import REPORTED, Estimate
+
+
+def jsonable(x):
+    """``x`` with NumPy arrays/scalars as lists/floats and non-finite floats as ``None``."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if x is None or isinstance(x, str):
+        return x
+    if hasattr(x, "tolist"):
+        return jsonable(x.tolist())
+    return str(x)
+
+
+def truth_of(meta_truth: dict | None) -> dict | None:
+    """The reported parameters of a simulated recording's ``meta["truth"]`` (RobotParams fields),
+    with ``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` added."""
+    if not meta_truth:
+        return None
+    t = {k: float(v) for k, v in meta_truth.items() if isinstance(v, (int, float))}
+    if "m_p" in t and "m_k" in t:
+        t.setdefault("m_pc", t["m_p"] + 4.0 * t["m_k"])
+    if "I_pzp" in t and "I_kzp" in t:
+        t.setdefault("I_pc", t["I_pzp"] + 4.0 * t["I_kzp"])
+    return t
+
+
+def _fmt(x, width=11) -> str:
+    if x is None or not np.isfinite(x):
+        return "-".rjust(width)
+    return f"{x:{width}.4g}"
+
+
+def table(estimate: Estimate, truth: dict | None = None) -> str:
+    """The parameter table: name, estimate, standard error, 95 % interval, identifiable (and truth)."""
+    head = f"{'parameter':10s} {'estimate':>11s} {'std.err.':>11s} {'95 % interval':>25s}  {'identifiable':12s}"
+    if truth:
+        head += f" {'true':>11s} {'rel. err.':>10s}"
+    lines = [f"model {estimate.model}, method {estimate.method}", head, "-" * len(head)]
+    for name in REPORTED:
+        pe = estimate.parameters[name]
+        ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
+        flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
+        row = f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}"
+        if truth:
+            tv = truth.get(name)
+            rel = (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
+            row += f" {_fmt(tv)} {_fmt(rel, 10)}"
+        lines.append(row + f"  [{UNITS[name]}]")
+    lines.append("")
+    lines.append("base parameters:")
+    ident = (estimate.extra or {}).get("base_identifiable")
+    exprs = (estimate.extra or {}).get("base_expressions", estimate.base_names)
+    se = estimate.base_stderr()
+    for j, name in enumerate(estimate.base_names):
+        flag = "yes" if (ident is None or ident[j]) else "no"
+        lines.append(f"  {name:7s} = {exprs[j]:26s} {_fmt(estimate.base_values[j])} +- {_fmt(se[j]).strip():9s} identifiable: {flag}")
+    cond = estimate.condition_number
+    lines.append(
+        f"rank {estimate.rank} of {len(estimate.base_names)}, condition number (column-scaled) "
+        f"{'inf' if not np.isfinite(cond) else f'{cond:.3g}'}"
+    )
+    for name in REPORTED:
+        pe = estimate.parameters[name]
+        if not pe.identifiable and pe.note:
+            lines.append(f"  {name}: {pe.note}")
+    for w in estimate.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def result_dict(estimate: Estimate, *, validation: dict | None = None, recordings=None, prediction=None) -> dict:
+    """The content of ``result.json`` (JSON-friendly)."""
+    base = {}
+    ident = (estimate.extra or {}).get("base_identifiable")
+    exprs = (estimate.extra or {}).get("base_expressions", estimate.base_names)
+    ci = (estimate.extra or {}).get("base_ci95")
+    se = estimate.base_stderr()
+    for j, name in enumerate(estimate.base_names):
+        base[name] = {
+            "expression": exprs[j],
+            "value": estimate.base_values[j],
+            "stderr": se[j],
+            "ci95": list(ci[j]) if ci is not None else [None, None],
+            "identifiable": bool(ident[j]) if ident is not None else True,
+        }
+    fit = dict(estimate.fit or {})
+    if prediction is not None:
+        fit["prediction"] = prediction
+    out = {
+        "model": estimate.model,
+        "method": estimate.method,
+        "recordings": [str(r) for r in (recordings or [])],
+        "parameters": {name: estimate.parameters[name].to_json() for name in estimate.parameters},
+        "base_parameters": base,
+        "base_covariance": estimate.base_cov,
+        "identifiability": identifiability.from_estimate(estimate),
+        "fit": fit,
+        "trace": estimate.trace,
+        "warnings": list(estimate.warnings),
+    }
+    if validation is not None:
+        out["validation"] = validation
+    return jsonable(out)
+
+
+def _strip_series(v: dict) -> dict:
+    return {k: val for k, val in v.items() if k != "series"}
+
+
+def figures(estimate: Estimate, out_dir, series: list, *, validation_series: dict | None = None) -> list:
+    """Write the figures; returns the file names.
+
+    Args:
+        estimate: the fit.
+        out_dir: folder to write into.
+        series: time series of the fitted recordings (``validate(..., return_series=True)["series"]``).
+        validation_series: the same for the held-out recording.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    written = []
+
+    def torque_fig(s, title, fname):
+        fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+        for j, ax in enumerate(axes):
+            ax.plot(s["t_torque"], s["tau_measured"][:, j], lw=1.0, label="measured (filtered)")
+            ax.plot(s["t_torque"], s["tau_predicted"][:, j], lw=1.0, ls="--", label="predicted")
+            ax.set_ylabel(f"tau{j + 1} [N m]")
+        axes[0].legend(loc="upper right", fontsize=8)
+        axes[0].set_title(title)
+        axes[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(out_dir / fname, dpi=110)
+        plt.close(fig)
+        written.append(fname)
+
+    def motion_fig(s, title, fname):
+        groups = list(s["recorded"])
+        labels = {"phi": ("phi", "rad"), "phi_dot": ("phi_dot", "rad/s"), "pose": ("pose", "m, m, rad")}
+        fig, axes = plt.subplots(len(groups), 1, figsize=(9, 3 * len(groups)), sharex=True, squeeze=False)
+        for ax, g in zip(axes[:, 0], groups):
+            rec, sim = s["recorded"][g], s["simulated"][g][: len(s["recorded"][g])]
+            t = s["t"][: len(rec)]
+            for j in range(rec.shape[1]):
+                ax.plot(t, rec[:, j], lw=1.0, color=f"C{j}")
+                ax.plot(t, sim[:, j], lw=1.0, ls="--", color=f"C{j}")
+            name, unit = labels[g]
+            ax.set_ylabel(f"{name} [{unit}]")
+        axes[0, 0].set_title(title + " (solid: recorded, dashed: simulated)")
+        axes[-1, 0].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(out_dir / fname, dpi=110)
+        plt.close(fig)
+        written.append(fname)
+
+    def residual_fig(items, fname):
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6))
+        for label, s in items:
+            r = s["tau_measured"] - s["tau_predicted"]
+            axes[0].plot(s["t_torque"], np.sqrt(np.mean(r**2, axis=1)), lw=0.8, label=label)
+            if "phi" in s["recorded"]:
+                rec = s["recorded"]["phi"]
+                e = s["simulated"]["phi"][: len(rec)] - rec
+                axes[1].plot(s["t"][: len(rec)], np.sqrt(np.mean(e**2, axis=1)), lw=0.8, label=label)
+            elif "pose" in s["recorded"]:
+                rec = s["recorded"]["pose"]
+                e = s["simulated"]["pose"][: len(rec), :2] - rec[:, :2]
+                axes[1].plot(s["t"][: len(rec)], np.hypot(e[:, 0], e[:, 1]), lw=0.8, label=label)
+        axes[0].set_ylabel("torque residual RMS [N m]")
+        axes[1].set_ylabel("motion residual (phi RMS [rad] / position [m])")
+        for ax in axes:
+            ax.set_xlabel("t [s]")
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out_dir / fname, dpi=110)
+        plt.close(fig)
+        written.append(fname)
+
+    items = []
+    for i, s in enumerate(series):
+        torque_fig(s, f"fit, recording {i}: torques ({estimate.model}, {estimate.method})", f"torques_fit_{i}.png")
+        motion_fig(s, f"fit, recording {i}: motion", f"motion_fit_{i}.png")
+        items.append((f"fit {i}", s))
+    if validation_series is not None:
+        torque_fig(validation_series, "held-out recording: torques", "torques_validation.png")
+        motion_fig(validation_series, "held-out recording: motion", "motion_validation.png")
+        items.append(("held-out", validation_series))
+    if items:
+        residual_fig(items, "residuals.png")
+    trace = estimate.trace or []
+    if trace:
+        costs = []
+        for k, item in enumerate(trace):
+            if isinstance(item, dict):
+                costs.append(item.get("cost", item.get("loss", math.nan)))
+            elif isinstance(item, (list, tuple)):
+                costs.append(item[-1])
+            else:
+                costs.append(item)
+        costs = np.asarray(costs, dtype=np.float64)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.semilogy(np.arange(len(costs)), np.where(costs > 0, costs, np.nan), marker="o", ms=3)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("cost (weighted squared residuals / 2)")
+        ax.set_title(f"optimisation trace ({estimate.method})")
+        fig.tight_layout()
+        fig.savefig(out_dir / "trace.png", dpi=110)
+        plt.close(fig)
+        written.append("trace.png")
+    return written
