@@ -35,6 +35,7 @@ coefficients.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -174,8 +175,7 @@ class FourierExcitation:
 
     def initial_state(self, params: RobotParams) -> State:
         """The :class:`~mecjax.State` at ``t = 0``: ``pose0``, ``phi = 0``, wheel speeds ``J V(0)``."""
-        dtype = jnp.result_type(self.a, float)
-        return State.from_body(params, jnp.asarray(self.pose0, dtype), self.body_velocity(jnp.zeros((), dtype)))
+        return _initial_state(self, params)
 
     # ------------------------------------------------------------------
     # Torques
@@ -198,7 +198,7 @@ class FourierExcitation:
 
     def torque_samples(self, params: RobotParams, t, model: str = "rigid", sign="smooth", slope=DEFAULT_SLOPE):
         """Torques (M, 4) [N m] at the times ``t`` (M,)."""
-        return jax.vmap(self.torques(params, model, sign, slope))(jnp.asarray(t))
+        return _torque_samples(self, params, jnp.asarray(t), model, sign, slope)
 
     # ------------------------------------------------------------------
     def grid(self, points_per_period: int = 100) -> np.ndarray:
@@ -292,6 +292,17 @@ def _unflatten(aux, children) -> FourierExcitation:
 
 
 jax.tree_util.register_pytree_node(FourierExcitation, _flatten, _unflatten)
+
+
+@jax.jit
+def _initial_state(exc, params):
+    dtype = jnp.result_type(exc.a, float)
+    return State.from_body(params, jnp.asarray(exc.pose0, dtype), exc.body_velocity(jnp.zeros((), dtype)))
+
+
+@functools.partial(jax.jit, static_argnames=("model", "sign"))
+def _torque_samples(exc, params, t, model, sign, slope):
+    return jax.vmap(ExcitationTorques(exc, params, model, sign, slope))(t)
 
 
 @jax.jit

@@ -178,6 +178,13 @@ def simulate_recording(
     return rec
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _set_state0(pose_fn, params, t0):
+    """The state on the set trajectory at ``t0`` (pose and world velocity by ``jvp``)."""
+    pose0, pose_dot0, _ = trajectories.pose_derivatives(pose_fn, t0)
+    return State.from_world(params, pose0, pose_dot0)
+
+
 def _n_steps(duration, dt) -> int:
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
@@ -264,8 +271,7 @@ def simulate_set_trajectory(
     slope = kwargs.get("slope", DEFAULT_SLOPE)
     tau = trajectories.set_torques(params, pose_fn, model=torque_model or model, sign=sign, slope=slope)
     t0 = jnp.asarray(kwargs.get("t0", 0.0), jnp.result_type(float))
-    pose0, pose_dot0, _ = trajectories.pose_derivatives(pose_fn, t0)
-    state0 = State.from_world(params, pose0, pose_dot0)
+    state0 = _set_state0(pose_fn, params, t0)
     meta = {"torque_model": torque_model or model}
     meta.update(kwargs.pop("meta", None) or {})
     return simulate_recording(params, tau, dt, model=model, state0=state0, n_steps=n, meta=meta, **kwargs)

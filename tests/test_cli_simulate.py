@@ -9,6 +9,7 @@ import pytest
 
 import mecjax
 from mecjax.cli import main
+from mecjax.cli import simulate as simulate_cli
 from mecjax.params import FIELDS
 from mecjax.recording import load
 
@@ -34,17 +35,26 @@ def test_writes_a_recording_with_truth_and_noise(tmp_path, capsys):
     np.testing.assert_allclose(rec.phi / step, np.round(rec.phi / step), atol=1e-9)
 
 
-def test_csv_paper_model_and_params_json(tmp_path):
-    pj = tmp_path / "robot.json"
-    pj.write_text(json.dumps({"m_p": 2.5, "f": 0.001}))
+def test_csv_and_paper_model(tmp_path):
     out = tmp_path / "run.csv"
-    assert main(["simulate", "--out", str(out), *FAST, "--model", "paper", "--params-json", str(pj),
-                 "--record", "phi,pose"]) == 0
+    assert main(["simulate", "--out", str(out), *FAST, "--model", "paper", "--record", "phi,pose"]) == 0
     rec = load(out)
     assert rec.groups == ("phi", "pose")
-    assert rec.meta["truth"]["m_p"] == 2.5 and rec.meta["truth"]["f"] == 0.001
-    assert rec.meta["model"] == "paper"
+    assert rec.meta["model"] == "paper" and rec.meta["noise"] is None
     assert out.read_text().splitlines()[0] == "t,tau1,tau2,tau3,tau4,phi1,phi2,phi3,phi4,x,y,beta"
+    assert np.abs(rec.pose[:, :2]).max() > 0.01
+
+
+def test_params_json_overrides_the_paper_values(tmp_path):
+    # Parsed without a simulation (each new parameter set compiles anew).
+    pj = tmp_path / "robot.json"
+    pj.write_text(json.dumps({"m_p": 2.5, "f": 0.001}))
+    p = simulate_cli._params(str(pj))
+    assert p == mecjax.RobotParams.paper(m_p=2.5, f=0.001)
+    assert simulate_cli._params(None) == mecjax.RobotParams.paper()
+    pj.write_text('{"m_p": "heavy"}')
+    with pytest.raises(ValueError, match="'m_p' must be a number"):
+        simulate_cli._params(str(pj))
 
 
 def test_refuses_to_overwrite(tmp_path, capsys):

@@ -56,7 +56,7 @@ def random_exc():
 def test_velocity_and_rate_match_the_hand_formula(random_exc):
     t = np.array([0.0, 0.37, 2.5, 7.9, 10.0])
     v_hand, dv_hand = numpy_velocity(random_exc, t)
-    v, dv = jax.vmap(random_exc.velocity_and_rate)(jnp.asarray(t))
+    v, dv = jax.jit(jax.vmap(random_exc.velocity_and_rate))(jnp.asarray(t))
     np.testing.assert_allclose(v, v_hand, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(dv, dv_hand, rtol=1e-12, atol=1e-13)
 
@@ -99,15 +99,14 @@ def test_wheel_speed_bound(params):
 
 def test_rest_and_periodic_boundaries(random_exc):
     D = random_exc.duration
-    for t in (0.0, D):
-        v, dv = random_exc.velocity_and_rate(t)
-        np.testing.assert_allclose(v, 0, atol=1e-15)
-        np.testing.assert_allclose(dv, 0, atol=1e-13)
-    np.testing.assert_array_equal(random_exc.body_velocity(D + 1.0), 0.0)
+    v, dv = jax.jit(jax.vmap(random_exc.velocity_and_rate))(jnp.array([0.0, D, D + 1.0]))
+    np.testing.assert_allclose(v, 0, atol=1e-15)
+    np.testing.assert_allclose(dv, 0, atol=1e-13)
+    np.testing.assert_array_equal(v[2], 0.0)  # at rest after the end
     per = fourier_body_velocity(3, 2.0, duration=6.0, boundary="periodic", seed=4, **BOUNDS)
-    for t in (0.3, 1.1):
-        np.testing.assert_allclose(per.body_velocity(t + 2.0), per.body_velocity(t), atol=1e-12)
-    assert np.abs(per.body_velocity(0.0)).max() > 0  # periodic need not start at rest
+    v = jax.jit(jax.vmap(per.body_velocity))(jnp.array([0.3, 1.1, 2.3, 3.1, 0.0]))
+    np.testing.assert_allclose(v[2:4], v[:2], atol=1e-12)
+    assert np.abs(v[4]).max() > 0  # periodic need not start at rest
 
 
 def test_pose_matches_scipy(random_exc):
@@ -126,16 +125,23 @@ def test_pose_matches_scipy(random_exc):
 @pytest.mark.parametrize("model", ["rigid", "paper"])
 def test_torques_produce_the_designed_acceleration(params, model, random_exc):
     tau_fn = random_exc.torques(params, model)
-    for t in (1.3, 6.1):
+
+    @jax.jit
+    def check(t):
         phi_dot, phi_ddot = random_exc.wheel_motion(params, t)
         tau = tau_fn(t)
-        np.testing.assert_allclose(dynamics.forward_dynamics(params, phi_dot, tau, model), phi_ddot, rtol=1e-10, atol=1e-12)
+        return dynamics.forward_dynamics(params, phi_dot, tau, model), phi_ddot, tau
+
+    for t in (1.3, 6.1):
+        got, phi_ddot, tau = check(t)
+        np.testing.assert_allclose(got, phi_ddot, rtol=1e-10, atol=1e-12)
+        assert np.abs(tau).max() > 1e-3
     # The torque function compares by value (rollout reuses its compilation).
     assert random_exc.torques(params, model) == tau_fn
     assert hash(random_exc.torques(params, model)) == hash(tau_fn)
     assert random_exc.torques(params.replace(m_p=2.5), model) != tau_fn
     samples = random_exc.torque_samples(params, jnp.array([1.3, 6.1]), model)
-    np.testing.assert_allclose(samples[1], tau_fn(6.1), rtol=1e-12)
+    np.testing.assert_allclose(samples[1], tau, rtol=1e-12)
 
 
 def test_default_excitation_turns_while_translating(params):
@@ -193,9 +199,10 @@ def test_float32_follows_the_inputs():
     exc = fourier_body_velocity(2, 3.0, seed=0, v_max=0.5)
     e32 = exc.replace(a=jnp.asarray(exc.a, jnp.float32), b=jnp.asarray(exc.b, jnp.float32),
                       offset=jnp.asarray(exc.offset, jnp.float32), pose0=jnp.zeros(3, jnp.float32))
-    v, dv = e32.velocity_and_rate(jnp.float32(1.0))
+    v, dv = jax.jit(e32.velocity_and_rate)(jnp.float32(1.0))
     assert v.dtype == jnp.float32 and dv.dtype == jnp.float32
-    np.testing.assert_allclose(v, exc.body_velocity(1.0), rtol=1e-5, atol=1e-6)
+    v64, _ = numpy_velocity(exc, [1.0])
+    np.testing.assert_allclose(v, v64[0], rtol=1e-5, atol=1e-6)
 
 
 def test_description_round_trip(random_exc):

@@ -22,8 +22,10 @@ def m_e(p):
     return p.m_pc + 4 * p.I_k / p.rho**2
 
 
-@pytest.mark.parametrize("model", ["rigid", "paper"])
-def test_constant_torque_matches_the_hand_solution(model):
+def test_constant_torque_matches_the_hand_solution():
+    # (The paper's model gives the same motion; its physics is tested with the
+    # core, and both models run through simulate_excitation below.)
+    model = "rigid"
     # f = 0 and equal torques c on all wheels: pure forward acceleration
     # 4 c / (rho m_e), so x(t) = 2 c t^2 / (rho m_e), phi = x / rho.
     p = mecjax.RobotParams.paper(f=0.0)
@@ -69,7 +71,7 @@ def test_torque_function_records_tau_at_sample_times():
     tau = exc.torques(p, "rigid")
     rec = simulate_recording(p, tau, DT, n_steps=300, state0=exc.initial_state(p), record=("phi_dot",))
     assert rec.n == 301 and rec.groups == ("phi_dot",)
-    np.testing.assert_allclose(rec.tau[77], tau(77 * DT), rtol=1e-12)
+    np.testing.assert_allclose(rec.tau[77], jax.jit(tau)(77 * DT), rtol=1e-12)
     np.testing.assert_allclose(rec.tau[[0, -1]], 0.0, atol=1e-3)  # from rest to rest (friction only)
     assert np.abs(rec.tau).max() > 0.01
 
