@@ -52,6 +52,8 @@ __all__ = [
     "FourierExcitation",
     "ExcitationTorques",
     "fourier_body_velocity",
+    "excitation_torques",
+    "bundled_excitation",
     "scale_to_bounds",
     "peaks",
     "default_excitation",
@@ -603,3 +605,36 @@ def turn_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fouri
         6, _default_period(duration), duration=duration, boundary="rest", coefficients=(a, b, np.array([0.0, 0.0, 1.2])),
         **(DEFAULT_BOUNDS if bounds is None else bounds),
     )
+
+
+def bundled_excitation() -> FourierExcitation:
+    """The excitation bundled with ``mecjax demo``: :func:`default_excitation` (30 s)."""
+    return default_excitation()
+
+
+def excitation_torques(
+    params: RobotParams,
+    exc: FourierExcitation,
+    model: str = "rigid",
+    *,
+    t=None,
+    sign: str = "smooth",
+    slope=DEFAULT_SLOPE,
+):
+    """The torques that drive ``exc`` (inverse dynamics of ``model``).
+
+    Args:
+        params: robot parameters.
+        exc: the excitation.
+        model: ``"rigid"`` or ``"paper"``.
+        t: sample times (M,) [s], or ``None``.
+        sign, slope: friction sign and slope [s/rad].
+
+    Returns:
+        With ``t``: torque samples (M, 4) [N m]; without: the function
+        ``tau(t) -> (4,)`` (:class:`ExcitationTorques`, for
+        :func:`mecjax.rollout` with ``n_steps``).
+    """
+    if t is None:
+        return exc.torques(params, model, sign, slope)
+    return exc.torque_samples(params, t, model, sign, slope)

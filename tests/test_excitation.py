@@ -142,10 +142,13 @@ def test_torques_produce_the_designed_acceleration(params, model, random_exc):
     assert random_exc.torques(params.replace(m_p=2.5), model) != tau_fn
     samples = random_exc.torque_samples(params, jnp.array([1.3, 6.1]), model)
     np.testing.assert_allclose(samples[1], tau, rtol=1e-12)
+    assert excitation.excitation_torques(params, random_exc, model) == tau_fn
+    np.testing.assert_array_equal(excitation.excitation_torques(params, random_exc, model, t=jnp.array([1.3, 6.1])), samples)
 
 
 def test_default_excitation_turns_while_translating(params):
     exc = excitation.default_excitation()
+    assert exc.describe() == excitation.bundled_excitation().describe()
     assert exc.duration == 30.0 and exc.period == 10.0 and exc.n_harmonics == 6
     assert exc.describe() == excitation.default_excitation().describe()  # deterministic
     t = np.linspace(0, 30, 30001)
