@@ -33,6 +33,8 @@ nav:
       - Set trajectories: api/trajectories.md
       - The paper's study: api/reproduction.md
       - Recordings and simulated data: api/recordings.md
+      - Identification: api/identification.md
+      - Sharding over devices: api/sharding.md
   - Changelog: changelog.md
 
 markdown_extensions:

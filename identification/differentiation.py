@@ -110,6 +110,7 @@ class FilterSpec:
         return w + 1 if w % 2 == 0 else w
 
     def describe(self) -> dict:
+        """The filter as a JSON-ready ``dict`` (``method``, ``cutoff_hz``, ``order``)."""
         return {"method": self.method, "cutoff_hz": float(self.cutoff_hz), "order": int(self.order)}
 
 

@@ -48,6 +48,13 @@ def mass_matrix(params: RobotParams, model: str = "paper") -> jax.Array:
 
     ``model="paper"``: the wheel-space ``M`` (4, 4) [kg m^2] of eq. (3.27).
     ``model="rigid"``: the body-space ``diag(m_e, m_e, I_e)`` (3, 3) = ``J^T M J``.
+
+    Args:
+        params: robot parameters.
+        model: ``"paper"`` or ``"rigid"``.
+
+    Returns:
+        (4, 4) [kg m^2] for ``"paper"``; (3, 3) [kg, kg, kg m^2 on the diagonal] for ``"rigid"``.
     """
     return _model(model).mass_matrix(params)
 
@@ -117,6 +124,15 @@ def body_acceleration(params, v_body, tau, model="paper", sign="smooth", slope=D
 
     ``model="paper"``: (3.40)-(3.42) read in the body frame (no Coriolis term);
     ``model="rigid"``: with ``m_pc beta_dot x v``.
+
+    Args:
+        params: robot parameters.
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        tau: (4,) driving torques [N m].
+        model, sign, slope: as in :func:`inverse_dynamics`.
+
+    Returns:
+        (3,) ``[dv_x/dt, dv_y/dt, beta_ddot]`` [m/s^2, m/s^2, rad/s^2].
     """
     return _model(model).body_acceleration(params, v_body, tau, sign, slope)
 
@@ -130,6 +146,10 @@ def platform_acceleration_world(params, beta, v_world, tau, model="paper", sign=
         beta: heading [rad].
         v_world: (3,) ``[x_dot, y_dot, beta_dot]`` [m/s, m/s, rad/s].
         tau: (4,) torques [N m].
+        model, sign, slope: as in :func:`inverse_dynamics`.
+
+    Returns:
+        (3,) ``[x_ddot, y_ddot, beta_ddot]`` [m/s^2, m/s^2, rad/s^2].
     """
     return _model(model).platform_acceleration_world(params, beta, v_world, tau, sign, slope)
 
@@ -140,13 +160,31 @@ def kinetic_energy(params, phi_dot, model="paper"):
     ``model="paper"``: ``1/2 phi_dot^T M phi_dot`` (3.6)/(3.13);
     ``model="rigid"``: ``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2``.
     The two agree when ``phi_dot`` satisfies no slip.
+
+    Args:
+        params: robot parameters.
+        phi_dot: (4,) wheel speeds [rad/s].
+        model: ``"paper"`` or ``"rigid"``.
+
+    Returns:
+        Scalar kinetic energy [J].
     """
     return _model(model).kinetic_energy(params, phi_dot)
 
 
 def power(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """``(driving power, friction power)`` [W]: ``tau . phi_dot`` and
-    ``N f sgn(phi_dot) . phi_dot`` (the latter >= 0, dissipated)."""
+    ``N f sgn(phi_dot) . phi_dot`` (the latter >= 0, dissipated).
+
+    Args:
+        params: robot parameters.
+        phi_dot: (4,) wheel speeds [rad/s].
+        tau: (4,) driving torques [N m].
+        sign, slope: the sign function of the rolling friction, as in :func:`inverse_dynamics`.
+
+    Returns:
+        A pair of scalars [W].
+    """
     return tau @ phi_dot, rolling_friction_moment(params, phi_dot, sign, slope) @ phi_dot
 
 
@@ -154,7 +192,12 @@ def null_space_component(tau: jax.Array) -> jax.Array:
     """The coefficient ``lambda`` of ``n = [1, 1, -1, -1]`` in ``tau = tau_range + lambda n``.
 
     ``lambda = n . tau / 4`` [N m]; ``tau - lambda n`` has no component along ``n``.
-    Works on (..., 4) arrays.
+
+    Args:
+        tau: (..., 4) torques [N m].
+
+    Returns:
+        (...,) the coefficients ``lambda`` [N m].
     """
     n = null_space_direction(dtype=jnp.result_type(tau))
     return jnp.asarray(tau) @ n / 4.0

@@ -29,12 +29,24 @@ def bipolar_sigmoid(x: jax.Array, slope=DEFAULT_SLOPE) -> jax.Array:
     Args:
         x: wheel speed(s) [rad/s], any shape.
         slope: steepness [s/rad]; the paper uses 10.
+
+    Returns:
+        Values in ``(-1, 1)``, the shape of ``x``.
     """
     return jnp.tanh(0.5 * slope * x)
 
 
 def sign(x: jax.Array, sign: str = "smooth", slope=DEFAULT_SLOPE) -> jax.Array:
-    """The sign function of (3.20)-(3.23): exact, or smooth by (4.2)."""
+    """The sign function of (3.20)-(3.23): exact, or smooth by (4.2).
+
+    Args:
+        x: wheel speed(s) [rad/s], any shape.
+        sign: ``"smooth"`` (the bipolar sigmoid (4.2)) or ``"exact"`` (``jnp.sign``).
+        slope: slope of the smooth sign [s/rad] (paper: 10); unused for ``"exact"``.
+
+    Returns:
+        Values in ``[-1, 1]``, the shape of ``x``.
+    """
     if sign == "smooth":
         return bipolar_sigmoid(x, slope)
     if sign == "exact":
@@ -52,6 +64,9 @@ def rolling_friction_moment(
         phi_dot: (4,) wheel speeds [rad/s].
         sign: ``"smooth"`` (4.2) or ``"exact"``.
         slope: slope of the smooth sign [s/rad].
+
+    Returns:
+        (4,) moments [N m], with the sign of ``phi_dot``.
     """
     return params.N * params.f * _sign(phi_dot, sign, slope)
 

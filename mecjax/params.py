@@ -240,12 +240,26 @@ def broadcast(params: RobotParams, n: int) -> RobotParams:
 
     Change single fields afterwards with ``.replace(m_p=masses)``; the result
     can be ``jax.vmap``-ed over with ``in_axes=0``.
+
+    Args:
+        params: one robot's parameters (scalar fields).
+        n: batch size.
+
+    Returns:
+        A :class:`RobotParams` whose fields have shape ``(n,)``.
     """
     return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
 
 
 def stack(robots) -> RobotParams:
-    """Stack a sequence of :class:`RobotParams` into one batch (leading axis)."""
+    """Stack a sequence of :class:`RobotParams` into one batch (leading axis).
+
+    Args:
+        robots: a non-empty sequence of :class:`RobotParams` with equal field shapes.
+
+    Returns:
+        A :class:`RobotParams` whose fields have a leading axis of ``len(robots)``.
+    """
     robots = list(robots)
     if not robots:
         raise ValueError("stack needs at least one RobotParams")

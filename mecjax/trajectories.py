@@ -30,13 +30,24 @@ def velocity_profile(t, v_ust=0.5, c=5.0, t_r=2.0, t_h=8.0):
         v_ust: steady-state set speed [m/s].
         c: rate of acceleration and braking [1/s].
         t_r, t_h: mid-times of acceleration and braking [s].
+
+    Returns:
+        Speed(s) [m/s], the shape of ``t``.
     """
     return v_ust * (jax.nn.sigmoid(c * (t - t_r)) - jax.nn.sigmoid(c * (t - t_h)))
 
 
 def distance_profile(t, v_ust=0.5, c=5.0, t_r=2.0, t_h=8.0):
     """Distance travelled along the path since ``t = 0`` [m]: the integral of (4.1),
-    ``v_ust/c [softplus(c (t - t_r)) - softplus(c (t - t_h))]`` minus its value at 0."""
+    ``v_ust/c [softplus(c (t - t_r)) - softplus(c (t - t_h))]`` minus its value at 0.
+
+    Args:
+        t: time(s) [s].
+        v_ust, c, t_r, t_h: as in :func:`velocity_profile`.
+
+    Returns:
+        Distance(s) [m], the shape of ``t``.
+    """
 
     def antiderivative(s):
         return v_ust / c * (jax.nn.softplus(c * (s - t_r)) - jax.nn.softplus(c * (s - t_h)))
@@ -77,7 +88,16 @@ class StraightLine:
 
 def pose_derivatives(pose_fn: Callable, t):
     """``(pose, pose_dot, pose_ddot)`` (each (3,)) of a set trajectory at time ``t``,
-    by nested ``jax.jvp``."""
+    by nested ``jax.jvp``.
+
+    Args:
+        pose_fn: ``pose(t) -> (3,)`` ``[x, y, beta]`` [m, m, rad] of a scalar time.
+        t: scalar time [s].
+
+    Returns:
+        The pose [m, m, rad], its velocity [m/s, m/s, rad/s] and its
+        acceleration [m/s^2, m/s^2, rad/s^2] in the world frame.
+    """
     t = jnp.asarray(t)
     one = jnp.ones_like(t)
 
@@ -107,7 +127,19 @@ def wheel_motion(params: RobotParams, pose_fn: Callable, t):
 
 def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
     """The torque history ``tau(t) -> (4,)`` [N m] that drives the set trajectory:
-    inverse kinematics then inverse dynamics (3.28) (or the rigid model's)."""
+    inverse kinematics then inverse dynamics (3.28) (or the rigid model's).
+
+    Args:
+        params: robot parameters.
+        pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad].
+        model: ``"paper"`` or ``"rigid"`` (minimum-norm torques).
+        sign, slope: the sign function of the rolling friction.
+
+    Returns:
+        A function of a scalar time [s] returning (4,) torques [N m]; pass it
+        to :func:`mecjax.rollout` with ``n_steps`` (keep the one function: a
+        new one recompiles).
+    """
 
     def tau(t):
         phi_dot, phi_ddot = wheel_motion(params, pose_fn, t)

@@ -71,6 +71,7 @@ class Settings:
 
     @classmethod
     def quick(cls, **changes) -> "Settings":
+        """The ``--quick`` settings: fewer steps and batch sizes (under 3 minutes); ``changes`` override fields."""
         values = dict(
             n_steps=1000,
             batches=(1, 16, 256, 4096),
@@ -116,6 +117,7 @@ def _runs_for(work, settings):
 
 
 def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
+    """One forward-rollout measurement (compile time, median wall time, robot-steps/s) of mecjax for a model, method, dtype and batch size."""
     dtype = _dtype(dtype_name)
     fn = mecjax_final_state(model, method, n_steps)
     args = (workload.batch_params(batch, dtype), workload.batch_state(batch, dtype))
@@ -127,6 +129,7 @@ def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
 
 
 def section_forward(settings) -> list:
+    """Forward-rollout rows for every dtype, model, method and batch size of ``settings``."""
     rows = []
     for dtype_name in settings.dtypes:
         for model in MODELS:
@@ -149,6 +152,7 @@ def _lookup(rows, **key):
 
 # -------------------------------------------------------------- baselines
 def section_baselines(settings, forward_rows) -> list:
+    """The baselines (NumPy, SciPy ``solve_ivp``, diffrax) on the same work, each with its ratio to the matching mecjax row."""
     rows = []
 
     def ratio(row):
@@ -268,6 +272,7 @@ def _robot0():
 
 
 def section_gradient(settings) -> list:
+    """The cost of the gradient with respect to all physical parameters through a rollout, as a ratio to the forward rollout."""
     rows = []
     n = settings.gradient_steps
     p = _robot0()
@@ -294,6 +299,7 @@ def section_gradient(settings) -> list:
 
 
 def section_memory(settings) -> list:
+    """Peak memory of the gradient for long rollouts, with and without checkpointing."""
     rows = []
     p = _robot0()
     for n in settings.memory_steps:
@@ -324,6 +330,7 @@ def section_identification(settings) -> list:
 
 # ---------------------------------------------------------------- ceiling
 def section_ceiling(settings, rates, forward_rows) -> list:
+    """The fraction of the measured arithmetic ceiling that each forward configuration reaches."""
     rows = []
     for dtype_name in DTYPES:
         if dtype_name not in rates:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 
 def add_parser(subparsers):
+    """Register the ``bench`` sub-command (``func=run``)."""
     from ..benchmarks.suite import SECTIONS
 
     p = subparsers.add_parser("bench", help="benchmark rollouts, baselines, gradients and memory",
@@ -25,6 +26,7 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
+    """Run the benchmark sections that ``args`` select, print the table and write the JSON; returns the exit status."""
     from ..benchmarks import plot, suite
 
     if args.plot is not None and args.plot.exists() and not args.overwrite:

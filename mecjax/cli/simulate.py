@@ -19,6 +19,7 @@ _DEFAULT_DURATION = {"excitation": 30.0, "straight": 30.0, "turn": 30.0, "paper"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register the ``simulate`` sub-command (``func=run``)."""
     p = subparsers.add_parser(
         "simulate",
         help="simulate a recording with known parameters (and optional sensor noise)",
@@ -93,6 +94,7 @@ def _pose_sd(text):
 
 
 def run(args) -> int:
+    """Simulate the recording that ``args`` describe and write it; returns the exit status."""
     from .. import excitation, recording, trajectories
     from ..sensors import SensorNoise
     from ..simulation import simulate_excitation, simulate_set_trajectory
