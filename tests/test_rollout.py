@@ -216,10 +216,8 @@ def test_bad_function_input_and_state(setup):
 
 # ---------------------------------------------------------------------------
 # Checkpointing
-@pytest.mark.slow
-def test_checkpoint_every_identical():
-    """Chunks of 7 over 50 steps (a remainder chunk of 1), and a chunk longer than the rollout:
-    the same trajectory and the same gradient with respect to every parameter."""
+def test_checkpoint_every_identical_trajectory():
+    """Chunks of 7 over 50 steps (a remainder chunk of 1), and a chunk longer than the rollout."""
     p = mecjax.RobotParams.paper()
     s, u = _state(p), _torques()
     t0 = mecjax.rollout(p, s, u, 0.01)
@@ -227,6 +225,11 @@ def test_checkpoint_every_identical():
         t1 = mecjax.rollout(p, s, u, 0.01, checkpoint_every=ce)
         for field in t0._fields:
             np.testing.assert_allclose(getattr(t1, field), getattr(t0, field), rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_checkpoint_every_identical_gradient():
+    """The gradient with respect to every parameter through 50 steps in chunks of 7 (remainder 1)."""
     x0 = jnp.ones(11)
     g0 = jax.grad(rollout_loss)(x0)
     g1 = jax.grad(lambda x: rollout_loss(x, checkpoint_every=7))(x0)
