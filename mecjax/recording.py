@@ -264,7 +264,8 @@ def validate_recording(rec: Recording) -> None:
     ``phi``/``phi_dot`` (N, 4), ``pose`` (N, 3)); at least one motion group;
     finite values; ``t`` strictly increasing; plausible units (wheel angles
     jump by at most pi between consecutive samples, ``|phi_dot| <=``
-    :data:`MAX_WHEEL_SPEED`); the geometry (known keys, positive, ``r``
+    :data:`MAX_WHEEL_SPEED`, and with both ``phi`` and ``phi_dot``, the
+    rate of ``phi`` is about ``phi_dot``, not 57.3 times it); the geometry (known keys, positive, ``r``
     non-negative, not in millimetres). Messages name the field, the row
     (0-based sample index) and the column.
 
@@ -329,7 +330,30 @@ def validate_recording(rec: Recording) -> None:
                 f"{rec.phi_dot[row, col]:.4g} rad/s, more than the plausible {MAX_WHEEL_SPEED:g} rad/s: "
                 "wheel speeds must be in rad/s (not deg/s or counts/s)"
             )
+    if rec.phi is not None and rec.phi_dot is not None:
+        _check_rate_consistency(rec.t, rec.phi, rec.phi_dot)
     _check_geometry(rec.geometry)
+
+
+def _check_rate_consistency(t, phi, phi_dot) -> None:
+    """``phi_dot`` must be the rate of ``phi``: where the two are clearly
+    correlated, the least-squares factor in ``d phi/dt ~ k phi_dot`` must lie
+    in ``(0.5, 2)`` (deg/s against rad, rpm, rev/s or a flipped sign give
+    ``k`` = 1/57.3, 0.105, 6.28 or -1)."""
+    if t.shape[0] < 3:
+        return
+    rate = np.gradient(phi, t, axis=0)
+    x, y = phi_dot.ravel(), rate.ravel()
+    xx, yy = float(x @ x), float(y @ y)
+    if xx == 0 or yy == 0:
+        return
+    k = float(x @ y) / xx
+    corr = abs(float(x @ y)) / math.sqrt(xx * yy)
+    if corr > 0.9 and not 0.5 < k < 2.0:
+        raise ValueError(
+            f"Recording.phi_dot is not the rate of Recording.phi: d phi/dt = {k:.4g} x phi_dot "
+            f"(correlation {corr:.3f}); both must be in radians (phi [rad], phi_dot [rad/s], same sign convention)"
+        )
 
 
 # ----------------------------------------------------------------------

@@ -354,3 +354,15 @@ def test_csv_blank_lines(tmp_path):
     path.write_text("t,tau1,tau2,tau3,tau4,x,y,beta\n0,0,0,0,0,0,0,0\n\n1,0,0,0,0,0,0,0\n")
     with pytest.raises(ValueError, match="line 3 is empty, between data rows"):
         load(path)
+
+
+@pytest.mark.parametrize("factor, name", [(180 / np.pi, "deg/s"), (60 / (2 * np.pi), "rpm"), (-1.0, "flipped sign")])
+def test_wheel_speeds_in_other_units_than_the_angles(factor, name):
+    n = 200
+    t = np.arange(n) * 1e-3
+    w = 8.0 * np.sin(2 * np.pi * 2.0 * t)[:, None] * np.array([1.0, -1.0, 0.5, 2.0])
+    phi = np.cumsum(w, axis=0) * 1e-3
+    ok = make(n, t=t, phi=phi, phi_dot=w)  # consistent: accepted
+    np.testing.assert_array_equal(ok.phi_dot, w)
+    with pytest.raises(ValueError, match=r"phi_dot is not the rate of Recording\.phi"):
+        make(n, t=t, phi=phi, phi_dot=w * factor)
