@@ -206,11 +206,13 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series: dic
     items = []
     for i, s in enumerate(series):
         torque_fig(s, f"fit, recording {i}: torques ({estimate.model}, {estimate.method})", f"torques_fit_{i}.png")
-        motion_fig(s, f"fit, recording {i}: motion", f"motion_fit_{i}.png")
+        if s["recorded"]:
+            motion_fig(s, f"fit, recording {i}: motion", f"motion_fit_{i}.png")
         items.append((f"fit {i}", s))
     if validation_series is not None:
         torque_fig(validation_series, "held-out recording: torques", "torques_validation.png")
-        motion_fig(validation_series, "held-out recording: motion", "motion_validation.png")
+        if validation_series["recorded"]:
+            motion_fig(validation_series, "held-out recording: motion", "motion_validation.png")
         items.append(("held-out", validation_series))
     if items:
         residual_fig(items, "residuals.png")

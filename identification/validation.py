@@ -100,7 +100,8 @@ def validate(
 
     Returns:
         dict with ``torque`` (``rms`` [N m], ``relative``, per wheel ``rms_per_wheel``)
-        and ``motion`` (per recorded group: ``rms`` and ``relative``).
+        and ``motion`` (per recorded group: ``rms`` and ``relative``; or ``{"error": why}``
+        when the fit does not determine the parameters a simulation needs).
     """
     extra = estimate.extra or {}
     sign = sign or extra.get("sign", "smooth")
@@ -121,7 +122,15 @@ def validate(
             "samples_used": int(data.y.shape[0]),
         }
     }
-    params = _params(estimate, g)
+    try:
+        params = _params(estimate, g)
+    except ValueError as exc:
+        out["motion"] = {"error": str(exc)}
+        out["duration_s"] = float(recording.t[-1] - recording.t[0])
+        if return_series:
+            out["series"] = {"t_torque": data.t, "tau_measured": data.y, "tau_predicted": tau_pred,
+                             "t": np.asarray(recording.t), "simulated": {}, "recorded": {}}
+        return out
     motion = differentiation.wheel_motion(recording, spec, source)
     state0 = initial_state(recording, motion, params)
     dt = float(np.mean(np.diff(recording.t)))
@@ -136,12 +145,13 @@ def validate(
                           hold=hold, t0=float(recording.t[0]), sign=sign, slope=slope)
     m = min(n, traj.t.shape[0])
     sim = {"phi": np.asarray(traj.phi)[:m], "phi_dot": np.asarray(traj.phi_dot)[:m], "pose": np.asarray(traj.pose)[:m]}
-    if not all(np.all(np.isfinite(v)) for v in sim.values()):
-        raise ValueError("the simulation of the held-out recording diverged with the identified parameters")
     mo = {}
+    if not all(np.all(np.isfinite(v)) for v in sim.values()):
+        mo["error"] = "the simulation diverged with the identified parameters"
+        sim = {}
     for group in ("phi", "phi_dot", "pose"):
         rec_v = getattr(recording, group, None)
-        if rec_v is None:
+        if rec_v is None or not sim:
             continue
         rec_v = (recording.unwrapped_pose() if group == "pose" else np.asarray(rec_v))[:m]
         r = sim[group] - rec_v
@@ -155,6 +165,6 @@ def validate(
             "t_torque": data.t, "tau_measured": data.y, "tau_predicted": tau_pred,
             "t": np.asarray(recording.t), "simulated": sim,
             "recorded": {gname: (recording.unwrapped_pose() if gname == "pose" else np.asarray(getattr(recording, gname)))[:m]
-                         for gname in mo},
+                         for gname in mo if gname in sim},
         }
     return out

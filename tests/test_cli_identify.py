@@ -1,0 +1,140 @@
+"""``mecjax identify``: outputs, fixing, identifiability, and bad recordings leaving no output."""
+
+import json
+
+import numpy as np
+import pytest
+
+import mecjax
+from mecjax import excitation, recording, sensors, simulation
+from mecjax.cli import main
+
+P = mecjax.RobotParams.paper()
+GEOM = dict(R=0.035, r=0.015, s_x=0.095, s_y=0.158, g=9.81)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("recs")
+    noise = sensors.SensorNoise.realistic()
+    rich = simulation.simulate_excitation(P, excitation.default_excitation(duration=5.0), 1e-3, noise=noise, seed=4,
+                                          sample_every=4, record=("phi",))
+    # straight ahead: equal torques on all wheels, beta_dot = 0 (no Coriolis excitation)
+    t = np.arange(1000) * 4e-3
+    tau = (0.05 * np.sin(2 * np.pi * 0.5 * t) + 0.02)[:, None] * np.ones(4)
+    straight = simulation.simulate_recording(P, tau, 4e-3, noise=noise, seed=5, record=("phi",))
+    recording.save(rich, d / "rich.npz")
+    recording.save(rich.slice(0, 600), d / "part.csv")
+    recording.save(straight, d / "straight.npz")
+    return d
+
+
+def _result(out):
+    return json.loads((out / "result.json").read_text())
+
+
+def test_identify_writes_table_json_and_figures(files, tmp_path, capsys):
+    out = tmp_path / "fit"
+    rc = main(["identify", str(files / "rich.npz"), "--out", str(out), "--validate", str(files / "part.csv"),
+               "--fix", "m_k=0.4"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "95 % interval" in text and "m_pc" in text
+    res = _result(out)
+    assert res["model"] == "rigid" and res["method"] == "ls"
+    for name in ("m_pc", "I_pc", "I_k", "f", "m_p", "m_k", "I_pzp", "I_kzp"):
+        entry = res["parameters"][name]
+        assert set(entry) >= {"value", "stderr", "ci95", "identifiable"} and len(entry["ci95"]) == 2
+    assert res["parameters"]["m_pc"]["identifiable"]
+    assert res["parameters"]["m_pc"]["value"] == pytest.approx(3.6, rel=0.02)
+    # m_k fixed separates m_p = m_pc - 4 m_k; I_pzp/I_kzp stay only in combination
+    assert res["parameters"]["m_p"]["identifiable"] and res["parameters"]["m_p"]["value"] == pytest.approx(2.0, rel=0.05)
+    assert res["parameters"]["m_k"]["fixed"]
+    assert not res["parameters"]["I_pzp"]["identifiable"] and "I_pc = I_pzp + 4 I_kzp" in res["parameters"]["I_pzp"]["note"]
+    assert set(res["base_parameters"]) == {"m_e", "m_pc", "I_e", "m_pc_f"}
+    assert res["fit"]["residual_relative"] < 0.1
+    assert res["validation"]["torque"]["relative"] < 0.1
+    assert set(res["validation"]["motion"]) == {"phi"}
+    for f in ("torques_fit_0.png", "motion_fit_0.png", "residuals.png", "torques_validation.png"):
+        assert (out / f).stat().st_size > 1000
+    assert [p.name for p in tmp_path.iterdir()] == ["fit"]  # no temp folder left behind
+
+
+def test_straight_line_reports_m_pc_and_I_k_not_separable(files, tmp_path):
+    out = tmp_path / "s"
+    assert main(["identify", str(files / "straight.npz"), "--out", str(out), "--no-figures"]) == 0
+    res = _result(out)
+    for name in ("m_pc", "I_k"):
+        assert not res["parameters"][name]["identifiable"]
+    assert any({"m_pc", "I_k"} <= set(g) for g in res["identifiability"]["not_separable"])
+    assert res["base_parameters"]["m_e"]["identifiable"] and not res["base_parameters"]["m_pc"]["identifiable"]
+
+
+def _write_bad(d, name, sidecar=True, **arrays):
+    base = dict(t=np.arange(200) * 1e-3, tau=np.zeros((200, 4)), phi=np.zeros((200, 4)))
+    base.update(arrays)
+    base = {k: v for k, v in base.items() if v is not None}
+    np.savez(d / f"{name}.npz", **base)
+    if sidecar:
+        (d / f"{name}.json").write_text(json.dumps(GEOM))
+    return d / f"{name}.npz"
+
+
+def _bad_cases(d):
+    t = np.arange(200) * 1e-3
+    nan_tau = np.zeros((200, 4))
+    nan_tau[17, 2] = np.nan
+    jump = np.zeros((200, 4))
+    jump[50:, 0] = 4.0  # a jump of more than pi between two 1 kHz samples
+    return {
+        "non-increasing t": _write_bad(d, "dec", t=np.concatenate([t[:100], t[100:][::-1]])),
+        "duplicate t": _write_bad(d, "dup", t=np.concatenate([t[:100], t[99:199]])),
+        "NaN": _write_bad(d, "nan", tau=nan_tau),
+        "infinite": _write_bad(d, "inf", phi=np.where(np.arange(200)[:, None] == 3, np.inf, 0.0) * np.ones(4)),
+        "wrong shape": _write_bad(d, "shape", tau=np.zeros((200, 3))),
+        "no motion": _write_bad(d, "nomotion", phi=None),
+        "implausible units": _write_bad(d, "jump", phi=jump),
+        "no sidecar": _write_bad(d, "noside", sidecar=False),
+    }
+
+
+def test_bad_recordings_fail_cleanly_without_output(tmp_path, capsys):
+    d = tmp_path / "bad"
+    d.mkdir()
+    for case, path in _bad_cases(d).items():
+        out = tmp_path / f"out_{path.stem}"
+        rc = main(["identify", str(path), "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc != 0, case
+        assert "mecjax identify: error:" in err, case
+        assert not out.exists(), case
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]
+    # the geometry missing a key
+    p = _write_bad(d, "nogeom")
+    (d / "nogeom.json").write_text(json.dumps({"R": 0.035, "g": 9.81}))
+    assert main(["identify", str(p), "--out", str(tmp_path / "o")]) == 1
+    assert "s_x" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_out_folder_is_protected(files, tmp_path, capsys):
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures"]) == 1
+    assert "--overwrite" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["mine.txt"]
+    assert main(["identify", str(files / "rich.npz"), "--out", str(tmp_path / "new"), "--fix", "mass=3"]) == 1
+    assert "cannot fix" in capsys.readouterr().err and not (tmp_path / "new").exists()
+    assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures", "--overwrite"]) == 0
+    assert (out / "result.json").exists() and not (out / "mine.txt").exists()
+
+
+def test_output_error_method(files, tmp_path):
+    pytest.importorskip("identification.output_error")
+    out = tmp_path / "oe"
+    rc = main(["identify", str(files / "part.csv"), "--method", "output-error", "--out", str(out), "--max-iter", "20"])
+    assert rc == 0
+    res = _result(out)
+    assert res["method"] == "output-error"
+    assert res["parameters"]["m_pc"]["value"] == pytest.approx(3.6, rel=0.1)
+    assert (out / "trace.png").exists() and len(res["trace"]) >= 2
