@@ -24,7 +24,7 @@ def throughput(report: dict, path) -> Path:
         for impl in ("mecjax", "numpy", "diffrax", "scipy"):
             for dtype in ("float64", "float32"):
                 sel = sorted((r for r in rows if r["impl"] == impl and r["model"] == model and r["dtype"] == dtype
-                              and r["method"] in ("rk4", "DOP853 rtol=1e-8")), key=lambda r: r["batch"])
+                              and r["method"] in ("rk4", "DOP853 rtol=1e-08", "DOP853 rtol=1e-8")), key=lambda r: r["batch"])
                 if not sel:
                     continue
                 label = f"{impl} {'RK4' if impl != 'scipy' else 'DOP853'} {dtype}"

@@ -44,6 +44,7 @@ MODELS = ("paper", "rigid")
 METHODS = ("rk4", "semi_implicit_euler")
 DTYPES = ("float64", "float32")
 HEADLINE = ("paper", "rk4")
+SCIPY_RTOLS = (1e-8, 1e-6)  # as the issue asks, and looser: the accuracy section shows which matches mecjax
 SECTIONS = ("rates", "forward", "baselines", "accuracy", "gradient", "memory", "identification", "ceiling")
 
 
@@ -55,17 +56,20 @@ class Settings:
     batches: tuple = (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536)
     other_batches: tuple = (1, 16, 256, 4096)  # for the configurations other than HEADLINE
     numpy_batches: tuple = (1, 16, 256, 4096, 65536)
-    numpy_work: float = 1e7  # robot-steps per NumPy run (fewer steps at large batch)
+    numpy_work: float = 2e6  # robot-steps per NumPy run (fewer steps at large batch)
     diffrax_batches: tuple = (1, 256, 4096)
     diffrax_work: float = 4e6
-    scipy_trajectories: int = 3
+    scipy_trajectories: int = 2
     scipy_t1: float = workload.N_STEPS * workload.DT
     gradient_steps: int = workload.N_STEPS
     memory_steps: tuple = (10_000, 100_000, 1_000_000)
     memory_time_max_steps: int = 100_000
     identification_repeat: bool = True  # time a second, warm call of each estimator
     budget_s: float = 2.0
-    huge_work: float = 1e8  # above this many robot-steps per run: one timed run after the warm-up
+    huge_work: float = 1e7  # above this many robot-steps per run: one timed run after the warm-up
+    max_work: float = 2e7  # robot-steps per mecjax run: larger batches run fewer steps
+    gradient_batch: int = 64  # the batched gradient (one loss summed over robots)
+    gradient_batch_steps: int = 1000
     sections: tuple = SECTIONS
     dtypes: tuple = DTYPES
 
@@ -86,6 +90,8 @@ class Settings:
             memory_steps=(10_000, 1_000_000),
             memory_time_max_steps=10_000,
             identification_repeat=False,
+            gradient_batch=16,
+            gradient_batch_steps=200,
             budget_s=0.5,
         )
         values.update(changes)
@@ -123,9 +129,16 @@ def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
     args = (workload.batch_params(batch, dtype), workload.batch_state(batch, dtype))
     t = compile_and_time(fn, *args, **_runs_for(batch * n_steps, settings))
     row = dict(impl="mecjax", model=model, method=method, dtype=dtype_name, batch=batch, n_steps=n_steps,
-               compile_s=t["compile_s"], median_s=t["median_s"], runs=t["runs"],
-               robot_steps_per_s=batch * n_steps / t["median_s"])
+               compile_s=t["compile_s"], compile_cpu_s=t["compile_cpu_s"], median_s=t["median_s"],
+               median_cpu_s=t["median_cpu_s"], runs=t["runs"],
+               robot_steps_per_s=batch * n_steps / t["median_s"],
+               robot_steps_per_cpu_s=batch * n_steps / t["median_cpu_s"])
     return row
+
+
+def _steps_for(batch, settings):
+    """10,000 steps, fewer where ``batch * n_steps`` would exceed ``settings.max_work`` (same per-step cost)."""
+    return int(min(settings.n_steps, max(100, settings.max_work // batch)))
 
 
 def section_forward(settings) -> list:
@@ -136,7 +149,7 @@ def section_forward(settings) -> list:
             for method in METHODS:
                 batches = settings.batches if (model, method) == HEADLINE else settings.other_batches
                 for batch in batches:
-                    row = forward_row(model, method, dtype_name, batch, settings.n_steps, settings)
+                    row = forward_row(model, method, dtype_name, batch, _steps_for(batch, settings), settings)
                     _log(f"forward {model} {method} {dtype_name} B={batch}: "
                          f"{row['robot_steps_per_s']:.3g} robot-steps/s (compile {row['compile_s']:.2f} s)")
                     rows.append(row)
@@ -160,6 +173,8 @@ def section_baselines(settings, forward_rows) -> list:
                       batch=row["batch"])
         if ref is not None:
             row["mecjax_speedup"] = ref["robot_steps_per_s"] / row["robot_steps_per_s"]
+            if "median_cpu_s" in row:
+                row["mecjax_speedup_cpu"] = ref["robot_steps_per_cpu_s"] * row["median_cpu_s"] / (row["batch"] * row["n_steps"])
         return row
 
     # NumPy, vectorised over the batch.
@@ -167,16 +182,16 @@ def section_baselines(settings, forward_rows) -> list:
         np_dtype = np.float64 if dtype_name == "float64" else np.float32
         for model in MODELS:
             for method in METHODS:
-                if (model, method) != HEADLINE and dtype_name != "float64":
-                    continue
+                if (model, method) != HEADLINE and (dtype_name != "float64" or method != "rk4"):
+                    continue  # NumPy: RK4 of both models in float64, the headline also in float32
                 for batch in settings.numpy_batches:
                     n = int(min(settings.n_steps, max(50, settings.numpy_work // batch)))
                     robots = numpy_baseline.NumpyRobots(workload.params_values(batch), model, dtype=np_dtype)
                     y0 = numpy_baseline.initial_state(batch, np_dtype)
                     t = time_calls(lambda: robots.rollout(y0, workload.DT, n, method), min_runs=3, max_runs=3)
                     row = ratio(dict(impl="numpy", model=model, method=method, dtype=dtype_name, batch=batch,
-                                     n_steps=n, median_s=t["median_s"], runs=t["runs"],
-                                     robot_steps_per_s=batch * n / t["median_s"]))
+                                     n_steps=n, median_s=t["median_s"], median_cpu_s=t["median_cpu_s"],
+                                     runs=t["runs"], robot_steps_per_s=batch * n / t["median_s"]))
                     _log(f"numpy {model} {method} {dtype_name} B={batch}: {row['robot_steps_per_s']:.3g} "
                          f"(mecjax x{row.get('mecjax_speedup', float('nan')):.1f})")
                     rows.append(row)
@@ -196,6 +211,8 @@ def section_baselines(settings, forward_rows) -> list:
                 ref = forward_row(model, "rk4", "float64", batch, n, settings)
                 row["mecjax_robot_steps_per_s"] = ref["robot_steps_per_s"]
                 row["mecjax_speedup"] = ref["robot_steps_per_s"] / row["robot_steps_per_s"]
+                row["median_cpu_s"] = t["median_cpu_s"]
+                row["mecjax_speedup_cpu"] = t["median_cpu_s"] / ref["median_cpu_s"]
                 _log(f"diffrax {model} B={batch}: {row['robot_steps_per_s']:.3g} (mecjax x{row['mecjax_speedup']:.1f})")
                 rows.append(row)
     else:
@@ -205,21 +222,25 @@ def section_baselines(settings, forward_rows) -> list:
     if external.available("scipy"):
         values = workload.params_values(max(settings.scipy_trajectories, 1))
         n = int(round(settings.scipy_t1 / workload.DT))
-        for model in MODELS:
-            times, nfev = [], []
+        for model, rtol in ((m, r) for m in MODELS for r in SCIPY_RTOLS):
+            times, cpu, nfev = [], [], []
             for i in range(settings.scipy_trajectories + 1):  # the first one warms up
-                t0 = time.perf_counter()
-                _, nf = external.scipy_final_state(values, i % settings.scipy_trajectories, settings.scipy_t1, model)
+                t0, c0 = time.perf_counter(), time.process_time()
+                _, nf = external.scipy_final_state(values, i % settings.scipy_trajectories, settings.scipy_t1, model,
+                                                   rtol=rtol, atol=rtol * 1e-2)
                 if i:
                     times.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
                     nfev.append(nf)
             median = float(np.median(times))
             ref = forward_row(model, "rk4", "float64", 1, n, settings)
-            row = dict(impl="scipy", model=model, method="DOP853 rtol=1e-8", dtype="float64", batch=1, n_steps=n,
+            row = dict(impl="scipy", model=model, method=f"DOP853 rtol={rtol:g}", dtype="float64", batch=1, n_steps=n,
                        median_s=median, runs=len(times), nfev=int(np.median(nfev)),
                        robot_steps_per_s=n / median, mecjax_robot_steps_per_s=ref["robot_steps_per_s"],
-                       mecjax_speedup=ref["robot_steps_per_s"] * median / n)
-            _log(f"scipy {model}: {median:.3f} s per trajectory (mecjax x{row['mecjax_speedup']:.0f})")
+                       mecjax_speedup=ref["robot_steps_per_s"] * median / n,
+                       median_cpu_s=float(np.median(cpu)),
+                       mecjax_speedup_cpu=float(np.median(cpu)) / ref["median_cpu_s"])
+            _log(f"scipy {model} rtol={rtol:g}: {median:.3f} s per trajectory (mecjax x{row['mecjax_speedup']:.0f})")
             rows.append(row)
     else:
         rows.append(dict(impl="scipy", available=False))
@@ -237,15 +258,16 @@ def section_accuracy(settings) -> list:
     n = int(round(t1 / workload.DT))
     for model in MODELS:
         ref, _ = external.scipy_final_state(values, 0, t1, model, rtol=1e-13, atol=1e-13)
-        sp, _ = external.scipy_final_state(values, 0, t1, model)
+        sp = {rtol: external.scipy_final_state(values, 0, t1, model, rtol=rtol, atol=rtol * 1e-2)[0]
+              for rtol in SCIPY_RTOLS}
         fn = jax.jit(mecjax_final_state(model, "rk4", n))
         s = fn(workload.batch_params(1), workload.batch_state(1))
         mj = np.concatenate([np.asarray(s.pose[0]), np.asarray(s.phi[0]), np.asarray(s.phi_dot[0])])
         scale = np.abs(ref).max()
         rows.append(dict(model=model, t1=t1, max_abs_state=float(scale),
                          mecjax_rk4_1ms_error=float(np.abs(mj - ref).max()),
-                         scipy_dop853_error=float(np.abs(sp - ref).max())))
-        _log(f"accuracy {model}: mecjax {rows[-1]['mecjax_rk4_1ms_error']:.2e}, scipy {rows[-1]['scipy_dop853_error']:.2e}")
+                         scipy_dop853_error={f"{r:g}": float(np.abs(y - ref).max()) for r, y in sp.items()}))
+        _log(f"accuracy {model}: mecjax {rows[-1]['mecjax_rk4_1ms_error']:.2e}, scipy {rows[-1]['scipy_dop853_error']}")
     return rows
 
 
@@ -292,8 +314,29 @@ def section_gradient(settings) -> list:
                    reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
                    max_relative_difference=diff)
         row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
+        row["batch"] = 1
         _log(f"gradient {model}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
              f"(agree to {diff:.1e})")
+        rows.append(row)
+    # A batch of robots, each with its own parameters: one summed loss, per-robot gradients.
+    b, n = settings.gradient_batch, settings.gradient_batch_steps
+    pb = workload.batch_params(b)
+    for model in MODELS:
+        loss_i = _loss_fn(n, model=model)
+
+        def loss(pb):
+            return jnp.sum(jax.vmap(loss_i)(pb))
+
+        fwd = compile_and_time(loss, pb, budget_s=settings.budget_s)
+        rev = compile_and_time(jax.grad(loss), pb, budget_s=settings.budget_s)
+        jf = compile_and_time(jax.vmap(jax.jacfwd(loss_i)), pb, budget_s=settings.budget_s)
+        row = dict(model=model, batch=b, n_steps=n, n_params=len(jax.tree_util.tree_leaves(p)),
+                   forward_s=fwd["median_s"], reverse_s=rev["median_s"], jacfwd_s=jf["median_s"],
+                   forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
+                   jacfwd_compile_s=jf["compile_s"],
+                   reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"])
+        row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
+        _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f}")
         rows.append(row)
     return rows
 
@@ -379,13 +422,14 @@ def goals(report) -> dict:
     dx = [r["mecjax_speedup"] for r in base if r.get("impl") == "diffrax" and "mecjax_speedup" in r]
     if dx:
         out["diffrax_speedup_min"] = dict(value=min(dx), goal=5, met=min(dx) >= 5)
-    sp = [r["mecjax_speedup"] for r in base if r.get("impl") == "scipy" and "mecjax_speedup" in r]
-    if sp:
-        out["scipy_speedup_min"] = dict(value=min(sp), goal=50, met=min(sp) >= 50)
-    grad = report.get("gradient", [])
-    if grad:
-        best = max(min(r["reverse_ratio"], r["jacfwd_ratio"]) for r in grad)
-        out["gradient_cost_ratio"] = dict(value=best, goal=4, met=best <= 4)
+    for rtol in SCIPY_RTOLS:
+        sp = [r["mecjax_speedup"] for r in base if r.get("impl") == "scipy" and "mecjax_speedup" in r
+              and r["method"] == f"DOP853 rtol={rtol:g}"]
+        if sp:
+            out[f"scipy_speedup_min_rtol_{rtol:g}"] = dict(value=min(sp), goal=50, met=min(sp) >= 50)
+    for b in sorted({r["batch"] for r in report.get("gradient", [])}):
+        best = max(min(r["reverse_ratio"], r["jacfwd_ratio"]) for r in report["gradient"] if r["batch"] == b)
+        out[f"gradient_cost_ratio_batch_{b}"] = dict(value=best, goal=4, met=best <= 4)
     mem = [r for r in report.get("memory", []) if r["n_steps"] == 1_000_000]
     if mem:
         best = min(r["peak_bytes"] for r in mem) / 1e9
@@ -393,6 +437,8 @@ def goals(report) -> dict:
     comp = [r["compile_s"] for r in fwd]
     if comp:
         out["rollout_compile_s_max"] = dict(value=max(comp), goal=2, met=max(comp) <= 2)
+        cpu = [r["compile_cpu_s"] for r in fwd]
+        out["rollout_compile_cpu_s_max"] = dict(value=max(cpu), goal=2, met=max(cpu) <= 2)
     for r in report.get("ceiling", []):
         if (r["model"], r["method"]) == HEADLINE and "fraction_min_from_256" in r:
             v = r["fraction_min_from_256"]
@@ -419,20 +465,23 @@ def table(report) -> str:
         rows.append(("rates", dtype_name, ", ".join(f"{k} {v:.3g}/s" for k, v in r.items())))
     for r in report.get("forward", []):
         rows.append(("forward", f"{r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
-                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  (compile {r['compile_s']:.2f} s, {r['runs']} runs)"))
+                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  ({r['robot_steps_per_cpu_s']:.3g} per CPU-s; "
+                     f"compile {r['compile_s']:.2f} s, CPU {r['compile_cpu_s']:.2f} s; {r['runs']} runs)"))
     for r in report.get("baselines", []):
         if r.get("available") is False:
             rows.append(("baseline", r["impl"], "not available"))
             continue
         rows.append(("baseline", f"{r['impl']} {r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
-                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  mecjax x{_fmt(r.get('mecjax_speedup'))}"))
+                     f"{r['robot_steps_per_s']:.3g} robot-steps/s  mecjax x{_fmt(r.get('mecjax_speedup'))} "
+                     f"(CPU time x{_fmt(r.get('mecjax_speedup_cpu'))})"))
     for r in report.get("accuracy", []):
         if r.get("available") is False:
             continue
         rows.append(("accuracy", f"{r['model']} t1={r['t1']} s",
-                     f"mecjax RK4 1 ms {r['mecjax_rk4_1ms_error']:.2e}, SciPy DOP853 {r['scipy_dop853_error']:.2e}"))
+                     f"mecjax RK4 1 ms {r['mecjax_rk4_1ms_error']:.2e}, SciPy DOP853 "
+                     + ", ".join(f"rtol {k}: {v:.2e}" for k, v in r["scipy_dop853_error"].items())))
     for r in report.get("gradient", []):
-        rows.append(("gradient", f"{r['model']} n={r['n_steps']} ({r['n_params']} params)",
+        rows.append(("gradient", f"{r['model']} B={r['batch']} n={r['n_steps']} ({r['n_params']} params)",
                      f"reverse x{r['reverse_ratio']:.2f}, jacfwd x{r['jacfwd_ratio']:.2f} of forward "
                      f"{r['forward_s'] * 1e3:.1f} ms"))
     for r in report.get("memory", []):

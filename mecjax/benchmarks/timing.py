@@ -22,17 +22,20 @@ def time_calls(call: Callable[[], object], *, min_runs: int = 3, max_runs: int =
     seconds spent or ``max_runs`` runs.
 
     Returns:
-        ``{"median_s", "min_s", "runs", "warmup_s"}``.
+        ``{"median_s", "min_s", "runs", "warmup_s", "median_cpu_s"}`` (wall
+        clock, and this process's CPU time of the median run).
     """
     t = time.perf_counter()
     _block(call())
     warmup = time.perf_counter() - t
-    times = []
+    times, cpu = [], []
     while len(times) < min_runs or (sum(times) < budget_s and len(times) < max_runs):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         _block(call())
         times.append(time.perf_counter() - t)
-    return {"median_s": statistics.median(times), "min_s": min(times), "runs": len(times), "warmup_s": warmup}
+        cpu.append(time.process_time() - c)
+    return {"median_s": statistics.median(times), "min_s": min(times), "runs": len(times), "warmup_s": warmup,
+            "median_cpu_s": statistics.median(cpu)}
 
 
 def compile_and_time(fn: Callable, *args, **kwargs) -> dict:
@@ -40,13 +43,15 @@ def compile_and_time(fn: Callable, *args, **kwargs) -> dict:
 
     Returns:
         the :func:`time_calls` dict plus ``compile_s`` (tracing, lowering and
-        XLA compilation) and ``compiled`` (the executable, for cost analysis).
+        XLA compilation, wall clock), ``compile_cpu_s`` (the same in this
+        process's CPU time, which other processes' load does not inflate) and ``compiled`` (the executable, for cost analysis).
     """
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t
+    compile_s, compile_cpu_s = time.perf_counter() - t, time.process_time() - c
     out = time_calls(lambda: compiled(*args), **kwargs)
     out["compile_s"] = compile_s
+    out["compile_cpu_s"] = compile_cpu_s
     out["compiled"] = compiled
     return out
 
