@@ -105,3 +105,11 @@ def test_errors_exit_1_and_leave_nothing(tmp_path, capsys, extra, message):
     assert err.startswith("mecjax simulate: error:")
     assert re.search(message, err), err
     assert set(tmp_path.iterdir()) == before  # no partial output
+
+
+def test_bad_choice_is_a_usage_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--out", str(tmp_path / "run.npz"), "--scenario", "zigzag"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'zigzag'" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
