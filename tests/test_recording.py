@@ -366,3 +366,76 @@ def test_wheel_speeds_in_other_units_than_the_angles(factor, name):
     np.testing.assert_array_equal(ok.phi_dot, w)
     with pytest.raises(ValueError, match=r"phi_dot is not the rate of Recording\.phi"):
         make(n, t=t, phi=phi, phi_dot=w * factor)
+
+
+def _good_arrays(n=6):
+    rec = make(n)
+    return {k: np.array(v) for k, v in rec.arrays().items()}
+
+
+def _bad_cases():
+    def edit(field, fn):
+        def apply(a):
+            a[field] = fn(a[field])
+            return a
+        return apply
+
+    def setitem(field, idx, value):
+        def fn(x):
+            x = np.array(x)
+            x[idx] = value
+            return x
+        return edit(field, fn)
+
+    return [
+        ("t duplicate", setitem("t", 3, 2e-3), None, r"Recording\.t must be strictly increasing: row 3 .* duplicate of row 2"),
+        ("t decreasing", setitem("t", 4, 1e-3), None, r"row 4 .* earlier than row 3"),
+        ("tau nan", setitem("tau", (2, 1), np.nan), None, r"Recording\.tau: row 2, column 1 \(tau2\) is nan"),
+        ("pose inf", setitem("pose", (5, 0), np.inf), None, r"Recording\.pose: row 5, column 0 \(x\) is inf"),
+        ("phi degrees", edit("phi", lambda x: np.rad2deg(x) * 50), None, r"Recording\.phi: wheel \d \(phi\d\) jumps by"),
+        ("speed", setitem("phi_dot", (1, 3), -5e4), None, r"phi_dot: row 1, column 3 \(phi_dot4\) is -5e\+04 rad/s"),
+        ("no motion", lambda a: {"t": a["t"], "tau": a["tau"]}, None, "at least one motion group"),
+        ("geometry mm", None, {"R": 35.0}, r"geometry\['R'\] = 35.0 m is implausibly large"),
+        ("geometry negative", None, {"s_y": -0.158}, r"geometry\['s_y'\] must be positive"),
+        ("geometry zero", None, {"s_x": 0.0}, r"geometry\['s_x'\] must be positive"),
+    ]
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+@pytest.mark.parametrize("case", _bad_cases(), ids=lambda c: c[0])
+def test_bad_files_name_the_file_field_and_row(tmp_path, suffix, case):
+    _, change, geometry, pattern = case
+    arrays = _good_arrays()
+    if change is not None:
+        arrays = change(arrays)
+    path = tmp_path / f"bad{suffix}"
+    if suffix == ".npz":
+        np.savez(path, **arrays)
+    else:
+        fields = [f for f in ("t", "tau", "phi", "phi_dot", "pose") if f in arrays]
+        header = ",".join(c for f in fields for c in recording.CSV_COLUMNS[f])
+        np.savetxt(path, np.column_stack([arrays[f] for f in fields]), delimiter=",", header=header, comments="", fmt="%.17g")
+    side = dict(GEOMETRY)
+    side.update(geometry or {})
+    sidecar_path(path).write_text(json.dumps(side))
+    with pytest.raises(ValueError, match=pattern) as info:
+        load(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "arrays, pattern",
+    [
+        (dict(tau=np.zeros((6, 3))), r"tau must have shape \(N, 4\) = \(6, 4\), got \(6, 3\)"),
+        (dict(phi=np.zeros((5, 4))), r"phi has 5 rows but t has 6: expected shape \(6, 4\), got \(5, 4\)"),
+        (dict(pose=np.zeros((6, 3, 1))), r"pose must have shape \(N, 3\) = \(6, 3\), got \(6, 3, 1\)"),
+        (dict(t=np.zeros((6, 2))), r"t must have shape \(N,\), got \(6, 2\)"),
+    ],
+)
+def test_bad_shapes_in_npz_files(tmp_path, arrays, pattern):
+    good = _good_arrays()
+    good.update(arrays)
+    path = tmp_path / "bad.npz"
+    np.savez(path, **good)
+    with pytest.raises(ValueError, match=pattern):
+        load(path)
