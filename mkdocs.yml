@@ -3,6 +3,10 @@ site_description: Differentiable JAX simulator of a four-wheeled mecanum robot, 
 docs_dir: docs
 site_dir: site
 strict: true
+hooks:
+  - docs/hooks/sphinx_roles.py
+exclude_docs: |
+  hooks/
 
 theme:
   name: material

@@ -79,3 +79,12 @@ def test_every_notebook_is_in_the_nav():
     notebooks = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs" / "examples").glob("*.ipynb")}
     missing = [nb for nb in sorted(notebooks) if nb not in text]
     assert not missing, f"notebooks missing from the mkdocs nav: {missing}"
+
+
+def test_sphinx_roles_are_rendered(site):
+    """The docstrings' ``:class:`x``` roles become links or code, not raw text."""
+    leftover = [p.relative_to(site).as_posix() for p in (site / "api").glob("*/index.html")
+                if re.search(r":(class|func|meth|mod|data|attr):<code>", p.read_text())]
+    assert not leftover, f"raw Sphinx roles in {leftover}"
+    html = (site / "api" / "rollout" / "index.html").read_text()
+    assert 'href="../parameters/#mecjax.params.RobotParams"' in html
