@@ -160,6 +160,26 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
 
 
 @functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
+def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+    """Per-segment ``G G^T`` (K, P, P) with ``G = J^T dr/dtau`` (P, Ls*4): how white
+    noise on the recorded torques moves the normal equations' right-hand side."""
+    p = theta_free.shape[0]
+
+    def one(s, tau_k, y_k, w_k):
+        def f(x, tq):
+            return _segment(x[:p], x[p:], tq, y_k, w_k, geometry, dt, slope, model, method, sign, lin)[0]
+
+        x0 = jnp.concatenate([theta_free, s])
+        basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
+        Jr = jax.vmap(lambda v: jax.jvp(lambda x: f(x, tau_k), (x0,), (v,))[1], out_axes=-1)(basis)
+        _, vjp = jax.vjp(lambda tq: f(x0, tq), tau_k)
+        G = jax.vmap(lambda ct: vjp(ct)[0])(jnp.moveaxis(Jr, -1, 0))  # (P, Ls, 4)
+        return jnp.einsum("pla,qla->pq", G, G)
+
+    return jax.vmap(one)(S, tau, y, w)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
 def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
     """Weighted residuals (K, Ls, 11) and end states (K, ns) of all segments."""
     th = theta_free
@@ -294,9 +314,21 @@ class _Rec(NamedTuple):
     geometry: np.ndarray  # (5,)
     dt: float
     n_obs: int
+    torque_var: float  # known torque noise variance [N^2 m^2] (0: unknown / none)
 
 
-def _prepare(rec, i, model, segments, weights, ref_params) -> _Rec:
+def _torque_sd(rec, torque_sd, i) -> float:
+    """The torque noise sd [N m]: the caller's, else the recording's ``meta["noise"]``, else 0."""
+    if torque_sd is None:
+        noise = rec.meta.get("noise") if isinstance(rec.meta, dict) else None
+        torque_sd = (noise or {}).get("torque_sd_total", 0.0) if isinstance(noise, dict) else 0.0
+    v = float(np.broadcast_to(np.asarray(torque_sd, float), (max(i + 1, 1),))[i]) if np.ndim(torque_sd) else float(torque_sd)
+    if not np.isfinite(v) or v < 0:
+        raise ValueError(f"torque_sd of recording {i} must be a finite non-negative sd [N m], got {torque_sd!r}")
+    return v
+
+
+def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None) -> _Rec:
     dt = _uniform_dt(rec, i)
     geometry = _geometry(rec, i)
     if not rec.groups:
@@ -349,6 +381,7 @@ def _prepare(rec, i, model, segments, weights, ref_params) -> _Rec:
         geometry=geometry,
         dt=dt,
         n_obs=int(np.count_nonzero(w)),
+        torque_var=_torque_sd(rec, torque_sd, i) ** 2,
     )
 
 
@@ -447,6 +480,21 @@ def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Ev
             g[vi] += Jc_own.T @ ck_
             g[vj] += Jc_next.T @ ck_
     return _Eval(cost, A, g)
+
+
+def _torque_information(theta_free, S_list, recs, layout, opts) -> np.ndarray:
+    """``sum_k G_k G_k^T`` over all segments, in the global variable layout
+    (the continuity residuals' dependence on the torques is neglected)."""
+    p, n = layout.p, layout.n_var
+    Bm = np.zeros((n, n))
+    for r, S, idx in zip(recs, S_list, layout.index):
+        blocks = np.asarray(_torque_blocks(jnp.asarray(theta_free), opts["lin"], jnp.asarray(S), r.tau, r.y, r.w,
+                                           r.geometry, r.dt, opts["slope"], **_static(opts)))
+        cols = np.concatenate([np.arange(p), p + np.flatnonzero(r.free_state)])
+        for k in range(S.shape[0]):
+            vi = np.concatenate([np.arange(p), idx[k]])
+            Bm[np.ix_(vi, vi)] += blocks[k][np.ix_(cols, cols)] * r.torque_var
+    return Bm
 
 
 # ----------------------------------------------------------------------------
@@ -646,6 +694,7 @@ def fit_output_error(
     ftol: float = 1e-12,
     xtol: float = 1e-10,
     learning_rate: float = 1e-2,
+    torque_sd=None,
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -675,6 +724,14 @@ def fit_output_error(
         ftol, xtol: stop when the relative cost decrease is below ``ftol`` and
             the largest log-parameter step below ``xtol``.
         learning_rate: Adam's step size (scaled variables).
+        torque_sd: noise sd [N m] of the recorded torques (one number, or one
+            per recording); default: the recording's ``meta["noise"]``
+            (``torque_sd_total``), else unknown. The simulation is driven by
+            the *recorded* torques, so their noise acts as process noise:
+            with it known, the covariance is the sandwich
+            ``A^-1 (A + sigma_tau^2 G G^T) A^-1`` (``A = J^T J``,
+            ``G = J^T dr/dtau``); unknown, it is ``A^-1`` times the
+            a-posteriori variance factor.
 
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
@@ -708,7 +765,7 @@ def fit_output_error(
     if not coords:
         raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
     ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
-    recs = [_prepare(r, i, model, segments, weights, ref) for i, r in enumerate(recs_in)]
+    recs = [_prepare(r, i, model, segments, weights, ref, torque_sd) for i, r in enumerate(recs_in)]
     opts = dict(model=model, integrator=integrator, sign=sign, slope=slope, p=len(coords), progress=progress,
                 max_iter=int(max_iter), ftol=ftol, xtol=xtol, optimizer=method, learning_rate=learning_rate,
                 lin=(jnp.asarray(M), jnp.asarray(c)))
@@ -812,15 +869,34 @@ def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs,
 
     p = layout.p
     free_names = coords
-    F = _marginal_information(ev.A, p)  # information of the log-parameters (states marginalised)
+    F = _marginal_information(ev.A, p)  # information of the log-coordinates (states marginalised)
     dof = max(n_obs - layout.n_var, 1)
     sigma2 = 2.0 * ev.cost / dof  # a-posteriori variance factor (about 1 when the noise levels are right)
     geometry = dict(zip(GEOMETRY, (float(g) for g in recs[0].geometry)))
-    B = _surrogate_jacobian(F) if p else np.zeros((1, 0))
+    B = _surrogate_jacobian(F)
     # log-coordinates all have unit scale: a column below 1e-12 of the largest carries no information
     cond = unc.conditioning(B, names=free_names, scale=np.ones(p))
-    P, _ = unc.information_pinv(B, cond=cond)  # Cramer-Rao bound at the given noise levels
-    cov_z = sigma2 * P
+    P, _ = unc.information_pinv(B, cond=cond)  # Cramer-Rao bound at the given sensor noise (exact torques)
+    torque_known = all(r.torque_var > 0 for r in recs)
+    if torque_known:
+        # sandwich: the recorded torques' noise drives the simulation (process noise)
+        Bm = _torque_information(z, S_fit, recs, layout, opts)
+        d = np.sqrt(np.maximum(np.diag(ev.A), np.finfo(float).tiny))
+        e, V = np.linalg.eigh(0.5 * (ev.A + ev.A.T) / d[:, None] / d[None, :])  # Jacobi-scaled
+        keep = e > 1e-13 * e.max()
+        A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / d[:, None] / d[None, :]
+        full = A_pinv + A_pinv @ Bm @ A_pinv
+        cov_z = 0.5 * (full[:p, :p] + full[:p, :p].T)
+        # restrict to the determined subspace like the helpers do
+        R = cond.row_space
+        Dn = cond.column_scale
+        proj = (Dn[:, None] * (R @ R.T)) / Dn[None, :]
+        cov_z = proj @ cov_z @ proj.T
+        cov_kind = "sandwich (sensor noise + torque noise as process noise)"
+    else:
+        cov_z = sigma2 * P
+        cov_kind = "Gauss-Newton, scaled by the a-posteriori variance factor"
+
     def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
         return _linear(zz, opts["lin"])
 
@@ -835,6 +911,7 @@ def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs,
     extra = dict(info)
     extra.update(
         variance_factor=sigma2,
+        covariance=cov_kind,
         dof=dof,
         n_residuals=n_obs,
         n_variables=layout.n_var,

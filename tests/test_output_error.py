@@ -165,6 +165,7 @@ def test_stderr_is_the_cramer_rao_bound_scaled_by_the_variance_factor(paper_para
     assert (hi - lo) / 2 == pytest.approx(1.959964 * est.parameters["I_pc"].stderr, rel=1e-5)
 
 
+@pytest.mark.slow  # compiling reverse mode through the scan and L-BFGS's line search takes a while
 def test_lbfgs_alternative_converges(paper_params, rigid_rec):
     p = paper_params
     est = fit_output_error(rigid_rec, model="rigid", init=_perturbed(p, (1.05, 0.95, 1.05, 0.95)), method="lbfgs",
