@@ -3,6 +3,9 @@ site_description: Differentiable JAX simulator of a four-wheeled mecanum robot, 
 docs_dir: docs
 site_dir: site
 strict: true
+validation:
+  anchors: warn
+  unrecognized_links: warn
 hooks:
   - docs/hooks/sphinx_roles.py
 exclude_docs: |
