@@ -11,7 +11,13 @@ noise-free :class:`~mecjax.recording.Recording` into a measured one:
   revolution, ``phi_q = 2 pi / counts * round(phi / (2 pi / counts))``
   (the nearest count: an error uniform in ``+-pi / counts``);
 - wheel speeds: Gaussian noise ``speed_sd`` [rad/s];
-- pose: Gaussian noise ``pose_sd = (sd_x [m], sd_y [m], sd_beta [rad])``.
+- pose: Gaussian noise ``pose_sd = (sd_x [m], sd_y [m], sd_beta [rad])``;
+- roller ripple: a mecanum wheel with ``n_rollers`` rollers adds a torque
+  ripple ``roller_ripple sin(n_rollers phi_i + theta_i)`` [N m] to wheel
+  ``i``'s torque reading, at the roller-passing frequency
+  ``n_rollers |phi_dot| / (2 pi)``, with a random phase ``theta_i`` (needs
+  the true wheel angles ``phi`` in the recording). The motion does not
+  feel it: it is what an identification's filter must remove without bias.
 
 Each channel draws from its own stream of a ``numpy`` ``SeedSequence``,
 so the same seed gives the same noise, and changing one channel's level
@@ -29,7 +35,7 @@ from .recording import Recording
 
 __all__ = ["SensorNoise", "apply_noise", "quantize_angle", "make_rng"]
 
-_CHANNELS = ("tau", "phi_dot", "pose")
+_CHANNELS = ("tau", "phi_dot", "pose", "ripple")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +52,8 @@ class SensorNoise:
         speed_sd: wheel speed noise standard deviation [rad/s].
         pose_sd: pose noise standard deviations ``(x [m], y [m], beta [rad])``
             (a single number applies to all three).
+        roller_ripple: amplitude of the roller-passing torque ripple [N m].
+        n_rollers: rollers per wheel (the ripple's order in ``phi``).
     """
 
     torque_sd: float = 0.0
@@ -53,9 +61,14 @@ class SensorNoise:
     encoder_counts: int | None = None
     speed_sd: float = 0.0
     pose_sd: tuple = (0.0, 0.0, 0.0)
+    roller_ripple: float = 0.0
+    n_rollers: int = 8
 
     def __post_init__(self):
-        for name in ("torque_sd", "torque_sd_rel", "speed_sd"):
+        if isinstance(self.n_rollers, bool) or int(self.n_rollers) != self.n_rollers or self.n_rollers < 1:
+            raise ValueError(f"SensorNoise.n_rollers must be a positive integer, got {self.n_rollers!r}")
+        object.__setattr__(self, "n_rollers", int(self.n_rollers))
+        for name in ("torque_sd", "torque_sd_rel", "speed_sd", "roller_ripple"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
                 raise ValueError(f"SensorNoise.{name} must be a finite number, got {value!r}")
@@ -91,6 +104,7 @@ class SensorNoise:
             and self.encoder_counts is None
             and self.speed_sd == 0
             and not any(self.pose_sd)
+            and self.roller_ripple == 0
         )
 
     def to_dict(self) -> dict:
@@ -168,11 +182,19 @@ def apply_noise(rec: Recording, noise: SensorNoise, key_or_seed=0) -> Recording:
     """
     if not isinstance(noise, SensorNoise):
         raise ValueError(f"noise must be a SensorNoise, got {type(noise).__name__}")
-    rng_tau, rng_speed, rng_pose = make_rng(key_or_seed)
+    rng_tau, rng_speed, rng_pose, rng_ripple = make_rng(key_or_seed)
     changes = {}
     sd_tau = noise.torque_sd_for(rec.tau)
+    tau = rec.tau
     if sd_tau > 0:
-        changes["tau"] = rec.tau + rng_tau.normal(0.0, sd_tau, rec.tau.shape)
+        tau = tau + rng_tau.normal(0.0, sd_tau, rec.tau.shape)
+    if noise.roller_ripple > 0:
+        if rec.phi is None:
+            raise ValueError("SensorNoise.roller_ripple needs the wheel angles phi in the recording (record 'phi')")
+        theta = rng_ripple.uniform(0.0, 2.0 * math.pi, 4)
+        tau = tau + noise.roller_ripple * np.sin(noise.n_rollers * rec.phi + theta)
+    if tau is not rec.tau:
+        changes["tau"] = tau
     if rec.phi is not None and noise.encoder_counts is not None:
         changes["phi"] = quantize_angle(rec.phi, noise.encoder_counts)
     if rec.phi_dot is not None and noise.speed_sd > 0:

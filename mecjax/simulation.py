@@ -138,6 +138,8 @@ def simulate_recording(
     sample_every = int(sample_every)
     if noise is not None and not isinstance(noise, SensorNoise):
         raise ValueError(f"noise must be a SensorNoise or None, got {type(noise).__name__}")
+    if noise is not None and noise.roller_ripple > 0 and "phi" not in record:
+        raise ValueError("SensorNoise.roller_ripple needs the wheel angles phi in the recording (record 'phi')")
     if state0 is None:
         dtype = jnp.result_type(float) if callable(torques) else jnp.result_type(jnp.asarray(torques).dtype, float)
         state0 = State.zeros(dtype)

@@ -20,7 +20,7 @@ FAST = ["--duration", "3", "--rate", "100"]
 def test_writes_a_recording_with_truth_and_noise(tmp_path, capsys):
     out = tmp_path / "run.npz"
     rc = main(["simulate", "--out", str(out), *FAST, "--torque-noise-rel", "0.02", "--encoder-counts", "4096",
-               "--seed", "5"])
+               "--roller-ripple", "0.001", "--n-rollers", "12", "--seed", "5"])
     assert rc == 0
     assert "wrote" in capsys.readouterr().out
     rec = load(out)
@@ -31,6 +31,7 @@ def test_writes_a_recording_with_truth_and_noise(tmp_path, capsys):
     assert set(rec.meta["truth"]) == set(FIELDS)
     assert rec.meta["model"] == "rigid" and rec.meta["scenario"] == "excitation"
     assert rec.meta["noise"]["torque_sd_rel"] == 0.02 and rec.meta["noise_seed"] == 5
+    assert rec.meta["noise"]["roller_ripple"] == 0.001 and rec.meta["noise"]["n_rollers"] == 12
     step = 2 * np.pi / 4096
     np.testing.assert_allclose(rec.phi / step, np.round(rec.phi / step), atol=1e-9)
 
@@ -85,6 +86,7 @@ def test_refuses_to_overwrite(tmp_path, capsys):
         (["--out", "{d}/run.npz", "--encoder-counts", "0"], "encoder_counts must be a positive integer"),
         (["--out", "{d}/run.npz", "--pose-noise", "1,2"], "--pose-noise must be one number or x,y,beta"),
         (["--out", "{d}/run.npz", "--record", "phi,speed"], "unknown motion group 'speed'"),
+        (["--out", "{d}/run.npz", "--record", "pose", "--roller-ripple", "0.01"], "roller_ripple needs the wheel angles"),
         (["--out", "{d}/run.npz", "--params-json", "{d}/bad.json"], r"unknown field\(s\) \['mass'\]"),
         (["--out", "{d}/run.npz", "--params-json", "{d}/zero_ik.json", "--model", "paper"], "I_k must be positive"),
         (["--out", "{d}/run.npz", "--params-json", "{d}/mm.json"], "RobotParams.R must be"),

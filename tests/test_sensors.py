@@ -124,3 +124,29 @@ def test_dict_round_trip_and_bad_seed():
     assert SensorNoise.from_dict(noise.to_dict()) == noise
     with pytest.raises(ValueError, match="seed must be"):
         apply_noise(clean(10), noise, "seven")
+
+
+def test_roller_ripple_amplitude_and_order():
+    rec = clean(4000)
+    A, n = 0.02, 8
+    out = apply_noise(rec, SensorNoise(roller_ripple=A, n_rollers=n), 2)
+    e = out.tau - rec.tau
+    for i in range(4):
+        basis = np.column_stack([np.sin(n * rec.phi[:, i]), np.cos(n * rec.phi[:, i])])
+        c, *_ = np.linalg.lstsq(basis, e[:, i], rcond=None)
+        assert math.hypot(*c) == pytest.approx(A, rel=1e-10)
+        np.testing.assert_allclose(basis @ c, e[:, i], atol=1e-12)  # nothing else added
+    np.testing.assert_array_equal(out.phi, rec.phi)  # the motion does not feel it
+    # Adding ripple leaves the white torque noise's realisation unchanged.
+    white = apply_noise(rec, SensorNoise(torque_sd=0.01), 2).tau - rec.tau
+    both = apply_noise(rec, SensorNoise(torque_sd=0.01, roller_ripple=A, n_rollers=n), 2).tau - rec.tau
+    np.testing.assert_allclose(both - e, white, atol=1e-12)
+
+
+def test_roller_ripple_needs_wheel_angles():
+    rec = clean(10)
+    no_phi = Recording(rec.t, rec.tau, pose=rec.pose)
+    with pytest.raises(ValueError, match="roller_ripple needs the wheel angles phi"):
+        apply_noise(no_phi, SensorNoise(roller_ripple=0.01), 0)
+    with pytest.raises(ValueError, match="n_rollers must be a positive integer"):
+        SensorNoise(n_rollers=0)

@@ -52,6 +52,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--speed-noise", type=float, default=0.0, metavar="RAD_S", help="wheel speed noise sd [rad/s]")
     p.add_argument("--pose-noise", type=str, default="0", metavar="SD",
                    help="pose noise sd: one number, or x,y,beta [m, m, rad]")
+    p.add_argument("--roller-ripple", type=float, default=0.0, metavar="NM",
+                   help="amplitude of the roller-passing torque ripple in the torque readings [N m]")
+    p.add_argument("--n-rollers", type=int, default=8, metavar="N", help="rollers per wheel (default: 8)")
     p.add_argument("--record", type=str, default="phi,phi_dot,pose", metavar="GROUPS",
                    help="motion groups to record, comma-separated (default: phi,phi_dot,pose)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
@@ -127,6 +130,8 @@ def run(args) -> int:
         encoder_counts=args.encoder_counts,
         speed_sd=args.speed_noise,
         pose_sd=_pose_sd(args.pose_noise),
+        roller_ripple=args.roller_ripple,
+        n_rollers=args.n_rollers,
     )
     record = tuple(g.strip() for g in args.record.split(",") if g.strip())
     params = _params(args.params_json)
