@@ -28,6 +28,7 @@ DEMO_SAMPLE_EVERY = 4
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``mecjax demo`` on the sub-command parsers; returns its parser."""
     p = subparsers.add_parser(
         "demo",
         help="identify the paper's robot from the bundled noisy recording (least squares and output error)",
@@ -97,6 +98,7 @@ def _row(name, truth, estimates):
 
 
 def run(args) -> int:
+    """Run ``mecjax demo`` with parsed arguments; returns the exit status (0 on success)."""
     from identification import report
     from identification.least_squares import fit_least_squares
     from identification.output_error import fit_output_error

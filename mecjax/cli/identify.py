@@ -26,6 +26,7 @@ METHODS = ("ls", "output-error")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``mecjax identify`` on the sub-command parsers; returns its parser."""
     p = subparsers.add_parser(
         "identify",
         help="identify the robot's masses, inertias and rolling friction from recordings",
@@ -146,6 +147,7 @@ def write_outputs(est, recs, paths, out: Path, *, heldout=None, heldout_path=Non
 
 
 def run(args) -> int:
+    """Run ``mecjax identify`` with parsed arguments; returns the exit status (0 on success)."""
     from identification import report
     from identification.base_parameters import parse_fixed
     from identification.differentiation import FilterSpec
