@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import simpson
 
 import mecjax
-from mecjax import dynamics, friction, integrators, trajectories
+from mecjax import dynamics, integrators, trajectories
 
 N_VEC = jnp.array([1.0, 1.0, -1.0, -1.0])
 

@@ -4,7 +4,6 @@ platform equations against the wheel equations."""
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from hypothesis import strategies as st
 
 import mecjax
 from mecjax import dynamics, kinematics
-from mecjax.models import paper, rigid
+from mecjax.models import paper
 
 SETTINGS = settings(max_examples=25, deadline=None)
 
