@@ -45,7 +45,9 @@ def rates(dtype=jnp.float64, size: int = 4096, iters: int = 400, budget_s: float
     16 multiply-adds (2 flops each, as XLA counts them) per element.
 
     Returns:
-        ``{"sin": ..., "cos": ..., "tanh": ..., "flop": ...}`` [1/s].
+        ``{"sin": ..., "cos": ..., "tanh": ..., "flop": ...}`` [1/s] by the wall
+        clock, and the same per second of this process's CPU time under
+        ``"sin_cpu"`` etc.
     """
     one = jnp.asarray(1.0, dtype)
     kernels = {
@@ -66,6 +68,7 @@ def rates(dtype=jnp.float64, size: int = 4096, iters: int = 400, budget_s: float
         run, x0 = _loop(body, size, iters, dtype)
         timing = compile_and_time(run, x0, budget_s=budget_s)
         out[name] = size * iters * per_element / timing["median_s"]
+        out[name + "_cpu"] = size * iters * per_element / timing["median_cpu_s"]
     return out
 
 
@@ -95,18 +98,19 @@ def count_ops(fn, *args) -> dict:
     return counts
 
 
-def ceiling(op_counts: dict, flops: float, rate: dict) -> dict:
+def ceiling(op_counts: dict, flops: float, rate: dict, clock: str = "") -> dict:
     """The arithmetic ceiling [robot-steps/s] of a step and where its time goes.
 
     Args:
         op_counts: evaluations per robot-step of ``sin``, ``cos``, ``tanh``.
         flops: other floating-point operations per robot-step (XLA's count).
         rate: :func:`rates`.
+        clock: ``""`` (wall-clock rates) or ``"_cpu"`` (CPU-time rates).
 
     Returns:
         ``{"steps_per_s", "seconds_per_step": {op: s}}``; an operation without
         a measured rate is costed like ``sin``.
     """
-    seconds = {op: n / rate.get(op, rate["sin"]) for op, n in op_counts.items()}
-    seconds["flop"] = flops / rate["flop"]
+    seconds = {op: n / rate.get(op + clock, rate["sin" + clock]) for op, n in op_counts.items()}
+    seconds["flop"] = flops / rate["flop" + clock]
     return {"steps_per_s": 1.0 / sum(seconds.values()), "seconds_per_step": seconds}

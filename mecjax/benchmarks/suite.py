@@ -386,17 +386,22 @@ def section_ceiling(settings, rates, forward_rows) -> list:
             ops = {k: v / (b * n) for k, v in ceiling_mod.count_ops(fn, *args).items()}
             xla = {k: v / b for k, v in cost(jax.jit(fn).lower(*args).compile()).items()}
             c = ceiling_mod.ceiling(ops, xla["flops"], rates[dtype_name])
+            c_cpu = ceiling_mod.ceiling(ops, xla["flops"], rates[dtype_name], clock="_cpu")
             measured = [r for r in forward_rows if r["impl"] == "mecjax" and r["model"] == model
                         and r["method"] == method and r["dtype"] == dtype_name and r["batch"] >= 256]
             row = dict(model=model, method=method, dtype=dtype_name, ops_per_robot_step=ops,
                        xla_flops_per_robot_step=xla["flops"], xla_transcendentals_per_robot_step=xla["transcendentals"],
-                       ceiling_robot_steps_per_s=c["steps_per_s"], seconds_per_step=c["seconds_per_step"])
+                       ceiling_robot_steps_per_s=c["steps_per_s"], seconds_per_step=c["seconds_per_step"],
+                       ceiling_robot_steps_per_cpu_s=c_cpu["steps_per_s"])
             if measured:
                 best = max(measured, key=lambda r: r["robot_steps_per_s"])
                 worst = min(measured, key=lambda r: r["robot_steps_per_s"])
                 row.update(best_batch=best["batch"], best_robot_steps_per_s=best["robot_steps_per_s"],
                            fraction_best=best["robot_steps_per_s"] / c["steps_per_s"],
                            fraction_min_from_256=worst["robot_steps_per_s"] / c["steps_per_s"],
+                           fraction_best_cpu=max(r["robot_steps_per_cpu_s"] for r in measured) / c_cpu["steps_per_s"],
+                           fraction_min_from_256_cpu=min(r["robot_steps_per_cpu_s"] for r in measured)
+                           / c_cpu["steps_per_s"],
                            achieved_gflops=best["robot_steps_per_s"] * xla["flops"] / 1e9)
             rows.append(row)
             _log(f"ceiling {model} {method} {dtype_name}: {c['steps_per_s']:.3g} robot-steps/s, "
@@ -443,6 +448,9 @@ def goals(report) -> dict:
         if (r["model"], r["method"]) == HEADLINE and "fraction_min_from_256" in r:
             v = r["fraction_min_from_256"]
             out[f"ceiling_fraction_{r['dtype']}"] = dict(value=v, best=r["fraction_best"], goal=0.6, met=v >= 0.6)
+            v = r["fraction_min_from_256_cpu"]
+            out[f"ceiling_fraction_cpu_{r['dtype']}"] = dict(value=v, best=r["fraction_best_cpu"], goal=0.6,
+                                                            met=v >= 0.6)
     return out
 
 
@@ -462,7 +470,7 @@ def table(report) -> str:
                  f"{m['cpu_count']} cores), jax {m['jax']}, load {m.get('load_average')}")
     rows = []
     for dtype_name, r in report.get("rates", {}).items():
-        rows.append(("rates", dtype_name, ", ".join(f"{k} {v:.3g}/s" for k, v in r.items())))
+        rows.append(("rates", dtype_name, ", ".join(f"{k} {v:.3g}/s" for k, v in r.items() if "_cpu" not in k)))
     for r in report.get("forward", []):
         rows.append(("forward", f"{r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
                      f"{r['robot_steps_per_s']:.3g} robot-steps/s  ({r['robot_steps_per_cpu_s']:.3g} per CPU-s; "
@@ -573,3 +581,100 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1))
     return report
+
+
+def markdown(report) -> str:
+    """The report's tables in Markdown (as pasted into ``docs/performance.md``)."""
+    out = []
+    m = report["machine"]
+    out.append(f"Device: **{m['device']}** ({m['backend']}), {m.get('cpu_model', m['processor'])}, "
+               f"{m['cpu_count']} cores; jax {m['jax']}; load average at start "
+               f"{', '.join(f'{x:.1f}' for x in m.get('load_average', []))}, at end "
+               f"{', '.join(f'{x:.1f}' for x in m.get('load_average_end') or [])}; run started {report['started']}, "
+               f"took {report['wall_s'] / 60:.1f} min{' (quick form)' if report.get('quick') else ''}.\n")
+    if report.get("rates"):
+        out.append("| rate | " + " | ".join(f"{d} (wall) | {d} (CPU time)" for d in report["rates"]) + " |")
+        out.append("|---|" + "---:|" * (2 * len(report["rates"])))
+        for op in ("sin", "cos", "tanh", "flop"):
+            out.append(f"| {op} [1/s] | " + " | ".join(f"{r[op]:.3g} | {r.get(op + '_cpu', float('nan')):.3g}"
+                                                      for r in report["rates"].values()) + " |")
+        out.append("")
+    fwd = report.get("forward", [])
+    if fwd:
+        out.append("| model | method | dtype | batch | steps | robot-steps/s | per CPU-second | compile [s] (CPU) |")
+        out.append("|---|---|---|---:|---:|---:|---:|---:|")
+        for r in fwd:
+            out.append(f"| {r['model']} | {r['method']} | {r['dtype']} | {r['batch']} | {r['n_steps']} | "
+                       f"{r['robot_steps_per_s']:.3g} | {r['robot_steps_per_cpu_s']:.3g} | "
+                       f"{r['compile_s']:.2f} ({r['compile_cpu_s']:.2f}) |")
+        out.append("")
+    base = [r for r in report.get("baselines", []) if r.get("available", True)]
+    if base:
+        out.append("| baseline | model | method | dtype | batch | steps | robot-steps/s | mecjax speed-up (wall) | (CPU time) |")
+        out.append("|---|---|---|---|---:|---:|---:|---:|---:|")
+        for r in base:
+            out.append(f"| {r['impl']} | {r['model']} | {r['method']} | {r['dtype']} | {r['batch']} | {r['n_steps']} | "
+                       f"{r['robot_steps_per_s']:.3g} | {_fmt(r.get('mecjax_speedup'))} | "
+                       f"{_fmt(r.get('mecjax_speedup_cpu'))} |")
+        out.append("")
+    for r in report.get("baselines", []):
+        if r.get("available") is False:
+            out.append(f"{r['impl']}: not available (install the `bench` extra).\n")
+    acc = [r for r in report.get("accuracy", []) if r.get("available", True)]
+    if acc:
+        out.append("| model | simulated [s] | mecjax RK4, 1 ms | " +
+                   " | ".join(f"SciPy DOP853 rtol {k}" for k in acc[0]["scipy_dop853_error"]) + " |")
+        out.append("|---|---:|---:|" + "---:|" * len(acc[0]["scipy_dop853_error"]))
+        for r in acc:
+            out.append(f"| {r['model']} | {r['t1']:g} | {r['mecjax_rk4_1ms_error']:.2e} | " +
+                       " | ".join(f"{v:.2e}" for v in r["scipy_dop853_error"].values()) + " |")
+        out.append("")
+    grad = report.get("gradient", [])
+    if grad:
+        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | forward mode (`jax.jacfwd`) | compile fwd / rev / jacfwd [s] |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|")
+        for r in grad:
+            out.append(f"| {r['model']} | {r['batch']} | {r['n_steps']} | {r['forward_s'] * 1e3:.2f} | "
+                       f"x{r['reverse_ratio']:.2f} | x{r['jacfwd_ratio']:.2f} | {r['forward_compile_s']:.1f} / "
+                       f"{r['reverse_compile_s']:.1f} / {r['jacfwd_compile_s']:.1f} |")
+        out.append("")
+    mem = report.get("memory", [])
+    if mem:
+        out.append("| gradient | steps | checkpoint_every | peak memory [MiB] | time [s] |")
+        out.append("|---|---:|---:|---:|---:|")
+        for r in mem:
+            t = f"{r['median_s']:.3f}" if "median_s" in r else "-"
+            out.append(f"| {r['mode']} | {r['n_steps']:,} | {r['checkpoint_every'] or '-'} | "
+                       f"{r['peak_bytes'] / 2**20:.1f} | {t} |")
+        out.append("")
+    ident = report.get("identification", [])
+    if ident:
+        out.append("| estimator | first call (compile included) [s] | warm call [s] |")
+        out.append("|---|---:|---:|")
+        for r in ident:
+            if r.get("available"):
+                warm = f"{r['wall_s']:.2f}" if r.get("warm", True) else "-"
+                out.append(f"| {r['estimator']} | {r['first_s']:.2f} | {warm} |")
+            else:
+                out.append(f"| {r['estimator']} | not available | |")
+        out.append("")
+    ceil = report.get("ceiling", [])
+    if ceil:
+        out.append("| model | method | dtype | XLA flops / robot-step | sin, cos, tanh / robot-step | ceiling [robot-steps/s] | best measured (batch) | fraction: best, min over batch >= 256 | same in CPU time |")
+        out.append("|---|---|---|---:|---|---:|---:|---:|---:|")
+        for r in ceil:
+            ops = ", ".join(f"{r['ops_per_robot_step'].get(k, 0):.2f}" for k in ("sin", "cos", "tanh"))
+            best = (f"{r['best_robot_steps_per_s']:.3g} ({r['best_batch']}) | {r['fraction_best']:.0%}, "
+                    f"{r['fraction_min_from_256']:.0%} | {r['fraction_best_cpu']:.0%}, "
+                    f"{r['fraction_min_from_256_cpu']:.0%}") if "fraction_best" in r else "- | - | -"
+            out.append(f"| {r['model']} | {r['method']} | {r['dtype']} | {r['xla_flops_per_robot_step']:.0f} | {ops} | "
+                       f"{r['ceiling_robot_steps_per_s']:.3g} | {best} |")
+        out.append("")
+    g = report.get("goals", {})
+    if g:
+        out.append("| goal | measured | target | met |")
+        out.append("|---|---:|---:|---|")
+        for name, v in g.items():
+            out.append(f"| {name} | {v['value']:.3g} | {v['goal']} | {'yes' if v['met'] else '**no**'} |")
+        out.append("")
+    return "\n".join(out)

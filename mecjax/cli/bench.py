@@ -21,6 +21,7 @@ def add_parser(subparsers):
     p.add_argument("--sections", nargs="+", choices=SECTIONS, metavar="SECTION",
                    help=f"run only these sections (of {', '.join(SECTIONS)})")
     p.add_argument("--plot", type=Path, help="also draw throughput against batch size to this PNG")
+    p.add_argument("--markdown", type=Path, help="also write the tables in Markdown to this file")
     p.set_defaults(func=run)
     return p
 
@@ -29,11 +30,15 @@ def run(args) -> int:
     """Run the benchmark sections that ``args`` select, print the table and write the JSON; returns the exit status."""
     from ..benchmarks import plot, suite
 
-    if args.plot is not None and args.plot.exists() and not args.overwrite:
-        raise FileExistsError(f"{args.plot} exists (pass --overwrite to replace it)")
+    for extra in (args.plot, args.markdown):
+        if extra is not None and extra.exists() and not args.overwrite:
+            raise FileExistsError(f"{extra} exists (pass --overwrite to replace it)")
     report = suite.run(quick=args.quick, out=args.out, overwrite=args.overwrite, sections=args.sections)
     print(f"wrote {args.out}")
     if args.plot is not None:
         plot.throughput(report, args.plot)
         print(f"wrote {args.plot}")
+    if args.markdown is not None:
+        args.markdown.write_text(suite.markdown(report))
+        print(f"wrote {args.markdown}")
     return 0
