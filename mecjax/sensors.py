@@ -177,7 +177,7 @@ def apply_noise(rec: Recording, noise: SensorNoise, key_or_seed=0) -> Recording:
         >>> from mecjax.recording import Recording
         >>> rec = Recording(np.arange(3.0), np.ones((3, 4)), phi=np.full((3, 4), 0.1))
         >>> noisy = apply_noise(rec, SensorNoise(encoder_counts=4), 0)
-        >>> noisy.phi[0, 0]
+        >>> float(noisy.phi[0, 0])
         0.0
     """
     if not isinstance(noise, SensorNoise):
