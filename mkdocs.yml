@@ -27,6 +27,7 @@ nav:
   - The models:
       - Overview: models.md
       - The rigid-body model: rigid_body_model.md
+  - Identification: identification.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb
