@@ -69,3 +69,35 @@ def test_bad_inputs():
         uncertainty.noise_variance(np.zeros(2), 2)
     with pytest.raises(ValueError, match="noise_sd"):
         uncertainty.cramer_rao_bound(np.eye(2), -1.0)
+
+
+def test_report_of_a_straight_line_recording():
+    """Straight ahead (equal torques): the rigid model's m_pc and I_k are not separable, I_e not excited;
+    the paper's model cannot see I_k in no-slip motion either."""
+    import mecjax
+    from identification import identifiability
+    from mecjax import sensors, simulation
+
+    P = mecjax.RobotParams.paper()
+    t = np.arange(1000) * 4e-3
+    tau = (0.05 * np.sin(2 * np.pi * 0.5 * t) + 0.02)[:, None] * np.ones(4)
+    rec = simulation.simulate_recording(P, tau, 4e-3, noise=sensors.SensorNoise(torque_sd_rel=0.01), seed=1,
+                                        record=("phi",))
+    rep = identifiability.analyse(rec, model="rigid")
+    assert rep["rank"] == 2 and rep["n_base"] == 4 and rep["condition_number"] is None
+    assert rep["base_parameters"]["m_e"]["identifiable"] and rep["base_parameters"]["m_pc_f"]["identifiable"]
+    assert not rep["base_parameters"]["m_pc"]["identifiable"] and not rep["base_parameters"]["I_e"]["identifiable"]
+    assert not identifiability.separable(rep, "m_pc", "I_k")
+    assert any({"m_pc", "I_k"} <= set(g) for g in rep["not_separable"])
+    assert "m_pc + 4 I_k/rho^2" in rep["parameters"]["m_pc"]["note"]
+    for name in ("m_p", "m_k", "I_pzp", "I_kzp"):
+        assert not rep["parameters"][name]["identifiable"]
+    assert any("rank-deficient" in w for w in rep["warnings"])
+    text = "\n".join(identifiability.summary_lines(rep))
+    assert "not separable by this data" in text and "rank 2 of 4" in text
+    # with m_pc known, the same data give I_k
+    rep = identifiability.analyse(rec, model="rigid", fixed={"m_pc": 3.6})
+    assert rep["parameters"]["I_k"]["identifiable"] and rep["parameters"]["m_pc"]["fixed"]
+    # the paper's model: I_k needs counter-spinning wheels
+    rep = identifiability.analyse(rec, model="paper")
+    assert not rep["base_parameters"]["I_k"]["identifiable"] and rep["base_parameters"]["m_e"]["identifiable"]
