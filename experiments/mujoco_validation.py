@@ -9,8 +9,9 @@ The MJCF model is generated from :class:`mecjax.RobotParams` (:func:`mjcf`):
 
 * the platform on planar joints (slides x, y, z and a yaw hinge: it cannot tip,
   and gravity is carried by the wheel contacts), mass ``m_p`` and ``I_pzp``;
-* four wheels (1 front-left, 2 front-right, 3 rear-left, 4 rear-right) on
-  hinges about the platform's y axis, each with a torque motor and the
+* four wheels (1 front-left, 2 front-right, 3 rear-left, 4 rear-right), each
+  on a stiff vertical spring (so that each carries about ``G_r/4``) and a
+  hinge about the platform's y axis, each with a torque motor and the
   rolling resistance as Coulomb joint friction, ``frictionloss = N f``;
   wheel mass ``m_k`` and spin inertia ``I_k`` (rollers included), its own
   vertical inertia ``I_kzp - m_k (s_x^2 + s_y^2)`` (the parallel-axis term
@@ -23,8 +24,10 @@ The MJCF model is generated from :class:`mecjax.RobotParams` (:func:`mjcf`):
   constraints (2.1)-(2.4) imply), envelope radius ``R + r``; only rollers
   touch the floor.
 
-The same torque histories drive MuJoCo, the paper's model and the rigid-body
-model: the paper's straight line (Section 5) and a turn while translating
+First issue 3's example, coasting at 0.5 m/s while turning at 1 rad/s
+without torque or friction. Then the same torque histories drive MuJoCo, the
+paper's model and the rigid-body model: the paper's straight line (Section 5)
+and a turn while translating
 (the circle of ``experiments/turning_comparison.py``, torques from the
 rigid model's inverse dynamics and, separately, from the paper's). Writes
 ``summary.json`` (distances of each model's path from MuJoCo's) and
@@ -44,6 +47,7 @@ SUMMARY = "summary.json"
 FIGURES = ("paths.png",)
 MODELS = ("paper", "rigid")
 CASES = (
+    "coasting turn, no torque, no friction",
     "straight line, paper torques",
     "turn from rest, rigid-model torques",
     "turn from rest, paper-model torques",
@@ -118,7 +122,15 @@ def roller_semi_axis(R, r, n_rollers):
 
 
 def mjcf(
-    params, n_rollers=12, timestep=5e-4, roller_mass=5e-4, mu=1.0, noslip=0, roller_damping=0.0, roller_armature=1e-8
+    params,
+    n_rollers=12,
+    timestep=5e-4,
+    roller_mass=5e-4,
+    mu=1.0,
+    noslip=0,
+    roller_damping=0.0,
+    roller_armature=1e-8,
+    suspension_deflection=1e-3,
 ) -> str:
     """The MJCF text of the robot for ``params`` (see the module docstring).
 
@@ -128,6 +140,9 @@ def mjcf(
         timestep: MuJoCo's step [s].
         roller_mass: mass of one roller [kg] (taken out of ``m_k``).
         mu: roller-floor friction coefficient.
+        noslip: MuJoCo's ``noslip_iterations``.
+        roller_damping, roller_armature: of the roller joints [N m s, kg m^2].
+        suspension_deflection: static deflection of each wheel's vertical spring [m].
     """
     import numpy as np
 
@@ -137,7 +152,14 @@ def mjcf(
     if n_rollers < 6:
         raise ValueError(f"n_rollers must be at least 6 for a closed envelope, got {n_rollers}")
     rho = R + r
-    N_f = (m_p + 4 * m_k) * g / 4 * float(params.f)
+    N_load = (m_p + 4 * m_k) * g / 4  # (3.47)
+    N_f = N_load * float(params.f)
+    # A stiff vertical suspension per wheel (1 mm static deflection, about 20 Hz,
+    # damped): the platform cannot roll or pitch, so without it a rigid frame on
+    # four stiff contacts rests on whichever wheels are highest at the moment and
+    # the others lose grip. With it each wheel carries about G_r / 4, as (3.47) assumes.
+    k_susp = N_load / suspension_deflection
+    c_susp = 0.5 * 2.0 * math.sqrt(k_susp * m_k)
     a_roll = roller_semi_axis(R, r, n_rollers)
     # Roller inertia (solid ellipsoid, semi-axes r, r, a) in its frame (z = axis).
     I_ra = 0.4 * roller_mass * r**2
@@ -166,6 +188,8 @@ def mjcf(
             )
         wheel_xml.append(
             f'<body name="wheel{i}" pos="{_fmt([sx * s_x, sy * s_y, 0.0])}">'
+            f'<joint name="susp{i}" type="slide" axis="0 0 1" stiffness="{k_susp}" springref="{-N_load / k_susp}" '
+            f'damping="{c_susp}"/>'
             f'<joint name="wheel{i}" type="hinge" axis="0 1 0" frictionloss="{N_f}"/>'
             f'<inertial pos="0 0 0" mass="{hub_mass}" diaginertia="{_fmt(hub)}"/>'
             f'<geom type="cylinder" size="{R} 0.01" zaxis="0 1 0" contype="0" conaffinity="0" rgba=".3 .3 .3 1"/>'
@@ -175,7 +199,7 @@ def mjcf(
     motors = "".join(f'<motor name="tau{i}" joint="wheel{i}" gear="1"/>' for i in range(1, 5))
     return f"""<mujoco model="mecanum (mecjax)">
   <option timestep="{timestep}" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="{noslip}" gravity="0 0 {-g}"/>
-  <default><geom solref="0.004 1" solimp="0.95 0.99 0.001"/></default>
+  <default><geom solref="{2 * timestep} 1" solimp="0.99 0.999 0.001"/></default>
   <worldbody>
     <geom name="floor" type="plane" size="20 20 0.1" contype="0" conaffinity="1" condim="3" friction="{mu} 0.005 0.0001"/>
     <body name="platform" pos="0 0 {rho}">
@@ -334,6 +358,31 @@ def compare(sim, pose_fn, duration, torques_of="rigid", every=10):
     return res
 
 
+def coast(sim, v_world, duration, every=10):
+    """Issue 3's example: start at world velocity ``v_world`` (3,) and coast
+    (no torque) for ``duration`` s in MuJoCo and both models."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import mecjax
+
+    n = int(round(duration / sim.dt))
+    n -= n % every
+    mj_pose, mj_phi_dot = sim.run(np.zeros((n, 4)), (0.0, 0.0, 0.0), v_world, every=every)
+    s0 = mecjax.State.from_world(sim.params, jnp.zeros(3), jnp.asarray(v_world, float))
+    zeros = jnp.zeros((n // every + 1, 4))  # the shapes and hold of `compare`: one compilation
+    ours = {m: mecjax.rollout(sim.params, s0, zeros, sim.dt * every, model=m, hold="linear") for m in MODELS}
+    res = dict(
+        t=np.arange(n // every + 1) * sim.dt * every,
+        set_pose=np.full((n // every + 1, 3), np.nan),
+        mujoco=mj_pose,
+        mujoco_phi_dot=mj_phi_dot,
+        models={m: np.asarray(ours[m].pose) for m in MODELS},
+    )
+    res["distance_from_mujoco"] = {m: _divergence(res["models"][m], mj_pose) for m in MODELS}
+    return res
+
+
 def plot(results, out_dir) -> list[str]:
     from mecjax import plotting
 
@@ -388,6 +437,11 @@ def compute(params=None, duration=4.0, n_rollers=12, timestep=5e-4, radius=0.5, 
     }
     results = {}
     for name in cases:
+        if name.startswith("coasting"):
+            frictionless = Sim(params.replace(f=0.0), n_rollers=n_rollers, timestep=timestep)
+            results[name] = coast(frictionless, (radius * yaw_rate, 0.0, yaw_rate), duration, every)
+            summary[name] = dict(distance_from_mujoco=results[name]["distance_from_mujoco"])
+            continue
         pose_fn, src = table[name]
         results[name] = compare(sim, pose_fn, duration, torques_of=src, every=every)
         r = results[name]

@@ -63,19 +63,28 @@ def test_kinematic_directions_and_magnitudes(mv, sim):
 
 
 def test_rigid_model_is_closer_to_mujoco_while_turning(mv, tmp_path):
-    cases = ("straight line, paper torques", "turn in motion, rigid-model torques", "turn in motion, paper-model torques")
+    cases = (
+        "coasting turn, no torque, no friction",
+        "straight line, paper torques",
+        "turn in motion, rigid-model torques",
+        "turn in motion, paper-model torques",
+    )
     summary, results = mv.compute(duration=1.0, cases=cases)
+    # Issue 3's example: measured at 1 s, rigid 1.4 mm, paper 20 cm from MuJoCo.
+    d = summary[cases[0]]["distance_from_mujoco"]
+    assert d["rigid"]["final_position_m"] < 0.01
+    assert d["rigid"]["final_position_m"] < 0.05 * d["paper"]["final_position_m"]
     line = summary["straight line, paper torques"]["distance_from_mujoco"]
     # No turning: the two models agree with each other to rounding ...
     assert line["paper"]["max_position_m"] == pytest.approx(line["rigid"]["max_position_m"], abs=1e-9)
     # ... and with MuJoCo to ~1 cm (at rest MuJoCo's Coulomb friction sticks,
-    # the models' smooth sign (4.2) does not: measured 8 mm at 1 s).
-    assert line["rigid"]["max_position_m"] < 0.02
-    for name in cases[1:]:
+    # the models' smooth sign (4.2) does not: measured 1.1 mm at 1 s).
+    assert line["rigid"]["max_position_m"] < 0.01
+    for name in cases[2:]:
         d = summary[name]["distance_from_mujoco"]
-        # Measured at 1 s: rigid 0.9 and 2.5 cm, paper 20 cm from MuJoCo's path.
-        assert d["rigid"]["final_position_m"] < 0.05, name
-        assert d["rigid"]["final_position_m"] < 0.3 * d["paper"]["final_position_m"], name
+        # Measured at 1 s: rigid 1.2 and 2.1 mm, paper 19 cm from MuJoCo's path.
+        assert d["rigid"]["final_position_m"] < 0.01, name
+        assert d["rigid"]["final_position_m"] < 0.05 * d["paper"]["final_position_m"], name
     files = mv.plot(results, tmp_path)
     assert Path(files[0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     json.dumps(summary)  # the summary is plain JSON
