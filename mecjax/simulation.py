@@ -31,6 +31,8 @@ from .rollout import rollout
 from .sensors import SensorNoise, apply_noise
 from .state import State
 
+TORQUE_HOLDS = ("function", "zoh", "linear")
+
 __all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth"]
 
 
@@ -206,6 +208,7 @@ def simulate_excitation(
     model: str = "rigid",
     duration: float | None = None,
     torque_model: str | None = None,
+    torque_hold: str = "function",
     **kwargs,
 ) -> Recording:
     """Simulate the torques that drive an excitation trajectory (one call).
@@ -224,6 +227,13 @@ def simulate_excitation(
         model: the simulated model, ``"rigid"`` or ``"paper"``.
         duration: simulated time [s] (default: the excitation's duration).
         torque_model: the model whose inverse dynamics gives the torques.
+        torque_hold: how the torques drive the simulation: ``"function"``
+            (the torque function at the integrator's stage times: the
+            motion follows the design to the integrator's order), or
+            ``"zoh"`` / ``"linear"`` (the ``n + 1`` samples at the sample
+            times, held: then ``mecjax.rollout(..., hold=torque_hold)`` of
+            the recorded torques replays the recording exactly, which is
+            what an output-error fit does). All give ``n + 1`` samples.
         **kwargs: passed on to :func:`simulate_recording` (``noise``,
             ``seed``, ``record``, ``sample_every``, ``method``, ``sign``, ``slope``, ``meta``).
 
@@ -241,9 +251,24 @@ def simulate_excitation(
     tau = exc.torques(params, model=torque_model or model, sign=sign, slope=slope)
     meta = {"excitation": exc.describe(), "torque_model": torque_model or model}
     meta.update(kwargs.pop("meta", None) or {})
-    return simulate_recording(
-        params, tau, dt, model=model, state0=exc.initial_state(params), n_steps=n, meta=meta, **kwargs
-    )
+    return _drive(params, tau, dt, n, exc.initial_state(params), model, torque_hold, meta, kwargs)
+
+
+def _drive(params, tau_fn, dt, n, state0, model, torque_hold, meta, kwargs):
+    """``simulate_recording`` of a torque function, or of its held samples."""
+    if torque_hold not in TORQUE_HOLDS:
+        raise ValueError(f"torque_hold must be one of {TORQUE_HOLDS}, got {torque_hold!r}")
+    if "hold" in kwargs or "n_steps" in kwargs:
+        raise ValueError("give torque_hold (not hold or n_steps) to simulate a trajectory")
+    meta = dict(meta, torque_hold=torque_hold)
+    if torque_hold == "function":
+        return simulate_recording(params, tau_fn, dt, model=model, state0=state0, n_steps=n, meta=meta, **kwargs)
+    dtype = jnp.result_type(state0.pose)
+    t = jnp.asarray(kwargs.get("t0", 0.0), dtype) + jnp.arange(n + 1, dtype=dtype) * jnp.asarray(dt, dtype)
+    samples = _torques_at(tau_fn, t)
+    if torque_hold == "zoh":  # n + 1 samples drive n + 1 steps; n + 1 states are kept
+        return simulate_recording(params, samples, dt, model=model, state0=state0, hold="zoh", meta=meta, **kwargs)
+    return simulate_recording(params, samples, dt, model=model, state0=state0, hold="linear", meta=meta, **kwargs)
 
 
 def simulate_set_trajectory(
@@ -254,6 +279,7 @@ def simulate_set_trajectory(
     *,
     model: str = "rigid",
     torque_model: str | None = None,
+    torque_hold: str = "function",
     **kwargs,
 ) -> Recording:
     """Simulate the torques that drive a world-frame set trajectory
@@ -266,6 +292,7 @@ def simulate_set_trajectory(
         duration: simulated time [s].
         dt: step and sample interval [s].
         model, torque_model: simulated model and the model of the inverse dynamics.
+        torque_hold: ``"function"``, ``"zoh"`` or ``"linear"``, as in :func:`simulate_excitation`.
         **kwargs: passed on to :func:`simulate_recording`.
     """
     n = _n_steps(duration, dt)
@@ -276,4 +303,4 @@ def simulate_set_trajectory(
     state0 = _set_state0(pose_fn, params, t0)
     meta = {"torque_model": torque_model or model}
     meta.update(kwargs.pop("meta", None) or {})
-    return simulate_recording(params, tau, dt, model=model, state0=state0, n_steps=n, meta=meta, **kwargs)
+    return _drive(params, tau, dt, n, state0, model, torque_hold, meta, kwargs)

@@ -71,8 +71,9 @@ def test_refuses_to_overwrite(tmp_path, capsys):
     (tmp_path / "other.json").write_text("{}")
     assert main(["simulate", "--out", str(out2), *FAST]) == 1
     assert not out2.exists()
-    assert main(["simulate", "--out", str(out2), *FAST, "--overwrite"]) == 0
+    assert main(["simulate", "--out", str(out2), *FAST, "--overwrite", "--torque-hold", "zoh"]) == 0
     assert load(out2).n == 301
+    assert load(out2).meta["torque_hold"] == "zoh"
 
 
 @pytest.mark.parametrize(

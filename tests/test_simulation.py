@@ -151,3 +151,24 @@ def test_divergence_is_reported():
     traj = mecjax.Trajectory(np.arange(n) * DT, pose, np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 3)))
     with pytest.raises(ValueError, match=r"simulation diverged: pose is not finite from step 3 \(t = 0.03 s\)"):
         _check_finite_trajectory(traj, DT)
+
+
+def test_held_torque_samples_replay_exactly():
+    # torque_hold="zoh": the recording is what rollout(hold="zoh") of its own
+    # torques gives, the model an output-error fit replays.
+    p = mecjax.RobotParams.paper()
+    exc = excitation.default_excitation(3.0)
+    rec = simulate_excitation(p, exc, DT, torque_hold="zoh")
+    assert rec.n == 301 and rec.meta["torque_hold"] == "zoh" and rec.meta["hold"] == "zoh"
+    # (All 301 torques: one step more than recorded, the same compilation.)
+    replay = mecjax.rollout(p, exc.initial_state(p), rec.tau, DT, model="rigid", hold="zoh")
+    np.testing.assert_allclose(replay.pose[:-1], rec.pose, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(replay.phi_dot[:-1], rec.phi_dot, rtol=1e-13, atol=1e-13)
+    # Zero-order hold is first order: close to the function-driven motion, not equal.
+    exact = np.asarray(exc.pose(np.asarray(rec.t)))
+    err = np.abs(rec.pose - exact).max()
+    assert 1e-7 < err < 1e-2
+    with pytest.raises(ValueError, match="torque_hold must be one of"):
+        simulate_excitation(p, exc, DT, torque_hold="cubic")
+    with pytest.raises(ValueError, match="give torque_hold"):
+        simulate_excitation(p, exc, DT, hold="zoh")

@@ -44,6 +44,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="length [s] (default: 30, paper: 10)")
     p.add_argument("--method", choices=("rk4", "semi_implicit_euler", "euler"), default="rk4",
                    help="integrator (default: rk4)")
+    p.add_argument("--torque-hold", choices=("function", "zoh", "linear"), default="function",
+                   help="function: torques evaluated at the integrator's stages (default); zoh/linear: the "
+                        "sampled torques held, so that replaying the recording reproduces it exactly")
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="sample rate = integration rate [Hz] (default: 1000)")
     p.add_argument("--torque-noise-rel", type=float, default=0.0, metavar="FRAC",
                    help="torque noise sd as a fraction of the RMS torque (e.g. 0.02)")
@@ -135,7 +138,7 @@ def run(args) -> int:
     )
     record = tuple(g.strip() for g in args.record.split(",") if g.strip())
     params = _params(args.params_json)
-    common = dict(model=args.model, method=args.method, noise=None if noise.is_zero else noise, seed=args.seed, record=record,
+    common = dict(model=args.model, method=args.method, torque_hold=args.torque_hold, noise=None if noise.is_zero else noise, seed=args.seed, record=record,
                   meta={"scenario": args.scenario, "command": "mecjax simulate"})
     if args.scenario == "paper":
         rec = simulate_set_trajectory(params, trajectories.StraightLine().pose, duration, dt, **common)
