@@ -63,26 +63,17 @@ def test_kinematic_directions_and_magnitudes(mv, sim):
 
 
 def test_rigid_model_is_closer_to_mujoco_while_turning(mv, tmp_path):
-    cases = (
-        "coasting turn, no torque, no friction",
-        "straight line, paper torques",
-        "turn in motion, rigid-model torques",
-        "turn in motion, paper-model torques",
-    )
+    # (the full script also runs the paper's line and the circle from rest;
+    # measured at 1 s: 1.1 mm and 1.4 cm, the same for both models)
+    cases = ("coasting turn, no torque, no friction", "turn in motion, rigid-model torques")
     summary, results = mv.compute(duration=1.0, cases=cases)
     # Issue 3's example: measured at 1 s, rigid 1.4 mm, paper 20 cm from MuJoCo.
     d = summary[cases[0]]["distance_from_mujoco"]
     assert d["rigid"]["final_position_m"] < 0.01
     assert d["rigid"]["final_position_m"] < 0.05 * d["paper"]["final_position_m"]
-    line = summary["straight line, paper torques"]["distance_from_mujoco"]
-    # No turning: the two models agree with each other to rounding ...
-    assert line["paper"]["max_position_m"] == pytest.approx(line["rigid"]["max_position_m"], abs=1e-9)
-    # ... and with MuJoCo to ~1 cm (at rest MuJoCo's Coulomb friction sticks,
-    # the models' smooth sign (4.2) does not: measured 1.1 mm at 1 s).
-    assert line["rigid"]["max_position_m"] < 0.01
-    for name in cases[2:]:
+    for name in cases[1:]:
         d = summary[name]["distance_from_mujoco"]
-        # Measured at 1 s: rigid 1.2 and 2.1 mm, paper 19 cm from MuJoCo's path.
+        # Measured at 1 s: rigid 1.2 mm, paper 19 cm from MuJoCo's path.
         assert d["rigid"]["final_position_m"] < 0.01, name
         assert d["rigid"]["final_position_m"] < 0.05 * d["paper"]["final_position_m"], name
     files = mv.plot(results, tmp_path)

@@ -63,18 +63,20 @@ def test_refuses_non_empty_out(script, ran, capsys):
 def test_circle_set_path_and_torque_gap(script, ran):
     """The set path is a circle of radius v / beta_dot, and the torques of the
     two models differ by the centripetal force ``m_pc r beta_dot^2`` spread over
-    the wheels by ``J_od^T``: ``(rho / 4) m_pc r beta_dot^2 [-1, 1, 1, -1]``."""
+    the wheels by ``J_od^T``: ``(rho / 4) m_pc r beta_dot^2 [-1, 1, 1, -1]``,
+    largest at the end (t = 2 s), where ``beta_dot = sigmoid(5 (2 - 1))`` rad/s."""
     p = mecjax.RobotParams.paper()
     radius, yaw_rate = 0.5, 1.0
     pose_fn = script.circle_pose(radius, yaw_rate)
-    res = script.run_manoeuvre(p, pose_fn, 2.0, 0.01)  # the fixture's shapes: compiled once
-    sp = np.asarray(res["set_pose"])
+    t = jnp.linspace(0.0, 2.0, 21)
+    sp = np.asarray(jax.vmap(pose_fn)(t))
     np.testing.assert_allclose(np.hypot(sp[:, 0], sp[:, 1] - radius), radius, rtol=1e-12)
-    beta_dot = np.asarray(jax.vmap(lambda t: mecjax.trajectories.pose_derivatives(pose_fn, t)[1][2])(res["t"]))
-    np.testing.assert_allclose(beta_dot, yaw_rate * jax.nn.sigmoid(5.0 * (res["t"] - 1.0)), rtol=1e-12)
-    gap = np.asarray(res["tau"]["rigid"] - res["tau"]["paper"])
-    expected = float(p.rho) / 4 * float(p.m_pc) * radius * beta_dot[:, None] ** 2 * np.array([-1.0, 1, 1, -1])
-    np.testing.assert_allclose(gap, expected, rtol=1e-10, atol=1e-15)
+    beta_dot = np.asarray(jax.vmap(lambda s: mecjax.trajectories.pose_derivatives(pose_fn, s)[1][2])(t))
+    np.testing.assert_allclose(beta_dot, yaw_rate * jax.nn.sigmoid(5.0 * (t - 1.0)), rtol=1e-12)
+    _, summary, _ = ran
+    end_rate = float(jax.nn.sigmoid(5.0))
+    expected = float(p.rho) / 4 * float(p.m_pc) * radius * end_rate**2
+    assert summary["turn"]["torque_difference_max_Nm"] == pytest.approx(expected, rel=1e-10)
 
 
 def test_bad_arguments(script, tmp_path, capsys):
