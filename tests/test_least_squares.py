@@ -116,8 +116,13 @@ def test_batched_recordings_and_fixed_values():
     """Straight line + turning on the spot: each alone misses parameters, together they determine
     m_e, I_e and m_pc f; with m_pc fixed the wheel inertia follows."""
     noise = sensors.SensorNoise(torque_sd_rel=0.01)
-    straight = simulation.simulate_excitation(P, excitation.straight_excitation(duration=3.0), 1e-3, noise=noise, seed=1)
-    turn = simulation.simulate_excitation(P, excitation.turn_excitation(duration=3.0), 1e-3, noise=noise, seed=2)
+    t = np.arange(1000) * 4e-3
+    a = 0.05 * np.sin(2 * np.pi * 0.5 * t) + 0.03 * np.sin(2 * np.pi * 1.3 * t)
+    # equal torques: straight ahead; torques along J's rotation column: turning on the spot
+    straight = simulation.simulate_recording(P, (a + 0.02)[:, None] * np.ones(4), 4e-3, noise=noise, seed=1,
+                                             record=("phi",))
+    turn = simulation.simulate_recording(P, (a + 0.02)[:, None] * np.array([-1.0, 1.0, -1.0, 1.0]), 4e-3,
+                                         noise=noise, seed=2, record=("phi",))
     truth = _truth("rigid")
     one = ls.fit_least_squares(straight, model="rigid")
     assert one.rank == 2 and not one.parameters["I_k"].identifiable
