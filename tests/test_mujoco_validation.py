@@ -34,6 +34,18 @@ def sim(mv):
 def test_model_mass_and_inertia(mv, sim):
     p = mecjax.RobotParams.paper()
     assert float(np.sum(sim.model.body_mass)) == pytest.approx(float(p.m_pc), rel=1e-12)
+    # MuJoCo's own joint-space mass matrix at the platform's joints and the wheels:
+    # m_pc on x and y, I_pc = I_pzp + 4 I_kzp on yaw, I_k on each wheel (rollers included).
+    data = mujoco.MjData(sim.model)
+    mujoco.mj_forward(sim.model, data)
+    M = np.zeros((sim.model.nv, sim.model.nv))
+    mujoco.mj_fullM(sim.model, data, M)
+    x, y, yaw = sim.v_pose
+    assert M[x, x] == pytest.approx(float(p.m_pc), rel=1e-10)
+    assert M[y, y] == pytest.approx(float(p.m_pc), rel=1e-10)
+    assert M[yaw, yaw] == pytest.approx(float(p.I_pc), rel=1e-9)
+    for i in sim.v_wheel:
+        assert M[i, i] == pytest.approx(float(p.I_k), rel=1e-9)
     # The wheel envelope is round: depth R + r to ~40 um, contact lever < 0.3 mm.
     a = mv.roller_semi_axis(float(p.R), float(p.r), 12)
     _, depth, lever = mv.envelope(float(p.R), float(p.r), 12, a)
