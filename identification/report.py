@@ -168,11 +168,13 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series: dic
         for ax, g in zip(axes[:, 0], groups):
             rec, sim = s["recorded"][g], s["simulated"][g][: len(s["recorded"][g])]
             t = s["t"][: len(rec)]
+            names = ("x", "y", "beta") if g == "pose" else tuple(f"wheel {j + 1}" for j in range(4))
             for j in range(rec.shape[1]):
-                ax.plot(t, rec[:, j], lw=1.0, color=f"C{j}")
+                ax.plot(t, rec[:, j], lw=1.0, color=f"C{j}", label=names[j])
                 ax.plot(t, sim[:, j], lw=1.0, ls="--", color=f"C{j}")
             name, unit = labels[g]
             ax.set_ylabel(f"{name} [{unit}]")
+            ax.legend(fontsize=7, loc="best")
         axes[0, 0].set_title(title + " (solid: recorded, dashed: simulated)")
         axes[-1, 0].set_xlabel("t [s]")
         fig.tight_layout()
