@@ -169,3 +169,29 @@ def test_errors_name_the_problem(rich):
         ls.fit_least_squares(rich, model="rigid", fixed={"mass": 3.0})
     with pytest.raises(ValueError, match="Nyquist"):
         ls.fit_least_squares(rich, model="rigid", spec=FilterSpec(cutoff_hz=800.0))
+
+
+def test_validation_predicts_a_held_out_part(rich):
+    """Fit the first 4 s, predict the last 2 s: tiny torque residuals, and the simulation from the recorded
+    torques follows the recorded motion (noise-free data)."""
+    from identification.validation import validate
+
+    est = ls.fit_least_squares(rich.slice(0, 4000), model="rigid")
+    v = validate(est, rich.slice(3000, None))
+    assert v["torque"]["relative"] < 1e-3
+    assert set(v["motion"]) == {"phi", "phi_dot", "pose"}
+    for group, res in v["motion"].items():
+        assert res["relative"] < 1e-3, group
+    # a wrong mass is visible in both residuals
+    bad = dataclasses_replace_base(est, 0, 1.2)
+    vb = validate(bad, rich.slice(3000, None))
+    assert vb["torque"]["relative"] > 10 * v["torque"]["relative"]
+    assert vb["motion"]["phi"]["relative"] > 10 * v["motion"]["phi"]["relative"]
+
+
+def dataclasses_replace_base(est, j, factor):
+    import dataclasses
+
+    values = np.array(est.base_values)
+    values[j] *= factor
+    return dataclasses.replace(est, base_values=values)
