@@ -100,6 +100,11 @@ def analyse(recordings, *, model: str = "rigid", fixed=None, **kwargs) -> dict:
         model: ``"rigid"`` or ``"paper"``.
         fixed: known values (see :func:`identification.base_parameters.resolve_fixed`).
         **kwargs: passed to :func:`identification.least_squares.fit_least_squares`.
+
+    Returns:
+        The report of :func:`from_estimate` (a JSON-friendly ``dict``: rank,
+        condition number, base parameters, per-parameter identifiability,
+        ``not_separable`` groups, warnings); :func:`summary_lines` prints it.
     """
     from .least_squares import fit_least_squares
 

@@ -62,7 +62,17 @@ INTEGRATORS = {i.name: i for i in (EULER, SEMI_IMPLICIT_EULER, RK4)}
 
 
 def get(method: str) -> Integrator:
-    """The integrator named ``method``: ``"euler"``, ``"semi_implicit_euler"`` or ``"rk4"``."""
+    """The integrator named ``method``: ``"euler"``, ``"semi_implicit_euler"`` or ``"rk4"``.
+
+    Args:
+        method: the integrator's name.
+
+    Returns:
+        The :class:`Integrator` (``name``, ``order``, ``step``).
+
+    Raises:
+        ValueError: for an unknown name.
+    """
     try:
         return INTEGRATORS[method]
     except KeyError:

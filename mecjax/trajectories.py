@@ -111,6 +111,11 @@ def pose_derivatives(pose_fn: Callable, t):
 def wheel_motion(params: RobotParams, pose_fn: Callable, t):
     """Inverse kinematics along a set trajectory at time ``t``.
 
+    Args:
+        params: robot parameters.
+        pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad].
+        t: scalar time [s].
+
     Returns:
         ``(phi_dot, phi_ddot)`` (each (4,)) [rad/s, rad/s^2]: wheel speeds from
         (3.31)-(3.32) and (2.5)-(2.8), and their time derivative (by ``jvp``).
