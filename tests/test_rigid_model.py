@@ -370,7 +370,9 @@ def _turn_loss(params, model="rigid"):
     s0 = mecjax.State.from_body(params, jnp.zeros(3), jnp.array([0.4, 0.1, 1.0]))
     t = jnp.arange(15) * 0.02
     tau = 0.05 * jnp.stack([jnp.sin(3 * t), jnp.cos(2 * t), 0.3 + 0 * t, -jnp.sin(t)], axis=1)
-    traj = mecjax.rollout(params, s0, tau, 0.02, model=model)
+    # Semi-implicit Euler: the same model functions as RK4 at a quarter of the
+    # graph, so the jvp/vjp compilations stay short on the shared machine.
+    traj = mecjax.rollout(params, s0, tau, 0.02, model=model, method="semi_implicit_euler")
     return jnp.sum(traj.pose[-1] ** 2) + jnp.sum(traj.v_body[-1] ** 2)
 
 
