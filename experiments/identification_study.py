@@ -157,7 +157,8 @@ def benchmark(duration=30.0, rate=1000.0, seed=0, segments=30):
     init = {"m_pc": 1.1 * 3.6, "I_pc": 0.9 * float(p.I_pc), "I_k": 1.1 * float(p.I_k), "f": 0.9 * float(p.f)}
     out = {}
     ref = None
-    for method, max_iter in (("lm", 100), ("lbfgs", 300), ("adam", 300)):
+    for key, method, max_iter in (("lm", "lm", 100), ("lm_warm", "lm", 100), ("lbfgs", "lbfgs", 200),
+                                  ("adam", "adam", 200)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             t0 = time.perf_counter()
@@ -169,7 +170,7 @@ def benchmark(duration=30.0, rate=1000.0, seed=0, segments=30):
         c_opt = ref.trace[-1]["cost"]
         # time and iterations until the cost is within 1e-6 (relative) of LM's optimum
         hit = next((row for row in trace if row["cost"] <= c_opt * (1 + 1e-6)), None)
-        out[method] = dict(
+        out[key] = dict(
             wall_s=wall,
             optimise_s=est.extra["time_s"],
             compile_and_setup_s=wall - est.extra["time_s"],
@@ -182,9 +183,39 @@ def benchmark(duration=30.0, rate=1000.0, seed=0, segments=30):
             max_rel_error=float(np.max(np.abs(est.base_values / truth - 1))),
             trace=[(row["iteration"], row["time"], row["cost"]) for row in trace],
         )
-        print(f"[benchmark] {method}: {out[method]['iterations']} iterations, {wall:.1f} s wall, "
-              f"cost/LM-opt {out[method]['cost_over_lm_optimum']:.6g}", file=sys.stderr, flush=True)
+        print(f"[benchmark] {key}: {out[key]['iterations']} iterations, {wall:.1f} s wall, "
+              f"cost/LM-opt {out[key]['cost_over_lm_optimum']:.6g}", file=sys.stderr, flush=True)
+    # compile time: the first (cold) LM fit minus the second (warm, cached) one
+    out["compile_s"] = out["lm"]["wall_s"] - out["lm_warm"]["wall_s"]
     out["setting"] = dict(duration=duration, rate=rate, segments=segments, noise="2 % torque, 4096 counts", seed=seed)
+    return out
+
+
+def zoh_check(seeds=4, duration=30.0, rate=1000.0):
+    """Least squares on zero-order-hold torque logs, as recorded and with each torque
+    replaced by the mean of the two samples around it ((tau_k-1 + tau_k) / 2,
+    i.e. re-centred by half a sample): mean (estimate - truth) / stderr per base parameter."""
+    from identification.least_squares import fit_least_squares
+    from mecjax.sensors import SensorNoise, apply_noise
+
+    clean, p = simulate_clean("rigid", duration, rate)
+    truth = truth_base(p, "rigid")
+    out = {}
+    for shift in (False, True):
+        errs = []
+        for seed in range(seeds):
+            rec = apply_noise(clean, SensorNoise.realistic(), seed)
+            if shift:
+                tau = np.array(rec.tau)
+                tau[1:] = 0.5 * (rec.tau[1:] + rec.tau[:-1])
+                rec = rec.replace(tau=tau)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                est = fit_least_squares(rec, model="rigid")
+            errs.append((est.base_values - truth) / est.base_stderr())
+        out["half_sample" if shift else "as_recorded"] = np.mean(errs, axis=0).tolist()
+    out["names"] = list(est.base_names)
+    out["seeds"] = seeds
     return out
 
 
@@ -196,8 +227,13 @@ def _fmt_pct(x):
     return f"{100 * x:.2f}"
 
 
-def markdown(rows, bench, settings) -> str:
+def markdown(rows, bench, settings, zoh=None) -> str:
     lines = ["# Identification study", ""]
+    acc = acceptance_lines(rows)
+    if acc:
+        lines += ["## Acceptance setting (rigid model, torque noise 2 % of RMS, 4096-count encoders, 1 kHz, 30 s)", ""]
+        lines += acc + [""]
+    lines += ["## Results", ""]
     lines.append(
         "Monte Carlo over sensor noise and recording length for the two estimators (`ls`: inverse-dynamics "
         "least squares, `oe`: output error with multiple shooting, one segment per second) and both models. "
@@ -233,12 +269,83 @@ def markdown(rows, bench, settings) -> str:
         lines.append("")
         lines.append("| optimiser | iterations | converged | optimisation [s] | compile + setup [s] | to LM optimum: iterations / s | final cost / LM's | max rel. error |")
         lines.append("|---|---|---|---|---|---|---|---|")
-        for m in ("lm", "lbfgs", "adam"):
+        for m in ("lm", "lm_warm", "lbfgs", "adam"):
             b = bench[m]
             hit = "not reached" if b["iterations_to_lm_optimum"] is None else f"{b['iterations_to_lm_optimum']} / {b['time_to_lm_optimum_s']:.1f}"
-            lines.append(f"| {m} | {b['iterations']} | {b['converged']} | {b['optimise_s']:.1f} | {b['compile_and_setup_s']:.1f} | {hit} | {b['cost_over_lm_optimum']:.6g} | {100 * b['max_rel_error']:.3f} % |")
+            label = {"lm": "LM (cold: includes compilation)", "lm_warm": "LM (warm: compiled)"}.get(m, m)
+            lines.append(f"| {label} | {b['iterations']} | {b['converged']} | {b['optimise_s']:.1f} | {b['compile_and_setup_s']:.1f} | {hit} | {b['cost_over_lm_optimum']:.6g} | {100 * b['max_rel_error']:.3f} % |")
         lines.append("")
+        lines.append(f"Compilation (cold minus warm LM fit): {bench['compile_s']:.1f} s. Wall times were measured "
+                     "on the shared 2-core machine while other jobs ran, so they are upper bounds.")
+        lines.append("")
+    if zoh:
+        lines += ["## Least squares and the zero-order hold", ""]
+        lines.append(
+            "The logs hold each torque over its sample interval, so the torque that acts around sample k is "
+            "on average half a sample older than the sample. Mean (estimate - truth) / standard error of least "
+            f"squares over {zoh['seeds']} seeds at the acceptance setting:")
+        lines.append("")
+        lines.append("| torques | " + " | ".join(f"`{n}`" for n in zoh["names"]) + " |")
+        lines.append("|---|" + "---|" * len(zoh["names"]))
+        lines.append("| as recorded | " + " | ".join(f"{v:+.2f}" for v in zoh["as_recorded"]) + " |")
+        lines.append("| re-centred, (tau_k-1 + tau_k)/2 | " + " | ".join(f"{v:+.2f}" for v in zoh["half_sample"]) + " |")
+        lines.append("")
+        lines.append(
+            "A bias of 1-3 standard errors (0.04 % of the value, far inside 2 %) is what breaks the least-squares "
+            "coverage above; re-centring the torques by half a sample removes it. The output-error fit "
+            "simulates the hold itself and has no such bias.")
+        lines.append("")
+    lines.append(DISCUSSION)
     return "\n".join(lines) + "\n"
+
+
+def acceptance_lines(rows) -> list:
+    """Lines for the rows at the issue's acceptance setting (rigid, 2 %, 30 s, 1 kHz).
+
+    Two readings of "within 2 % and inside their 95 % intervals in at least 90 %
+    of the seeds": per base parameter (each one separately, the natural reading
+    for 95 % intervals), and jointly (all four in the same seed, which calibrated
+    individual 95 % intervals meet only in about 0.95^4 = 81 % of the seeds).
+    """
+    from identification import uncertainty as unc
+
+    q = unc.quantile(0.95)
+    out = []
+    for r in rows:
+        if r["model"] == "rigid" and r["noise"] == 0.02 and r["duration"] == 30.0 and r["rate"] == 1000.0:
+            vals, ses, truth = np.array(r["values"]), np.array(r["stderr"]), np.array(r["truth"])
+            ok = (np.abs(vals / truth - 1) <= 0.02) & (np.abs(vals - truth) <= q * ses)
+            per = ok.mean(axis=0)
+            verdict = "PASS" if per.min() >= 0.9 else "FAIL"
+            out.append(
+                f"- **{r['estimator']}**, {r['seeds']} seeds: within 2 % and inside the 95 % interval, per "
+                "parameter: " + ", ".join(f"`{n}` {100 * c:.0f} %" for n, c in zip(r["names"], per))
+                + f" (required: 90 % each) -> **{verdict}**; all four in the same seed: "
+                f"{100 * ok.all(axis=1).mean():.0f} %. Within 2 % alone: "
+                f"{100 * np.mean(np.abs(vals / truth - 1) <= 0.02):.0f} % of all estimates; worst relative error "
+                f"{100 * max(r['max_abs_rel_error']):.3f} %."
+            )
+    return out
+
+
+DISCUSSION = """
+## How to read this
+
+* **Least squares** (`ls`) regresses the generalised forces `J^T tau` on the base-parameter regressor built
+  from zero-phase-filtered encoder derivatives; its Cramer-Rao bound is computed at the true torque noise,
+  so `err/CRB` near 1 means it is efficient for that noise; above 1 reflects the filter's and the
+  differentiation's bias/variance (encoder quantisation) that the torque-noise bound does not contain.
+* **Output error** (`oe`) simulates the model from the *recorded* (noisy) torques and fits the encoder
+  angles, one multiple-shooting segment per second, each with its own estimated initial state. Its
+  `err/CRB` column uses the bound for the encoder noise alone (exact torques), which is the information the
+  angles carry; with torque noise the simulation is driven by noisy inputs (errors in the variables,
+  process noise) and the achieved error is far above that bound. The reported standard errors therefore
+  use the sandwich covariance `A^-1 (A + sigma_tau^2 G G^T) A^-1` with `A = J^T J` and
+  `G = J^T dr/dtau` (the torque noise level is read from the recording's metadata), and `err/se` near 1
+  shows that they are calibrated.
+* Coverage is the share of seeds whose 95 % interval contains the truth; with 50 seeds its binomial
+  standard error at 95 % is about 3 percentage points.
+"""
 
 
 def plots(rows, bench, figdir: Path) -> list:
@@ -333,6 +440,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "identification_study.md")
     ap.add_argument("--figures", type=Path, default=None, help="figure folder (default: docs/figures beside --out)")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--zoh-check", action="store_true",
+                    help="least squares on zero-order-hold logs, as recorded vs re-centred by half a sample")
     ap.add_argument("--combine", nargs="+", type=Path, default=None,
                     help="write --out from the JSON files of earlier runs (rows and benchmark) instead of running")
     args = ap.parse_args(argv)
@@ -359,27 +468,30 @@ def main(argv=None) -> int:
                 f"durations {d['durations']} s, {d['seeds']} seeds, {d['rate']:g} Hz")
     t0 = time.perf_counter()
     if args.combine:
-        rows, bench, parts = [], None, []
+        rows, bench, parts, zoh = [], None, [], None
         for path in args.combine:
             data = json.loads(Path(path).read_text())
             rows += data["rows"]
             bench = data["benchmark"] or bench
+            zoh = data.get("zoh") or zoh
             parts.append(data.get("settings_text", ""))
         settings = "; ".join(p for p in parts if p)
     else:
         rows = None
     if rows is None:
         rows = study(d["models"], d["estimators"], d["noises"], d["durations"], d["seeds"], d["rate"]) if not (
-        args.benchmark and not (args.quick or args.acceptance)) else []
+        (args.benchmark or args.zoh_check) and not (args.quick or args.acceptance)) else []
     if not args.combine:
         bench = benchmark() if args.benchmark else None
+        zoh = zoh_check() if args.zoh_check else None
     out.parent.mkdir(parents=True, exist_ok=True)
-    text = markdown(rows, bench, settings)
+    text = markdown(rows, bench, settings, zoh)
     figs = plots(rows, bench, figdir) if (rows or bench) else []
     if figs:
         text += "\n" + "\n".join(f"![{p.stem}]({p.relative_to(out.parent).as_posix()})" for p in figs) + "\n"
     out.write_text(text)
-    js.write_text(json.dumps({"settings": d, "settings_text": settings, "rows": rows, "benchmark": bench}, indent=1))
+    js.write_text(json.dumps({"settings": d, "settings_text": settings, "rows": rows, "benchmark": bench, "zoh": zoh},
+                             indent=1))
     print(text)
     print(f"identification_study: wrote {out}, {js} and {len(figs)} figures in {time.perf_counter() - t0:.0f} s",
           file=sys.stderr)

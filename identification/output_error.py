@@ -665,16 +665,26 @@ _GENERIC = {"m_pc": 3.6, "I_pc": 0.0734, "I_k": 5e-4, "f": 2e-3}
 
 
 def _default_init(recordings, model, fixed):
+    """Start values: least squares (fast, and close for any reasonable excitation)
+    where it determines a positive value, else the paper's robot."""
+    start, source = dict(_GENERIC), "generic (paper's robot)"
     try:
-        from . import least_squares  # noqa: F401  (owned by the least-squares estimator)
+        from .least_squares import fit_least_squares
 
-        est = least_squares.fit_least_squares(recordings, model=model, fixed=fixed or None)
-        vals = {k: est.parameters[k].value for k in PHYSICAL}
-        if all(np.isfinite(v) and v > 0 for v in vals.values()):
-            return vals, "least squares"
-    except Exception:  # noqa: BLE001 - any failure falls back to the generic start
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            est = fit_least_squares(recordings, model=model, fixed=fixed or None)
+        used = []
+        for k in PHYSICAL:
+            v = est.parameters[k].value
+            if np.isfinite(v) and v > 0:
+                start[k] = float(v)
+                used.append(k)
+        if used:
+            source = f"least squares ({', '.join(used)})"
+    except (ImportError, ValueError, np.linalg.LinAlgError):  # LS needs e.g. enough samples to filter
         pass
-    return dict(_GENERIC), "generic (paper's robot)"
+    return start, source
 
 
 def fit_output_error(

@@ -9,6 +9,7 @@ from identification import design
 from mecjax import excitation, kinematics
 
 BOUNDS = dict(v_max=0.4, beta_dot_max=1.0, a_max=0.8, beta_ddot_max=2.0)
+T_GRID = jnp.linspace(0.0, 2.0, 60)  # the optimisation grid of the tests below (one compilation)
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def test_regressor_matches_the_rigid_model_by_hand(p):
     """d tau / d m_e = J_od^T [dv_x/dt, dv_y/dt, 0] (min-norm torques of
     diag(m_e, m_e, I_e) dV/dt + ...), and d tau / d I_e = J_od^T [0, 0, d beta_dot/dt]."""
     exc = excitation.fourier_body_velocity(2, 2.0, seed=3, **BOUNDS)
-    t = jnp.linspace(0.1, 1.9, 7)
+    t = T_GRID
     Y, _ = design._regressor(p, exc, t, "rigid")
     _, v_dot = jax_vmap_rate(exc, t)
     Jod = np.asarray(kinematics.J_od(p))
@@ -39,7 +40,7 @@ def jax_vmap_rate(exc, t):
 
 def test_fisher_information_scales_with_the_noise(p):
     exc = excitation.fourier_body_velocity(2, 2.0, seed=3, **BOUNDS)
-    t = jnp.linspace(0.0, 2.0, 50)
+    t = T_GRID
     F1, names = design.fisher_information(p, exc, t=t, noise_sd=1.0)
     F2, _ = design.fisher_information(p, exc, t=t, noise_sd=0.5)
     assert names == ("m_e", "m_pc", "I_e", "m_pc_f")

@@ -122,6 +122,12 @@ def test_positivity_from_a_start_far_off(paper_params, rigid_rec):
     np.testing.assert_allclose(est.base_values, _truth_base(p, "rigid"), rtol=1e-6)
 
 
+def test_default_start_comes_from_least_squares(paper_params, rigid_rec):
+    est = fit_output_error(rigid_rec, model="rigid")
+    assert est.extra["init_source"].startswith("least squares")
+    np.testing.assert_allclose(est.base_values, _truth_base(paper_params, "rigid"), rtol=1e-6)
+
+
 def test_fixed_values_are_held(paper_params, rigid_rec):
     p = paper_params
     est = fit_output_error(rigid_rec, model="rigid", init=_perturbed(p), fixed={"m_p": 2.0, "m_k": 0.4, "f": float(p.f)})
