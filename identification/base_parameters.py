@@ -466,6 +466,8 @@ def physical_estimates(
     se_theta = uncertainty.standard_errors(cov_theta)
     lo, hi = uncertainty.confidence_interval(theta, se_theta, dof=dof, level=level)
     det_theta = np.array([uncertainty.is_determined(g, cond, det_tol) for g in g_theta])
+    # determined, but statistically not: poorly determined
+    det_theta = det_theta & ~(se_theta > max_rel_stderr * np.abs(theta))
     base = {
         "names": structure.names,
         "expressions": structure.expressions,
@@ -534,4 +536,27 @@ def physical_estimates(
                 f"is {se / abs(v) if v else math.inf:.3g} of the estimate"
             )
         params[name] = ParameterEstimate(v, se, ci, ok, note=note)
+
+    # name the partners of poorly determined parameters: strongly correlated, also poorly determined
+    poor = [n for n, pe in params.items() if n in grads and not pe.identifiable and pe.note.startswith("poorly")]
+    for name in poor:
+        ga = grads[name]
+        va = float(ga @ cov_z @ ga)
+        partners = []
+        for other in poor:
+            if other == name:
+                continue
+            gb = grads[other]
+            vb = float(gb @ cov_z @ gb)
+            if va > 0 and vb > 0 and abs(float(ga @ cov_z @ gb)) / math.sqrt(va * vb) > 0.9:
+                partners.append(other)
+        pe = params[name]
+        note = pe.note
+        if partners:
+            note += f"; practically not separable from {', '.join(partners)} (|correlation| > 0.9)"
+        combos = [f"{b} = {e}" if b != e else b for b, e in zip(structure.names, structure.expressions)
+                  if b in structure.enters.get(name, ())]
+        if combos:
+            note += "; enters " + "; ".join(combos)
+        params[name] = dataclasses.replace(pe, note=note)
     return params, base

@@ -20,7 +20,11 @@ Three levels, always in this order:
    no Coriolis excitation, so ``m_pc`` and ``I_k`` are not separable; no
    rotation, so ``I_e`` is not determined at all).
 3. *Statistically*: determined, but with a relative standard error above
-   ``max_rel_stderr``: reported as poorly determined (not identifiable).
+   ``max_rel_stderr``: reported as poorly determined (not identifiable),
+   with the other poorly determined parameters it is correlated with
+   (``|correlation| > 0.9``) named as practically not separable (a
+   straight-line log whose yaw rate is only sensor noise: the Coriolis
+   column is noise, not zero).
 """
 
 from __future__ import annotations
@@ -65,7 +69,7 @@ def from_estimate(estimate: Estimate) -> dict:
         pe = estimate.parameters.get(name)
         if pe is None or pe.identifiable or "not separable from" not in pe.note:
             continue
-        partners = pe.note.split("not separable from ", 1)[1].split(";")[0]
+        partners = pe.note.split("not separable from ", 1)[1].split(";")[0].split(" (")[0]
         group = sorted({name, *[p.strip() for p in partners.split(",")]}, key=REPORTED.index)
         if group not in groups:
             groups.append(group)

@@ -95,6 +95,16 @@ def test_report_of_a_straight_line_recording():
     assert any("rank-deficient" in w for w in rep["warnings"])
     text = "\n".join(identifiability.summary_lines(rep))
     assert "not separable by this data" in text and "rank 2 of 4" in text
+    # a yaw rate that is only sensor noise (independent noise on each encoder): the Coriolis column is
+    # noise, not zero; the statistics still report m_pc and I_k as not separable
+    rng = np.random.default_rng(0)
+    step = 2 * np.pi / 4096
+    noisy = rec.replace(phi=np.round((rec.phi + rng.normal(scale=2e-4, size=rec.phi.shape)) / step) * step)
+    rep_n = identifiability.analyse(noisy, model="rigid")
+    assert not rep_n["parameters"]["m_pc"]["identifiable"] and not rep_n["parameters"]["I_k"]["identifiable"]
+    assert "poorly determined" in rep_n["parameters"]["m_pc"]["note"]
+    assert any({"m_pc", "I_k"} <= set(g) for g in rep_n["not_separable"])
+    assert rep_n["base_parameters"]["m_e"]["identifiable"] and not rep_n["base_parameters"]["m_pc"]["identifiable"]
     # with m_pc known, the same data give I_k
     rep = identifiability.analyse(rec, model="rigid", fixed={"m_pc": 3.6})
     assert rep["parameters"]["I_k"]["identifiable"] and rep["parameters"]["m_pc"]["fixed"]
