@@ -7,8 +7,21 @@ JAX's configuration; for float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays.
 """
 
-from . import dynamics, friction, integrators, kinematics, models, params, trajectories
+from . import (
+    dynamics,
+    excitation,
+    friction,
+    integrators,
+    kinematics,
+    models,
+    params,
+    recording,
+    sensors,
+    simulation,
+    trajectories,
+)
 from .params import MODELS, RobotParams
+from .recording import Recording
 from .rollout import rollout
 from .state import State, Trajectory
 
@@ -17,14 +30,19 @@ __version__ = "0.1.0"
 __all__ = [
     "MODELS",
     "RobotParams",
+    "Recording",
     "State",
     "Trajectory",
     "rollout",
     "dynamics",
+    "excitation",
     "friction",
     "integrators",
     "kinematics",
     "models",
     "params",
+    "recording",
+    "sensors",
+    "simulation",
     "trajectories",
 ]
