@@ -311,8 +311,11 @@ def acceptance_lines(rows) -> list:
 
     q = unc.quantile(0.95)
     out = []
-    for r in rows:
-        if r["model"] == "rigid" and r["noise"] == 0.02 and r["duration"] == 30.0 and r["rate"] == 1000.0:
+    at = [r for r in rows if r["model"] == "rigid" and r["noise"] == 0.02 and r["duration"] == 30.0
+          and r["rate"] == 1000.0]
+    most = {e: max(r["seeds"] for r in at if r["estimator"] == e) for e in {r["estimator"] for r in at}}
+    for r in at:
+        if r["seeds"] == most[r["estimator"]]:
             vals, ses, truth = np.array(r["values"]), np.array(r["stderr"]), np.array(r["truth"])
             ok = (np.abs(vals / truth - 1) <= 0.02) & (np.abs(vals - truth) <= q * ses)
             per = ok.mean(axis=0)
@@ -343,6 +346,11 @@ DISCUSSION = """
   use the sandwich covariance `A^-1 (A + sigma_tau^2 G G^T) A^-1` with `A = J^T J` and
   `G = J^T dr/dtau` (the torque noise level is read from the recording's metadata), and `err/se` near 1
   shows that they are calibrated.
+* For the paper's model, least squares shows a larger bias, independent of the noise level: 0.2-1 % in
+  `m_e`, `I_e` and `m_pc f`, and 1.5-1.9 % in `I_k` (inside 2 %, but many standard errors, so the intervals
+  miss): a systematic error of the
+  regression on these logs (the half-sample hold, and the filtered derivatives of the counter-spinning
+  wheels), not noise. Output error is unbiased there too.
 * Coverage is the share of seeds whose 95 % interval contains the truth; with 50 seeds its binomial
   standard error at 95 % is about 3 percentage points.
 """
@@ -474,7 +482,8 @@ def main(argv=None) -> int:
             rows += data["rows"]
             bench = data["benchmark"] or bench
             zoh = data.get("zoh") or zoh
-            parts.append(data.get("settings_text", ""))
+            if data["rows"]:
+                parts.append(data.get("settings_text", ""))
         settings = "; ".join(p for p in parts if p)
     else:
         rows = None
