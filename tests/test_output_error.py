@@ -171,6 +171,22 @@ def test_stderr_is_the_cramer_rao_bound_scaled_by_the_variance_factor(paper_para
     assert (hi - lo) / 2 == pytest.approx(1.959964 * est.parameters["I_pc"].stderr, rel=1e-5)
 
 
+def test_torque_noise_widens_the_covariance_by_the_sandwich(paper_params):
+    """With torque noise (recorded in the metadata) the simulation is driven by noisy inputs:
+    the covariance is A^-1 (A + sigma_tau^2 G G^T) A^-1, never smaller than the sensor-only bound A^-1."""
+    p = paper_params
+    rec = _recording(p, "rigid", noise=SensorNoise(torque_sd_rel=0.02, encoder_counts=1024), record=("phi",))
+    assert rec.meta["noise"]["torque_sd_total"] > 0
+    est = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=4)
+    assert est.extra["covariance"].startswith("sandwich")
+    extra = est.base_cov - est.extra["cramer_rao_base"]
+    assert np.min(np.linalg.eigvalsh(0.5 * (extra + extra.T))) >= -1e-12 * np.max(np.abs(est.base_cov))
+    assert np.all(est.base_stderr() > est.extra["base_stderr_crb"])
+    # without the torque noise level the covariance falls back to the variance-factor-scaled bound
+    est2 = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=4, torque_sd=0.0)
+    assert est2.extra["covariance"].startswith("Gauss-Newton")
+
+
 @pytest.mark.slow  # compiling reverse mode through the scan and L-BFGS's line search takes a while
 def test_lbfgs_alternative_converges(paper_params, rigid_rec):
     p = paper_params
