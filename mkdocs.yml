@@ -27,7 +27,9 @@ nav:
   - The models:
       - Overview: models.md
       - The rigid-body model: rigid_body_model.md
-  - Identification: identification.md
+  - Identification:
+      - Overview: identification.md
+      - The identification study: identification_study.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb
