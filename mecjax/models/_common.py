@@ -22,3 +22,18 @@ def body_mass_diagonal(params: RobotParams) -> jax.Array:
     wheel = 4.0 * params.I_k / params.rho**2
     m = params.m_pc + wheel
     return jnp.stack([m, m, params.I_pc + wheel * params.L**2])
+
+
+def matvec(A: jax.Array, x: jax.Array) -> jax.Array:
+    """``A @ x`` for a small matrix ``A`` (m, n) and vector ``x`` (n,), as a sum of columns.
+
+    ``A[:, 0] x_0 + A[:, 1] x_1 + ...``: the same products, summed in the
+    same order, as the matrix product. Written out so that, under ``vmap``
+    inside a rollout's scan, XLA fuses it with the surrounding elementwise
+    work instead of emitting a batched dot of tiny matrices per stage (which,
+    with its layout copies, took half the step time on CPU).
+    """
+    out = A[..., 0] * x[0]
+    for j in range(1, A.shape[-1]):
+        out = out + A[..., j] * x[j]
+    return out

@@ -17,7 +17,7 @@ from .. import kinematics
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..friction import sign as sign_function
 from ..params import RobotParams
-from ._common import body_mass_diagonal, wheel_forces
+from ._common import body_mass_diagonal, matvec, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -83,7 +83,7 @@ def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
         phi_dot: (4,) wheel speeds [rad/s].
         tau: (4,) driving torques [N m].
     """
-    return mass_matrix_inverse(params) @ generalized_forces(params, phi_dot, tau, sign, slope)
+    return matvec(mass_matrix_inverse(params), generalized_forces(params, phi_dot, tau, sign, slope))
 
 
 def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):

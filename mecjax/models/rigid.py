@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from .. import kinematics
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..params import RobotParams
-from ._common import body_mass_diagonal, wheel_forces
+from ._common import body_mass_diagonal, matvec, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -48,7 +48,7 @@ def coriolis(params: RobotParams, v_body) -> jax.Array:
 
 def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """Body-frame generalised forces ``J^T Q`` (3,) [N, N, N m] of the quasi-velocities."""
-    return kinematics.J(params).T @ wheel_forces(params, phi_dot, tau, sign, slope)
+    return matvec(kinematics.J(params).T, wheel_forces(params, phi_dot, tau, sign, slope))
 
 
 def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):
@@ -92,8 +92,8 @@ def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLO
 def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """Wheel accelerations ``J dV/dt`` (4,) [rad/s^2] (they satisfy no slip),
     with ``V = J_od phi_dot``."""
-    v_body = kinematics.J_od(params) @ phi_dot
-    return kinematics.J(params) @ body_acceleration(params, v_body, tau, sign, slope)
+    v_body = matvec(kinematics.J_od(params), phi_dot)
+    return matvec(kinematics.J(params), body_acceleration(params, v_body, tau, sign, slope))
 
 
 def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope=DEFAULT_SLOPE):
