@@ -129,6 +129,7 @@ def test_out_folder_is_protected(files, tmp_path, capsys):
     assert (out / "result.json").exists() and not (out / "mine.txt").exists()
 
 
+@pytest.mark.slow
 def test_output_error_method(files, tmp_path):
     pytest.importorskip("identification.output_error")
     out = tmp_path / "oe"
