@@ -58,7 +58,7 @@ import numpy as np
 
 from mecjax import kinematics
 from mecjax.params import RobotParams, check_model
-from mecjax.rollout import rollout
+from mecjax.rollout import HOLDS, rollout
 
 from .result import REPORTED, Estimate, ParameterEstimate
 
@@ -75,6 +75,8 @@ _N_OUT = 11
 # gives one (the fit itself does not need them; the covariance is rescaled by
 # the a-posteriori variance factor anyway).
 _DEFAULT_SD = {"phi": 2 * math.pi / 4096 / math.sqrt(12.0), "phi_dot": 1e-2, "pose": (1e-3, 1e-3, 1e-3)}
+# Segment length of the automatic multiple shooting (segments=None) [s].
+AUTO_SEGMENT_S = 1.0
 # Continuity sd of multiple shooting, relative to the noise sd of the channel.
 CONTINUITY_REL = 1.0
 
@@ -125,19 +127,19 @@ def _linear(z, lin):
     return M @ jnp.exp(z) + c
 
 
-def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin):
+def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh"):
     """Weighted residuals (Ls, 11) of one segment and its end state (native)."""
     params = _robot(geometry, _linear(z, lin))
     traj = rollout(params, _state_from_native(params, model, s), tau, dt, model=model, method=method,
-                   hold="zoh", sign=sign, slope=slope)
+                   hold=hold, sign=sign, slope=slope)
     pred = jnp.concatenate([traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1]], axis=1)
     r = (pred - y) * w
     end = _native_from(params, model, traj.phi[-1], traj.phi_dot[-1], traj.pose[-1])
     return r, end
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
-def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
     """Per-segment normal-equation blocks by forward mode.
 
     Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns) and
@@ -147,7 +149,7 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
 
     def one(s, tau_k, y_k, w_k):
         def f(x):
-            return _segment(x[:p], x[p:], tau_k, y_k, w_k, geometry, dt, slope, model, method, sign, lin)
+            return _segment(x[:p], x[p:], tau_k, y_k, w_k, geometry, dt, slope, model, method, sign, lin, hold)
 
         x0 = jnp.concatenate([theta_free, s])
         basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
@@ -159,15 +161,15 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
     return jax.vmap(one)(S, tau, y, w)
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
-def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
     """Per-segment ``G G^T`` (K, P, P) with ``G = J^T dr/dtau`` (P, Ls*4): how white
     noise on the recorded torques moves the normal equations' right-hand side."""
     p = theta_free.shape[0]
 
     def one(s, tau_k, y_k, w_k):
         def f(x, tq):
-            return _segment(x[:p], x[p:], tq, y_k, w_k, geometry, dt, slope, model, method, sign, lin)[0]
+            return _segment(x[:p], x[p:], tq, y_k, w_k, geometry, dt, slope, model, method, sign, lin, hold)[0]
 
         x0 = jnp.concatenate([theta_free, s])
         basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
@@ -179,18 +181,18 @@ def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model,
     return jax.vmap(one)(S, tau, y, w)
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign"))
-def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign):
+@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
     """Weighted residuals (K, Ls, 11) and end states (K, ns) of all segments."""
     th = theta_free
-    return jax.vmap(lambda s, a, b, c: _segment(th, s, a, b, c, geometry, dt, slope, model, method, sign, lin))(
+    return jax.vmap(lambda s, a, b, c: _segment(th, s, a, b, c, geometry, dt, slope, model, method, sign, lin, hold))(
         S, tau, y, w
     )
 
 
 def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="rk4", sign="smooth", slope=10.0,
-                     state0=None):
-    """Simulate a recording's motion channels from its torques (zero-order hold).
+                     state0=None, hold="auto"):
+    """Simulate a recording's motion channels from its torques.
 
     Args:
         params: the robot's parameters.
@@ -198,6 +200,7 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
         model, method, sign, slope: as in :func:`mecjax.rollout`.
         state0: initial :class:`~mecjax.State`; by default estimated from the
             recording's first samples.
+        hold: ``"zoh"``, ``"linear"`` or ``"auto"``, as in :func:`fit_output_error`.
 
     Returns:
         dict ``phi`` (N, 4), ``phi_dot`` (N, 4), ``pose`` (N, 3) of the simulation
@@ -205,16 +208,14 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
     """
     check_model(model)
     dt = _uniform_dt(recording, 0)
+    hold = _resolve_hold([recording], hold)
     if state0 is None:
         s0 = _initial_states(recording, model, [0], dt, params)[0]
         state0 = _state_from_native(params, model, jnp.asarray(s0))
-    traj = rollout(params, state0, jnp.asarray(recording.tau[:-1]), dt, model=model, method=method, hold="zoh",
-                   sign=sign, slope=slope)
+    tau = recording.tau if hold == "linear" else recording.tau[:-1]  # N samples -> N states either way
+    traj = rollout(params, state0, jnp.asarray(tau), dt, model=model, method=method, hold=hold, sign=sign,
+                   slope=slope)
     return {"phi": np.asarray(traj.phi), "phi_dot": np.asarray(traj.phi_dot), "pose": np.asarray(traj.pose)}
-
-
-# ----------------------------------------------------------------------------
-# Data preparation
 
 
 def _uniform_dt(rec, i) -> float:
@@ -328,15 +329,36 @@ def _torque_sd(rec, torque_sd, i) -> float:
     return v
 
 
-def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None) -> _Rec:
+def _resolve_hold(recs, hold) -> str:
+    """The torque hold of the fit (one for all recordings), see :func:`fit_output_error`."""
+    if hold in HOLDS:
+        return hold
+    if hold != "auto":
+        raise ValueError(f"hold must be 'auto' or one of {HOLDS}, got {hold!r}")
+    found = set()
+    for r in recs:
+        meta = r.meta if isinstance(r.meta, dict) else {}
+        if "hold" not in meta:
+            found.add("zoh")
+        else:
+            found.add("linear" if meta["hold"] is None else str(meta["hold"]))
+    if len(found) != 1 or not found <= set(HOLDS):
+        raise ValueError(f"hold: the recordings' torques are held differently ({sorted(found)}); pass hold= explicitly")
+    return found.pop()
+
+
+def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold="zoh") -> _Rec:
     dt = _uniform_dt(rec, i)
     geometry = _geometry(rec, i)
     if not rec.groups:
         raise ValueError(f"recording {i}: needs at least one motion group (phi, phi_dot or pose)")
     N = rec.n
-    K = 1 if segments is None else int(segments)
-    if segments is not None and (K != segments or K < 1):
-        raise ValueError(f"segments must be None or a positive integer, got {segments!r}")
+    if segments is None:  # automatic: one segment per AUTO_SEGMENT_S of recording
+        K = max(1, int(round((rec.t[-1] - rec.t[0]) / AUTO_SEGMENT_S)))
+    else:
+        K = int(segments) if not isinstance(segments, bool) else 0
+        if K != segments or K < 1:
+            raise ValueError(f"segments must be None or a positive integer, got {segments!r}")
     Ls = -(-N // K)
     if Ls < 2:
         raise ValueError(f"recording {i}: {K} segments of {N} samples leave fewer than 2 samples per segment")
@@ -350,8 +372,12 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None) -> _R
         if arr is not None:
             y[:N, _GROUPS[name]] = arr
             w[:N, _GROUPS[name]] = 1.0 / sd[name]
-    tau = np.zeros((total, 4))
+    # torques per segment: Ls samples held (zoh), or Ls + 1 interpolated (linear, the last one
+    # shared with the next segment); beyond the data the last sample is repeated (weight 0 there)
+    extra = 1 if hold == "linear" else 0
+    tau = np.empty((total + extra, 4))
     tau[:N] = rec.tau
+    tau[N:] = rec.tau[-1]
     starts = list(range(0, total, Ls))
     ns = _n_state(model)
     sp, sv, sq = _state_slices(model)
@@ -372,7 +398,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None) -> _R
         wc[sv] = 1.0 / (CONTINUITY_REL * speed_sd)
     wc = wc * free_state
     return _Rec(
-        tau=tau.reshape(K, Ls, 4),
+        tau=np.stack([tau[k * Ls : k * Ls + Ls + extra] for k in range(K)]),
         y=y.reshape(K, Ls, _N_OUT),
         w=w.reshape(K, Ls, _N_OUT),
         S0=_initial_states(rec, model, starts, dt, ref_params),
@@ -433,7 +459,7 @@ class _Eval(NamedTuple):
 
 
 def _static(opts):
-    return dict(model=opts["model"], method=opts["integrator"], sign=opts["sign"])
+    return dict(model=opts["model"], method=opts["integrator"], sign=opts["sign"], hold=opts["hold"])
 
 
 def _continuity(end, S, r):
@@ -564,7 +590,7 @@ def _total_cost_fn(recs, opts):
             th = theta
             res, end = jax.vmap(
                 lambda s, a, b, c: _segment(th, s, a, b, c, r.geometry, r.dt, opts["slope"], st["model"],
-                                            st["method"], st["sign"], opts["lin"])
+                                            st["method"], st["sign"], opts["lin"], st["hold"])
             )(S, r.tau, r.y, r.w)
             total = total + 0.5 * jnp.sum(res**2) + 0.5 * jnp.sum((r.wc * (end[:-1] - S[1:])) ** 2)
         return total
@@ -705,6 +731,7 @@ def fit_output_error(
     xtol: float = 1e-10,
     learning_rate: float = 1e-2,
     torque_sd=None,
+    hold: str = "auto",
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -721,8 +748,9 @@ def fit_output_error(
             pairs ``m_p, m_k`` / ``I_pzp, I_kzp``); they are held, not fitted.
         method: ``"lm"`` (Levenberg-Marquardt, default), ``"lbfgs"`` or
             ``"adam"`` (optax).
-        segments: ``None`` (single shooting) or the number of multiple-shooting
-            segments per recording.
+        segments: the number of multiple-shooting segments per recording
+            (``1``: single shooting), or ``None`` (default) for one segment per
+            :data:`AUTO_SEGMENT_S` (1 s) of recording.
         weights: noise standard deviations per motion group, e.g.
             ``{"phi": 4e-4, "pose": (1e-3, 1e-3, 2e-3)}`` [rad, rad/s, m, rad];
             residuals are divided by them. Default: from the recording's
@@ -734,6 +762,13 @@ def fit_output_error(
         ftol, xtol: stop when the relative cost decrease is below ``ftol`` and
             the largest log-parameter step below ``xtol``.
         learning_rate: Adam's step size (scaled variables).
+        hold: how the recorded torque samples act between samples: ``"zoh"``
+            (each held over its interval: what a motor controller applies and a
+            log records), ``"linear"`` (interpolated: samples of a continuous
+            torque signal), or ``"auto"`` (default): the recording's
+            ``meta["hold"]`` when it says (``mecjax.simulation`` writes it;
+            ``None`` there means a continuous torque function, taken as
+            ``"linear"``), else ``"zoh"``.
         torque_sd: noise sd [N m] of the recorded torques (one number, or one
             per recording); default: the recording's ``meta["noise"]``
             (``torque_sd_total``), else unknown. The simulation is driven by
@@ -775,8 +810,9 @@ def fit_output_error(
     if not coords:
         raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
     ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
-    recs = [_prepare(r, i, model, segments, weights, ref, torque_sd) for i, r in enumerate(recs_in)]
-    opts = dict(model=model, integrator=integrator, sign=sign, slope=slope, p=len(coords), progress=progress,
+    hold = _resolve_hold(recs_in, hold)
+    recs = [_prepare(r, i, model, segments, weights, ref, torque_sd, hold) for i, r in enumerate(recs_in)]
+    opts = dict(model=model, integrator=integrator, sign=sign, slope=slope, p=len(coords), progress=progress, hold=hold,
                 max_iter=int(max_iter), ftol=ftol, xtol=xtol, optimizer=method, learning_rate=learning_rate,
                 lin=(jnp.asarray(M), jnp.asarray(c)))
     layout = _layout(recs, len(coords))

@@ -90,9 +90,9 @@ def test_noise_free_recovers_every_base_parameter(model, paper_params, rigid_rec
 def test_multiple_shooting_agrees_with_single_shooting(paper_params):
     p = paper_params
     rec = _recording(p, "rigid", noise=SensorNoise(encoder_counts=4096), record=("phi",))
-    single = fit_output_error(rec, model="rigid", init=_perturbed(p))
+    single = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=1)
     multi = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=4)
-    assert multi.extra["segments"] == [4]
+    assert single.extra["segments"] == [1] and multi.extra["segments"] == [4]
     se = np.sqrt(single.base_stderr() ** 2 + multi.base_stderr() ** 2)
     assert np.all(se > 0)
     # same data, same model: the two estimates differ by much less than their uncertainty,
@@ -101,6 +101,21 @@ def test_multiple_shooting_agrees_with_single_shooting(paper_params):
     truth = _truth_base(p, "rigid")
     for est in (single, multi):
         assert np.all(np.abs(est.base_values - truth) <= 4 * est.base_stderr())
+
+
+def test_the_torque_hold_of_the_recording_is_used(paper_params):
+    """Torques interpolated linearly between samples (meta["hold"] = "linear"): the fit
+    simulates the same hold and recovers the parameters exactly; forcing a zero-order hold
+    on the same data does not."""
+    p = paper_params
+    rec = simulate_recording(p, _torques(), DT, model="rigid", hold="linear", record=("phi", "phi_dot", "pose"))
+    assert rec.meta["hold"] == "linear"
+    est = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=1)
+    np.testing.assert_allclose(est.base_values, _truth_base(p, "rigid"), rtol=1e-6)
+    wrong = fit_output_error(rec, model="rigid", init=_perturbed(p), segments=1, hold="zoh")
+    assert np.max(np.abs(wrong.base_values / _truth_base(p, "rigid") - 1)) > 1e-4
+    with pytest.raises(ValueError, match="hold"):
+        fit_output_error(rec, hold="cubic")
 
 
 def test_several_recordings_are_fitted_together(paper_params, rigid_rec):

@@ -51,7 +51,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--motion", choices=("auto", "phi", "phi_dot", "pose"), default="auto",
                    help="motion group least squares differentiates (default: phi, else phi_dot, else pose)")
     p.add_argument("--segments", type=int, default=None, metavar="N",
-                   help="output error: multiple-shooting segments per recording (default: single shooting)")
+                   help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
     for key, unit in (("R", "m"), ("r", "m"), ("s_x", "m"), ("s_y", "m"), ("g", "m/s^2")):
