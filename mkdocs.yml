@@ -32,6 +32,7 @@ nav:
       - The identification study: identification_study.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb
+      - Identification walkthrough: examples/identification.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb
       - The paper's study: examples/paper_study.ipynb
   - FAQ: faq.md

@@ -64,7 +64,7 @@ def executed(tmp_path_factory):
 
 def test_there_are_notebooks():
     names = {p.name for p in NOTEBOOKS}
-    for name in ("batch_simulation.ipynb", "trajectory_optimisation.ipynb", "paper_study.ipynb"):
+    for name in ("batch_simulation.ipynb", "identification.ipynb", "trajectory_optimisation.ipynb", "paper_study.ipynb"):
         assert name in names
 
 
