@@ -312,6 +312,8 @@ def section_gradient(settings) -> list:
                    forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
                    jacfwd_compile_s=jf["compile_s"],
                    reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
+                   reverse_ratio_cpu=rev["median_cpu_s"] / fwd["median_cpu_s"],
+                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"],
                    max_relative_difference=diff)
         row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
         row["batch"] = 1
@@ -334,7 +336,9 @@ def section_gradient(settings) -> list:
                    forward_s=fwd["median_s"], reverse_s=rev["median_s"], jacfwd_s=jf["median_s"],
                    forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
                    jacfwd_compile_s=jf["compile_s"],
-                   reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"])
+                   reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
+                   reverse_ratio_cpu=rev["median_cpu_s"] / fwd["median_cpu_s"],
+                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"])
         row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
         _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f}")
         rows.append(row)
@@ -433,8 +437,10 @@ def goals(report) -> dict:
         if sp:
             out[f"scipy_speedup_min_rtol_{rtol:g}"] = dict(value=min(sp), goal=50, met=min(sp) >= 50)
     for b in sorted({r["batch"] for r in report.get("gradient", [])}):
-        best = max(min(r["reverse_ratio"], r["jacfwd_ratio"]) for r in report["gradient"] if r["batch"] == b)
-        out[f"gradient_cost_ratio_batch_{b}"] = dict(value=best, goal=4, met=best <= 4)
+        for suffix in ("", "_cpu"):
+            best = max(min(r["reverse_ratio" + suffix], r["jacfwd_ratio" + suffix])
+                       for r in report["gradient"] if r["batch"] == b)
+            out[f"gradient_cost_ratio{suffix}_batch_{b}"] = dict(value=best, goal=4, met=best <= 4)
     mem = [r for r in report.get("memory", []) if r["n_steps"] == 1_000_000]
     if mem:
         best = min(r["peak_bytes"] for r in mem) / 1e9
@@ -491,7 +497,8 @@ def table(report) -> str:
     for r in report.get("gradient", []):
         rows.append(("gradient", f"{r['model']} B={r['batch']} n={r['n_steps']} ({r['n_params']} params)",
                      f"reverse x{r['reverse_ratio']:.2f}, jacfwd x{r['jacfwd_ratio']:.2f} of forward "
-                     f"{r['forward_s'] * 1e3:.1f} ms"))
+                     f"{r['forward_s'] * 1e3:.1f} ms (CPU time: x{r['reverse_ratio_cpu']:.2f}, "
+                     f"x{r['jacfwd_ratio_cpu']:.2f})"))
     for r in report.get("memory", []):
         t = f", {r['median_s']:.2f} s" if "median_s" in r else ""
         rows.append(("memory", f"{r['mode']} n={r['n_steps']} checkpoint={r['checkpoint_every']}",
@@ -631,11 +638,12 @@ def markdown(report) -> str:
         out.append("")
     grad = report.get("gradient", [])
     if grad:
-        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | forward mode (`jax.jacfwd`) | compile fwd / rev / jacfwd [s] |")
-        out.append("|---|---:|---:|---:|---:|---:|---:|")
+        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | forward mode (`jax.jacfwd`) | same in CPU time: reverse, forward | compile fwd / rev / jacfwd [s] |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|---:|")
         for r in grad:
             out.append(f"| {r['model']} | {r['batch']} | {r['n_steps']} | {r['forward_s'] * 1e3:.2f} | "
-                       f"x{r['reverse_ratio']:.2f} | x{r['jacfwd_ratio']:.2f} | {r['forward_compile_s']:.1f} / "
+                       f"x{r['reverse_ratio']:.2f} | x{r['jacfwd_ratio']:.2f} | "
+                       f"x{r['reverse_ratio_cpu']:.2f}, x{r['jacfwd_ratio_cpu']:.2f} | {r['forward_compile_s']:.1f} / "
                        f"{r['reverse_compile_s']:.1f} / {r['jacfwd_compile_s']:.1f} |")
         out.append("")
     mem = report.get("memory", [])
