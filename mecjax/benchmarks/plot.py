@@ -20,6 +20,7 @@ def throughput(report: dict, path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     rows = report.get("forward", []) + [r for r in report.get("baselines", []) if r.get("available", True)]
     styles = {"mecjax": "o-", "numpy": "s--", "diffrax": "^:", "scipy": "x"}
+    colors = {"mecjax": "C0", "numpy": "C2", "diffrax": "C3", "scipy": "C4"}
     for ax, model in zip(axes, ("paper", "rigid")):
         for impl in ("mecjax", "numpy", "diffrax", "scipy"):
             for dtype in ("float64", "float32"):
@@ -29,7 +30,8 @@ def throughput(report: dict, path) -> Path:
                     continue
                 label = f"{impl} {'RK4' if impl != 'scipy' else 'DOP853'} {dtype}"
                 ax.loglog([r["batch"] for r in sel], [r["robot_steps_per_s"] for r in sel], styles[impl],
-                          label=label, alpha=1.0 if dtype == "float64" else 0.6)
+                          color=colors[impl], label=label, alpha=1.0 if dtype == "float64" else 0.5,
+                          markerfacecolor=None if dtype == "float64" else "none")
         for r in report.get("ceiling", []):
             if r["model"] == model and r["method"] == "rk4":
                 ax.axhline(r["ceiling_robot_steps_per_s"], color="gray", lw=0.8,
@@ -40,7 +42,8 @@ def throughput(report: dict, path) -> Path:
         ax.set_xlabel("batch size [robots]")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("throughput [robot-steps/s]")
-    axes[1].legend(fontsize=7, loc="lower right")
+    for ax in axes:
+        ax.legend(fontsize=7, loc="lower right")
     m = report.get("machine", {})
     fig.suptitle(f"{m.get('device', '')} {m.get('cpu_model', '')}, {m.get('cpu_count', '?')} cores", fontsize=9)
     fig.tight_layout()
