@@ -111,8 +111,16 @@ def prepare(
     geometry: Mapping | None = None,
     trim: int | None = None,
     name: str = "",
+    hold: str = "auto",
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
+
+    Torque samples held constant between samples (zero-order hold, what logs
+    record) act on average half a sample later than their time stamp, while
+    the differentiated motion at ``t_k`` sees the torques on both sides of
+    ``t_k``. With ``hold="zoh"`` the torque at ``t_k`` is therefore taken as
+    ``(tau_k-1 + tau_k) / 2`` (:func:`centre_held_torques`); without it the
+    estimates are biased by one to three standard errors at 1 kHz.
 
     Args:
         recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
@@ -124,14 +132,35 @@ def prepare(
         trim: samples left out at each end (default: the filter's start-up,
             :func:`~identification.differentiation.edge_samples`).
         name: label.
+        hold: ``"auto"`` (the recording's :attr:`~mecjax.recording.Recording.torque_hold`),
+            ``"zoh"`` or ``"linear"`` (torques used as sampled).
     """
     g = _geometry_of(recording, geometry)
+    if hold == "auto":
+        hold = recording.torque_hold
+    if hold not in ("zoh", "linear"):
+        raise ValueError(f"hold must be 'auto', 'zoh' or 'linear', got {hold!r}")
+    tau = centre_held_torques(recording.tau) if hold == "zoh" else recording.tau
     motion = differentiation.wheel_motion(recording, spec, source)
     return prepare_arrays(
-        motion.t, recording.tau, motion.phi_dot, motion.phi_ddot, model, g,
+        motion.t, tau, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
         source=motion.source, name=name,
     )
+
+
+def centre_held_torques(tau) -> np.ndarray:
+    """Zero-order-hold torque samples (N, 4) re-centred on the sample times [N m].
+
+    Sample ``k`` was applied over ``[t_k, t_k+1)``; the motion's derivative at
+    ``t_k`` sees ``tau_k-1`` before and ``tau_k`` after, so the torque that
+    matches it is their mean. The first row is kept as it is (it falls in the
+    trimmed filter start-up).
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    out = tau.copy()
+    out[1:] = 0.5 * (tau[1:] + tau[:-1])
+    return out
 
 
 def prepare_arrays(
@@ -210,6 +239,7 @@ def fit_least_squares(
     cond_warn: float = uncertainty.DEFAULT_COND_WARN,
     max_rel_stderr: float = 0.5,
     data: Sequence[RegressionData] | None = None,
+    hold: str = "auto",
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -233,6 +263,8 @@ def fit_least_squares(
         data: prepared :class:`RegressionData` instead of recordings (e.g.
             from :func:`prepare_arrays` with exact derivatives); then
             ``geometry`` is required.
+        hold: how the torques were held between samples, see :func:`prepare`
+            (``"auto"``: each recording's own ``torque_hold``).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -259,7 +291,8 @@ def fit_least_squares(
                         "recordings fitted together must be of one robot"
                     )
         data = [
-            prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry, name=f"recording {i}")
+            prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
+                    name=f"recording {i}", hold=hold)
             for i, r in enumerate(recs)
         ]
     else:

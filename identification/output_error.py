@@ -335,13 +335,7 @@ def _resolve_hold(recs, hold) -> str:
         return hold
     if hold != "auto":
         raise ValueError(f"hold must be 'auto' or one of {HOLDS}, got {hold!r}")
-    found = set()
-    for r in recs:
-        meta = r.meta if isinstance(r.meta, dict) else {}
-        if "hold" not in meta:
-            found.add("zoh")
-        else:
-            found.add("linear" if meta["hold"] is None else str(meta["hold"]))
+    found = {r.torque_hold for r in recs}
     if len(found) != 1 or not found <= set(HOLDS):
         raise ValueError(f"hold: the recordings' torques are held differently ({sorted(found)}); pass hold= explicitly")
     return found.pop()

@@ -178,6 +178,18 @@ class Recording:
         """The motion groups present, in the order ``phi, phi_dot, pose``."""
         return tuple(g for g in MOTION_GROUPS if getattr(self, g) is not None)
 
+    @property
+    def torque_hold(self) -> str:
+        """How the logged torques were applied between samples: ``"zoh"`` or ``"linear"``.
+
+        From ``meta["hold"]`` (written by :func:`mecjax.simulation.simulate_recording`:
+        ``None`` there means a torque function, whose samples are best read as
+        ``"linear"``); a log without it is taken as zero-order hold, which is
+        what a motor controller applies and what logs record.
+        """
+        hold = (self.meta or {}).get("hold", "zoh") if isinstance(self.meta, dict) else "zoh"
+        return "linear" if hold is None else str(hold)
+
     def known_params(self) -> dict:
         """The known geometry (a copy): any of ``R, r, s_x, s_y`` [m], ``g`` [m/s^2]."""
         return dict(self.geometry)
