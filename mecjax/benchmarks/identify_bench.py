@@ -4,7 +4,7 @@ The standard recording: :func:`mecjax.simulation.simulate_excitation` of the
 paper's robot (rigid model) under the default 30 s excitation, sampled at
 1 kHz. Each estimator is timed twice: the first call (what a user waits
 for, compilation included) and a second, warm call. An estimator that
-cannot be imported is reported as not available.
+cannot be imported, or fails, is reported as not available (with the reason).
 """
 
 from __future__ import annotations
@@ -39,14 +39,18 @@ def run(settings=None) -> list:
             continue
         if recording is None:
             recording = standard_recording()
-        t = time.perf_counter()
-        fn(recording, **kwargs)
-        first = time.perf_counter() - t
-        wall = first
-        if repeat:
+        try:
             t = time.perf_counter()
             fn(recording, **kwargs)
-            wall = time.perf_counter() - t
+            first = time.perf_counter() - t
+            wall = first
+            if repeat:
+                t = time.perf_counter()
+                fn(recording, **kwargs)
+                wall = time.perf_counter() - t
+        except Exception as exc:  # an estimator being developed must not sink the whole benchmark
+            rows.append(dict(estimator=name, available=False, reason=f"failed: {type(exc).__name__}: {exc}"))
+            continue
         rows.append(dict(estimator=name, available=True, first_s=first, wall_s=wall, warm=repeat,
                          n_samples=int(len(recording.t)), duration_s=float(recording.t[-1] - recording.t[0])))
     return rows

@@ -79,8 +79,8 @@ class Settings:
         values = dict(
             n_steps=1000,
             batches=(1, 16, 256, 4096),
-            other_batches=(1, 256),
-            numpy_batches=(1, 16, 256, 4096),
+            other_batches=(256,),
+            numpy_batches=(1, 16, 4096),
             numpy_work=2e6,
             diffrax_batches=(256,),
             diffrax_work=1e6,
@@ -505,7 +505,7 @@ def table(report) -> str:
                      f"{r['peak_bytes'] / 2**20:.1f} MiB{t}"))
     for r in report.get("identification", []):
         rows.append(("identification", r["estimator"],
-                     "not available" if not r.get("available") else
+                     f"not available ({r.get('reason', '')[:80]})" if not r.get("available") else
                      f"{r['wall_s']:.2f} s (compile+first {r.get('first_s', float('nan')):.2f} s)"))
     for r in report.get("ceiling", []):
         ops = ", ".join(f"{k} {v:.3g}" for k, v in r["ops_per_robot_step"].items())
@@ -664,7 +664,7 @@ def markdown(report) -> str:
                 warm = f"{r['wall_s']:.2f}" if r.get("warm", True) else "-"
                 out.append(f"| {r['estimator']} | {r['first_s']:.2f} | {warm} |")
             else:
-                out.append(f"| {r['estimator']} | not available | |")
+                out.append(f"| {r['estimator']} | not available: {r.get('reason', '')[:120]} | |")
         out.append("")
     ceil = report.get("ceiling", [])
     if ceil:
