@@ -22,6 +22,8 @@ Usage::
     python experiments/identification_study.py --acceptance        # the issue's setting, LS: 50 seeds
     python experiments/identification_study.py --acceptance --estimators ls oe --seeds 20
     python experiments/identification_study.py --benchmark         # LM vs optax on the 30 s / 1 kHz log
+    python experiments/identification_study.py --estimators ls --out /tmp/ls_grid.md   # the grid, LS only
+    python experiments/identification_study.py --combine a.json b.json --overwrite     # the doc from earlier runs
 
 Writes ``--out`` (default ``docs/identification_study.md`` with figures in
 ``docs/figures/``) and a JSON of every row; refuses to overwrite them
@@ -194,7 +196,10 @@ def benchmark(duration=30.0, rate=1000.0, seed=0, segments=30):
 def zoh_check(seeds=4, duration=30.0, rate=1000.0):
     """Least squares on zero-order-hold torque logs, as recorded and with each torque
     replaced by the mean of the two samples around it ((tau_k-1 + tau_k) / 2,
-    i.e. re-centred by half a sample): mean (estimate - truth) / stderr per base parameter."""
+    i.e. re-centred by half a sample): mean (estimate - truth) / stderr per base parameter.
+
+    Both fits take the torques as given (``hold="linear"``); the re-centred row is
+    what ``fit_least_squares`` does itself for a zero-order-hold log (``hold="auto"``)."""
     from identification.least_squares import fit_least_squares
     from mecjax.sensors import SensorNoise, apply_noise
 
@@ -211,7 +216,7 @@ def zoh_check(seeds=4, duration=30.0, rate=1000.0):
                 rec = rec.replace(tau=tau)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                est = fit_least_squares(rec, model="rigid")
+                est = fit_least_squares(rec, model="rigid", hold="linear")
             errs.append((est.base_values - truth) / est.base_stderr())
         out["half_sample" if shift else "as_recorded"] = np.mean(errs, axis=0).tolist()
     out["names"] = list(est.base_names)
@@ -283,7 +288,8 @@ def markdown(rows, bench, settings, zoh=None) -> str:
         lines.append(
             "The logs hold each torque over its sample interval, so the torque that acts around sample k is "
             "on average half a sample older than the sample. Mean (estimate - truth) / standard error of least "
-            f"squares over {zoh['seeds']} seeds at the acceptance setting:")
+            f"squares over {zoh['seeds']} seeds at the acceptance setting, both fits taking the torques as given "
+            "(`hold=\"linear\"`):")
         lines.append("")
         lines.append("| torques | " + " | ".join(f"`{n}`" for n in zoh["names"]) + " |")
         lines.append("|---|" + "---|" * len(zoh["names"]))
@@ -291,9 +297,12 @@ def markdown(rows, bench, settings, zoh=None) -> str:
         lines.append("| re-centred, (tau_k-1 + tau_k)/2 | " + " | ".join(f"{v:+.2f}" for v in zoh["half_sample"]) + " |")
         lines.append("")
         lines.append(
-            "A bias of 1-3 standard errors (0.04 % of the value, far inside 2 %) is what breaks the least-squares "
-            "coverage above; re-centring the torques by half a sample removes it. The output-error fit "
-            "simulates the hold itself and has no such bias.")
+            "A bias of 1-3 standard errors (0.04 % of the value, far inside 2 %) is what broke the least-squares "
+            "coverage at the acceptance setting (4 % for `m_e`, 2 % for `m_pc_f`); re-centring the torques by half "
+            "a sample removes it. `fit_least_squares` now does this itself for zero-order-hold logs: its default "
+            "`hold=\"auto\"` reads `Recording.torque_hold` and, for `\"zoh\"`, fits `(tau_k-1 + tau_k)/2` (the "
+            "second row), and every least-squares row above is computed that way. The output-error fit "
+            "simulates the hold itself and never had this bias.")
         lines.append("")
     lines.append(DISCUSSION)
     return "\n".join(lines) + "\n"
@@ -338,6 +347,9 @@ DISCUSSION = """
   from zero-phase-filtered encoder derivatives; its Cramer-Rao bound is computed at the true torque noise,
   so `err/CRB` near 1 means it is efficient for that noise; above 1 reflects the filter's and the
   differentiation's bias/variance (encoder quantisation) that the torque-noise bound does not contain.
+  Zero-order-hold torques are re-centred on the sample times first (`hold="auto"`, see the section on
+  the hold): with that the rigid model's estimates are unbiased and their intervals calibrated
+  (`err/CRB` 0.8-1.1, `err/se` 0.4-1.2).
 * **Output error** (`oe`) simulates the model from the *recorded* (noisy) torques and fits the encoder
   angles, one multiple-shooting segment per second, each with its own estimated initial state. Its
   `err/CRB` column uses the bound for the encoder noise alone (exact torques), which is the information the
@@ -346,11 +358,15 @@ DISCUSSION = """
   use the sandwich covariance `A^-1 (A + sigma_tau^2 G G^T) A^-1` with `A = J^T J` and
   `G = J^T dr/dtau` (the torque noise level is read from the recording's metadata), and `err/se` near 1
   shows that they are calibrated.
-* For the paper's model, least squares shows a larger bias, independent of the noise level: 0.2-1 % in
-  `m_e`, `I_e` and `m_pc f`, and 1.5-1.9 % in `I_k` (inside 2 %, but many standard errors, so the intervals
-  miss): a systematic error of the
-  regression on these logs (the half-sample hold, and the filtered derivatives of the counter-spinning
-  wheels), not noise. Output error is unbiased there too.
+* For the paper's model, least squares keeps a bias, independent of the noise level: 0.15-0.55 % in
+  `m_e`, `I_e` and `m_pc f`, and 1.1-1.5 % in `I_k` (inside 2 %, but up to about 6 standard errors, so the
+  intervals of `m_e` (10 s), `m_pc f` (30 s) and `I_k` miss and no seed passes jointly). Re-centring the
+  held torques changed it by at most about 0.1 percentage point, so it is not the hold: it is the 5 Hz
+  filter's error on the derivatives of the counter-spinning wheels, whose mode in that model is fast
+  (see "Measured accuracy" in [the identification page](identification.md): the same `I_k` error on
+  noise-free angles at 5 Hz). A hand check on the 10 s log at 2 % noise (3 seeds, `FilterSpec(cutoff_hz=...)`):
+  mean errors of at most 0.11 % at a 20 Hz cut-off, while at 50 Hz the differentiated 4096-count encoder
+  noise spoils the fit (errors up to 12 %). Output error is unbiased there too.
 * Coverage is the share of seeds whose 95 % interval contains the truth; with 50 seeds its binomial
   standard error at 95 % is about 3 percentage points.
 """
