@@ -204,6 +204,14 @@ def world_acceleration(beta: jax.Array, v_body: jax.Array, v_body_dot: jax.Array
 
     The time derivative of :func:`body_to_world`:
     ``d/dt (R(beta) v) = R(beta) (dv/dt + beta_dot [-v_y, v_x])``, cf. (3.33)-(3.35).
+
+    Args:
+        beta: heading [rad].
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        v_body_dot: (3,) its time derivative [m/s^2, m/s^2, rad/s^2].
+
+    Returns:
+        (3,) ``[x_ddot, y_ddot, beta_ddot]`` [m/s^2, m/s^2, rad/s^2].
     """
     bd = v_body[2]
     a = jnp.stack([v_body_dot[0] - bd * v_body[1], v_body_dot[1] + bd * v_body[0], v_body_dot[2]])
