@@ -27,12 +27,25 @@ def null_space_direction(dtype=None) -> jax.Array:
     Wheel speeds along ``n`` do not satisfy the rolling constraints
     (2.1)-(2.4) for any platform motion; torques along ``n`` do no work on
     any slip-free motion.
+
+    Args:
+        dtype: the array's dtype (default: JAX's default float).
+
+    Returns:
+        (4,) the direction ``n`` (not normalised).
     """
     return jnp.asarray(NULL_SPACE, dtype=dtype)
 
 
 def J(params: RobotParams) -> jax.Array:
-    """Inverse-kinematics matrix ``J`` (4, 3), eq. (2.11): ``phi_dot = J v_body``."""
+    """Inverse-kinematics matrix ``J`` (4, 3), eq. (2.11): ``phi_dot = J v_body``.
+
+    Args:
+        params: robot parameters (``rho = R + r``, ``L = s_x + s_y``).
+
+    Returns:
+        (4, 3) matrix [1/m, 1/m, 1] mapping ``[v_x, v_y, beta_dot]`` to wheel speeds [rad/s].
+    """
     rho, L = params.rho, params.L
     one = jnp.ones_like(jnp.asarray(rho))
     return (
@@ -53,6 +66,12 @@ def J_od(params: RobotParams) -> jax.Array:
 
     The printed (2.13) reads ``J_od = J+ phi_dot J+``: OCR damage for
     ``J_od = J+`` (ERRATA).
+
+    Args:
+        params: robot parameters.
+
+    Returns:
+        (3, 4) matrix [m, m, 1] mapping wheel speeds [rad/s] to ``[v_x, v_y, beta_dot]``.
     """
     rho, L = params.rho, params.L
     one = jnp.ones_like(jnp.asarray(rho))
@@ -112,12 +131,25 @@ def slip_residual(phi_dot: jax.Array) -> jax.Array:
 
     Zero exactly when ``phi_dot`` lies in the range of ``J``: the only
     integrable combination of (2.1)-(2.4), ``phi_1 + phi_2 - phi_3 - phi_4``.
+
+    Args:
+        phi_dot: (4,) wheel speeds [rad/s].
+
+    Returns:
+        Scalar residual [rad/s].
     """
     return (phi_dot[0] + phi_dot[1] - phi_dot[2] - phi_dot[3]) / 4.0
 
 
 def rotation(beta: jax.Array) -> jax.Array:
-    """Planar rotation (2, 2) from the platform frame to the world frame."""
+    """Planar rotation (2, 2) from the platform frame to the world frame.
+
+    Args:
+        beta: heading [rad].
+
+    Returns:
+        (2, 2) ``[[cos, -sin], [sin, cos]]`` of ``beta``.
+    """
     c, s = jnp.cos(beta), jnp.sin(beta)
     return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
 
