@@ -92,8 +92,10 @@ def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLO
 def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """Wheel accelerations ``J dV/dt`` (4,) [rad/s^2] (they satisfy no slip),
     with ``V = J_od phi_dot``."""
-    v_body = matvec(kinematics.J_od(params), phi_dot)
-    return matvec(kinematics.J(params), body_acceleration(params, v_body, tau, sign, slope))
+    # J_od phi_dot (2.15) and J a (2.9) through the kinematics' closed forms:
+    # no parameter-dependent matrices in the rollout's loop (faster under vmap and jacfwd).
+    v_body = kinematics.forward(params, phi_dot)
+    return kinematics.inverse(params, body_acceleration(params, v_body, tau, sign, slope))
 
 
 def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope=DEFAULT_SLOPE):
