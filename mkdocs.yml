@@ -35,6 +35,7 @@ nav:
       - Identification walkthrough: examples/identification.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb
       - The paper's study: examples/paper_study.ipynb
+  - Performance: performance.md
   - FAQ: faq.md
   - API reference:
       - Parameters: api/parameters.md
