@@ -29,6 +29,7 @@ nav:
       - The rigid-body model: rigid_body_model.md
   - Identification:
       - Overview: identification.md
+      - Recording data on a real robot: recording-data.md
       - The identification study: identification_study.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb
