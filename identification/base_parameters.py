@@ -95,6 +95,9 @@ def check_geometry(geometry: Mapping) -> dict:
     Args:
         geometry: mapping with ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2] (``g``
             defaults to 9.81 when absent).
+
+    Returns:
+        dict with float ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2].
     """
     if geometry is None:
         raise ValueError("the geometry (R, r, s_x, s_y, g) is required")
@@ -136,7 +139,17 @@ class BaseParameters:
         return len(self.names)
 
     def transform(self, geometry: Mapping) -> np.ndarray:
-        """(p, 4) matrix ``T`` with ``theta = T q``, ``q = [m_pc, I_pc, I_k, m_pc f]``."""
+        """(p, 4) matrix ``T`` with ``theta = T q``, ``q = [m_pc, I_pc, I_k, m_pc f]``.
+
+        Args:
+        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+            :func:`check_geometry`).
+
+        Returns:
+            (p, 4) float array: rows of ``m_e = m_pc + 4 I_k/rho^2``,
+            ``I_e = I_pc + 4 I_k L^2/rho^2`` (entries [1/m^2] and [1]),
+            ``m_pc``, ``m_pc f`` or ``I_k``, in the order of :attr:`names`.
+        """
         g = check_geometry(geometry)
         rho, L = g["R"] + g["r"], g["s_x"] + g["s_y"]
         a, b = 4.0 / rho**2, 4.0 * L**2 / rho**2
@@ -150,11 +163,31 @@ class BaseParameters:
         return np.array([rows[n] for n in self.names])
 
     def base_from_linear(self, q, geometry: Mapping):
-        """``theta = T q`` (p,) (JAX-traceable in ``q``)."""
+        """``theta = T q`` (p,) (JAX-traceable in ``q``).
+
+        Args:
+            q: (4,) linear coordinates ``[m_pc, I_pc, I_k, m_pc f]``
+                [kg, kg m^2, kg m^2, kg m].
+        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+            :func:`check_geometry`).
+
+        Returns:
+            (p,) base parameters in the order of :attr:`names` (SI units of
+            :attr:`units`), dtype of ``q``.
+        """
         return jnp.asarray(self.transform(geometry), dtype=jnp.result_type(q)) @ q
 
     def linear_from_base(self, theta, geometry: Mapping):
-        """``q = T^-1 theta`` (4,): ``[m_pc, I_pc, I_k, m_pc f]`` (JAX-traceable)."""
+        """``q = T^-1 theta`` (4,): ``[m_pc, I_pc, I_k, m_pc f]`` (JAX-traceable).
+
+        Args:
+            theta: (p,) base parameters in the order of :attr:`names` (SI).
+        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+            :func:`check_geometry`).
+
+        Returns:
+            (4,) linear coordinates [kg, kg m^2, kg m^2, kg m], dtype of ``theta``.
+        """
         t_inv = np.linalg.inv(self.transform(geometry))
         return jnp.asarray(t_inv, dtype=jnp.result_type(theta)) @ theta
 
@@ -162,7 +195,15 @@ class BaseParameters:
         """The base parameters (p,) of a :class:`~mecjax.RobotParams` (differentiable).
 
         ``m_e`` and ``I_e`` come from the models' own body-space inertia
-        (``J^T M J``), so this is the identity the regressors are built on.
+        (``J^T M J``, with the paper's ``M`` of eq. (3.27) for that model),
+        so this is the identity the regressors are built on.
+
+        Args:
+            params: the robot parameters.
+
+        Returns:
+            (p,) base parameters in the order of :attr:`names` (SI units of
+            :attr:`units`).
         """
         m_e, _, I_e = body_mass_diagonal(params)
         values = {"m_e": m_e, "m_pc": params.m_pc, "I_e": I_e, "m_pc_f": params.m_pc * params.f, "I_k": params.I_k}
@@ -175,6 +216,17 @@ class BaseParameters:
         in ``fixed`` (then the other follows from ``m_pc``, resp. ``I_pc``).
         The values are the algebra only; whether the data determine them is
         :func:`physical_estimates`' business.
+
+        Args:
+            theta: (p,) base parameters (SI).
+        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+            :func:`check_geometry`).
+            fixed: known values, names of :data:`FIXABLE` -> SI value.
+
+        Returns:
+            dict name -> float for :data:`REPORTED` (``m_pc`` [kg], ``I_pc``
+            [kg m^2], ``I_k`` [kg m^2], ``f`` [m], ``m_p, m_k`` [kg],
+            ``I_pzp, I_kzp`` [kg m^2]).
         """
         fixed = resolve_fixed(fixed or {})
         q = np.asarray(self.linear_from_base(np.asarray(theta, dtype=np.float64), geometry))
@@ -187,6 +239,15 @@ class BaseParameters:
         ``I_pzp, I_kzp`` only through ``I_pc``; unless fixed, the split used
         is ``m_p = m_pc/2, m_k = m_pc/8`` and ``I_pzp = I_pc/2, I_kzp = I_pc/8``.
         Raises ``ValueError`` (from RobotParams) when a value is not physical.
+
+        Args:
+            theta: (p,) base parameters (SI).
+        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+            :func:`check_geometry`).
+            fixed: known values, names of :data:`FIXABLE` -> SI value.
+
+        Returns:
+            :class:`~mecjax.RobotParams` with the given geometry.
         """
         phys = self.physical_from_base(theta, geometry, fixed)
         return params_from_physical(phys, geometry)
@@ -210,7 +271,19 @@ def _split(total, a, b, fixed):
 
 def params_from_physical(phys: Mapping, geometry: Mapping) -> RobotParams:
     """RobotParams from ``m_pc, I_pc, I_k, f`` (and ``m_p``/``m_k``, ``I_pzp``/``I_kzp`` when
-    known), with the nominal split of :meth:`BaseParameters.params_from_base` otherwise."""
+    known), with the nominal split of :meth:`BaseParameters.params_from_base` otherwise.
+
+    Args:
+        phys: physical values, at least ``m_pc`` [kg], ``I_pc`` [kg m^2],
+            ``I_k`` [kg m^2] and ``f`` [m]; ``m_p, m_k`` [kg] and
+            ``I_pzp, I_kzp`` [kg m^2] are used where both of a pair are
+            present and finite (else the nominal split).
+        geometry: ``R, r, s_x, s_y`` [m] and optionally ``g`` [m/s^2]
+            (default 9.81).
+
+    Returns:
+        :class:`~mecjax.RobotParams` (validated on construction).
+    """
     g = check_geometry(geometry)
     m_pc, I_pc = float(phys["m_pc"]), float(phys["I_pc"])
     m_p, m_k = phys.get("m_p", math.nan), phys.get("m_k", math.nan)
@@ -263,7 +336,15 @@ _STRUCTURES = {"rigid": RIGID, "paper": PAPER}
 
 
 def base_parameters(model: str) -> BaseParameters:
-    """The :class:`BaseParameters` of ``model`` (``"rigid"`` or ``"paper"``)."""
+    """The :class:`BaseParameters` of ``model`` (``"rigid"`` or ``"paper"``).
+
+    Args:
+        model: ``"rigid"`` (``m_e, m_pc, I_e, m_pc f``) or ``"paper"``
+            (``m_e, I_e, m_pc f, I_k``).
+
+    Returns:
+        :class:`BaseParameters`.
+    """
     return _STRUCTURES[check_model(model)]
 
 
@@ -277,6 +358,13 @@ def resolve_fixed(fixed: Mapping) -> dict:
     Accepts the names of :data:`FIXABLE`. ``m_p`` and ``m_k`` together give
     ``m_pc = m_p + 4 m_k`` (``I_pzp, I_kzp`` give ``I_pc``); if ``m_pc`` is
     also given it must agree. Raises ``ValueError`` naming the parameter.
+
+    Args:
+        fixed: name -> known value (SI: masses [kg], inertias [kg m^2],
+            ``f`` [m]); non-negative, and positive for ``m_pc, m_p, I_pc, I_pzp``.
+
+    Returns:
+        dict name -> float: the values given plus the totals they imply.
     """
     out = {}
     for name, value in dict(fixed).items():
@@ -307,7 +395,15 @@ def resolve_fixed(fixed: Mapping) -> dict:
 
 
 def parse_fixed(items) -> dict:
-    """``["m_pc=3.6", "I_k=5e-4"]`` -> ``{"m_pc": 3.6, "I_k": 5e-4}`` (validated)."""
+    """``["m_pc=3.6", "I_k=5e-4"]`` -> ``{"m_pc": 3.6, "I_k": 5e-4}`` (validated).
+
+    Args:
+        items: ``NAME=VALUE`` strings (the CLI's ``--fix``), SI values, or ``None``.
+
+    Returns:
+        dict name -> float of the given values (checked by :func:`resolve_fixed`;
+        a name given twice is a ``ValueError``).
+    """
     out = {}
     for item in items or ():
         name, sep, value = str(item).partition("=")
@@ -341,18 +437,39 @@ class Substitution:
     fixed: dict
 
     def linear(self, z):
-        """``q = S z + c`` (4,) (JAX-traceable)."""
+        """``q = S z + c`` (4,) (JAX-traceable).
+
+        Args:
+            z: (k,) free coordinates, in the order of :attr:`free`.
+
+        Returns:
+            (4,) ``q = [m_pc, I_pc, I_k, m_pc f]`` [kg, kg m^2, kg m^2, kg m].
+        """
         dt = jnp.result_type(z)
         return jnp.asarray(self.S, dt) @ z + jnp.asarray(self.c, dt)
 
     def free_from_linear(self, q) -> np.ndarray:
-        """The free coordinates of ``q`` (the entries named in :attr:`free`)."""
+        """The free coordinates of ``q`` (the entries named in :attr:`free`).
+
+        Args:
+            q: (4,) ``[m_pc, I_pc, I_k, m_pc f]``.
+
+        Returns:
+            (k,) float64 array of the free entries.
+        """
         q = np.asarray(q, dtype=np.float64)
         return np.array([q[LINEAR.index(n)] for n in self.free])
 
 
 def substitution(fixed: Mapping | None = None) -> Substitution:
-    """The :class:`Substitution` for the given known values (see :func:`resolve_fixed`)."""
+    """The :class:`Substitution` for the given known values (see :func:`resolve_fixed`).
+
+    Args:
+        fixed: name -> known value (SI), or ``None``.
+
+    Returns:
+        :class:`Substitution` ``q = S z + c``.
+    """
     fixed = resolve_fixed(fixed or {})
     known = {n: fixed[n] for n in ("m_pc", "I_pc", "I_k") if n in fixed}
     if "f" in fixed and "m_pc" in fixed:

@@ -279,6 +279,9 @@ def cramer_rao_bound(jac, noise_sd, *, weights=None, **cond_kwargs) -> np.ndarra
         jac: (n, k) Jacobian.
         noise_sd: noise standard deviation ``sigma`` of a row of unit weight.
         weights: optional (n,) row weights.
+
+    Returns:
+        (k, k) bound on the covariance, in the units of ``z`` squared.
     """
     sd = float(noise_sd)
     if not np.isfinite(sd) or sd < 0:
@@ -288,7 +291,14 @@ def cramer_rao_bound(jac, noise_sd, *, weights=None, **cond_kwargs) -> np.ndarra
 
 
 def standard_errors(cov) -> np.ndarray:
-    """Square roots of the diagonal of a covariance (negative round-off clipped to 0)."""
+    """Square roots of the diagonal of a covariance (negative round-off clipped to 0).
+
+    Args:
+        cov: (k, k) covariance matrix, in the parameters' units squared.
+
+    Returns:
+        (k,) standard errors, in the parameters' units.
+    """
     c = np.asarray(cov, dtype=np.float64)
     return np.sqrt(np.clip(np.diag(c), 0.0, np.inf))
 
@@ -298,6 +308,14 @@ def quantile(level: float = 0.95, dof=None) -> float:
 
     ``quantile(0.95)`` is 1.959964; for ``dof`` of a few thousand the t and
     normal quantiles agree to 1e-3.
+
+    Args:
+        level: two-sided confidence level in ``(0, 1)``, e.g. 0.95.
+        dof: residual degrees of freedom (positive), or ``None`` for the
+            normal distribution.
+
+    Returns:
+        The quantile ``q`` (dimensionless) with ``P(|T| <= q) = level``.
     """
     from scipy import stats
 
@@ -315,6 +333,16 @@ def confidence_interval(value, stderr, *, dof=None, level: float = 0.95):
     """``(value - q stderr, value + q stderr)`` with the two-sided quantile ``q``.
 
     Works elementwise on arrays; returns a pair of floats or arrays.
+
+    Args:
+        value: estimate(s), scalar or (k,), in any units.
+        stderr: standard error(s) of the same shape and units.
+        dof: residual degrees of freedom (Student's t), or ``None`` (normal).
+        level: two-sided confidence level in ``(0, 1)``.
+
+    Returns:
+        ``(lower, upper)``: two floats for scalar input, else two (k,) arrays,
+        in the units of ``value``.
     """
     q = quantile(level, dof)
     v = np.asarray(value, dtype=np.float64)
@@ -326,7 +354,16 @@ def confidence_interval(value, stderr, *, dof=None, level: float = 0.95):
 
 
 def propagate(cov, jac) -> np.ndarray:
-    """Delta method: the covariance ``G C G^T`` of ``g(z)`` with ``G = dg/dz`` (m, k)."""
+    """Delta method: the covariance ``G C G^T`` of ``g(z)`` with ``G = dg/dz`` (m, k).
+
+    Args:
+        cov: (k, k) covariance ``C`` of ``z``.
+        jac: (m, k) Jacobian ``G = dg/dz`` at the estimate (a (k,) gradient
+            is taken as one row).
+
+    Returns:
+        (m, m) covariance of ``g(z)`` (first order).
+    """
     g = np.atleast_2d(np.asarray(jac, dtype=np.float64))
     return g @ np.asarray(cov, dtype=np.float64) @ g.T
 
@@ -343,6 +380,9 @@ def is_determined(gradient, cond: Conditioning, tol: float = 1e-6) -> bool:
         gradient: (k,) ``dg/dz``.
         cond: the :class:`Conditioning` of the Jacobian.
         tol: relative tolerance.
+
+    Returns:
+        ``True`` when ``g`` is determined by the data (also for a zero gradient).
     """
     g = np.asarray(gradient, dtype=np.float64).reshape(-1) * cond.column_scale
     ng = np.linalg.norm(g)

@@ -127,13 +127,28 @@ class FourierExcitation:
         return int(np.shape(self.a)[1])
 
     def replace(self, **changes) -> "FourierExcitation":
-        """A copy with some fields changed."""
+        """A copy with some fields changed.
+
+        Args:
+            **changes: new values of fields (``a, b, offset, pose0, period,
+                duration, boundary``), validated like the constructor.
+
+        Returns:
+            The new :class:`FourierExcitation`.
+        """
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------
     # Motion
     def fourier(self, t):
-        """The unwindowed series ``F(t)`` (3,)."""
+        """The unwindowed series ``F(t)`` (3,).
+
+        Args:
+            t: time [s], a scalar.
+
+        Returns:
+            (3,) ``c + sum_k a_k sin(k w t) + b_k cos(k w t)`` [m/s, m/s, rad/s].
+        """
         t = jnp.asarray(t)
         dtype = jnp.result_type(t, self.a)
         k = jnp.arange(1, self.n_harmonics + 1, dtype=dtype)
@@ -142,7 +157,16 @@ class FourierExcitation:
         return jnp.asarray(self.offset, dtype) + a @ jnp.sin(wt) + b @ jnp.cos(wt)
 
     def body_velocity(self, t):
-        """Body velocity ``V(t) = [v_x, v_y, beta_dot]`` (3,) [m/s, m/s, rad/s] at time ``t`` [s]."""
+        """Body velocity ``V(t) = [v_x, v_y, beta_dot]`` (3,) [m/s, m/s, rad/s] at time ``t`` [s].
+
+        Args:
+            t: time [s], a scalar (``jax.vmap`` for many).
+
+        Returns:
+            (3,) body velocity [m/s, m/s, rad/s]: ``F(t)`` for
+            ``boundary="periodic"``, ``sin^2(pi t / D) F(t)`` inside
+            ``[0, D]`` and 0 outside for ``"rest"``.
+        """
         F = self.fourier(t)
         if self.boundary == "periodic":
             return F
@@ -152,18 +176,39 @@ class FourierExcitation:
         return window * F
 
     def velocity_and_rate(self, t):
-        """``(V, dV/dt)`` (each (3,)) at time ``t``, the rate by ``jax.jvp``."""
+        """``(V, dV/dt)`` (each (3,)) at time ``t``, the rate by ``jax.jvp``.
+
+        Args:
+            t: time [s], a scalar.
+
+        Returns:
+            ``(V, dV/dt)``: (3,) [m/s, m/s, rad/s] and (3,) [m/s^2, m/s^2, rad/s^2],
+            in the body frame (``dV/dt`` is the derivative of the body-frame
+            components, not the acceleration of S).
+        """
         t = jnp.asarray(t, jnp.result_type(t, self.a, float))
         return jax.jvp(self.body_velocity, (t,), (jnp.ones_like(t),))
 
     def world_velocity(self, beta, t):
-        """``[x_dot, y_dot, beta_dot]`` (3,) at heading ``beta`` [rad] and time ``t``."""
+        """``[x_dot, y_dot, beta_dot]`` (3,) at heading ``beta`` [rad] and time ``t``.
+
+        Args:
+            beta: heading [rad].
+            t: time [s], a scalar.
+
+        Returns:
+            (3,) world-frame velocity ``R(beta) V(t)`` [m/s, m/s, rad/s].
+        """
         return kinematics.body_to_world(beta, self.body_velocity(t))
 
     def pose(self, t, substeps: int = 4):
         """Pose ``[x, y, beta]`` at the times ``t`` (M,) [s], from ``pose0`` at ``t = 0``,
         by RK4 integration of ``d/dt pose = R(beta) V(t)`` with ``substeps``
         steps per interval of ``t`` (``t`` must start at 0 and increase).
+
+        Args:
+            t: (M,) times [s], starting at 0, strictly increasing.
+            substeps: RK4 steps per interval of ``t``.
 
         Returns:
             (M, 3) poses [m, m, rad].
@@ -176,13 +221,30 @@ class FourierExcitation:
         return _integrate_pose(self, t, int(substeps))
 
     def initial_state(self, params: RobotParams) -> State:
-        """The :class:`~mecjax.State` at ``t = 0``: ``pose0``, ``phi = 0``, wheel speeds ``J V(0)``."""
+        """The :class:`~mecjax.State` at ``t = 0``: ``pose0``, ``phi = 0``, wheel speeds ``J V(0)``.
+
+        Args:
+            params: robot parameters (the geometry gives ``J``, eq. (2.11)).
+
+        Returns:
+            :class:`~mecjax.State` with ``pose`` (3,) [m, m, rad], ``phi`` (4,)
+            [rad] and ``phi_dot`` (4,) [rad/s].
+        """
         return _initial_state(self, params)
 
     # ------------------------------------------------------------------
     # Torques
     def wheel_motion(self, params: RobotParams, t):
-        """``(phi_dot, phi_ddot)`` (each (4,)) = ``(J V, J dV/dt)`` at time ``t``."""
+        """``(phi_dot, phi_ddot)`` (each (4,)) = ``(J V, J dV/dt)`` at time ``t``.
+
+        Args:
+            params: robot parameters (``J`` of eq. (2.11)).
+            t: time [s], a scalar.
+
+        Returns:
+            ``(phi_dot, phi_ddot)``: wheel speeds (4,) [rad/s] and wheel
+            accelerations (4,) [rad/s^2].
+        """
         v, v_dot = self.velocity_and_rate(t)
         return kinematics.inverse(params, v), kinematics.inverse(params, v_dot)
 
@@ -195,24 +257,57 @@ class FourierExcitation:
         The returned callable compares equal (and hashes alike) to another
         built from equal concrete values, so :func:`mecjax.rollout`, which
         compiles per torque function, reuses its compilation.
+
+        Args:
+            params: robot parameters.
+            model: ``"rigid"`` or ``"paper"``.
+            sign: friction sign function, ``"smooth"`` or ``"exact"``.
+            slope: slope of the smooth sign [s/rad].
+
+        Returns:
+            :class:`ExcitationTorques`, ``tau(t) -> (4,)`` [N m] for a scalar ``t`` [s].
         """
         return ExcitationTorques(self, params, model, sign, slope)
 
     def torque_samples(self, params: RobotParams, t, model: str = "rigid", sign="smooth", slope=DEFAULT_SLOPE):
-        """Torques (M, 4) [N m] at the times ``t`` (M,)."""
+        """Torques (M, 4) [N m] at the times ``t`` (M,).
+
+        Args:
+            params: robot parameters.
+            t: (M,) times [s].
+            model: ``"rigid"`` or ``"paper"`` (the paper's eq. (3.28)).
+            sign, slope: friction sign function and its slope [s/rad].
+
+        Returns:
+            (M, 4) wheel torques [N m], wheels 1..4 = front-left, front-right,
+            rear-left, rear-right.
+        """
         return _torque_samples(self, params, jnp.asarray(t), model, sign, slope)
 
     # ------------------------------------------------------------------
     def grid(self, points_per_period: int = 100) -> np.ndarray:
         """A fine time grid over ``[0, duration]`` [s] with at least
         ``points_per_period`` points per period of the highest frequency
-        present (at least 2001 points)."""
+        present (at least 2001 points).
+
+        Args:
+            points_per_period: points per period of the highest frequency.
+
+        Returns:
+            (n,) float64 times [s] from 0 to ``duration``, uniformly spaced.
+        """
         f_max = self.n_harmonics / self.period + (1.0 / self.duration if self.boundary == "rest" else 0.0)
         n = max(2001, int(math.ceil(points_per_period * f_max * self.duration)) + 1)
         return np.linspace(0.0, self.duration, n)
 
     def describe(self) -> dict:
-        """A JSON-friendly description (for a recording's ``meta``)."""
+        """A JSON-friendly description (for a recording's ``meta``).
+
+        Returns:
+            dict with ``type``, ``period`` [s], ``duration`` [s], ``boundary``,
+            ``n_harmonics`` and the coefficients ``a, b`` (3, n), ``offset``
+            (3,) and ``pose0`` (3,) as nested lists (SI units).
+        """
         return {
             "type": "FourierExcitation",
             "period": self.period,
@@ -227,7 +322,14 @@ class FourierExcitation:
 
     @classmethod
     def from_description(cls, d: dict) -> "FourierExcitation":
-        """Inverse of :meth:`describe`."""
+        """Inverse of :meth:`describe`.
+
+        Args:
+            d: a dict as returned by :meth:`describe`.
+
+        Returns:
+            The :class:`FourierExcitation`.
+        """
         return cls(
             a=np.asarray(d["a"], float),
             b=np.asarray(d["b"], float),
@@ -366,6 +468,11 @@ def _grid_signals(exc: FourierExcitation, t, params=None):
 def peaks(exc: FourierExcitation, params: RobotParams | None = None, t=None) -> dict:
     """Maxima of the bounded quantities on the grid ``t`` (default :meth:`FourierExcitation.grid`).
 
+    Args:
+        exc: the excitation.
+        params: robot parameters, to include the wheel speeds (optional).
+        t: (M,) grid of times [s], or ``None``.
+
     Returns:
         dict with ``v`` (speed [m/s]), ``beta_dot`` [rad/s], ``a``
         (acceleration of S [m/s^2]), ``beta_ddot`` [rad/s^2] and, with
@@ -410,6 +517,19 @@ def scale_to_bounds(
     limit). The speed, rates and wheel speeds scale linearly, the
     acceleration of S has a quadratic Coriolis part ``beta_dot z x v``: its
     factor is found by bisection on the grid. Nothing is clipped.
+
+    Args:
+        exc: the excitation to scale.
+        v_max: bound on the speed of S [m/s], or ``None``.
+        beta_dot_max: bound on the yaw rate [rad/s], or ``None``.
+        a_max: bound on the acceleration of S [m/s^2], or ``None``.
+        beta_ddot_max: bound on the yaw acceleration [rad/s^2], or ``None``.
+        phi_dot_max: bound on every wheel speed [rad/s], or ``None``.
+        params: robot parameters (needed with ``phi_dot_max``).
+
+    Returns:
+        The scaled :class:`FourierExcitation` (``a, b, offset`` multiplied by
+        one factor; ``pose0``, period, duration and boundary unchanged).
     """
     bounds = dict(v_max=v_max, beta_dot_max=beta_dot_max, a_max=a_max, beta_ddot_max=beta_ddot_max, phi_dot_max=phi_dot_max)
     for name, value in bounds.items():
@@ -555,6 +675,9 @@ def default_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fo
     Args:
         duration: length [s].
         bounds: keyword arguments of :func:`scale_to_bounds`.
+
+    Returns:
+        The :class:`FourierExcitation` (``boundary="rest"``, six harmonics).
     """
     return fourier_body_velocity(
         6,
@@ -579,6 +702,9 @@ def straight_excitation(duration: float = 30.0, direction: float = math.pi / 6, 
         duration: length [s].
         direction: direction of travel in the body frame [rad].
         bounds: keyword arguments of :func:`scale_to_bounds` (default :data:`DEFAULT_BOUNDS`).
+
+    Returns:
+        The :class:`FourierExcitation` (``boundary="rest"``, six harmonics).
     """
     d = np.array([math.cos(direction), math.sin(direction), 0.0])
     a = d[:, None] * _DEFAULT_A[0][None, :]
@@ -597,6 +723,9 @@ def turn_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fouri
     Args:
         duration: length [s].
         bounds: keyword arguments of :func:`scale_to_bounds` (default :data:`DEFAULT_BOUNDS`).
+
+    Returns:
+        The :class:`FourierExcitation` (``boundary="rest"``, six harmonics).
     """
     a = np.zeros((3, 6))
     b = np.zeros((3, 6))
@@ -608,7 +737,11 @@ def turn_excitation(duration: float = 30.0, bounds: dict | None = None) -> Fouri
 
 
 def bundled_excitation() -> FourierExcitation:
-    """The excitation bundled with ``mecjax demo``: :func:`default_excitation` (30 s)."""
+    """The excitation bundled with ``mecjax demo``: :func:`default_excitation` (30 s).
+
+    Returns:
+        The :class:`FourierExcitation` (30 s, within :data:`DEFAULT_BOUNDS`).
+    """
     return default_excitation()
 
 

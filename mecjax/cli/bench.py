@@ -10,7 +10,15 @@ from pathlib import Path
 
 
 def add_parser(subparsers):
-    """Register the ``bench`` sub-command (``func=run``)."""
+    """Register the ``bench`` sub-command (``func=run``).
+
+    Args:
+        subparsers: the ``argparse`` sub-parsers action of ``mecjax``
+            (``ArgumentParser.add_subparsers()``).
+
+    Returns:
+        The ``argparse.ArgumentParser`` of ``mecjax bench``.
+    """
     from ..benchmarks.suite import SECTIONS
 
     p = subparsers.add_parser("bench", help="benchmark rollouts, baselines, gradients and memory",
@@ -27,7 +35,16 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    """Run the benchmark sections that ``args`` select, print the table and write the JSON; returns the exit status."""
+    """Run the benchmark sections that ``args`` select, print the table and write the JSON; returns the exit status.
+
+    Args:
+        args: the parsed ``argparse.Namespace`` (``quick``, ``out``,
+            ``overwrite``, ``sections``, ``plot``, ``markdown``).
+
+    Returns:
+        0 on success (errors raise ``ValueError``/``FileExistsError``, which
+        :func:`mecjax.cli.main` turns into exit status 1).
+    """
     from ..benchmarks import plot, suite
 
     for extra in (args.plot, args.markdown):

@@ -28,7 +28,15 @@ DEMO_SAMPLE_EVERY = 4
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``mecjax demo`` on the sub-command parsers; returns its parser."""
+    """Register ``mecjax demo`` on the sub-command parsers; returns its parser.
+
+    Args:
+        subparsers: the ``argparse`` sub-parsers action of ``mecjax``
+            (``ArgumentParser.add_subparsers()``).
+
+    Returns:
+        The ``argparse.ArgumentParser`` of ``mecjax demo``.
+    """
     p = subparsers.add_parser(
         "demo",
         help="identify the paper's robot from the bundled noisy recording (least squares and output error)",
@@ -98,7 +106,16 @@ def _row(name, truth, estimates):
 
 
 def run(args) -> int:
-    """Run ``mecjax demo`` with parsed arguments; returns the exit status (0 on success)."""
+    """Run ``mecjax demo`` with parsed arguments; returns the exit status (0 on success).
+
+    Args:
+        args: the parsed ``argparse.Namespace`` (``out``, ``overwrite``,
+            ``recording``).
+
+    Returns:
+        0 on success (errors raise, and :func:`mecjax.cli.main` turns them
+        into exit status 1).
+    """
     from identification import report
     from identification.least_squares import fit_least_squares
     from identification.output_error import fit_output_error

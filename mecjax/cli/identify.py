@@ -26,7 +26,15 @@ METHODS = ("ls", "output-error")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``mecjax identify`` on the sub-command parsers; returns its parser."""
+    """Register ``mecjax identify`` on the sub-command parsers; returns its parser.
+
+    Args:
+        subparsers: the ``argparse`` sub-parsers action of ``mecjax``
+            (``ArgumentParser.add_subparsers()``).
+
+    Returns:
+        The ``argparse.ArgumentParser`` of ``mecjax identify``.
+    """
     p = subparsers.add_parser(
         "identify",
         help="identify the robot's masses, inertias and rolling friction from recordings",
@@ -147,7 +155,20 @@ def write_outputs(est, recs, paths, out: Path, *, heldout=None, heldout_path=Non
 
 
 def run(args) -> int:
-    """Run ``mecjax identify`` with parsed arguments; returns the exit status (0 on success)."""
+    """Run ``mecjax identify`` with parsed arguments; returns the exit status (0 on success).
+
+    Args:
+        args: the parsed ``argparse.Namespace`` (``recordings``, ``model``,
+            ``method``, ``fix``, ``validate``, ``out``, ``overwrite``,
+            ``cutoff`` [Hz], ``filter``, ``motion``, ``segments``,
+            ``max_iter``, ``no_figures`` and the geometry overrides
+            ``geom_R, geom_r, geom_s_x, geom_s_y`` [m], ``geom_g`` [m/s^2]).
+
+    Returns:
+        0 on success (a bad recording or option raises ``ValueError``,
+        an existing ``--out`` ``FileExistsError``; :func:`mecjax.cli.main`
+        turns them into exit status 1).
+    """
     from identification import report
     from identification.base_parameters import parse_fixed
     from identification.differentiation import FilterSpec

@@ -44,7 +44,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_parser(subparsers) -> None:
-    """Register the ``reproduce-paper`` sub-command (``func=run``)."""
+    """Register the ``reproduce-paper`` sub-command (``func=run``).
+
+    Args:
+        subparsers: the ``argparse`` sub-parsers action of ``mecjax``
+            (``ArgumentParser.add_subparsers()``).
+
+    Returns:
+        ``None``.
+    """
     parser = subparsers.add_parser(
         NAME,
         help="reproduce the paper's numerical study (Figs 8-17) into a folder",
@@ -56,7 +64,19 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    """Run the study from parsed arguments; prints the main numbers. Returns 0."""
+    """Run the study from parsed arguments; prints the main numbers. Returns 0.
+
+    Args:
+        args: the parsed ``argparse.Namespace``: the scenario (``alpha``,
+            ``beta0`` [rad], ``v_ust`` [m/s], ``c`` [1/s], ``t_r``, ``t_h``,
+            ``duration`` [s], see the paper's eq. (4.1)), ``model``,
+            ``method``, ``hold``, ``dt`` [s], ``sign``, ``slope`` [s/rad],
+            ``out``, ``overwrite``, ``no_figures``.
+
+    Returns:
+        0 (errors raise, and :func:`mecjax.cli.main` turns them into exit
+        status 1).
+    """
     from ..reproduction import reproduce
     from ..trajectories import StraightLine
 

@@ -19,7 +19,15 @@ _DEFAULT_DURATION = {"excitation": 30.0, "straight": 30.0, "turn": 30.0, "paper"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register the ``simulate`` sub-command (``func=run``)."""
+    """Register the ``simulate`` sub-command (``func=run``).
+
+    Args:
+        subparsers: the ``argparse`` sub-parsers action of ``mecjax``
+            (``ArgumentParser.add_subparsers()``).
+
+    Returns:
+        The ``argparse.ArgumentParser`` of ``mecjax simulate``.
+    """
     p = subparsers.add_parser(
         "simulate",
         help="simulate a recording with known parameters (and optional sensor noise)",
@@ -102,7 +110,22 @@ def _pose_sd(text):
 
 
 def run(args) -> int:
-    """Simulate the recording that ``args`` describe and write it; returns the exit status."""
+    """Simulate the recording that ``args`` describe and write it; returns the exit status.
+
+    Args:
+        args: the parsed ``argparse.Namespace`` (``out``, ``model``,
+            ``scenario``, ``duration`` [s], ``method``, ``torque_hold``,
+            ``rate`` [Hz], ``torque_noise_rel``, ``torque_noise_sd`` [N m],
+            ``encoder_counts`` [counts/rev], ``speed_noise`` [rad/s],
+            ``pose_noise`` [m, m, rad], ``roller_ripple`` [N m],
+            ``n_rollers``, ``record``, ``seed``, ``params_json``,
+            ``overwrite``).
+
+    Returns:
+        0 on success (bad options raise ``ValueError``, an existing file
+        ``FileExistsError``; :func:`mecjax.cli.main` turns them into exit
+        status 1).
+    """
     from .. import excitation, recording, trajectories
     from ..sensors import SensorNoise
     from ..simulation import simulate_excitation, simulate_set_trajectory
