@@ -21,7 +21,14 @@ from ._common import body_mass_diagonal, matvec, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
-    """Mass matrix ``M`` (4, 4) [kg m^2], eq. (3.27), in terms of ``A, B, C`` (3.9)-(3.11)."""
+    """Mass matrix ``M`` (4, 4) [kg m^2], eq. (3.27), in terms of ``A, B, C`` (3.9)-(3.11).
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+
+    Returns:
+        (4, 4) symmetric positive-definite ``M`` [kg m^2].
+    """
     A, B, C = params.A, params.B, params.C
     d = A + B + C
     e = A - B
@@ -42,6 +49,12 @@ def mass_matrix_inverse(params: RobotParams) -> jax.Array:
     printed (no typo in its entries), only the tags around it are OCR damage
     ((3.26) printed as "(3.2.2)"). Its denominators are
     ``(8AB + 2AC + 4BC + C^2) C = (2A + C)(4B + C) C`` and ``(4B + C) C``.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch). ``I_k > 0``.
+
+    Returns:
+        (4, 4) ``M^-1`` [1/(kg m^2)].
     """
     A, B, C = params.A, params.B, params.C
     den = (8 * A * B + 2 * A * C + 4 * B * C + C**2) * C
@@ -59,7 +72,17 @@ def mass_matrix_inverse(params: RobotParams) -> jax.Array:
 
 
 def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
-    """Generalised forces ``Q`` (4,) [N m] of the wheel angles, eqs. (3.20)-(3.23)."""
+    """Generalised forces ``Q`` (4,) [N m] of the wheel angles, eqs. (3.20)-(3.23).
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s].
+        tau: (4,) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4,) ``Q`` [N m].
+    """
     return wheel_forces(params, phi_dot, tau, sign, slope)
 
 
@@ -91,6 +114,15 @@ def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):
     eqs. (3.40)-(3.42) with (3.47): ``diag(m_e, m_e, I_e) dV/dt = J^T Q``.
 
     The wheel speeds are those of no slip, ``phi_dot = J v_body``.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        tau: (4,) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (3,) ``[dv_x/dt, dv_y/dt, d(beta_dot)/dt]`` [m/s^2, m/s^2, rad/s^2].
     """
     phi_dot = kinematics.inverse(params, v_body)
     Q = generalized_forces(params, phi_dot, tau, sign, slope)
@@ -132,5 +164,13 @@ def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope
 
 
 def kinetic_energy(params, phi_dot):
-    """Kinetic energy ``1/2 phi_dot^T M phi_dot`` [J], eqs. (3.6), (3.13)."""
+    """Kinetic energy ``1/2 phi_dot^T M phi_dot`` [J], eqs. (3.6), (3.13).
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s].
+
+    Returns:
+        Scalar kinetic energy [J].
+    """
     return 0.5 * phi_dot @ (mass_matrix(params) @ phi_dot)

@@ -30,6 +30,12 @@ def mass_matrix(params: RobotParams) -> jax.Array:
     ``m_e = m_pc + 4 I_k/rho^2`` [kg], ``I_e = I_pc + 4 I_k L^2/rho^2`` [kg m^2].
 
     Equal to ``J^T M J`` of the paper's wheel-space ``M`` (3.27).
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+
+    Returns:
+        (3, 3) diagonal ``M_V``.
     """
     return jnp.diag(body_mass_diagonal(params))
 
@@ -40,6 +46,13 @@ def coriolis(params: RobotParams, v_body) -> jax.Array:
     The term the paper's model lacks: ``m_pc`` times the body-frame
     components of ``omega x v``. Only the platform's (and the wheels' carried)
     mass appears, not the wheel spin inertia.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+
+    Returns:
+        (3,) ``m_pc beta_dot [-v_y, v_x, 0]`` [N, N, N m].
     """
     v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
     m = params.m_pc
@@ -47,7 +60,17 @@ def coriolis(params: RobotParams, v_body) -> jax.Array:
 
 
 def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
-    """Body-frame generalised forces ``J^T Q`` (3,) [N, N, N m] of the quasi-velocities."""
+    """Body-frame generalised forces ``J^T Q`` (3,) [N, N, N m] of the quasi-velocities.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s] (the friction signs act on them).
+        tau: (4,) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (3,) ``J^T (tau - N f sgn(phi_dot))`` [N, N, N m].
+    """
     return matvec(kinematics.J(params).T, wheel_forces(params, phi_dot, tau, sign, slope))
 
 
@@ -69,6 +92,16 @@ def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAU
 
     All torques ``tau_min + lambda n`` (``n = [1, 1, -1, -1]``) give the same
     motion; ``tau_min`` is the one with no component along ``n``.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        v_body: (3,) ``V = [v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        v_body_dot: (3,) ``dV/dt`` [m/s^2, m/s^2, rad/s^2].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+        null_space: coefficient [N m] of ``n`` added to the minimum-norm torques.
+
+    Returns:
+        (4,) driving torques [N m].
     """
     phi_dot = kinematics.inverse(params, v_body)
     F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
@@ -84,6 +117,16 @@ def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLO
     The wheel quantities are read as the body motion ``V = J_od phi_dot``,
     ``dV/dt = J_od phi_ddot``. Add ``null_space * n`` with the argument of that
     name; see :func:`body_inverse_dynamics`.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s].
+        phi_ddot: (4,) wheel accelerations [rad/s^2].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+        null_space: coefficient [N m] of ``n`` to add.
+
+    Returns:
+        (4,) driving torques [N m].
     """
     Jod = kinematics.J_od(params)
     return body_inverse_dynamics(params, Jod @ phi_dot, Jod @ phi_ddot, sign, slope, null_space)
@@ -91,7 +134,17 @@ def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLO
 
 def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """Wheel accelerations ``J dV/dt`` (4,) [rad/s^2] (they satisfy no slip),
-    with ``V = J_od phi_dot``."""
+    with ``V = J_od phi_dot``.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s].
+        tau: (4,) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4,) wheel accelerations [rad/s^2] in the range of ``J``.
+    """
     # J_od phi_dot (2.15) and J a (2.9) through the kinematics' closed forms:
     # no parameter-dependent matrices in the rollout's loop (faster under vmap and jacfwd).
     v_body = kinematics.forward(params, phi_dot)
@@ -111,7 +164,15 @@ def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope
 
 
 def kinetic_energy(params, phi_dot):
-    """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``."""
+    """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``.
+
+    Args:
+        params: robot parameters (a single robot; ``vmap`` for a batch).
+        phi_dot: (4,) wheel speeds [rad/s], read through ``V = J_od phi_dot``.
+
+    Returns:
+        Scalar kinetic energy [J].
+    """
     v = kinematics.J_od(params) @ phi_dot
     w = kinematics.J(params) @ v
     return 0.5 * params.m_pc * (v[0] ** 2 + v[1] ** 2) + 0.5 * params.I_pc * v[2] ** 2 + 0.5 * params.I_k * (w @ w)
