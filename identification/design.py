@@ -48,7 +48,15 @@ _BOUND_KEYS = ("v_max", "beta_dot_max", "a_max", "beta_ddot_max")
 
 
 def design_names(model: str) -> tuple:
-    """Base parameters a no-slip excitation can determine in ``model``."""
+    """Base parameters a no-slip excitation can determine in ``model``.
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+
+    Returns:
+        tuple of base-parameter names (``base_parameters(model).names``,
+        without ``I_k`` for ``"paper"``).
+    """
     names = bp.base_parameters(model).names
     return tuple(n for n in names if not (model == "paper" and n == "I_k"))
 
@@ -123,7 +131,23 @@ def _criterion(F, criterion):
 
 def design_objective(params, exc, *, model="rigid", criterion="logdet", t=None, noise_sd=1.0):
     """The design criterion of ``exc``: ``log det F`` (``"logdet"``) or
-    ``-log cond`` of the column-scaled regressor (``"cond"``); larger is better."""
+    ``-log cond`` of the column-scaled regressor (``"cond"``); larger is better.
+
+    Args:
+        params: the robot (its current best parameter values).
+        exc: :class:`mecjax.excitation.FourierExcitation`.
+        model: ``"rigid"`` or ``"paper"``.
+        criterion: ``"logdet"`` or ``"cond"``.
+        t: (M,) sample times [s] (default: the excitation's grid).
+        noise_sd: torque noise standard deviation [N m] of one sample.
+
+    Returns:
+        The criterion as a float (dimensionless: ``F`` is the information on
+        the relative base parameters of :func:`fisher_information`).
+
+    Raises:
+        ValueError: if ``criterion`` is unknown.
+    """
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     F, _ = fisher_information(params, exc, model=model, t=t, noise_sd=noise_sd)

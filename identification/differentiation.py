@@ -162,7 +162,17 @@ def lowpass(x, sample_rate: float, spec: FilterSpec = FilterSpec(), axis: int = 
 
 
 def derivative(x, dt: float, axis: int = 0) -> np.ndarray:
-    """Second-order central difference ``(x_{k+1} - x_{k-1}) / (2 dt)`` (one-sided second-order at the ends)."""
+    """Second-order central difference ``(x_{k+1} - x_{k-1}) / (2 dt)`` (one-sided second-order at the ends).
+
+    Args:
+        x: samples with the time axis ``axis`` (at least 3 samples), e.g.
+            (N, 4) wheel angles [rad].
+        dt: sample interval [s].
+        axis: the time axis.
+
+    Returns:
+        float64 array of the shape of ``x``: the time derivative [unit of ``x`` / s].
+    """
     return np.gradient(np.asarray(x, dtype=np.float64), dt, axis=axis, edge_order=2)
 
 
@@ -174,6 +184,14 @@ def edge_samples(sample_rate: float, spec: FilterSpec = FilterSpec()) -> int:
     that does not start at rest is about 1e-5 of its amplitude,
     half a window for Savitzky-Golay, 1 sample without a filter (the
     one-sided end differences).
+
+    Args:
+        sample_rate: [Hz].
+        spec: the :class:`FilterSpec`.
+
+    Returns:
+        The number of samples to trim at each end: ``ceil(4 sample_rate /
+        cutoff_hz)`` (Butterworth), ``window // 2 + 1`` (Savitzky-Golay) or 1.
     """
     if spec.method == "none":
         return 1
@@ -260,7 +278,15 @@ def wheel_motion(recording, spec: FilterSpec = FilterSpec(), source: str = "auto
 
 
 def ripple_frequency(phi_dot, n_rollers: int = DEFAULT_N_ROLLERS) -> np.ndarray:
-    """Roller-passing frequency ``n_rollers |phi_dot| / (2 pi)`` [Hz] of each wheel and sample."""
+    """Roller-passing frequency ``n_rollers |phi_dot| / (2 pi)`` [Hz] of each wheel and sample.
+
+    Args:
+        phi_dot: wheel speeds [rad/s], any shape (e.g. (N, 4)).
+        n_rollers: rollers per wheel.
+
+    Returns:
+        float64 array of the shape of ``phi_dot`` [Hz].
+    """
     return n_rollers * np.abs(np.asarray(phi_dot, dtype=np.float64)) / (2.0 * math.pi)
 
 
@@ -270,6 +296,18 @@ def attenuation(f_hz, spec: FilterSpec = FilterSpec(), sample_rate: float | None
     For the Butterworth filter run forward and backward the gain is
     ``1 / (1 + (f/f_c)^(2 order))`` (the square of one pass' magnitude).
     For Savitzky-Golay it is computed numerically and needs ``sample_rate``.
+
+    Args:
+        f_hz: frequencies [Hz], any shape.
+        spec: the :class:`FilterSpec`.
+        sample_rate: [Hz]; required for ``method="savgol"``, else unused.
+
+    Returns:
+        float64 array of the shape of ``f_hz``: the gain (dimensionless, 1
+        everywhere for ``method="none"``).
+
+    Raises:
+        ValueError: for Savitzky-Golay without ``sample_rate``.
     """
     f = np.asarray(f_hz, dtype=np.float64)
     if spec.method == "none":
@@ -288,7 +326,17 @@ def attenuation(f_hz, spec: FilterSpec = FilterSpec(), sample_rate: float | None
 
 def noise_gain(spec: FilterSpec, sample_rate: float, n: int = 4097) -> float:
     """``sum_k g_k^2`` of the filter's impulse response ``g``: white noise of
-    variance ``s^2`` has variance ``s^2 sum g_k^2`` after filtering (1 without a filter)."""
+    variance ``s^2`` has variance ``s^2 sum g_k^2`` after filtering (1 without a filter).
+
+    Args:
+        spec: the :class:`FilterSpec`.
+        sample_rate: [Hz].
+        n: length of the unit impulse that is filtered (raised to at least
+            ``8 edge_samples + 1`` so the response is not truncated).
+
+    Returns:
+        The variance gain (dimensionless float).
+    """
     if spec.method == "none":
         return 1.0
     n = max(n, 8 * edge_samples(sample_rate, spec) + 1)

@@ -39,6 +39,9 @@ from .result import REPORTED, Estimate
 def from_estimate(estimate: Estimate) -> dict:
     """The identifiability report of a fit (JSON-friendly).
 
+    Args:
+        estimate: the :class:`~identification.result.Estimate` of a fit.
+
     Returns:
         dict with ``model``, ``rank``, ``n_base``, ``condition_number``
         (``None`` when infinite), ``condition_number_determined``,
@@ -116,13 +119,30 @@ def analyse(recordings, *, model: str = "rigid", fixed=None, **kwargs) -> dict:
 
 
 def separable(report: dict, a: str, b: str) -> bool:
-    """Whether the report's data tell ``a`` and ``b`` apart (both determined)."""
+    """Whether the report's data tell ``a`` and ``b`` apart (both determined).
+
+    Args:
+        report: a report of :func:`from_estimate`.
+        a, b: parameter names (keys of ``report["parameters"]``, e.g. ``"m_pc"``).
+
+    Returns:
+        ``True`` when both ``a`` and ``b`` are identifiable.
+    """
     pa, pb = report["parameters"][a], report["parameters"][b]
     return bool(pa["identifiable"] and pb["identifiable"])
 
 
 def summary_lines(report: dict) -> list[str]:
-    """Human-readable lines of the report."""
+    """Human-readable lines of the report.
+
+    Args:
+        report: a report of :func:`from_estimate`.
+
+    Returns:
+        list of ``str``: rank and column-scaled condition number, one line
+        per base parameter (expression, identifiable or not), the groups the
+        data do not separate, and the combinations that are never separable.
+    """
     cond = report["condition_number"]
     lines = [
         f"regressor ({report['method']}, model {report['model']}): rank {report['rank']} of {report['n_base']}, "
@@ -139,7 +159,17 @@ def summary_lines(report: dict) -> list[str]:
 
 
 def noise_free_check(estimate: Estimate, truth_base) -> np.ndarray:
-    """Relative errors of the identifiable base parameters against true values (nan where not identifiable)."""
+    """Relative errors of the identifiable base parameters against true values (nan where not identifiable).
+
+    Args:
+        estimate: the :class:`~identification.result.Estimate` of a fit.
+        truth_base: (p,) true base parameters in the order of
+            ``estimate.base_names`` (SI units).
+
+    Returns:
+        (p,) float64 ``|theta_hat - theta| / |theta|`` (dimensionless), ``nan``
+        where ``estimate.extra["base_identifiable"]`` is false.
+    """
     truth = np.asarray(truth_base, dtype=np.float64)
     ident = np.asarray(estimate.extra.get("base_identifiable", np.ones(truth.shape, bool)))
     err = np.abs(np.asarray(estimate.base_values) - truth) / np.abs(truth)

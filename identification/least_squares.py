@@ -156,6 +156,13 @@ def centre_held_torques(tau) -> np.ndarray:
     ``t_k`` sees ``tau_k-1`` before and ``tau_k`` after, so the torque that
     matches it is their mean. The first row is kept as it is (it falls in the
     trimmed filter start-up).
+
+    Args:
+        tau: (N, 4) wheel torque samples [N m], held constant over each sample interval.
+
+    Returns:
+        (N, 4) float64 torques [N m]: row 0 unchanged, row ``k >= 1`` is
+        ``(tau_{k-1} + tau_k) / 2``.
     """
     tau = np.asarray(tau, dtype=np.float64)
     out = tau.copy()

@@ -105,6 +105,13 @@ def target(model: str, tau) -> np.ndarray:
     ``"paper"``: all of ``tau``. ``"rigid"``: ``P tau = tau - lambda n`` with
     ``lambda = n . tau / 4`` (:func:`mecjax.dynamics.null_space_component`),
     the projection onto the range of ``J``.
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+        tau: (N, 4) measured wheel torques [N m].
+
+    Returns:
+        (N, 4) float64 torques [N m] to compare with :func:`predict`.
     """
     check_model(model)
     tau = np.asarray(tau, dtype=np.float64)
@@ -115,5 +122,18 @@ def target(model: str, tau) -> np.ndarray:
 
 
 def predict(model: str, geometry: Mapping, theta, phi_dot, phi_ddot, **kw) -> np.ndarray:
-    """Model torques (N, 4) ``W theta`` (rigid: the minimum-norm torques ``P tau``)."""
+    """Model torques (N, 4) ``W theta`` (rigid: the minimum-norm torques ``P tau``).
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+        geometry: known ``R, r, s_x, s_y`` [m], ``g`` [m/s^2].
+        theta: (p,) base parameters in the order of
+            ``base_parameters(model).names`` (SI units).
+        phi_dot: (N, 4) wheel speeds [rad/s].
+        phi_ddot: (N, 4) wheel accelerations [rad/s^2].
+        **kw: ``sign``, ``slope`` of :func:`base_regressor`.
+
+    Returns:
+        (N, 4) model torques [N m] (NumPy), comparable with :func:`target`.
+    """
     return base_regressor(model, geometry, phi_dot, phi_ddot, **kw) @ np.asarray(theta, dtype=np.float64)

@@ -13,7 +13,17 @@ from .result import REPORTED, Estimate
 
 
 def jsonable(x):
-    """``x`` with NumPy arrays/scalars as lists/floats and non-finite floats as ``None``."""
+    """``x`` with NumPy arrays/scalars as lists/floats and non-finite floats as ``None``.
+
+    Args:
+        x: a nest of dicts, lists/tuples, NumPy/JAX arrays and scalars,
+            strings and ``None``.
+
+    Returns:
+        The same nest with dict keys as ``str``, tuples and arrays as lists,
+        booleans as ``bool``, integers as ``int``, floats as ``float`` (``nan``
+        and ``inf`` as ``None``), and any other object as ``str(x)``.
+    """
     if isinstance(x, dict):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -36,7 +46,17 @@ def jsonable(x):
 
 def truth_of(meta_truth: dict | None) -> dict | None:
     """The reported parameters of a simulated recording's ``meta["truth"]`` (RobotParams fields),
-    with ``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` added."""
+    with ``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` added.
+
+    Args:
+        meta_truth: ``meta["truth"]``: field name -> value in SI units, or
+            ``None``/empty for a real recording.
+
+    Returns:
+        dict name -> float of the numeric entries, plus ``m_pc`` [kg] and
+        ``I_pc`` [kg m^2] when their parts are present (given values are
+        kept); ``None`` when there is no truth.
+    """
     if not meta_truth:
         return None
     t = {k: float(v) for k, v in meta_truth.items() if isinstance(v, (int, float))}
@@ -54,7 +74,20 @@ def _fmt(x, width=11) -> str:
 
 
 def table(estimate: Estimate, truth: dict | None = None) -> str:
-    """The parameter table: name, estimate, standard error, 95 % interval, identifiable (and truth)."""
+    """The parameter table: name, estimate, standard error, 95 % interval, identifiable (and truth).
+
+    Args:
+        estimate: the :class:`~identification.result.Estimate` of a fit.
+        truth: reported parameter name -> true value in SI units (see
+            :func:`truth_of`); when given, a true-value and a relative-error
+            column are added.
+
+    Returns:
+        Multi-line text: one row per reported parameter with its unit, then
+        the base parameters (expression, value, standard error,
+        identifiable), the rank and column-scaled condition number, notes on
+        undetermined parameters and the fit's warnings.
+    """
     head = f"{'parameter':10s} {'estimate':>11s} {'std.err.':>11s} {'95 % interval':>25s}  {'identifiable':12s}"
     if truth:
         head += f" {'true':>11s} {'rel. err.':>10s}"
@@ -92,7 +125,23 @@ def table(estimate: Estimate, truth: dict | None = None) -> str:
 
 
 def result_dict(estimate: Estimate, *, validation: dict | None = None, recordings=None, prediction=None) -> dict:
-    """The content of ``result.json`` (JSON-friendly)."""
+    """The content of ``result.json`` (JSON-friendly).
+
+    Args:
+        estimate: the :class:`~identification.result.Estimate` of a fit.
+        validation: the held-out validation report
+            (:func:`identification.validation.validate`), stored under
+            ``"validation"`` when given.
+        recordings: the recordings' paths, stored as strings.
+        prediction: a prediction report, stored under ``fit["prediction"]``.
+
+    Returns:
+        dict (passed through :func:`jsonable`) with ``model``, ``method``,
+        ``recordings``, ``parameters``, ``base_parameters`` (expression, value,
+        stderr, ci95, identifiable), ``base_covariance``, ``identifiability``
+        (:func:`identification.identifiability.from_estimate`), ``fit``,
+        ``trace`` and ``warnings``, values in SI units.
+    """
     base = {}
     ident = (estimate.extra or {}).get("base_identifiable")
     exprs = (estimate.extra or {}).get("base_expressions", estimate.base_names)

@@ -56,7 +56,21 @@ def _params(estimate: Estimate, geometry) -> mecjax.RobotParams:
 
 
 def initial_state(recording, motion: differentiation.WheelMotion, params) -> mecjax.State:
-    """The recording's first state: its pose (or zeros), wheel angles (or zeros) and wheel speeds."""
+    """The recording's first state: its pose (or zeros), wheel angles (or zeros) and wheel speeds.
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording`; its unwrapped
+            ``pose`` (N, 3) [m, m, rad], ``phi`` (N, 4) [rad] and ``phi_dot``
+            (N, 4) [rad/s] are used where present.
+        motion: the :class:`~identification.differentiation.WheelMotion` of
+            the recording; its first wheel speeds [rad/s] are used when the
+            recording has no ``phi_dot``.
+        params: the robot (not used; kept for a uniform signature).
+
+    Returns:
+        :class:`mecjax.State` of pose (3,) [m, m, rad], ``phi`` (4,) [rad]
+        and ``phi_dot`` (4,) [rad/s] at the first sample.
+    """
     pose0 = (
         np.asarray(recording.unwrapped_pose()[0]) if getattr(recording, "pose", None) is not None else np.zeros(3)
     )

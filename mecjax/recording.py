@@ -373,7 +373,14 @@ def _check_rate_consistency(t, phi, phi_dot) -> None:
 
 
 def sidecar_path(path) -> Path:
-    """The JSON sidecar ``NAME.json`` of the data file ``NAME.npz`` or ``NAME.csv``."""
+    """The JSON sidecar ``NAME.json`` of the data file ``NAME.npz`` or ``NAME.csv``.
+
+    Args:
+        path: the data file's path (``str`` or :class:`~pathlib.Path`).
+
+    Returns:
+        ``path`` with its suffix replaced by ``.json`` (nothing is read or checked).
+    """
     return Path(path).with_suffix(".json")
 
 

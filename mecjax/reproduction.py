@@ -114,6 +114,13 @@ class Study(NamedTuple):
 def n_steps_for(duration, dt) -> int:
     """The number of steps ``duration / dt``, which must be a positive integer.
 
+    Args:
+        duration: the simulated time [s].
+        dt: the time step [s].
+
+    Returns:
+        ``round(duration / dt)`` as an ``int`` (>= 1).
+
     Raises:
         ValueError: if ``dt`` or ``duration`` is not positive and finite, or
             ``duration`` is not a whole multiple of ``dt`` (to 1e-9 relative).
@@ -218,6 +225,13 @@ def compute(
 
 def summarize(study: Study) -> dict:
     """The JSON summary of a study.
+
+    Args:
+        study: the :class:`Study` of a reproduction run.
+
+    Returns:
+        dict of plain floats, lists, strings and nested dicts (JSON-friendly),
+        keys below.
 
     Keys (all plain floats/lists):
         ``max_position_error_m``: max over time of ``|(e_x, e_y)|`` [m];
@@ -325,6 +339,15 @@ def plot(study: Study, out_dir, outline_every=1.0) -> list[str]:
 
 def prepare_out_dir(out_dir, overwrite=False) -> Path:
     """Create ``out_dir``, or accept it if it exists and is empty.
+
+    Args:
+        out_dir: the output folder (``str`` or :class:`~pathlib.Path`); missing
+            parents are created.
+        overwrite: accept a non-empty folder (this study's files in it will be
+            replaced by the caller).
+
+    Returns:
+        ``Path(out_dir)``, now an existing folder.
 
     Raises:
         FileExistsError: ``out_dir`` is a file, or a non-empty folder and

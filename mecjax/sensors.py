@@ -129,14 +129,37 @@ class SensorNoise:
 
 def quantize_angle(phi, counts: int) -> np.ndarray:
     """Wheel angles [rad] as read by an encoder of ``counts`` counts/rev:
-    the nearest multiple of ``2 pi / counts``."""
+    the nearest multiple of ``2 pi / counts``.
+
+    Args:
+        phi: wheel angles [rad], any shape (e.g. (N, 4)).
+        counts: encoder counts per wheel revolution.
+
+    Returns:
+        float64 array of the shape of ``phi`` [rad]: ``round(phi / q) q`` with
+        ``q = 2 pi / counts``.
+    """
     step = 2.0 * math.pi / counts
     return np.round(np.asarray(phi, dtype=np.float64) / step) * step
 
 
 def make_rng(key_or_seed, n_streams: int = len(_CHANNELS)) -> list[np.random.Generator]:
     """Independent generators from an ``int`` seed, a ``numpy`` Generator or
-    SeedSequence, or a ``jax.random`` key."""
+    SeedSequence, or a ``jax.random`` key.
+
+    Args:
+        key_or_seed: an ``int`` seed, a :class:`numpy.random.Generator` (its
+            children are spawned), a :class:`numpy.random.SeedSequence`, or a
+            ``jax.random`` key (typed, or raw ``uint32`` key data).
+        n_streams: how many generators (default one per noise channel:
+            torque, wheel speed, pose, ripple).
+
+    Returns:
+        list of ``n_streams`` independent :class:`numpy.random.Generator`.
+
+    Raises:
+        ValueError: if ``key_or_seed`` is none of the above (e.g. a ``bool``).
+    """
     if isinstance(key_or_seed, np.random.Generator):
         return list(key_or_seed.spawn(n_streams))
     if isinstance(key_or_seed, np.random.SeedSequence):

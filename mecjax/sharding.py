@@ -58,7 +58,16 @@ def batch_mesh(devices=None, axis_name: str = AXIS) -> Mesh:
 
 
 def batch_sharding(mesh: Mesh | None = None) -> NamedSharding:
-    """A :class:`~jax.sharding.NamedSharding` splitting the leading axis over the mesh's batch axis."""
+    """A :class:`~jax.sharding.NamedSharding` splitting the leading axis over the mesh's batch axis.
+
+    Args:
+        mesh: a one-dimensional :class:`~jax.sharding.Mesh` (default
+            :func:`batch_mesh` over all devices); its first axis is the batch axis.
+
+    Returns:
+        ``NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))``: the leading
+        axis of an array is split over the devices, other axes are replicated.
+    """
     mesh = batch_mesh() if mesh is None else mesh
     return NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
 
@@ -97,7 +106,16 @@ def pad_batch(tree, multiple: int):
 
 
 def unpad_batch(tree, n: int):
-    """The first ``n`` elements along the leading axis of every leaf (undoes :func:`pad_batch`)."""
+    """The first ``n`` elements along the leading axis of every leaf (undoes :func:`pad_batch`).
+
+    Args:
+        tree: a pytree of arrays with a common leading batch axis of size ``>= n``.
+        n: the batch size before padding (as returned by :func:`pad_batch` or
+            :func:`shard_batch`).
+
+    Returns:
+        The pytree of ``x[:n]`` for every leaf ``x`` (other axes unchanged).
+    """
     return jax.tree_util.tree_map(lambda x: x[:n], tree)
 
 
@@ -107,8 +125,16 @@ def shard_batch(tree, mesh: Mesh | None = None):
     Every process passes the whole batch (e.g. made from the same seed);
     each device receives only its slice, also across hosts.
 
+    Args:
+        tree: a pytree of arrays (host or device) with a common leading batch
+            axis of size ``n >= 1``.
+        mesh: the one-dimensional mesh (default :func:`batch_mesh`); the batch
+            is padded to a multiple of ``mesh.size`` by repeating the last element.
+
     Returns:
-        ``(sharded_tree, n)`` with ``n`` the batch size before padding.
+        ``(sharded_tree, n)`` with ``n`` the batch size before padding; every
+        leaf of ``sharded_tree`` is a global :class:`jax.Array` with the
+        :func:`batch_sharding` of ``mesh``.
     """
     mesh = batch_mesh() if mesh is None else mesh
     padded, n = pad_batch(tree, mesh.size)
@@ -253,6 +279,17 @@ def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None) -> Callable:
 
     The returned function can be passed to ``jax.grad``/``jax.value_and_grad``
     and to optimisers; the batch stays on its devices between calls.
+
+    Args:
+        fn: ``fn(shared, item) -> pytree`` for one batch element ``item``
+            (a slice of ``batch`` without its leading axis); it is ``vmap``-ed
+            over the batch with ``shared`` broadcast.
+        batch: a pytree of arrays with a common leading batch axis of size ``n``.
+        mesh: the one-dimensional mesh (default :func:`batch_mesh`).
+
+    Returns:
+        A jitted function ``shared -> sum_{i<n} fn(shared, batch_i)`` (a pytree
+        like ``fn``'s output); the padded elements are weighted by 0.
     """
     mesh = batch_mesh() if mesh is None else mesh
     sharded, n = shard_batch(batch, mesh)

@@ -42,7 +42,19 @@ def _torques_at(fn, t):
 
 
 def params_truth(params: RobotParams) -> dict:
-    """All :class:`~mecjax.RobotParams` fields as floats (for ``meta["truth"]``)."""
+    """All :class:`~mecjax.RobotParams` fields as floats (for ``meta["truth"]``).
+
+    Args:
+        params: one robot (every field a scalar, SI units).
+
+    Returns:
+        dict field name -> float, in the SI units of the fields (``R, r, s_x,
+        s_y`` [m], ``m_p, m_k`` [kg], ``I_k, I_pzp, I_kzp`` [kg m^2], ``f`` [m],
+        ``g`` [m/s^2]).
+
+    Raises:
+        ValueError: if a field is batched (not a scalar), naming the field.
+    """
     out = {}
     for name in FIELDS:
         value = np.asarray(getattr(params, name))
