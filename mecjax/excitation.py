@@ -45,6 +45,7 @@ import numpy as np
 from . import dynamics, kinematics
 from .friction import DEFAULT_SLOPE
 from .params import RobotParams
+from ._hashing import value_key
 from .state import State
 
 __all__ = [
@@ -341,14 +342,6 @@ class FourierExcitation:
         )
 
 
-def _key(tree):
-    """A hashable value of a pytree of concrete numbers (None if any leaf is traced)."""
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    if not all(_concrete(x) for x in leaves):
-        return None
-    return treedef, tuple(np.asarray(x).tobytes() + str(np.asarray(x).dtype).encode() for x in leaves)
-
-
 class ExcitationTorques:
     """``tau(t)`` of :meth:`FourierExcitation.torques`: a callable with value equality.
 
@@ -362,7 +355,7 @@ class ExcitationTorques:
         self.model = model
         self.sign = sign
         self.slope = slope
-        key = _key((excitation, params, slope))
+        key = value_key((excitation, params, slope))
         self._key = None if key is None else (key, model, sign)
 
     def __call__(self, t):

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 
 from . import dynamics, kinematics
 from .friction import DEFAULT_SLOPE
+from ._hashing import value_key
 from .params import RobotParams
 
 
@@ -130,24 +131,70 @@ def wheel_motion(params: RobotParams, pose_fn: Callable, t):
     return jax.jvp(phi_dot_at, (t,), (jnp.ones_like(t),))
 
 
+def _function_key(fn):
+    """``fn`` itself, or for a bound method of a hashable object (e.g.
+    ``StraightLine().pose``) the pair (object, function), which compares by the
+    object's value rather than its identity."""
+    owner = getattr(fn, "__self__", None)
+    if owner is not None:
+        try:
+            hash(owner)
+        except TypeError:
+            return fn
+        return owner, fn.__func__
+    return fn
+
+
+class SetTorques:
+    """The torque history ``tau(t) -> (4,)`` [N m] that drives a set trajectory
+    (see :func:`set_torques`); compares and hashes by value, so building the
+    same one twice reuses :func:`mecjax.rollout`'s compilation.
+
+    Attributes:
+        params, pose_fn, model, sign, slope: as given to :func:`set_torques`.
+    """
+
+    def __init__(self, params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+        self.params = params
+        self.pose_fn = pose_fn
+        self.model = model
+        self.sign = sign
+        self.slope = slope
+        key = value_key((params, slope))
+        self._key = None if key is None else (key, _function_key(pose_fn), model, sign)
+
+    def __call__(self, t):
+        phi_dot, phi_ddot = wheel_motion(self.params, self.pose_fn, t)
+        return dynamics.inverse_dynamics(
+            self.params, phi_dot, phi_ddot, model=self.model, sign=self.sign, slope=self.slope
+        )
+
+    def __hash__(self):
+        return hash(self._key) if self._key is not None else id(self)
+
+    def __eq__(self, other):
+        if not isinstance(other, SetTorques):
+            return NotImplemented
+        if self._key is None or other._key is None:
+            return self is other
+        return self._key == other._key
+
+
 def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
     """The torque history ``tau(t) -> (4,)`` [N m] that drives the set trajectory:
     inverse kinematics then inverse dynamics (3.28) (or the rigid model's).
 
     Args:
         params: robot parameters.
-        pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad].
+        pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad] (a
+            hashable callable, e.g. ``StraightLine().pose``).
         model: ``"paper"`` or ``"rigid"`` (minimum-norm torques).
         sign, slope: the sign function of the rolling friction.
 
     Returns:
-        A function of a scalar time [s] returning (4,) torques [N m]; pass it
-        to :func:`mecjax.rollout` with ``n_steps`` (keep the one function: a
-        new one recompiles).
+        A :class:`SetTorques`: a function of a scalar time [s] returning (4,)
+        torques [N m]; pass it to :func:`mecjax.rollout` with ``n_steps``.
+        Equal parameters and trajectory give an equal function, so repeated
+        studies do not recompile.
     """
-
-    def tau(t):
-        phi_dot, phi_ddot = wheel_motion(params, pose_fn, t)
-        return dynamics.inverse_dynamics(params, phi_dot, phi_ddot, model=model, sign=sign, slope=slope)
-
-    return tau
+    return SetTorques(params, pose_fn, model, sign, slope)
