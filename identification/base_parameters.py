@@ -142,8 +142,8 @@ class BaseParameters:
         """(p, 4) matrix ``T`` with ``theta = T q``, ``q = [m_pc, I_pc, I_k, m_pc f]``.
 
         Args:
-        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
-            :func:`check_geometry`).
+            geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+                :func:`check_geometry`).
 
         Returns:
             (p, 4) float array: rows of ``m_e = m_pc + 4 I_k/rho^2``,
@@ -168,8 +168,8 @@ class BaseParameters:
         Args:
             q: (4,) linear coordinates ``[m_pc, I_pc, I_k, m_pc f]``
                 [kg, kg m^2, kg m^2, kg m].
-        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
-            :func:`check_geometry`).
+            geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+                :func:`check_geometry`).
 
         Returns:
             (p,) base parameters in the order of :attr:`names` (SI units of
@@ -182,8 +182,8 @@ class BaseParameters:
 
         Args:
             theta: (p,) base parameters in the order of :attr:`names` (SI).
-        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
-            :func:`check_geometry`).
+            geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+                :func:`check_geometry`).
 
         Returns:
             (4,) linear coordinates [kg, kg m^2, kg m^2, kg m], dtype of ``theta``.
@@ -219,8 +219,8 @@ class BaseParameters:
 
         Args:
             theta: (p,) base parameters (SI).
-        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
-            :func:`check_geometry`).
+            geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+                :func:`check_geometry`).
             fixed: known values, names of :data:`FIXABLE` -> SI value.
 
         Returns:
@@ -242,8 +242,8 @@ class BaseParameters:
 
         Args:
             theta: (p,) base parameters (SI).
-        geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
-            :func:`check_geometry`).
+            geometry: the known geometry, keys ``R, r, s_x, s_y`` [m] (see
+                :func:`check_geometry`).
             fixed: known values, names of :data:`FIXABLE` -> SI value.
 
         Returns:
