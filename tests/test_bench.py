@@ -102,3 +102,116 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
     assert main(["bench", "--quick", "--out", str(out)]) == 1
     assert "exists" in capsys.readouterr().err
     assert out.read_text() == "{}"
+
+
+# ------------------------------------------------- equal-accuracy step choice
+def test_steps_for_dt_accepts_only_steps_dividing_the_duration():
+    assert suite.steps_for_dt(2.5e-3, 10.0) == 4000
+    assert suite.steps_for_dt(0.3125e-3, 10.0) == 32000
+    assert suite.steps_for_dt(3e-3, 10.0) is None  # 3333.3 steps
+    assert suite.steps_for_dt(20.0, 10.0) is None
+    assert all(suite.steps_for_dt(dt, 10.0) and suite.steps_for_dt(dt, 1.0) for dt in suite.DT_GRID)
+
+
+def _fake(table):
+    calls = []
+
+    def error_of(dt):
+        calls.append(dt)
+        return table(dt)
+
+    return error_of, calls
+
+
+def test_scan_dt_goes_from_fine_to_coarse_and_stops_at_the_first_unstable_step():
+    grid = (8e-3, 1e-3, 2e-3, 4e-3, 3e-3, 16e-3)  # 3 ms does not divide 1 s: skipped
+    error_of, calls = _fake(lambda dt: 1e3 * dt**4 if dt < 5e-3 else float("nan"))
+    scan = suite.scan_dt(error_of, grid, 1.0, target=2e-9)  # the finest (1e-9) is accurate enough: no halving
+    assert calls == [1e-3, 2e-3, 4e-3, 8e-3]  # 16 ms never tried
+    assert [dt for dt, _ in scan] == calls
+    assert suite.choose_dt(scan, 1.7e-8) == 2e-3  # 2 ms: 1.6e-8; 4 ms: 2.6e-7
+    assert suite.choose_dt(scan, 1.0) == 4e-3  # never the unstable 8 ms
+    assert suite.choose_dt(scan, 1e-13) is None
+
+
+def test_scan_dt_stops_above_the_loosest_target_and_counts_large_errors_as_unstable():
+    error_of, calls = _fake(lambda dt: dt)
+    scan = suite.scan_dt(error_of, (1e-3, 2e-3, 4e-3, 5e-3), 1.0, target=1e-3, stop_above=2.5e-3)
+    assert calls == [1e-3, 2e-3, 4e-3]
+    error_of, calls = _fake(lambda dt: dt)
+    scan = suite.scan_dt(error_of, (1e-3, 2e-3, 4e-3, 5e-3), 1.0, target=1e-3, diverged=3e-3)
+    assert calls == [1e-3, 2e-3, 4e-3]
+    assert suite.choose_dt(scan, 1.0, diverged=3e-3) == 2e-3
+
+
+def test_choose_dt_ignores_a_lucky_coarse_step():
+    scan = [(1e-3, 1e-8), (2e-3, 1e-6), (4e-3, 1e-9)]  # 4 ms: errors cancelled by chance
+    assert suite.choose_dt(scan, 1e-7) == 1e-3
+    assert suite.choose_dt(list(reversed(scan)), 1e-5) == 4e-3  # all accurate enough, any order
+
+
+def test_scan_dt_halves_the_finest_step_until_accurate_or_at_a_floor():
+    error_of, calls = _fake(lambda dt: dt**4)
+    scan = suite.scan_dt(error_of, (1e-3, 2e-3), 1.0, target=0.9 * (0.25e-3) ** 4, halvings=5)
+    assert calls == [1e-3, 2e-3, 0.5e-3, 0.25e-3, 0.125e-3]
+    assert suite.choose_dt(scan, 0.9 * (0.25e-3) ** 4) == 0.125e-3
+    error_of, calls = _fake(lambda dt: max(dt**4, 1e-13))  # a floor at 1e-13: halving stops gaining
+    suite.scan_dt(error_of, (1e-3,), 1.0, target=1e-20, halvings=10)
+    assert calls == [1e-3, 0.5e-3, 0.25e-3]
+    error_of, calls = _fake(lambda dt: dt)
+    suite.scan_dt(error_of, (3e-3,), 0.009, target=0.0, halvings=10)  # 1.5 ms divides 9 ms, 0.75 ms does not
+    assert calls == [3e-3, 1.5e-3]
+    with pytest.raises(ValueError, match="divides"):
+        suite.scan_dt(error_of, (3e-3,), 1.0, target=0.0)
+
+
+def test_equal_accuracy_section_goal_and_tables(capsys):
+    settings = suite.Settings(equal_accuracy_t1=0.04, equal_accuracy_rtols=(1e-4, 1e-12), equal_accuracy_runs=1,
+                              dt_grid=(0.5e-3, 1e-3, 2e-3), dt_halvings=0, budget_s=0.0,
+                              sections=("equal_accuracy",))
+    report = suite.run(settings=settings)
+    rows = report["equal_accuracy"]
+    assert [(r["model"], r["rtol"]) for r in rows] == [(m, t) for m in suite.MODELS for t in (1e-4, 1e-12)]
+    assert [r["reached"] for r in rows] == [True, False, True, False]  # RK4 at 0.5 ms: ~2e-8; DOP853 1e-12: ~1e-14
+    for r in rows:
+        scan = r["mecjax_dt_scan"]
+        assert [s["dt"] for s in scan] == sorted(s["dt"] for s in scan)
+        assert r["scipy_error"] > 0 and r["scipy_s"] > 0
+        if r["reached"]:
+            assert r["mecjax_error"] <= r["scipy_error"]
+            assert r["speedup_equal_accuracy"] == pytest.approx(r["scipy_s"] / r["mecjax_s"])
+            coarser = [s for s in scan if s["dt"] > r["mecjax_dt"]]
+            assert not coarser or coarser[0]["error"] > r["scipy_error"]  # the coarsest accurate one
+    goal = report["goals"]["scipy_speedup_equal_accuracy_min_rtol_0.0001"]
+    assert goal["goal"] == 50 and goal["met"] == (goal["value"] >= 50)
+    assert goal["value"] == min(r["speedup_equal_accuracy"] for r in rows if r["rtol"] == 1e-4)
+    assert not report["goals"]["scipy_speedup_equal_accuracy_min_rtol_1e-12"]["met"]
+    assert "equal accuracy" in capsys.readouterr().out
+    md = suite.markdown(report)
+    assert "speed-up at equal accuracy" in md and "final-state error" in md
+
+
+# ------------------------------------------------------------ compile time
+def test_union_length_counts_overlaps_once():
+    assert timing.union_length([(5.0, 6.0), (0.0, 2.0), (1.0, 3.0), (1.5, 2.5)]) == pytest.approx(4.0)
+    assert timing.union_length([]) == 0.0
+
+
+def test_compile_time_sees_the_first_call_only_and_unregisters():
+    from mecjax.benchmarks import identify_bench
+
+    x = jnp.arange(7.0)
+
+    @jax.jit
+    def f(x):
+        return jnp.cumsum(jnp.sin(x) * 3.0)
+
+    first = identify_bench.timed_call(f, x)
+    second = identify_bench.timed_call(f, x)
+    assert 0 < first["compile_s"] <= first["wall_s"]
+    assert first["n_compilations"] == 1 and first["compile_events"]["backend_compile_duration"] > 0
+    assert second["compile_s"] == 0.0 and second["n_compilations"] == 0
+    with timing.compile_time() as ct:
+        pass
+    jax.jit(lambda x: x * 2.0 + 1.0)(x).block_until_ready()  # compiled after exit: not seen
+    assert ct.spans == [] and ct.seconds == 0.0

@@ -9,7 +9,13 @@
   SciPy ``solve_ivp`` (DOP853, rtol 1e-8, one trajectory at a time), each
   with its ratio to mecjax on the same configuration and batch;
 * ``accuracy``: the final-state error of mecjax's RK4 at 1 ms and of SciPy
-  against a tight DOP853 reference, showing the comparison is at equal accuracy;
+  against a tight DOP853 reference (the ``baselines`` SciPy ratios compare
+  with RK4 at a fixed 1 ms step, whatever the errors);
+* ``equal_accuracy``: SciPy against mecjax at equal accuracy, one 10 s
+  trajectory: for each SciPy tolerance, its error against the reference,
+  the coarsest RK4 step of a grid reaching at least that accuracy
+  (:func:`scan_dt`, :func:`choose_dt`), and the ratio of the times per
+  trajectory at those settings;
 * ``gradient``: reverse- and forward-mode gradients with respect to all
   physical parameters through a rollout, as a ratio to the forward rollout;
 * ``memory``: XLA's buffer assignment for that gradient at 1e4-1e6 steps,
@@ -45,7 +51,15 @@ METHODS = ("rk4", "semi_implicit_euler")
 DTYPES = ("float64", "float32")
 HEADLINE = ("paper", "rk4")
 SCIPY_RTOLS = (1e-8, 1e-6)  # as the issue asks, and looser: the accuracy section shows which matches mecjax
-SECTIONS = ("rates", "forward", "baselines", "accuracy", "gradient", "memory", "identification", "ceiling")
+EQUAL_ACCURACY_RTOLS = (1e-10, 1e-8, 1e-6)  # SciPy tolerances of the equal-accuracy comparison
+DT_GRID = tuple(x * 1e-3 for x in (0.25, 0.3125, 0.4, 0.5, 0.625, 0.8, 1, 1.25, 1.6, 2, 2.5, 3.125, 4, 5, 6.25, 8,
+                                    10, 12.5))
+"""RK4 steps [s] of the equal-accuracy scan: ratios of about 1.25, each dividing 10 s (and 1 s) exactly."""
+DT_GRID_QUICK = tuple(x * 1e-3 for x in (0.25, 0.5, 1, 2, 2.5, 4, 5, 8, 10, 12.5))
+"""The ``--quick`` form's coarser grid (fewer compilations; the chosen step can only be coarser-grained)."""
+REFERENCE_TOL = 1e-13  # rtol = atol of the DOP853 reference solution
+SECTIONS = ("rates", "forward", "baselines", "accuracy", "equal_accuracy", "gradient", "memory", "identification",
+            "ceiling")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +79,11 @@ class Settings:
     memory_steps: tuple = (10_000, 100_000, 1_000_000)
     memory_time_max_steps: int = 100_000
     identification_repeat: bool = True  # time a second, warm call of each estimator
+    equal_accuracy_t1: float = workload.N_STEPS * workload.DT  # the trajectory of the equal-accuracy comparison [s]
+    equal_accuracy_rtols: tuple = EQUAL_ACCURACY_RTOLS
+    equal_accuracy_runs: int = 3  # timed SciPy runs (after a warm-up) per tolerance
+    dt_grid: tuple = DT_GRID
+    dt_halvings: int = 3  # finer steps than the grid's finest, where that is not accurate enough
     budget_s: float = 2.0
     huge_work: float = 1e7  # above this many robot-steps per run: one timed run after the warm-up
     max_work: float = 2e7  # robot-steps per mecjax run: larger batches run fewer steps
@@ -90,6 +109,8 @@ class Settings:
             memory_steps=(10_000, 1_000_000),
             memory_time_max_steps=10_000,
             identification_repeat=False,
+            equal_accuracy_runs=1,
+            dt_grid=DT_GRID_QUICK,
             gradient_batch=16,
             gradient_batch_steps=200,
             budget_s=0.5,
@@ -122,18 +143,23 @@ def _runs_for(work, settings):
     return dict(min_runs=1, max_runs=1) if work > settings.huge_work else dict(budget_s=settings.budget_s)
 
 
-def forward_row(model, method, dtype_name, batch, n_steps, settings) -> dict:
-    """One forward-rollout measurement (compile time, median wall time, robot-steps/s) of mecjax for a model, method, dtype and batch size."""
+def _forward(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT):
+    """:func:`forward_row`, also returning the compiled executable and its arguments."""
     dtype = _dtype(dtype_name)
-    fn = mecjax_final_state(model, method, n_steps)
+    fn = mecjax_final_state(model, method, n_steps, dt)
     args = (workload.batch_params(batch, dtype), workload.batch_state(batch, dtype))
     t = compile_and_time(fn, *args, **_runs_for(batch * n_steps, settings))
-    row = dict(impl="mecjax", model=model, method=method, dtype=dtype_name, batch=batch, n_steps=n_steps,
+    row = dict(impl="mecjax", model=model, method=method, dtype=dtype_name, batch=batch, n_steps=n_steps, dt=dt,
                compile_s=t["compile_s"], compile_cpu_s=t["compile_cpu_s"], median_s=t["median_s"],
                median_cpu_s=t["median_cpu_s"], runs=t["runs"],
                robot_steps_per_s=batch * n_steps / t["median_s"],
                robot_steps_per_cpu_s=batch * n_steps / t["median_cpu_s"])
-    return row
+    return row, t["compiled"], args
+
+
+def forward_row(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT) -> dict:
+    """One forward-rollout measurement (compile time, median wall time, robot-steps/s) of mecjax for a model, method, dtype, batch size and step ``dt`` [s]."""
+    return _forward(model, method, dtype_name, batch, n_steps, settings, dt)[0]
 
 
 def _steps_for(batch, settings):
@@ -239,12 +265,16 @@ def section_baselines(settings, forward_rows) -> list:
                        robot_steps_per_s=n / median, mecjax_robot_steps_per_s=ref["robot_steps_per_s"],
                        mecjax_speedup=ref["robot_steps_per_s"] * median / n,
                        median_cpu_s=float(np.median(cpu)),
-                       mecjax_speedup_cpu=float(np.median(cpu)) / ref["median_cpu_s"])
+                       mecjax_speedup_cpu=float(np.median(cpu)) / ref["median_cpu_s"],
+                       mecjax_dt=workload.DT, comparison=FIXED_STEP_NOTE)
             _log(f"scipy {model} rtol={rtol:g}: {median:.3f} s per trajectory (mecjax x{row['mecjax_speedup']:.0f})")
             rows.append(row)
     else:
         rows.append(dict(impl="scipy", available=False))
     return rows
+
+
+FIXED_STEP_NOTE = "mecjax RK4 at a fixed 1 ms step, not at equal accuracy (see equal_accuracy)"
 
 
 # --------------------------------------------------------------- accuracy
@@ -268,6 +298,173 @@ def section_accuracy(settings) -> list:
                          mecjax_rk4_1ms_error=float(np.abs(mj - ref).max()),
                          scipy_dop853_error={f"{r:g}": float(np.abs(y - ref).max()) for r, y in sp.items()}))
         _log(f"accuracy {model}: mecjax {rows[-1]['mecjax_rk4_1ms_error']:.2e}, scipy {rows[-1]['scipy_dop853_error']}")
+    return rows
+
+
+# ---------------------------------------------------------- equal accuracy
+def steps_for_dt(dt: float, t1: float):
+    """The number of steps of ``dt`` [s] in ``t1`` [s] where ``dt`` divides ``t1`` (to 1e-9 relative), else ``None``."""
+    n = int(round(t1 / dt))
+    return n if n >= 1 and abs(n * dt - t1) <= 1e-9 * t1 else None
+
+
+def _stable(error, diverged):
+    return math.isfinite(error) and error <= diverged
+
+
+def scan_dt(error_of, grid, t1, *, target, stop_above=math.inf, halvings=3, diverged=math.inf) -> list:
+    """Final-state errors of a fixed-step method over a grid of steps, the finest first.
+
+    Tries the steps of ``grid`` that divide ``t1`` from the finest up and
+    stops after the first one that is unstable (error not finite or above
+    ``diverged``) or less accurate than ``stop_above``: no coarser step is
+    tried (:func:`choose_dt` could not pick one for a target up to
+    ``stop_above``, since it needs every finer step accurate). Then, while the finest step
+    tried is not accurate enough (error above ``target``), halves it, at
+    most ``halvings`` times, stopping early once halving no longer reduces
+    the error at least twofold (a round-off or reference-solution floor).
+
+    Args:
+        error_of: ``dt -> error``, the method's error at step ``dt`` [s] (a
+            float, not finite where the method blew up).
+        grid: steps [s] to try (any order; those not dividing ``t1`` are skipped).
+        target: the smallest error :func:`choose_dt` will be asked for.
+        stop_above: the largest error it will be asked for.
+        t1: duration of the trajectory [s]; a step must divide it.
+        halvings: how many times the finest step may be halved.
+        diverged: an error above this counts as unstable (e.g. the state's scale).
+
+    Returns:
+        ``[(dt, error), ...]`` by increasing ``dt``, each step tried once.
+
+    Raises:
+        ValueError: no step of ``grid`` divides ``t1``.
+    """
+    steps = sorted(dt for dt in set(grid) if steps_for_dt(dt, t1))
+    if not steps:
+        raise ValueError(f"no step of the grid {tuple(grid)} divides t1 = {t1} s")
+    out = []
+    for dt in steps:
+        out.append((dt, float(error_of(dt))))
+        if not (_stable(out[-1][1], diverged) and out[-1][1] <= stop_above):
+            break
+    for _ in range(halvings):
+        dt0, e0 = out[0]
+        if _stable(e0, diverged) and e0 <= target:
+            break
+        dt = dt0 / 2
+        if not steps_for_dt(dt, t1):
+            break
+        out.insert(0, (dt, float(error_of(dt))))
+        if _stable(e0, diverged) and not out[0][1] < e0 / 2:
+            break
+    return out
+
+
+def choose_dt(scan, target, diverged=math.inf):
+    """The coarsest step whose error, and that of every finer step scanned, is at most ``target``.
+
+    Requiring every finer step to be accurate too keeps an accidental
+    cancellation of errors at one coarse step from being picked.
+
+    Args:
+        scan: ``[(dt, error), ...]`` as returned by :func:`scan_dt` (any order).
+        target: the error to reach (at most).
+        diverged: an error above this counts as unstable (never chosen).
+
+    Returns:
+        the step [s], or ``None`` where even the finest scanned step misses ``target``.
+    """
+    best = None
+    for dt, err in sorted(scan):
+        if not (_stable(err, diverged) and err <= target):
+            break
+        best = dt
+    return best
+
+
+def _state_vector(s, i=0):
+    return np.concatenate([np.asarray(s.pose[i]), np.asarray(s.phi[i]), np.asarray(s.phi_dot[i])])
+
+
+def section_equal_accuracy(settings) -> list:
+    """SciPy ``solve_ivp`` (DOP853) against mecjax RK4 at equal accuracy, one trajectory.
+
+    For each model, on robot 0 of the workload over ``settings.equal_accuracy_t1``
+    (10 s): the reference is DOP853 at rtol = atol = :data:`REFERENCE_TOL`;
+    each error is the largest absolute difference of the 11 state components
+    at the end. For each tolerance of ``settings.equal_accuracy_rtols``
+    (atol = rtol / 100, as in ``baselines``), SciPy's error and its median
+    time per trajectory (after a warm-up run) are measured; mecjax's RK4
+    (:func:`scan_dt` over ``settings.dt_grid``, batch 1, float64, each step
+    compiled apart and timed as in ``forward``, from the finest step up to
+    the first one less accurate than every tolerance) is run at the
+    coarsest step reaching at least SciPy's accuracy (:func:`choose_dt`), and the speed-up
+    at equal accuracy is SciPy's time per trajectory over mecjax's.
+
+    Returns:
+        one row per model and tolerance: ``scipy_error``, ``scipy_s``,
+        ``mecjax_dt``, ``mecjax_error``, ``mecjax_s``,
+        ``speedup_equal_accuracy`` (``None`` where no step reaches SciPy's
+        accuracy, ``reached`` false), ``speedup_fixed_1ms`` (RK4 at 1 ms,
+        whatever its error) and ``mecjax_dt_scan``, the whole
+        work-precision scan of the model (``dt``, ``error``, ``median_s``).
+    """
+    if not external.available("scipy"):
+        return [dict(available=False)]
+    rows = []
+    t1 = settings.equal_accuracy_t1
+    values = workload.params_values(1)
+    for model in MODELS:
+        ref, ref_nfev = external.scipy_final_state(values, 0, t1, model, rtol=REFERENCE_TOL, atol=REFERENCE_TOL)
+        scale = float(np.abs(ref).max())
+        scipy = {}
+        for rtol in settings.equal_accuracy_rtols:
+            last = []
+
+            def call(rtol=rtol, last=last):
+                last[:] = external.scipy_final_state(values, 0, t1, model, rtol=rtol, atol=rtol * 1e-2)
+
+            t = time_calls(call, min_runs=settings.equal_accuracy_runs, max_runs=settings.equal_accuracy_runs)
+            scipy[rtol] = dict(error=float(np.abs(last[0] - ref).max()), nfev=int(last[1]), **t)
+        measured = {}
+
+        def error_of(dt):
+            n = steps_for_dt(dt, t1)
+            row, compiled, args = _forward(model, "rk4", "float64", 1, n, settings, dt=t1 / n)
+            row["error"] = float(np.abs(_state_vector(compiled(*args)) - ref).max())
+            measured[dt] = row
+            _log(f"equal accuracy {model}: RK4 dt={dt * 1e3:g} ms error {row['error']:.2e}, "
+                 f"{row['median_s'] * 1e3:.2f} ms per trajectory")
+            return row["error"]
+
+        errors = [v["error"] for v in scipy.values()]
+        scan = scan_dt(error_of, settings.dt_grid, t1, target=min(errors), stop_above=max(errors),
+                       halvings=settings.dt_halvings, diverged=scale)
+        scan_rows = [dict(dt=dt, n_steps=measured[dt]["n_steps"], error=err, stable=_stable(err, scale),
+                          median_s=measured[dt]["median_s"], median_cpu_s=measured[dt]["median_cpu_s"],
+                          compile_s=measured[dt]["compile_s"], runs=measured[dt]["runs"]) for dt, err in scan]
+        at_1ms = measured.get(workload.DT)
+        for rtol, sp in scipy.items():
+            dt = choose_dt(scan, sp["error"], diverged=scale)
+            row = dict(model=model, t1=t1, rtol=rtol, method=f"DOP853 rtol={rtol:g}", reference_tol=REFERENCE_TOL,
+                       reference_nfev=int(ref_nfev), max_abs_state=scale, scipy_error=sp["error"],
+                       scipy_s=sp["median_s"], scipy_cpu_s=sp["median_cpu_s"], scipy_nfev=sp["nfev"],
+                       scipy_runs=sp["runs"], reached=dt is not None, mecjax_dt=dt, speedup_equal_accuracy=None,
+                       mecjax_dt_scan=scan_rows)
+            if dt is not None:
+                m = measured[dt]
+                row.update(mecjax_n_steps=m["n_steps"], mecjax_error=m["error"], mecjax_s=m["median_s"],
+                           mecjax_cpu_s=m["median_cpu_s"], mecjax_compile_s=m["compile_s"], mecjax_runs=m["runs"],
+                           speedup_equal_accuracy=sp["median_s"] / m["median_s"],
+                           speedup_equal_accuracy_cpu=sp["median_cpu_s"] / m["median_cpu_s"])
+            if at_1ms is not None:
+                row.update(mecjax_1ms_error=at_1ms["error"], mecjax_1ms_s=at_1ms["median_s"],
+                           speedup_fixed_1ms=sp["median_s"] / at_1ms["median_s"])
+            _log(f"equal accuracy {model} rtol={rtol:g}: SciPy error {sp['error']:.2e} in {sp['median_s']:.3f} s; "
+                 + (f"RK4 dt={dt * 1e3:g} ms error {row['mecjax_error']:.2e}: x{row['speedup_equal_accuracy']:.1f}"
+                    if dt is not None else "no RK4 step reaches it"))
+            rows.append(row)
     return rows
 
 
@@ -435,7 +632,18 @@ def goals(report) -> dict:
         sp = [r["mecjax_speedup"] for r in base if r.get("impl") == "scipy" and "mecjax_speedup" in r
               and r["method"] == f"DOP853 rtol={rtol:g}"]
         if sp:
-            out[f"scipy_speedup_min_rtol_{rtol:g}"] = dict(value=min(sp), goal=50, met=min(sp) >= 50)
+            out[f"scipy_speedup_min_rtol_{rtol:g}"] = dict(value=min(sp), goal=50, met=min(sp) >= 50,
+                                                           note=FIXED_STEP_NOTE)
+    eq = [r for r in report.get("equal_accuracy", []) if r.get("available", True)]
+    for rtol in sorted({r["rtol"] for r in eq}):
+        rs = [r for r in eq if r["rtol"] == rtol]
+        missed = [r["model"] for r in rs if not r["reached"]]
+        value = float("nan") if missed else min(r["speedup_equal_accuracy"] for r in rs)
+        g = dict(value=value, goal=50, met=not missed and value >= 50,
+                 note=f"min over models, {rs[0]['t1']:g} s trajectory, mecjax RK4 at the coarsest step as accurate as SciPy")
+        if missed:
+            g["note"] = f"no RK4 step of the grid reaches SciPy's accuracy for {', '.join(missed)}"
+        out[f"scipy_speedup_equal_accuracy_min_rtol_{rtol:g}"] = g
     for b in sorted({r["batch"] for r in report.get("gradient", [])}):
         for suffix in ("", "_cpu"):
             best = max(min(r["reverse_ratio" + suffix], r["jacfwd_ratio" + suffix])
@@ -450,6 +658,12 @@ def goals(report) -> dict:
         out["rollout_compile_s_max"] = dict(value=max(comp), goal=2, met=max(comp) <= 2)
         cpu = [r["compile_cpu_s"] for r in fwd]
         out["rollout_compile_cpu_s_max"] = dict(value=max(cpu), goal=2, met=max(cpu) <= 2)
+    ident = [r for r in report.get("identification", []) if r.get("available") and "compile_s" in r]
+    if ident:
+        worst = max(ident, key=lambda r: r["compile_s"])
+        out["identification_compile_s_max"] = dict(value=worst["compile_s"], goal=5, met=worst["compile_s"] <= 5,
+                                                   estimator=worst["estimator"], first_s=worst["first_s"],
+                                                   note="compile time inside the first call (jax.monitoring events)")
     for r in report.get("ceiling", []):
         if (r["model"], r["method"]) == HEADLINE and "fraction_min_from_256" in r:
             v = r["fraction_min_from_256"]
@@ -487,13 +701,29 @@ def table(report) -> str:
             continue
         rows.append(("baseline", f"{r['impl']} {r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
                      f"{r['robot_steps_per_s']:.3g} robot-steps/s  mecjax x{_fmt(r.get('mecjax_speedup'))} "
-                     f"(CPU time x{_fmt(r.get('mecjax_speedup_cpu'))})"))
+                     f"(CPU time x{_fmt(r.get('mecjax_speedup_cpu'))})"
+                     + (" [RK4 at fixed 1 ms, not equal accuracy]" if r.get("comparison") else "")))
     for r in report.get("accuracy", []):
         if r.get("available") is False:
             continue
         rows.append(("accuracy", f"{r['model']} t1={r['t1']} s",
                      f"mecjax RK4 1 ms {r['mecjax_rk4_1ms_error']:.2e}, SciPy DOP853 "
                      + ", ".join(f"rtol {k}: {v:.2e}" for k, v in r["scipy_dop853_error"].items())))
+    eq = [r for r in report.get("equal_accuracy", []) if r.get("available", True)]
+    for r in eq:
+        if r["reached"]:
+            mj = (f"mecjax RK4 dt={r['mecjax_dt'] * 1e3:g} ms error {r['mecjax_error']:.2e}, "
+                  f"{r['mecjax_s'] * 1e3:.2f} ms -> x{r['speedup_equal_accuracy']:.1f} at equal accuracy")
+        else:
+            mj = "no RK4 step of the grid reaches it"
+        fixed = f" (x{r['speedup_fixed_1ms']:.1f} at fixed 1 ms)" if "speedup_fixed_1ms" in r else ""
+        rows.append(("equal accuracy", f"{r['model']} {r['method']} t1={r['t1']:g} s",
+                     f"SciPy error {r['scipy_error']:.2e}, {r['scipy_s'] * 1e3:.1f} ms/trajectory; {mj}{fixed}"))
+    for model in dict.fromkeys(r["model"] for r in eq):
+        r = next(r for r in eq if r["model"] == model)
+        rows.append(("work-precision", f"{model} RK4 B=1 t1={r['t1']:g} s",
+                     ", ".join(f"{s['dt'] * 1e3:g} ms: {s['error']:.1e} in {s['median_s'] * 1e3:.2f} ms"
+                               for s in r["mecjax_dt_scan"])))
     for r in report.get("gradient", []):
         rows.append(("gradient", f"{r['model']} B={r['batch']} n={r['n_steps']} ({r['n_params']} params)",
                      f"reverse x{r['reverse_ratio']:.2f}, jacfwd x{r['jacfwd_ratio']:.2f} of forward "
@@ -506,7 +736,9 @@ def table(report) -> str:
     for r in report.get("identification", []):
         rows.append(("identification", r["estimator"],
                      f"not available ({r.get('reason', '')[:80]})" if not r.get("available") else
-                     f"{r['wall_s']:.2f} s (compile+first {r.get('first_s', float('nan')):.2f} s)"))
+                     f"{r['wall_s']:.2f} s {'warm' if r.get('warm') else '(first call)'}; first call "
+                     f"{r.get('first_s', float('nan')):.2f} s = compile {r.get('compile_s', float('nan')):.2f} s "
+                     f"+ fit {r.get('fit_s', float('nan')):.2f} s ({r.get('n_compilations', '-')} XLA compilations)"))
     for r in report.get("ceiling", []):
         ops = ", ".join(f"{k} {v:.3g}" for k, v in r["ops_per_robot_step"].items())
         frac = (f"; best {r['best_robot_steps_per_s']:.3g} at B={r['best_batch']} = {r['fraction_best']:.0%}, "
@@ -515,7 +747,8 @@ def table(report) -> str:
                      f"{r['xla_flops_per_robot_step']:.0f} flops + {ops} per robot-step -> "
                      f"{r['ceiling_robot_steps_per_s']:.3g} robot-steps/s{frac}"))
     for name, g in report.get("goals", {}).items():
-        rows.append(("goal", name, f"{g['value']:.3g} (goal {g['goal']}) {'met' if g['met'] else 'NOT met'}"))
+        note = f" [{g['note']}]" if g.get("note") else ""
+        rows.append(("goal", name, f"{g['value']:.3g} (goal {g['goal']}) {'met' if g['met'] else 'NOT met'}{note}"))
     w0 = max((len(r[0]) for r in rows), default=8)
     w1 = max((len(r[1]) for r in rows), default=8)
     lines.append(f"{'section':<{w0}}  {'case':<{w1}}  value")
@@ -571,6 +804,8 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
         report["baselines"] = section_baselines(settings, report.get("forward", []))
     if "accuracy" in sections:
         report["accuracy"] = section_accuracy(settings)
+    if "equal_accuracy" in sections:
+        report["equal_accuracy"] = section_equal_accuracy(settings)
     if "gradient" in sections:
         report["gradient"] = section_gradient(settings)
     if "memory" in sections:
@@ -620,7 +855,8 @@ def markdown(report) -> str:
         out.append("| baseline | model | method | dtype | batch | steps | robot-steps/s | mecjax speed-up (wall) | (CPU time) |")
         out.append("|---|---|---|---|---:|---:|---:|---:|---:|")
         for r in base:
-            out.append(f"| {r['impl']} | {r['model']} | {r['method']} | {r['dtype']} | {r['batch']} | {r['n_steps']} | "
+            method = r["method"] + (" (vs RK4 at fixed 1 ms)" if r.get("comparison") else "")
+            out.append(f"| {r['impl']} | {r['model']} | {method} | {r['dtype']} | {r['batch']} | {r['n_steps']} | "
                        f"{r['robot_steps_per_s']:.3g} | {_fmt(r.get('mecjax_speedup'))} | "
                        f"{_fmt(r.get('mecjax_speedup_cpu'))} |")
         out.append("")
@@ -635,6 +871,26 @@ def markdown(report) -> str:
         for r in acc:
             out.append(f"| {r['model']} | {r['t1']:g} | {r['mecjax_rk4_1ms_error']:.2e} | " +
                        " | ".join(f"{v:.2e}" for v in r["scipy_dop853_error"].values()) + " |")
+        out.append("")
+    eq = [r for r in report.get("equal_accuracy", []) if r.get("available", True)]
+    if eq:
+        out.append("| model | simulated [s] | SciPy DOP853 rtol | SciPy error | SciPy [ms/trajectory] | mecjax RK4 dt [ms] "
+                   "| mecjax error | mecjax [ms/trajectory] | speed-up at equal accuracy (CPU time) | at fixed 1 ms |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for r in eq:
+            mj = (f"{r['mecjax_dt'] * 1e3:g} | {r['mecjax_error']:.2e} | {r['mecjax_s'] * 1e3:.2f} | "
+                  f"x{r['speedup_equal_accuracy']:.1f} (x{r['speedup_equal_accuracy_cpu']:.1f})") if r["reached"] \
+                else "not reached | - | - | -"
+            out.append(f"| {r['model']} | {r['t1']:g} | {r['rtol']:g} | {r['scipy_error']:.2e} | "
+                       f"{r['scipy_s'] * 1e3:.1f} | {mj} | "
+                       + (f"x{r['speedup_fixed_1ms']:.1f} |" if "speedup_fixed_1ms" in r else "- |"))
+        out.append("")
+        out.append("| model | mecjax RK4 dt [ms] | steps | final-state error | time per trajectory [ms] | compile [s] |")
+        out.append("|---|---:|---:|---:|---:|---:|")
+        for model in dict.fromkeys(r["model"] for r in eq):
+            for s in next(r for r in eq if r["model"] == model)["mecjax_dt_scan"]:
+                out.append(f"| {model} | {s['dt'] * 1e3:g} | {s['n_steps']} | {s['error']:.2e} | "
+                           f"{s['median_s'] * 1e3:.2f} | {s['compile_s']:.2f} |")
         out.append("")
     grad = report.get("gradient", [])
     if grad:
@@ -657,14 +913,16 @@ def markdown(report) -> str:
         out.append("")
     ident = report.get("identification", [])
     if ident:
-        out.append("| estimator | first call (compile included) [s] | warm call [s] |")
-        out.append("|---|---:|---:|")
+        out.append("| estimator | first call [s] | compile in the first call [s] | rest of the first call [s] "
+                   "| XLA compilations | warm call [s] |")
+        out.append("|---|---:|---:|---:|---:|---:|")
         for r in ident:
             if r.get("available"):
                 warm = f"{r['wall_s']:.2f}" if r.get("warm", True) else "-"
-                out.append(f"| {r['estimator']} | {r['first_s']:.2f} | {warm} |")
+                out.append(f"| {r['estimator']} | {r['first_s']:.2f} | {r.get('compile_s', float('nan')):.2f} | "
+                           f"{r.get('fit_s', float('nan')):.2f} | {_fmt(r.get('n_compilations'))} | {warm} |")
             else:
-                out.append(f"| {r['estimator']} | not available: {r.get('reason', '')[:120]} | |")
+                out.append(f"| {r['estimator']} | not available: {r.get('reason', '')[:120]} | | | | |")
         out.append("")
     ceil = report.get("ceiling", [])
     if ceil:
@@ -680,9 +938,10 @@ def markdown(report) -> str:
         out.append("")
     g = report.get("goals", {})
     if g:
-        out.append("| goal | measured | target | met |")
-        out.append("|---|---:|---:|---|")
+        out.append("| goal | measured | target | met | note |")
+        out.append("|---|---:|---:|---|---|")
         for name, v in g.items():
-            out.append(f"| {name} | {v['value']:.3g} | {v['goal']} | {'yes' if v['met'] else '**no**'} |")
+            out.append(f"| {name} | {v['value']:.3g} | {v['goal']} | {'yes' if v['met'] else '**no**'} | "
+                       f"{v.get('note', '')} |")
         out.append("")
     return "\n".join(out)

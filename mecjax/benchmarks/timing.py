@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import statistics
@@ -54,6 +55,89 @@ def compile_and_time(fn: Callable, *args, **kwargs) -> dict:
     out["compile_cpu_s"] = compile_cpu_s
     out["compiled"] = compiled
     return out
+
+
+COMPILE_EVENTS = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/backend_compile_duration",
+)
+"""The ``jax.monitoring`` events whose time spans :class:`compile_time` counts.
+
+JAX (``jax._src.dispatch``) records them around each top-level trace of a
+jitted function to a jaxpr, each lowering of a jaxpr to an MLIR module and
+each XLA backend compilation (with the persistent compilation cache, a
+cache read happens inside the last one), for ``jax.jit`` calls, AOT
+``.lower().compile()`` and the small jits that run eager operations.
+"""
+
+
+class compile_time:
+    """A context manager measuring the time JAX spends compiling while it is active.
+
+    While active, a ``jax.monitoring`` time-span listener collects every
+    event of :data:`COMPILE_EVENTS` (tracing to a jaxpr, lowering to MLIR,
+    XLA compilation). On exit the listener is unregistered with JAX's public
+    ``jax.monitoring.unregister_event_time_span_listener``, so nothing stays
+    registered afterwards.
+
+    Attributes (valid after exit, or while active for what happened so far):
+        seconds: the compile time [s]: the length of the union of the events'
+            time spans (equal to their sum when, as JAX records them, they do
+            not overlap; the union also stays right if they ever nested).
+        by_event: ``{event: {"s": summed duration [s], "count": n}}``.
+        n_compilations: the number of XLA backend compilations.
+
+    Example:
+        >>> with compile_time() as ct:
+        ...     jax.jit(jnp.sin)(1.0)
+        >>> ct.seconds > 0
+        True
+    """
+
+    def __init__(self, events=COMPILE_EVENTS):
+        self.events = tuple(events)
+        self.spans = []  # (event, start [s], end [s]) in time.time()
+        self._callback = self._listen  # one bound-method object, to unregister exactly it
+
+    def _listen(self, event, start_time, end_time, **kwargs):
+        if event in self.events:
+            self.spans.append((event, float(start_time), float(end_time)))
+
+    def __enter__(self):
+        jax.monitoring.register_event_time_span_listener(self._callback)
+        return self
+
+    def __exit__(self, *exc):
+        jax.monitoring.unregister_event_time_span_listener(self._callback)
+        return False
+
+    @property
+    def seconds(self) -> float:
+        return union_length([(a, b) for _, a, b in self.spans])
+
+    @property
+    def by_event(self) -> dict:
+        out = {e: {"s": 0.0, "count": 0} for e in self.events}
+        for e, a, b in self.spans:
+            out[e]["s"] += b - a
+            out[e]["count"] += 1
+        return out
+
+    @property
+    def n_compilations(self) -> int:
+        return sum(1 for e, _, _ in self.spans if e.endswith("backend_compile_duration"))
+
+
+def union_length(spans) -> float:
+    """The total length of the union of intervals ``[(start, end), ...]`` (overlaps counted once)."""
+    total, end = 0.0, -math.inf
+    for a, b in sorted(spans):
+        if b <= end:
+            continue
+        total += b - max(a, end)
+        end = b
+    return total
 
 
 def cost(compiled) -> dict:
