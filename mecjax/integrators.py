@@ -23,9 +23,13 @@ def _axpy(a, x, y):
 
 
 class Integrator(NamedTuple):
+    """A fixed-step method: its ``name``, ``order`` of convergence, ``stages``
+    (right-hand-side evaluations per step) and ``step(system, t, q, v, dt, u)``."""
+
     name: str
     order: int
     step: Callable
+    stages: int
 
 
 def _euler_step(system, t, q, v, dt, u):
@@ -54,9 +58,9 @@ def _rk4_step(system, t, q, v, dt, u):
     return comb(q, k1q, k2q, k3q, k4q), comb(v, k1v, k2v, k3v, k4v)
 
 
-EULER = Integrator("euler", 1, _euler_step)
-SEMI_IMPLICIT_EULER = Integrator("semi_implicit_euler", 1, _semi_implicit_euler_step)
-RK4 = Integrator("rk4", 4, _rk4_step)
+EULER = Integrator("euler", 1, _euler_step, 1)
+SEMI_IMPLICIT_EULER = Integrator("semi_implicit_euler", 1, _semi_implicit_euler_step, 1)
+RK4 = Integrator("rk4", 4, _rk4_step, 4)
 
 INTEGRATORS = {i.name: i for i in (EULER, SEMI_IMPLICIT_EULER, RK4)}
 
@@ -68,7 +72,7 @@ def get(method: str) -> Integrator:
         method: the integrator's name.
 
     Returns:
-        The :class:`Integrator` (``name``, ``order``, ``step``).
+        The :class:`Integrator` (``name``, ``order``, ``step``, ``stages``).
 
     Raises:
         ValueError: for an unknown name.

@@ -98,9 +98,41 @@ def inverse(params: RobotParams, v_body: jax.Array) -> jax.Array:
     Returns:
         (4,) wheel speeds ``phi_dot`` [rad/s].
     """
+    return wheel_speeds(1.0 / params.rho, params.L, v_body)
+
+
+def wheel_speeds(inv_rho, L, v_body: jax.Array) -> jax.Array:
+    """(2.5)-(2.8) with the constants given: ``phi_dot = J v_body`` for
+    ``inv_rho = 1/rho`` [1/m] and ``L = s_x + s_y`` [m].
+
+    Component-first (``v_body`` may be ``(3, *batch)`` with constants of shape
+    ``batch``), for the loops of a batched rollout; :func:`inverse` is this
+    with the constants of a :class:`~mecjax.RobotParams`.
+
+    Args:
+        inv_rho: ``1 / (R + r)`` [1/m].
+        L: ``s_x + s_y`` [m].
+        v_body: (3, ...) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+
+    Returns:
+        (4, ...) wheel speeds [rad/s].
+    """
     v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
-    w = params.L * beta_dot
-    return jnp.stack([v_x - v_y - w, v_x + v_y + w, v_x + v_y - w, v_x - v_y + w]) / params.rho
+    w = L * beta_dot
+    return jnp.stack([v_x - v_y - w, v_x + v_y + w, v_x + v_y - w, v_x - v_y + w]) * inv_rho
+
+
+def forward_coefficients(params: RobotParams):
+    """The constants of the forward kinematics (2.16)-(2.18): ``(rho/4, rho/(4 L))``.
+
+    Args:
+        params: robot parameters (any batch shape).
+
+    Returns:
+        ``(k, k_beta)``: ``rho/4`` [m] and ``rho/(4 L)`` [-], the parameters' shape.
+    """
+    k = params.rho / 4.0
+    return k, k / params.L
 
 
 def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
@@ -115,15 +147,28 @@ def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
         body velocity (exact when ``phi_dot`` satisfies the rolling
         constraints, i.e. has no component along ``n = [1, 1, -1, -1]``).
     """
+    return body_velocity(*forward_coefficients(params), phi_dot)
+
+
+def body_velocity(k, k_beta, phi_dot: jax.Array) -> jax.Array:
+    """(2.16)-(2.18) with the constants of :func:`forward_coefficients` given.
+
+    Component-first (``phi_dot`` may be ``(4, *batch)`` with constants of
+    shape ``batch``), for the loops of a batched rollout; :func:`forward` is
+    this with the constants of a :class:`~mecjax.RobotParams`.
+
+    Args:
+        k: ``rho / 4`` [m].
+        k_beta: ``rho / (4 L)`` [-].
+        phi_dot: (4, ...) wheel speeds [rad/s].
+
+    Returns:
+        (3, ...) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+    """
     p1, p2, p3, p4 = phi_dot[0], phi_dot[1], phi_dot[2], phi_dot[3]
-    k = params.rho / 4.0
-    return jnp.stack(
-        [
-            k * (p1 + p2 + p3 + p4),
-            k * (-p1 + p2 + p3 - p4),
-            k / params.L * (-p1 + p2 - p3 + p4),
-        ]
-    )
+    # Summed in pairs, so that mirror-symmetric wheel speeds (p1 = p4, p2 = p3: no yaw)
+    # give exactly zero yaw rate in floating point.
+    return jnp.stack([k * ((p1 + p2) + (p3 + p4)), k * ((p2 - p1) + (p3 - p4)), k_beta * ((p2 - p1) + (p4 - p3))])
 
 
 def slip_residual(phi_dot: jax.Array) -> jax.Array:
@@ -179,9 +224,25 @@ def body_to_world(beta: jax.Array, v_body: jax.Array) -> jax.Array:
     Returns:
         (3,) ``[x_dot, y_dot, beta_dot]``.
     """
-    c, s = jnp.cos(beta), jnp.sin(beta)
+    return rotate_to_world(jnp.cos(beta), jnp.sin(beta), v_body)
+
+
+def rotate_to_world(cos_beta, sin_beta, v_body: jax.Array) -> jax.Array:
+    """:func:`body_to_world` with the rotation given as ``(cos beta, sin beta)``.
+
+    A rollout carries the rotation through its steps instead of calling
+    ``cos``/``sin`` at every stage. Component-first: ``v_body`` may be
+    ``(3, *batch)``.
+
+    Args:
+        cos_beta, sin_beta: ``cos`` and ``sin`` of the heading (any batch shape).
+        v_body: (3, ...) ``[v_x, v_y, beta_dot]``.
+
+    Returns:
+        (3, ...) ``[x_dot, y_dot, beta_dot]``.
+    """
     v_x, v_y = v_body[0], v_body[1]
-    return jnp.stack([c * v_x - s * v_y, s * v_x + c * v_y, v_body[2]])
+    return jnp.stack([cos_beta * v_x - sin_beta * v_y, sin_beta * v_x + cos_beta * v_y, v_body[2]])
 
 
 def _se2_increment(d: jax.Array) -> jax.Array:

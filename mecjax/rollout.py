@@ -1,65 +1,111 @@
-"""Time integration of either model over ``jax.lax.scan``."""
+"""Time integration of either model over ``jax.lax.scan``.
+
+One robot or a batch: ``params`` and ``state0`` may carry leading batch axes
+(a batched pytree), and the result is what ``jax.vmap`` of the one-robot
+call returns. Inside, the state is held component-first (the pose, wheel
+and rotation components lead, the batch axes trail), so each component of
+a batch is one contiguous array and a step is a few fused elementwise loops
+over the batch. The heading's rotation ``(cos beta, sin beta)`` is carried
+as a state of its own (``d/dt (cos, sin) = beta_dot (-sin, cos)``), so RK4
+calls no ``sin``/``cos`` in its loop; one-stage methods take it from
+``beta`` once a step.
+"""
 
 from __future__ import annotations
 
 import functools
+import math
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, integrators, kinematics
+from . import integrators, kinematics
 from .friction import DEFAULT_SLOPE, SIGNS
-from .params import RobotParams, check_for_model
+from .models import MODULES
+from .params import FIELDS, RobotParams, check_for_model
 from .state import State, Trajectory
 
 HOLDS = ("zoh", "linear")
 
 
 class _System(NamedTuple):
-    """Both models as a second-order system: ``q = (pose, phi)``, ``v = phi_dot``."""
+    """Either model as a second-order system, component-first (batch axes trailing):
+    ``q = (pose (3, ...), rotation (2, ...) = [cos beta, sin beta], phi (4, ...))``,
+    ``v = phi_dot (4, ...)``."""
 
-    params: RobotParams
-    model: str
+    coefficients: tuple
+    wheel_acceleration: Callable
     sign: str
     slope: object
 
     def qdot(self, q, v):
-        pose, _ = q
-        v_body = kinematics.forward(self.params, v)
-        return kinematics.body_to_world(pose[2], v_body), v
+        _, (c, s), _ = q
+        v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v)
+        beta_dot = v_body[2]
+        return kinematics.rotate_to_world(c, s, v_body), jnp.stack([-s * beta_dot, c * beta_dot]), v
 
     def vdot(self, t, q, v, tau):
-        return dynamics.forward_dynamics(self.params, v, tau, self.model, self.sign, self.slope)
+        return self.wheel_acceleration(self.coefficients, v, tau, self.sign, self.slope)
 
 
-def _check_array_input(torques, hold):
+def _batch_of_params(params):
+    """The batch shape of ``params``: every field has shape ``()`` or one common shape."""
+    batch = ()
+    for name in FIELDS:
+        shape = tuple(np.shape(getattr(params, name)))
+        if shape and batch and shape != batch:
+            raise ValueError(
+                f"RobotParams fields must all have one batch shape (or be scalars): {name} has shape {shape}, "
+                f"other fields {batch}"
+            )
+        batch = batch or shape
+    return batch
+
+
+def _join(batch, other, what):
+    if other and batch and other != batch:
+        raise ValueError(f"{what} has batch shape {other}, but the robots' batch shape is {batch}")
+    return batch or other
+
+
+def _check_array_input(torques, hold, batch):
     shape = np.shape(torques)
-    if len(shape) != 2 or shape[1] != 4:
-        raise ValueError(f"torques must have shape (N, 4) [N m], got {shape}")
+    if len(shape) < 2 or shape[-1] != 4 or (len(shape) > 2 and tuple(shape[:-2]) != batch):
+        expected = "(N, 4)" + (f" or {batch + ('N', 4)} (one history per robot)".replace("'", "") if batch else "")
+        raise ValueError(f"torques must have shape {expected} [N m], got {shape}")
     need = 2 if hold == "linear" else 1
-    if shape[0] < need:
-        raise ValueError(f"torques needs at least {need} row(s) for hold={hold!r}, got {shape[0]}")
+    if shape[-2] < need:
+        raise ValueError(f"torques needs at least {need} row(s) for hold={hold!r}, got {shape[-2]}")
     if not isinstance(torques, jax.core.Tracer):
         arr = np.asarray(torques)
         bad = ~np.isfinite(arr)
         if bad.any():
-            row, col = np.argwhere(bad)[0]
+            where = np.argwhere(bad)[0]
+            robot = f"robot {tuple(int(i) for i in where[:-2])}, " if len(where) > 2 else ""
+            row, col = where[-2], where[-1]
             raise ValueError(
-                f"torques must be finite: row {row}, wheel {col + 1} is {arr[row, col]}"
+                f"torques must be finite: {robot}row {row}, wheel {col + 1} is {arr[tuple(where)]}"
             )
 
 
 def _check_state(state0):
+    """The batch shape of ``state0`` (the leading axes of ``pose``, shared by ``phi`` and ``phi_dot``)."""
     if not isinstance(state0, State):
         raise TypeError(f"state0 must be a mecjax.State, got {type(state0).__name__}")
-    for name, n in (("pose", 3), ("phi", 4), ("phi_dot", 4)):
-        shape = np.shape(getattr(state0, name))
-        if shape != (n,):
+    pose_shape = tuple(np.shape(state0.pose))
+    if not pose_shape or pose_shape[-1] != 3:
+        raise ValueError(f"state0.pose must have shape (3,) (or (*batch, 3) for a batch), got {pose_shape}")
+    batch = pose_shape[:-1]
+    for name, n in (("phi", 4), ("phi_dot", 4)):
+        shape = tuple(np.shape(getattr(state0, name)))
+        if shape != batch + (n,):
             raise ValueError(
-                f"state0.{name} must have shape ({n},) for one robot (vmap for a batch), got {shape}"
+                f"state0.{name} must have shape {batch + (n,)} (state0.pose's batch shape {batch}, then {n}), "
+                f"got {shape}"
             )
+    return batch
 
 
 def _check_dt(dt):
@@ -84,15 +130,26 @@ def rollout(
     slope=DEFAULT_SLOPE,
     checkpoint_every: int | None = None,
     save_every: int = 1,
+    batch_tile: int | str | None = "auto",
 ) -> Trajectory:
-    """Simulate one robot from ``state0`` under the given wheel torques.
+    """Simulate one robot, or a batch of robots, from ``state0`` under the given wheel torques.
+
+    A batch is a batched pytree: give ``params`` fields (and/or ``state0``
+    arrays) a leading batch shape ``batch`` and the result is exactly what
+    ``jax.vmap`` of the one-robot call returns, computed with the batch
+    contiguous in memory (several times faster than ``vmap`` on CPU; see
+    ``docs/performance.md``). Fields or states without the batch axes are
+    shared by all robots. ``jax.vmap`` over this function works as well.
 
     Args:
-        params: :class:`~mecjax.RobotParams` of one robot (``vmap`` for a batch).
-        state0: initial :class:`~mecjax.State`.
-        torques: either an ``(N, 4)`` array of torque samples [N m] taken at
-            ``t0 + k dt``, or a function ``tau(t) -> (4,)`` evaluated at the
-            integrator's stage times (then ``n_steps`` is required).
+        params: :class:`~mecjax.RobotParams`, scalar fields for one robot or
+            fields of shape ``batch`` (any field may stay scalar).
+        state0: initial :class:`~mecjax.State`: ``pose`` (3,), ``phi`` (4,),
+            ``phi_dot`` (4,), or all three with the leading shape ``batch``.
+        torques: either torque samples [N m] taken at ``t0 + k dt``, ``(N, 4)``
+            (shared by the batch) or ``(*batch, N, 4)`` (one history per
+            robot); or a function ``tau(t) -> (4,)`` or ``(*batch, 4)``
+            evaluated at the integrator's stage times (then ``n_steps`` is required).
         dt: step [s].
         model: ``"paper"`` (eqs. 3.26-3.30) or ``"rigid"`` (rigid-body model).
         method: ``"rk4"`` (order 4), ``"semi_implicit_euler"`` or ``"euler"`` (order 1).
@@ -115,10 +172,18 @@ def rollout(
             the number of steps ``n``); ``save_every=n`` keeps the initial and
             the final state, so a large batch does not materialise its
             trajectories. The integration itself is unchanged.
+        batch_tile: for a batch larger than this many robots, integrate it
+            tile by tile (each tile keeps its state in cache; the results are
+            identical). ``"auto"``: :data:`DEFAULT_BATCH_TILE` on the CPU backend,
+            no tiling on an accelerator, which runs the whole batch at once;
+            ``None``: never tile. A torque function returning one torque per
+            robot is never tiled.
 
     Returns:
         :class:`~mecjax.Trajectory` with ``n // save_every + 1`` samples (the
-        initial state first; ``n + 1`` by default) at ``t0 + j save_every dt``.
+        initial state first; ``n + 1`` by default) at ``t0 + j save_every dt``;
+        for a batch every field has the leading shape ``batch`` (``pose``
+        ``(*batch, n + 1, 3)``, ``t`` ``(*batch, n + 1)``).
 
     Examples:
         >>> import jax.numpy as jnp, mecjax
@@ -127,12 +192,15 @@ def rollout(
         >>> traj = mecjax.rollout(p, mecjax.State.zeros(), tau, 1e-3)
         >>> traj.pose.shape
         (1001, 3)
+        >>> robots = mecjax.params.broadcast(p, 8).replace(m_p=jnp.linspace(8.0, 12.0, 8))
+        >>> mecjax.rollout(robots, mecjax.State.zeros(), tau, 1e-3).pose.shape
+        (8, 1001, 3)
     """
     integrator = integrators.get(method)
     check_for_model(params, model)
     if sign not in SIGNS:
         raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
-    _check_state(state0)
+    batch = _join(_batch_of_params(params), _check_state(state0), "state0")
     _check_dt(dt)
     if checkpoint_every is not None and (int(checkpoint_every) != checkpoint_every or checkpoint_every < 1):
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
@@ -143,18 +211,33 @@ def rollout(
         if n_steps is None or int(n_steps) != n_steps or n_steps < 1:
             raise ValueError("n_steps (a positive integer) is required when torques is a function")
         _check_save_every(save_every, int(n_steps))
+        out = jax.eval_shape(torques, jnp.asarray(t0, jnp.result_type(state0.pose)))
+        shape = tuple(getattr(out, "shape", ()))
+        if not shape or shape[-1] != 4 or (len(shape) > 1 and (not batch or shape[:-1] != batch)):
+            expected = "(4,)" + (f" or {batch + (4,)}" if batch else "")
+            raise ValueError(f"the torque function must return shape {expected} [N m], got {shape}")
+        if len(shape) > 1:
+            batch_tile = None  # per-robot torques from a function cannot be cut into tiles
         return _rollout_function(
             params, state0, dt, t0, torques, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
-            save_every,
+            save_every, batch, _check_batch_tile(batch_tile),
         )
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    _check_array_input(torques, hold)
-    _check_save_every(save_every, np.shape(torques)[0] - (1 if hold == "linear" else 0))
+    _check_array_input(torques, hold, batch)
+    _check_save_every(save_every, np.shape(torques)[-2] - (1 if hold == "linear" else 0))
     return _rollout_samples(
         params, state0, jnp.asarray(torques), dt, t0, model, integrator.name, hold, sign, slope, checkpoint_every,
-        save_every,
+        save_every, batch, _check_batch_tile(batch_tile),
     )
+
+
+def _check_batch_tile(batch_tile):
+    if batch_tile is None or batch_tile == "auto":
+        return batch_tile
+    if isinstance(batch_tile, bool) or int(batch_tile) != batch_tile or batch_tile < 1:
+        raise ValueError(f"batch_tile must be a positive integer, 'auto' or None, got {batch_tile!r}")
+    return int(batch_tile)
 
 
 def _check_save_every(save_every, n):
@@ -184,8 +267,8 @@ def _scan(step, carry, xs, checkpoint_every):
     return carry, ys
 
 
-def _scan_saving_every(step, carry, xs, save_every, checkpoint_every):
-    """Scan ``step`` over blocks of ``save_every`` steps, keeping each block's last carry.
+def _scan_saving_every(step, carry, xs, save_every, checkpoint_every, observe):
+    """Scan ``step`` over blocks of ``save_every`` steps, keeping ``observe`` of each block's last carry.
 
     Checkpointing acts across blocks (``checkpoint_every // save_every`` blocks
     per chunk) when ``checkpoint_every >= save_every``, else inside each block.
@@ -200,41 +283,143 @@ def _scan_saving_every(step, carry, xs, save_every, checkpoint_every):
 
     def block(c, xb):
         c, _ = _scan(no_output, c, xb, inner)
-        return c, c
+        return c, observe(c)
 
     return _scan(block, carry, blocks, outer)
 
 
-def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every=1):
-    system = _System(params, model, sign, slope)
-    step_fn = integrators.get(method).step
+def _component_first(x, batch, n_lead=0):
+    """``(*lead, *batch_or_none, k)`` -> ``(*lead, k, *batch)`` (shared arrays get size-1 batch axes)."""
+    x = jnp.asarray(x)
+    if x.ndim == n_lead + 1:
+        return x.reshape(x.shape + (1,) * len(batch))
+    return jnp.moveaxis(x, -1, n_lead)
+
+
+def _batch_last_to_first(x, batch):
+    """``(n, k, *batch)`` -> ``(*batch, n, k)``."""
+    return jnp.moveaxis(x, (0, 1), (-2, -1)) if batch else x
+
+
+def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
+               batch, batch_tile):
+    module = MODULES[model]
+    coefficients = module.coefficients(params)
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
-    ks = jnp.arange(n)
+
+    def component_first(x):
+        return jnp.broadcast_to(_component_first(x, batch), x.shape[-1:] + batch)
+
+    def run(robots):
+        coefficients, state, inputs = robots
+        return _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method, sign, slope,
+                    checkpoint_every, save_every)
+
+    robots = (coefficients, tuple(component_first(x) for x in state0), inputs)
+    tile = _tile_for(batch_tile, batch)
+    pose, phi, phi_dot = run(robots) if tile is None else _map_over_tiles(run, robots, batch, tile)
+    v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0))
+    t = t0 + jnp.arange(n // save_every + 1, dtype=dtype) * (save_every * dt)
+    return Trajectory(
+        jnp.broadcast_to(t, batch + t.shape),
+        _batch_last_to_first(pose, batch),
+        _batch_last_to_first(phi, batch),
+        _batch_last_to_first(phi_dot, batch),
+        _batch_last_to_first(jnp.moveaxis(v_body, 0, 1), batch),
+    )
+
+
+def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, method, sign, slope,
+         checkpoint_every, save_every):
+    """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``."""
+    integrator = integrators.get(method)
+    system = _System(coefficients, wheel_acceleration, sign, slope)
+    pose0, phi0, phi_dot0 = state0
+    rotation0 = jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])])
+    one_stage = integrator.stages == 1
 
     def step(carry, x):
-        q, v = carry
+        (pose, rotation, phi), v = carry
+        if one_stage:  # a one-stage method evaluates the rotation once a step: take it from beta
+            rotation = jnp.stack([jnp.cos(pose[2]), jnp.sin(pose[2])])
         k, u_k = x
-        t = t0 + k.astype(dtype) * dt
-        q, v = step_fn(system, t, q, v, dt, functools.partial(input_at, t, dt, u_k))
-        return (q, v), (q, v)
+        t = t0 + k.astype(dt.dtype) * dt
+        carry = integrator.step(system, t, (pose, rotation, phi), v, dt, functools.partial(input_at, t, dt, u_k))
+        return carry, observe(carry)
 
-    q0 = (state0.pose, state0.phi)
+    def observe(carry):
+        (pose, _, phi), v = carry
+        return pose, phi, v
+
+    carry0 = ((pose0, rotation0, phi0), phi_dot0)
+    xs = (jnp.arange(n), inputs)
     if save_every == 1:
-        _, (qs, vs) = _scan(step, (q0, state0.phi_dot), (ks, inputs), checkpoint_every)
+        _, (poses, phis, vs) = _scan(step, carry0, xs, checkpoint_every)
     else:
-        _, (qs, vs) = _scan_saving_every(step, (q0, state0.phi_dot), (ks, inputs), save_every, checkpoint_every)
-    pose = jnp.concatenate([state0.pose[None], qs[0]])
-    phi = jnp.concatenate([state0.phi[None], qs[1]])
-    phi_dot = jnp.concatenate([state0.phi_dot[None], vs])
-    t = t0 + jnp.arange(n // save_every + 1, dtype=dtype) * (save_every * dt)
-    v_body = jax.vmap(lambda w: kinematics.forward(params, w))(phi_dot)
-    return Trajectory(t, pose, phi, phi_dot, v_body)
+        _, (poses, phis, vs) = _scan_saving_every(step, carry0, xs, save_every, checkpoint_every, observe)
+    return (jnp.concatenate([pose0[None], poses]), jnp.concatenate([phi0[None], phis]),
+            jnp.concatenate([phi_dot0[None], vs]))
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "hold", "sign", "checkpoint_every", "save_every"))
-def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign, slope, checkpoint_every, save_every=1):
+DEFAULT_BATCH_TILE = 512
+"""Robots per tile of a batched rollout on CPU (``batch_tile="auto"``): small
+enough that a tile's state and temporaries stay in the core's cache, large
+enough that each step's loops are long (measured best at 256-1,024 on the
+benchmark machine; see ``docs/performance.md``)."""
+
+
+def _tile_for(batch_tile, batch):
+    if batch_tile == "auto":
+        batch_tile = DEFAULT_BATCH_TILE if jax.default_backend() == "cpu" else None
+    if batch_tile is None or not batch or math.prod(batch) <= batch_tile:
+        return None
+    return int(batch_tile)
+
+
+def _map_over_tiles(fn, robots, batch, tile):
+    """``fn(robots)`` one tile of ``tile`` robots at a time (``lax.map``), for a large batch on CPU.
+
+    Leaves of ``robots`` whose trailing axes are ``batch`` are cut into
+    tiles (the last one padded by repeating the last robot, whose results are
+    dropped); other leaves (shared by all robots) go to every tile whole.
+    ``fn``'s outputs have the tile as their trailing axis.
+    """
+    size = math.prod(batch)
+    n_tiles = -(-size // tile)
+    leaves, treedef = jax.tree_util.tree_flatten(robots)
+    nb = len(batch)
+    per_robot = [leaf is not None and jnp.ndim(leaf) >= nb and jnp.shape(leaf)[jnp.ndim(leaf) - nb:] == batch
+                 for leaf in leaves]
+
+    def to_tiles(x):
+        lead = x.shape[: x.ndim - nb]
+        x = x.reshape(lead + (size,))
+        x = jnp.pad(x, [(0, 0)] * len(lead) + [(0, n_tiles * tile - size)], mode="edge")
+        return jnp.moveaxis(x.reshape(lead + (n_tiles, tile)), -2, 0)
+
+    tiled = [to_tiles(x) for x, p in zip(leaves, per_robot) if p]
+
+    def one(tile_leaves):
+        it = iter(tile_leaves)
+        return fn(jax.tree_util.tree_unflatten(treedef, [next(it) if p else x for x, p in zip(leaves, per_robot)]))
+
+    def from_tiles(y):
+        y = jnp.moveaxis(y, 0, -2)
+        return y.reshape(y.shape[:-2] + (n_tiles * tile,))[..., :size].reshape(y.shape[:-2] + batch)
+
+    return jax.tree_util.tree_map(from_tiles, jax.lax.map(one, tiled))
+
+
+_STATIC = ("model", "method", "sign", "checkpoint_every", "save_every", "batch", "batch_tile")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC + ("hold",))
+def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign, slope, checkpoint_every, save_every,
+                     batch, batch_tile):
+    torques = _component_first(torques, batch, n_lead=1) if torques.ndim == 2 else jnp.moveaxis(
+        torques, (-2, -1), (0, 1))
     if hold == "zoh":
         inputs = torques
 
@@ -250,15 +435,18 @@ def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign,
 
     n = torques.shape[0] - (1 if hold == "linear" else 0)
     return _integrate(
-        params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every
+        params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every, batch,
+        batch_tile,
     )
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "n", "model", "method", "sign", "checkpoint_every", "save_every"))
-def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every=1):
+@functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n"))
+def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every, batch,
+                      batch_tile):
     def input_at(t, dt, u_k, c):
-        return fn(t + c * dt)
+        return _component_first(fn(t + c * dt), batch)
 
     return _integrate(
-        params, state0, dt, t0, n, None, input_at, model, method, sign, slope, checkpoint_every, save_every
+        params, state0, dt, t0, n, None, input_at, model, method, sign, slope, checkpoint_every, save_every, batch,
+        batch_tile,
     )

@@ -114,10 +114,12 @@ class compile_time:
 
     @property
     def seconds(self) -> float:
+        """Compile time [s] spent inside the context: the length of the union of the recorded spans."""
         return union_length([(a, b) for _, a, b in self.spans])
 
     @property
     def by_event(self) -> dict:
+        """Per event name: ``{"s": total seconds, "count": number of spans}``."""
         out = {e: {"s": 0.0, "count": 0} for e in self.events}
         for e, a, b in self.spans:
             out[e]["s"] += b - a
@@ -126,6 +128,7 @@ class compile_time:
 
     @property
     def n_compilations(self) -> int:
+        """How many XLA (backend) compilations ran inside the context."""
         return sum(1 for e, _, _ in self.spans if e.endswith("backend_compile_duration"))
 
 

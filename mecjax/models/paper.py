@@ -10,6 +10,8 @@ Torques along ``n = [1, 1, -1, -1]`` spin the wheels against each other,
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -56,17 +58,87 @@ def mass_matrix_inverse(params: RobotParams) -> jax.Array:
     Returns:
         (4, 4) ``M^-1`` [1/(kg m^2)].
     """
-    A, B, C = params.A, params.B, params.C
-    den = (8 * A * B + 2 * A * C + 4 * B * C + C**2) * C
-    p = (2 * A * B + A * C + 3 * B * C + C**2) / den
-    q = B / ((4 * B + C) * C)
-    s = -(2 * A * B + A * C - B * C) / den
+    p, q, s = _inverse_entries(params)
     return jnp.stack(
         [
             jnp.stack([p, q, -q, s]),
             jnp.stack([q, p, s, -q]),
             jnp.stack([-q, s, p, q]),
             jnp.stack([s, -q, q, p]),
+        ]
+    )
+
+
+def _inverse_entries(params: RobotParams):
+    """The three distinct entries ``p, q, s`` of ``M^-1`` (3.30):
+    ``M^-1 = [[p, q, -q, s], [q, p, s, -q], [-q, s, p, q], [s, -q, q, p]]``."""
+    A, B, C = params.A, params.B, params.C
+    den = (8 * A * B + 2 * A * C + 4 * B * C + C**2) * C
+    p = (2 * A * B + A * C + 3 * B * C + C**2) / den
+    q = B / ((4 * B + C) * C)
+    s = -(2 * A * B + A * C - B * C) / den
+    return p, q, s
+
+
+class Coefficients(NamedTuple):
+    """The paper's model reduced to the constants a rollout's loop needs
+    (computed once per robot by :func:`coefficients`, outside the loop).
+
+    Attributes:
+        p, q, s: the entries of ``M^-1`` (3.30) [1/(kg m^2)].
+        friction: ``N f`` (3.47) [N m], the rolling-friction moment at full sign.
+        k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+    """
+
+    p: jax.Array
+    q: jax.Array
+    s: jax.Array
+    friction: jax.Array
+    k: jax.Array
+    k_beta: jax.Array
+
+
+def coefficients(params: RobotParams) -> Coefficients:
+    """:class:`Coefficients` of ``params`` (any batch shape: each field keeps the parameters' shape).
+
+    Args:
+        params: robot parameters (``I_k > 0``), scalar fields or a batch.
+
+    Returns:
+        :class:`Coefficients`.
+    """
+    p, q, s = _inverse_entries(params)
+    k, k_beta = kinematics.forward_coefficients(params)
+    return Coefficients(p, q, s, params.N * params.f, k, k_beta)
+
+
+def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """``phi_ddot = M^-1 Q`` (3.29)-(3.30) with ``Q = tau - N f sgn(phi_dot)`` (3.20)-(3.23),
+    written out over the structure of (3.30) (12 multiplications, no matrix).
+
+    Component-first: the wheel index is the leading axis, so ``phi_dot`` may
+    be ``(4,)`` for one robot or ``(4, *batch)`` for a batch whose
+    coefficients have shape ``batch``; this is the form a batched rollout
+    runs with the batch contiguous in memory.
+
+    Args:
+        c: :func:`coefficients` of the robot(s).
+        phi_dot: (4, ...) wheel speeds [rad/s].
+        tau: (4, ...) driving torques [N m] (broadcast against ``phi_dot``).
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4, ...) wheel accelerations [rad/s^2].
+    """
+    Q = tau - c.friction * sign_function(phi_dot, sign, slope)
+    Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
+    d23, d14 = Q2 - Q3, Q1 - Q4
+    return jnp.stack(
+        [
+            c.p * Q1 + c.q * d23 + c.s * Q4,
+            c.p * Q2 + c.q * d14 + c.s * Q3,
+            c.p * Q3 - c.q * d14 + c.s * Q2,
+            c.p * Q4 - c.q * d23 + c.s * Q1,
         ]
     )
 
@@ -106,7 +178,7 @@ def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
         phi_dot: (4,) wheel speeds [rad/s].
         tau: (4,) driving torques [N m].
     """
-    return matvec(mass_matrix_inverse(params), generalized_forces(params, phi_dot, tau, sign, slope))
+    return wheel_acceleration(coefficients(params), phi_dot, tau, sign, slope)
 
 
 def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):

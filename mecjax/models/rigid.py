@@ -16,11 +16,14 @@ through ``V = J_od phi_dot``; returned accelerations satisfy no slip.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
 from .. import kinematics
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
+from ..friction import sign as sign_function
 from ..params import RobotParams
 from ._common import body_mass_diagonal, matvec, wheel_forces
 
@@ -75,15 +78,91 @@ def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE)
 
 
 def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):
-    """``dV/dt`` (3,) [m/s^2, m/s^2, rad/s^2] from the body velocity and the torques.
+    """``dV/dt`` (3,) [m/s^2, m/s^2, rad/s^2] from the body velocity and the torques:
+    ``M_V^-1 (J^T Q - m_pc beta_dot [-v_y, v_x, 0])``.
 
     Args:
         v_body: (3,) ``[v_x, v_y, beta_dot]``.
         tau: (4,) driving torques [N m].
     """
-    phi_dot = kinematics.inverse(params, v_body)
-    F = generalized_forces(params, phi_dot, tau, sign, slope)
-    return (F - coriolis(params, v_body)) / body_mass_diagonal(params)
+    c = coefficients(params)
+    return _body_acceleration(c, v_body, kinematics.inverse(params, v_body), tau, sign, slope)
+
+
+class Coefficients(NamedTuple):
+    """The rigid-body model reduced to the constants a rollout's loop needs
+    (computed once per robot by :func:`coefficients`, outside the loop).
+
+    With ``m_e = m_pc + 4 I_k/rho^2`` and ``I_e = I_pc + 4 I_k L^2/rho^2``:
+
+    Attributes:
+        force: ``1 / (rho m_e)`` [1/(m kg)]: body acceleration per unit wheel-force sum.
+        coriolis: ``m_pc / m_e`` [-]: weight of the velocity-product term.
+        yaw: ``L / (rho I_e)`` [1/(kg m^2)]: yaw acceleration per unit wheel-force sum.
+        friction: ``N f`` (3.47) [N m].
+        inv_rho, L: ``1/rho`` [1/m] and ``L`` [m] of the inverse kinematics (2.5)-(2.8).
+        k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+    """
+
+    force: jax.Array
+    coriolis: jax.Array
+    yaw: jax.Array
+    friction: jax.Array
+    inv_rho: jax.Array
+    L: jax.Array
+    k: jax.Array
+    k_beta: jax.Array
+
+
+def coefficients(params: RobotParams) -> Coefficients:
+    """:class:`Coefficients` of ``params`` (any batch shape: each field keeps the parameters' shape).
+
+    Args:
+        params: robot parameters, scalar fields or a batch.
+
+    Returns:
+        :class:`Coefficients`.
+    """
+    m_e, _, I_e = (d for d in body_mass_diagonal(params))
+    rho, L = params.rho, params.L
+    k, k_beta = kinematics.forward_coefficients(params)
+    return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, 1.0 / rho, L,
+                        k, k_beta)
+
+
+def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
+    """``dV/dt`` from the coefficients, component-first: the three equations of the module docstring."""
+    Q = tau - c.friction * sign_function(phi_dot, sign, slope)
+    Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
+    v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
+    return jnp.stack(
+        [
+            c.force * ((Q1 + Q2) + (Q3 + Q4)) + c.coriolis * beta_dot * v_y,
+            c.force * ((Q2 - Q1) + (Q3 - Q4)) - c.coriolis * beta_dot * v_x,
+            c.yaw * ((Q2 - Q1) + (Q4 - Q3)),  # in pairs: exactly 0 for mirror-symmetric forces
+        ]
+    )
+
+
+def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
+    """Wheel accelerations ``J dV/dt`` with ``V = J_od phi_dot``, from the coefficients.
+
+    Component-first: the wheel index is the leading axis, so ``phi_dot`` may
+    be ``(4,)`` for one robot or ``(4, *batch)`` for a batch whose
+    coefficients have shape ``batch``; this is the form a batched rollout
+    runs with the batch contiguous in memory.
+
+    Args:
+        c: :func:`coefficients` of the robot(s).
+        phi_dot: (4, ...) wheel speeds [rad/s].
+        tau: (4, ...) driving torques [N m] (broadcast against ``phi_dot``).
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4, ...) wheel accelerations [rad/s^2] in the range of ``J``.
+    """
+    v_body = kinematics.body_velocity(c.k, c.k_beta, phi_dot)
+    return kinematics.wheel_speeds(c.inv_rho, c.L, _body_acceleration(c, v_body, phi_dot, tau, sign, slope))
 
 
 def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAULT_SLOPE, null_space=0.0):
@@ -145,10 +224,7 @@ def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     Returns:
         (4,) wheel accelerations [rad/s^2] in the range of ``J``.
     """
-    # J_od phi_dot (2.15) and J a (2.9) through the kinematics' closed forms:
-    # no parameter-dependent matrices in the rollout's loop (faster under vmap and jacfwd).
-    v_body = kinematics.forward(params, phi_dot)
-    return kinematics.inverse(params, body_acceleration(params, v_body, tau, sign, slope))
+    return wheel_acceleration(coefficients(params), phi_dot, tau, sign, slope)
 
 
 def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope=DEFAULT_SLOPE):
