@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..params import FIELDS
 from ..rollout import rollout
 from . import ceiling as ceiling_mod
 from . import external, numpy_baseline, workload
@@ -69,6 +70,7 @@ class Settings:
     n_steps: int = workload.N_STEPS
     batches: tuple = (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536)
     other_batches: tuple = (1, 16, 256, 4096)  # for the configurations other than HEADLINE
+    vmap_batches: tuple = (1, 16, 256, 4096)  # the headline through jax.vmap of one-robot rollouts
     numpy_batches: tuple = (1, 16, 256, 4096, 65536)
     numpy_work: float = 2e6  # robot-steps per NumPy run (fewer steps at large batch)
     diffrax_batches: tuple = (1, 256, 4096)
@@ -82,6 +84,7 @@ class Settings:
     equal_accuracy_t1: float = workload.N_STEPS * workload.DT  # the trajectory of the equal-accuracy comparison [s]
     equal_accuracy_rtols: tuple = EQUAL_ACCURACY_RTOLS
     equal_accuracy_runs: int = 3  # timed SciPy runs (after a warm-up) per tolerance
+    equal_accuracy_batch: int = 256  # also time the chosen step on this many trajectories at once (per trajectory)
     dt_grid: tuple = DT_GRID
     dt_halvings: int = 3  # finer steps than the grid's finest, where that is not accurate enough
     budget_s: float = 2.0
@@ -99,6 +102,7 @@ class Settings:
             n_steps=1000,
             batches=(1, 16, 256, 4096),
             other_batches=(256,),
+            vmap_batches=(256,),
             numpy_batches=(1, 16, 4096),
             numpy_work=2e6,
             diffrax_batches=(256,),
@@ -128,38 +132,44 @@ def _log(msg):
 
 
 # ----------------------------------------------------------------- mecjax
-def mecjax_final_state(model: str, method: str, n_steps: int, dt: float = workload.DT):
-    """``(params_batch, state_batch) -> final State batch``: the workload through :func:`mecjax.rollout`."""
+def mecjax_final_state(model: str, method: str, n_steps: int, dt: float = workload.DT, vmap: bool = False):
+    """``(params_batch, state_batch) -> final State batch``: the workload through :func:`mecjax.rollout`.
 
-    def one(params, state0):
+    The batch goes to :func:`mecjax.rollout` as a batched pytree (the fast,
+    recommended way); ``vmap=True`` runs ``jax.vmap`` of the one-robot call
+    instead (same results, shown for comparison).
+    """
+
+    def final(params, state0):
         traj = rollout(params, state0, workload.torque, dt, n_steps=n_steps, model=model, method=method,
                        save_every=n_steps)
-        return jax.tree_util.tree_map(lambda x: x[-1], traj.state)
+        return jax.tree_util.tree_map(lambda x: x[..., -1, :], traj.state)
 
-    return jax.vmap(one)
+    return jax.vmap(final) if vmap else final
 
 
 def _runs_for(work, settings):
     return dict(min_runs=1, max_runs=1) if work > settings.huge_work else dict(budget_s=settings.budget_s)
 
 
-def _forward(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT):
+def _forward(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT, vmap=False):
     """:func:`forward_row`, also returning the compiled executable and its arguments."""
     dtype = _dtype(dtype_name)
-    fn = mecjax_final_state(model, method, n_steps, dt)
+    fn = mecjax_final_state(model, method, n_steps, dt, vmap=vmap)
     args = (workload.batch_params(batch, dtype), workload.batch_state(batch, dtype))
     t = compile_and_time(fn, *args, **_runs_for(batch * n_steps, settings))
-    row = dict(impl="mecjax", model=model, method=method, dtype=dtype_name, batch=batch, n_steps=n_steps, dt=dt,
-               compile_s=t["compile_s"], compile_cpu_s=t["compile_cpu_s"], median_s=t["median_s"],
-               median_cpu_s=t["median_cpu_s"], runs=t["runs"],
+    row = dict(impl="mecjax (vmap)" if vmap else "mecjax", model=model, method=method, dtype=dtype_name, batch=batch,
+               n_steps=n_steps, dt=dt, compile_s=t["compile_s"], compile_cpu_s=t["compile_cpu_s"],
+               median_s=t["median_s"], median_cpu_s=t["median_cpu_s"], runs=t["runs"],
                robot_steps_per_s=batch * n_steps / t["median_s"],
                robot_steps_per_cpu_s=batch * n_steps / t["median_cpu_s"])
     return row, t["compiled"], args
 
 
-def forward_row(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT) -> dict:
-    """One forward-rollout measurement (compile time, median wall time, robot-steps/s) of mecjax for a model, method, dtype, batch size and step ``dt`` [s]."""
-    return _forward(model, method, dtype_name, batch, n_steps, settings, dt)[0]
+def forward_row(model, method, dtype_name, batch, n_steps, settings, dt=workload.DT, vmap=False) -> dict:
+    """One forward-rollout measurement (compile time, median wall time, robot-steps/s) of mecjax for a model,
+    method, dtype, batch size and step ``dt`` [s]; ``vmap=True``: through ``jax.vmap`` of one-robot calls."""
+    return _forward(model, method, dtype_name, batch, n_steps, settings, dt, vmap)[0]
 
 
 def _steps_for(batch, settings):
@@ -179,6 +189,11 @@ def section_forward(settings) -> list:
                     _log(f"forward {model} {method} {dtype_name} B={batch}: "
                          f"{row['robot_steps_per_s']:.3g} robot-steps/s (compile {row['compile_s']:.2f} s)")
                     rows.append(row)
+    # The same headline rollouts through jax.vmap of one-robot calls, for comparison.
+    for batch in settings.vmap_batches if "float64" in settings.dtypes else ():
+        row = forward_row(*HEADLINE, "float64", batch, _steps_for(batch, settings), settings, vmap=True)
+        _log(f"forward (vmap) {HEADLINE[0]} {HEADLINE[1]} float64 B={batch}: {row['robot_steps_per_s']:.3g} robot-steps/s")
+        rows.append(row)
     return rows
 
 
@@ -445,6 +460,7 @@ def section_equal_accuracy(settings) -> list:
                           median_s=measured[dt]["median_s"], median_cpu_s=measured[dt]["median_cpu_s"],
                           compile_s=measured[dt]["compile_s"], runs=measured[dt]["runs"]) for dt, err in scan]
         at_1ms = measured.get(workload.DT)
+        batched = {}
         for rtol, sp in scipy.items():
             dt = choose_dt(scan, sp["error"], diverged=scale)
             row = dict(model=model, t1=t1, rtol=rtol, method=f"DOP853 rtol={rtol:g}", reference_tol=REFERENCE_TOL,
@@ -458,6 +474,14 @@ def section_equal_accuracy(settings) -> list:
                            mecjax_cpu_s=m["median_cpu_s"], mecjax_compile_s=m["compile_s"], mecjax_runs=m["runs"],
                            speedup_equal_accuracy=sp["median_s"] / m["median_s"],
                            speedup_equal_accuracy_cpu=sp["median_cpu_s"] / m["median_cpu_s"])
+                if settings.equal_accuracy_batch > 1:  # the same step, many trajectories at once
+                    if dt not in batched:
+                        b = settings.equal_accuracy_batch
+                        batched[dt] = forward_row(model, "rk4", "float64", b, m["n_steps"], settings, dt=m["dt"])
+                    mb = batched[dt]
+                    per = mb["median_s"] / mb["batch"]
+                    row.update(batch=mb["batch"], mecjax_batch_s_per_trajectory=per,
+                               speedup_equal_accuracy_batch=sp["median_s"] / per)
             if at_1ms is not None:
                 row.update(mecjax_1ms_error=at_1ms["error"], mecjax_1ms_s=at_1ms["median_s"],
                            speedup_fixed_1ms=sp["median_s"] / at_1ms["median_s"])
@@ -517,29 +541,55 @@ def section_gradient(settings) -> list:
         _log(f"gradient {model}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
              f"(agree to {diff:.1e})")
         rows.append(row)
-    # A batch of robots, each with its own parameters: one summed loss, per-robot gradients.
+    # A batch of robots, each with its own parameters: per-robot losses from one batched rollout.
     b, n = settings.gradient_batch, settings.gradient_batch_steps
     pb = workload.batch_params(b)
     for model in MODELS:
-        loss_i = _loss_fn(n, model=model)
+        losses = _batch_loss_fn(n, b, model=model)
 
         def loss(pb):
-            return jnp.sum(jax.vmap(loss_i)(pb))
+            return jnp.sum(losses(pb))
+
+        def jac_forward(pb):
+            # forward mode, one tangent per parameter field shared by all robots: the robots are
+            # independent, so each jvp gives that field's derivative for every robot at once
+            basis = [jax.tree_util.tree_map(jnp.zeros_like, pb).replace(**{name: jnp.ones_like(getattr(pb, name))})
+                     for name in FIELDS]
+            stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *basis)
+            return jax.vmap(lambda t: jax.jvp(losses, (pb,), (t,))[1])(stacked)  # (fields, batch)
 
         fwd = compile_and_time(loss, pb, budget_s=settings.budget_s)
         rev = compile_and_time(jax.grad(loss), pb, budget_s=settings.budget_s)
-        jf = compile_and_time(jax.vmap(jax.jacfwd(loss_i)), pb, budget_s=settings.budget_s)
-        row = dict(model=model, batch=b, n_steps=n, n_params=len(jax.tree_util.tree_leaves(p)),
+        jf = compile_and_time(jac_forward, pb, budget_s=settings.budget_s)
+        g_rev = jnp.stack([getattr(rev["compiled"](pb), name) for name in FIELDS])
+        g_fwd = jf["compiled"](pb)
+        diff = float(jnp.max(jnp.abs(g_rev - g_fwd) / (jnp.abs(g_rev) + 1e-300)))
+        row = dict(model=model, batch=b, n_steps=n, n_params=len(FIELDS),
                    forward_s=fwd["median_s"], reverse_s=rev["median_s"], jacfwd_s=jf["median_s"],
                    forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
                    jacfwd_compile_s=jf["compile_s"],
                    reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
                    reverse_ratio_cpu=rev["median_cpu_s"] / fwd["median_cpu_s"],
-                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"])
+                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"], max_relative_difference=diff)
         row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
-        _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f}")
+        _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
+             f"(agree to {diff:.1e})")
         rows.append(row)
     return rows
+
+
+def _batch_loss_fn(n_steps, batch, model="paper"):
+    """Per-robot losses (batch,) of :func:`_loss_fn`'s kind, from one batched rollout of the robots."""
+    from ..params import RobotParams
+
+    state0 = jax.tree_util.tree_map(lambda x: x[0], workload.batch_state(1))
+    ref = rollout(RobotParams.paper(), state0, workload.torque, workload.DT, n_steps=n_steps, model=model).pose
+
+    def losses(pb):
+        traj = rollout(pb, state0, workload.torque, workload.DT, n_steps=n_steps, model=model)
+        return jnp.mean((traj.pose - ref) ** 2, axis=(-2, -1))
+
+    return losses
 
 
 def section_memory(settings) -> list:
@@ -644,6 +694,11 @@ def goals(report) -> dict:
         if missed:
             g["note"] = f"no RK4 step of the grid reaches SciPy's accuracy for {', '.join(missed)}"
         out[f"scipy_speedup_equal_accuracy_min_rtol_{rtol:g}"] = g
+        if not missed and all("speedup_equal_accuracy_batch" in r for r in rs):
+            v = min(r["speedup_equal_accuracy_batch"] for r in rs)
+            out[f"scipy_speedup_equal_accuracy_per_trajectory_in_batch_min_rtol_{rtol:g}"] = dict(
+                value=v, goal=50, met=v >= 50,
+                note=f"the same RK4 step on a batch of {rs[0]['batch']} trajectories, time per trajectory")
     for b in sorted({r["batch"] for r in report.get("gradient", [])}):
         for suffix in ("", "_cpu"):
             best = max(min(r["reverse_ratio" + suffix], r["jacfwd_ratio" + suffix])
@@ -692,7 +747,7 @@ def table(report) -> str:
     for dtype_name, r in report.get("rates", {}).items():
         rows.append(("rates", dtype_name, ", ".join(f"{k} {v:.3g}/s" for k, v in r.items() if "_cpu" not in k)))
     for r in report.get("forward", []):
-        rows.append(("forward", f"{r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
+        rows.append(("forward", f"{r['impl']} {r['model']} {r['method']} {r['dtype']} B={r['batch']} n={r['n_steps']}",
                      f"{r['robot_steps_per_s']:.3g} robot-steps/s  ({r['robot_steps_per_cpu_s']:.3g} per CPU-s; "
                      f"compile {r['compile_s']:.2f} s, CPU {r['compile_cpu_s']:.2f} s; {r['runs']} runs)"))
     for r in report.get("baselines", []):
@@ -843,10 +898,12 @@ def markdown(report) -> str:
         out.append("")
     fwd = report.get("forward", [])
     if fwd:
-        out.append("| model | method | dtype | batch | steps | robot-steps/s | per CPU-second | compile [s] (CPU) |")
-        out.append("|---|---|---|---:|---:|---:|---:|---:|")
+        out.append("| implementation | model | method | dtype | batch | steps | robot-steps/s | per CPU-second "
+                   "| compile [s] (CPU) |")
+        out.append("|---|---|---|---|---:|---:|---:|---:|---:|")
         for r in fwd:
-            out.append(f"| {r['model']} | {r['method']} | {r['dtype']} | {r['batch']} | {r['n_steps']} | "
+            out.append(f"| {r.get('impl', 'mecjax')} | {r['model']} | {r['method']} | {r['dtype']} | {r['batch']} | "
+                       f"{r['n_steps']} | "
                        f"{r['robot_steps_per_s']:.3g} | {r['robot_steps_per_cpu_s']:.3g} | "
                        f"{r['compile_s']:.2f} ({r['compile_cpu_s']:.2f}) |")
         out.append("")
@@ -875,15 +932,18 @@ def markdown(report) -> str:
     eq = [r for r in report.get("equal_accuracy", []) if r.get("available", True)]
     if eq:
         out.append("| model | simulated [s] | SciPy DOP853 rtol | SciPy error | SciPy [ms/trajectory] | mecjax RK4 dt [ms] "
-                   "| mecjax error | mecjax [ms/trajectory] | speed-up at equal accuracy (CPU time) | at fixed 1 ms |")
-        out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+                   "| mecjax error | mecjax [ms/trajectory] | speed-up at equal accuracy (CPU time) | at fixed 1 ms "
+                   "| same step, per trajectory of a batch |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in eq:
             mj = (f"{r['mecjax_dt'] * 1e3:g} | {r['mecjax_error']:.2e} | {r['mecjax_s'] * 1e3:.2f} | "
                   f"x{r['speedup_equal_accuracy']:.1f} (x{r['speedup_equal_accuracy_cpu']:.1f})") if r["reached"] \
                 else "not reached | - | - | -"
             out.append(f"| {r['model']} | {r['t1']:g} | {r['rtol']:g} | {r['scipy_error']:.2e} | "
                        f"{r['scipy_s'] * 1e3:.1f} | {mj} | "
-                       + (f"x{r['speedup_fixed_1ms']:.1f} |" if "speedup_fixed_1ms" in r else "- |"))
+                       + (f"x{r['speedup_fixed_1ms']:.1f} |" if "speedup_fixed_1ms" in r else "- |")
+                       + (f" x{r['speedup_equal_accuracy_batch']:.0f} (batch {r['batch']}) |"
+                          if "speedup_equal_accuracy_batch" in r else " - |"))
         out.append("")
         out.append("| model | mecjax RK4 dt [ms] | steps | final-state error | time per trajectory [ms] | compile [s] |")
         out.append("|---|---:|---:|---:|---:|---:|")
