@@ -1,11 +1,18 @@
 """Shard the batch axis of rollouts, Monte Carlo studies and identification across devices.
 
 Everything here is JAX's own machinery (``jax.sharding.Mesh`` over one
-``"batch"`` axis, ``NamedSharding``, ``jax.distributed``); nothing is
-home-made. A batched function is ``jax.vmap``-ed as usual and compiled once
-with its batched inputs and outputs split along the batch axis, so XLA runs
-one slice of the batch on each device with no communication (a reduction,
-as in :func:`sharded_sum`, adds one all-reduce at the end).
+``"batch"`` axis, ``NamedSharding``, ``jax.shard_map``, ``jax.distributed``);
+nothing is home-made. The batch is padded to the device count and placed
+split along the batch axis; each device then computes its slice with no
+communication (a reduction, as in :func:`sharded_sum`, adds one all-reduce
+at the end). :func:`rollout_batch` runs ``jax.shard_map`` over the mesh, so
+each device calls the natively batched :func:`mecjax.rollout` on its local
+batch (batch contiguous in memory, tiled on CPU: several times faster than
+``jax.vmap`` of one-robot rollouts). :func:`sharded_vmap` and, by default,
+:func:`prepare_sum` take a function of one item, ``jax.vmap``-ed and
+compiled with its batched inputs and outputs split along the batch axis;
+``prepare_sum(..., batched=True)`` takes a function of the local batch
+instead, evaluated under ``jax.shard_map``.
 
 * :func:`batch_mesh`, :func:`batch_sharding`: the mesh and the sharding.
 * :func:`pad_batch`, :func:`unpad_batch`: make a batch divisible by the
@@ -14,15 +21,16 @@ as in :func:`sharded_sum`, adds one all-reduce at the end).
 * :func:`shard_batch`: pad and place a batched pytree on the mesh.
 * :func:`sharded_vmap`: ``vmap`` a function over the batch, sharded.
 * :func:`rollout_batch`: :func:`mecjax.rollout` of a batch of robots, sharded.
-* :func:`sharded_sum`: ``sum_i fn(shared, item_i)`` over a sharded batch with
-  the padding masked out, e.g. the loss of an identification over many
-  recordings; differentiable with ``jax.grad``.
+* :func:`sharded_sum`, :func:`prepare_sum`: ``sum_i fn(shared, item_i)`` over
+  a sharded batch with the padding masked out, e.g. the loss of an
+  identification over many recordings; differentiable with ``jax.grad``.
 * :func:`initialize_distributed`: ``jax.distributed.initialize`` for clusters;
   after it the same code spans the devices of every host.
 
 The results equal the single-device run: each robot is computed by the
 same operations, only on another device (``tests/test_sharding.py``
-checks it on 4 forced host devices).
+checks it on 4 forced host devices against ``jax.vmap`` and against one
+batched :func:`mecjax.rollout`).
 
 On CPU, test with several host devices by setting, before JAX is imported,
 ``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
@@ -213,42 +221,71 @@ def rollout_batch(params, state0, torques, dt, *, mesh: Mesh | None = None, torq
                   **kwargs):
     """:func:`mecjax.rollout` of a batch of robots, the batch split across devices.
 
+    The batch is padded to a multiple of the device count and placed split
+    along the mesh's batch axis; under ``jax.shard_map`` each device runs one
+    natively batched :func:`mecjax.rollout` of its local robots (no
+    ``jax.vmap``, no communication), and the padding is dropped again.
+
     Args:
-        params: :class:`~mecjax.RobotParams` with a leading batch axis on every field.
-        state0: :class:`~mecjax.State` with a leading batch axis.
+        params: :class:`~mecjax.RobotParams` with a leading batch axis ``(B,)``
+            on every field.
+        state0: :class:`~mecjax.State` with a leading batch axis (``pose``
+            ``(B, 3)``, ``phi`` and ``phi_dot`` ``(B, 4)``).
         torques: ``(N, 4)`` samples shared by all robots, ``(B, N, 4)`` per
-            robot, or a function ``tau(t)`` shared by all (with ``n_steps=``).
+            robot [N m], or a function ``tau(t) -> (4,)`` shared by all (with
+            ``n_steps=``).
         dt: step [s] (shared).
-        mesh: default all devices.
+        mesh: the one-dimensional mesh (default :func:`batch_mesh` of all devices).
         torques_batched: whether ``torques`` has a batch axis (default: an
             array with 3 dimensions has one).
         **kwargs: the keywords of :func:`mecjax.rollout` (``model``, ``method``,
-            ``n_steps``, ``save_every``, ...).
+            ``n_steps``, ``save_every``, ...); they are static (hashable values).
 
     Returns:
-        The batched :class:`~mecjax.Trajectory` (leading batch axis), equal to
-        ``jax.vmap`` of :func:`mecjax.rollout` on one device.
+        The batched :class:`~mecjax.Trajectory` (leading batch axis ``B``),
+        equal to :func:`mecjax.rollout` of the whole batch on one device (and
+        to ``jax.vmap`` of the one-robot call).
     """
+    mesh = batch_mesh() if mesh is None else mesh
     if not isinstance(dt, (int, float)):
         dt = float(dt)  # shared and static: one compiled function per (dt, keywords)
     items = tuple(sorted(kwargs.items()))
     if callable(torques):
-        return sharded_vmap(_rollout_item(torques, dt, items), in_axes=(0, 0), mesh=mesh)(params, state0)
-    if torques_batched is None:
-        torques_batched = np.ndim(torques) == 3
-    fn = _rollout_item(None, dt, items)
-    return sharded_vmap(fn, in_axes=(0, 0, 0 if torques_batched else None), mesh=mesh)(params, state0, torques)
+        batched, shared = (params, state0), ()
+        fn = _local_rollout(torques, dt, items)
+    else:
+        if torques_batched is None:
+            torques_batched = np.ndim(torques) == 3
+        batched, shared = ((params, state0, torques), ()) if torques_batched else ((params, state0), (torques,))
+        fn = _local_rollout(None, dt, items)
+    sharded, n = shard_batch(batched, mesh)
+    out = _shard_mapped(fn, len(batched), len(shared), mesh)(*sharded, *map(jnp.asarray, shared))
+    return unpad_batch(_gather(out), n)
 
 
 @functools.lru_cache(maxsize=64)
-def _rollout_item(torque_fn, dt, items):
-    """One robot's rollout as a function of its arrays (cached, so repeated calls reuse the compilation)."""
+def _local_rollout(torque_fn, dt, items):
+    """One batched rollout of a device's local robots (cached, so repeated calls reuse the compilation)."""
     if torque_fn is not None:
         return lambda params, state0: rollout(params, state0, torque_fn, dt, **dict(items))
     return lambda params, state0, torques: rollout(params, state0, torques, dt, **dict(items))
 
 
-def sharded_sum(fn: Callable, mesh: Mesh | None = None) -> Callable:
+@functools.lru_cache(maxsize=64)
+def _shard_mapped(fn, n_batched, n_shared, mesh):
+    """``jit(shard_map(fn))``: the first ``n_batched`` arguments split along the batch axis, the rest
+    replicated; every output split along the batch axis.
+
+    ``check_vma=False``: every output is split along the batch axis, none is
+    claimed replicated, so JAX's varying-axes check has nothing to verify (and
+    it would reject a scan whose carry starts equal on every device).
+    """
+    axis = mesh.axis_names[0]
+    specs = (PartitionSpec(axis),) * n_batched + (PartitionSpec(),) * n_shared
+    return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=PartitionSpec(axis), check_vma=False))
+
+
+def sharded_sum(fn: Callable, mesh: Mesh | None = None, *, batched: bool = False) -> Callable:
     """``(shared, batch) -> sum_i fn(shared, batch_i)`` with the batch split across devices.
 
     The padding added to make the batch divide the device count is masked
@@ -258,8 +295,10 @@ def sharded_sum(fn: Callable, mesh: Mesh | None = None) -> Callable:
     gradient).
 
     Args:
-        fn: ``fn(shared, item) -> scalar or pytree of arrays``.
+        fn: ``fn(shared, item) -> scalar or pytree of arrays``, or with
+            ``batched=True`` a function of a local batch (see :func:`prepare_sum`).
         mesh: default all devices.
+        batched: see :func:`prepare_sum`.
 
     Returns:
         ``total(shared, batch)``. The batch is padded and placed on every call;
@@ -269,12 +308,12 @@ def sharded_sum(fn: Callable, mesh: Mesh | None = None) -> Callable:
     mesh = batch_mesh() if mesh is None else mesh
 
     def total(shared, batch):
-        return prepare_sum(fn, batch, mesh)(shared)
+        return prepare_sum(fn, batch, mesh, batched=batched)(shared)
 
     return total
 
 
-def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None) -> Callable:
+def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None, *, batched: bool = False) -> Callable:
     """Shard ``batch`` once; return the jitted ``shared -> sum_i fn(shared, batch_i)`` (padding masked).
 
     The returned function can be passed to ``jax.grad``/``jax.value_and_grad``
@@ -283,27 +322,57 @@ def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None) -> Callable:
     Args:
         fn: ``fn(shared, item) -> pytree`` for one batch element ``item``
             (a slice of ``batch`` without its leading axis); it is ``vmap``-ed
-            over the batch with ``shared`` broadcast.
+            over the batch with ``shared`` broadcast. With ``batched=True``
+            instead ``fn(shared, local_batch) -> pytree of per-item values``:
+            it receives a device's whole slice of ``batch`` (leading axis
+            ``m``, the padded batch size over the device count) and returns
+            arrays with the leading axis ``m`` (e.g. one batched
+            :func:`mecjax.rollout` of all its recordings); it runs under
+            ``jax.shard_map``, and the weighted local sums are all-reduced.
         batch: a pytree of arrays with a common leading batch axis of size ``n``.
         mesh: the one-dimensional mesh (default :func:`batch_mesh`).
+        batched: whether ``fn`` takes a local batch (see ``fn``).
 
     Returns:
         A jitted function ``shared -> sum_{i<n} fn(shared, batch_i)`` (a pytree
-        like ``fn``'s output); the padded elements are weighted by 0.
+        like ``fn``'s output, without the batch axis); the padded elements are
+        weighted by 0.
     """
     mesh = batch_mesh() if mesh is None else mesh
     sharded, n = shard_batch(batch, mesh)
     size = _batch_size(sharded)
     weights = shard_batch(jnp.asarray(np.arange(size) < n, dtype=float), mesh)[0]
 
-    @jax.jit
-    def total(shared):
-        values = jax.vmap(fn, in_axes=(None, 0))(shared, sharded)
-        return jax.tree_util.tree_map(
-            lambda v: jnp.tensordot(weights.astype(v.dtype), v, axes=(0, 0)), values
-        )
+    def weighted_sum(weights, values):
+        return jax.tree_util.tree_map(lambda v: jnp.tensordot(weights.astype(v.dtype), v, axes=(0, 0)), values)
 
-    return total
+    if not batched:
+
+        @jax.jit
+        def total(shared):
+            return weighted_sum(weights, jax.vmap(fn, in_axes=(None, 0))(shared, sharded))
+
+        return total
+
+    axis = mesh.axis_names[0]
+    local_size = size // mesh.size
+
+    def local_sum(shared, items, local_weights):
+        values = fn(shared, items)
+        for v in jax.tree_util.tree_leaves(values):
+            if np.shape(v)[:1] != (local_size,):
+                raise ValueError(
+                    f"with batched=True, fn(shared, local_batch) must return per-item values with the leading axis "
+                    f"of the local batch ({local_size} items), got an output of shape {np.shape(v)}"
+                )
+        return jax.lax.psum(weighted_sum(local_weights, values), axis)
+
+    # check_vma=False: fn may start a scan from values shared by every device
+    # (e.g. State.zeros()) that become per-device ones, which JAX's
+    # varying-axes check would reject; the output is all-reduced by psum.
+    summed = jax.shard_map(local_sum, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec(axis), PartitionSpec(axis)),
+                           out_specs=PartitionSpec(), check_vma=False)
+    return jax.jit(lambda shared: summed(shared, sharded, weights))
 
 
 def initialize_distributed(coordinator_address: str | None = None, num_processes: int | None = None,

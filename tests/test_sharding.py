@@ -43,6 +43,8 @@ SCRIPT = textwrap.dedent(
     sharded = sharding.rollout_batch(params, state0, tau, dt, model="rigid")
     out["rollout_shape"] = list(sharded.pose.shape)
     out["rollout_diff"] = maxdiff(single, sharded)
+    # ... and equal to one natively batched rollout of the whole batch on one device.
+    out["native_shared_torque_diff"] = maxdiff(mecjax.rollout(params, state0, tau, dt, model="rigid"), sharded)
     single = jax.jit(jax.vmap(lambda p, s: mecjax.rollout(p, s, workload.torque, dt, n_steps=n, save_every=n)))(
         params, state0)
     sharded = sharding.rollout_batch(params, state0, workload.torque, dt, n_steps=n, save_every=n)
@@ -52,7 +54,9 @@ SCRIPT = textwrap.dedent(
     tau_b = tau[None] * jnp.linspace(0.5, 1.5, B)[:, None, None]
     kw = dict(method="semi_implicit_euler")
     single = jax.jit(jax.vmap(lambda p, s, u: mecjax.rollout(p, s, u, dt, **kw)))(params, state0, tau_b)
-    out["batched_torque_diff"] = maxdiff(single, sharding.rollout_batch(params, state0, tau_b, dt, **kw))
+    sharded = sharding.rollout_batch(params, state0, tau_b, dt, **kw)
+    out["batched_torque_diff"] = maxdiff(single, sharded)
+    out["native_batched_torque_diff"] = maxdiff(mecjax.rollout(params, state0, tau_b, dt, **kw), sharded)
 
     # A loss summed over a sharded batch (multi-recording identification): value and gradient.
     def loss(theta, item):
@@ -64,6 +68,17 @@ SCRIPT = textwrap.dedent(
     ref = lambda th: jnp.sum(jax.vmap(loss, in_axes=(None, 0))(th, (params, state0)))
     out["sum"] = [float(total(1.1)), float(ref(1.1))]
     out["grad"] = [float(jax.grad(total)(1.1)), float(jax.grad(ref)(1.1))]
+
+    # The same loss with batched=True: one batched rollout of each device's recordings, all starting
+    # from one shared State.zeros() (equal to state0 here), so the scan's carry starts equal on all devices.
+    def local_loss(theta, p):
+        p = p.replace(m_p=theta * p.m_p)
+        return jnp.sum(mecjax.rollout(p, mecjax.State.zeros(), tau, dt, method="semi_implicit_euler").pose[:, -1] ** 2,
+                       axis=-1)
+
+    total_b = sharding.prepare_sum(local_loss, params, batched=True)
+    out["sum_batched"] = float(total_b(1.1))
+    out["grad_batched"] = float(jax.grad(total_b)(1.1))
     print("RESULT" + json.dumps(out))
     """
 )
@@ -83,7 +98,8 @@ def test_four_devices_are_used(four_devices):
     assert four_devices["rollout_shape"] == [10, 31, 3]  # padding removed
 
 
-@pytest.mark.parametrize("key", ["rollout_diff", "function_diff", "batched_torque_diff"])
+@pytest.mark.parametrize("key", ["rollout_diff", "function_diff", "batched_torque_diff", "native_batched_torque_diff",
+                                 "native_shared_torque_diff"])
 def test_sharded_rollouts_equal_single_device(four_devices, key):
     assert four_devices[key] <= 1e-12
 
@@ -94,6 +110,12 @@ def test_sharded_sum_masks_padding_and_differentiates(four_devices):
     assert s == pytest.approx(s_ref, rel=1e-12)
     assert g == pytest.approx(g_ref, rel=1e-10)
     assert g != 0.0
+
+
+def test_batched_sharded_sum_equals_per_item_sum(four_devices):
+    s_ref, g_ref = four_devices["sum"][1], four_devices["grad"][1]
+    assert four_devices["sum_batched"] == pytest.approx(s_ref, rel=1e-12)
+    assert four_devices["grad_batched"] == pytest.approx(g_ref, rel=1e-10)
 
 
 def test_pad_and_unpad_batch():
@@ -122,3 +144,15 @@ def test_sharded_vmap_one_device_matches_vmap():
     x = jnp.linspace(0.0, 1.0, 7)
     got = sharding.sharded_vmap(f, in_axes=(0, None), mesh=sharding.batch_mesh(jax.devices()[:1]))(x, 2.0)
     np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.vmap(f, in_axes=(0, None))(x, 2.0)))
+
+
+def test_batched_prepare_sum_one_device():
+    mesh = sharding.batch_mesh(jax.devices()[:1])
+    x = jnp.linspace(0.0, 1.0, 5)
+    per_item = sharding.prepare_sum(lambda a, xi: a * jnp.sin(xi), x, mesh=mesh)
+    local = sharding.prepare_sum(lambda a, xs: a * jnp.sin(xs), x, mesh=mesh, batched=True)
+    assert float(local(2.0)) == pytest.approx(float(per_item(2.0)), rel=1e-6)
+    assert float(local(2.0)) == pytest.approx(2.0 * float(np.sum(np.sin(np.asarray(x)))), rel=1e-6)
+    assert float(jax.grad(local)(2.0)) == pytest.approx(float(np.sum(np.sin(np.asarray(x)))), rel=1e-6)
+    with pytest.raises(ValueError, match="per-item values"):
+        sharding.prepare_sum(lambda a, xs: a * jnp.sum(xs), x, mesh=mesh, batched=True)(2.0)
