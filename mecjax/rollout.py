@@ -32,17 +32,22 @@ HOLDS = ("zoh", "linear")
 
 class _System(NamedTuple):
     """Either model as a second-order system, component-first (batch axes trailing):
-    ``q = (pose (3, ...), rotation (2, ...) = [cos beta, sin beta], phi (4, ...))``,
-    ``v = phi_dot (4, ...)``."""
+    ``q = (pose (3, ...), phi (4, ...))`` and ``v = phi_dot (4, ...)``, or, with
+    ``carry_rotation``, ``q = (pose, rotation (2, ...) = [cos beta, sin beta], phi)``
+    (for multi-stage methods: no ``sin``/``cos`` at their stages)."""
 
     coefficients: tuple
     wheel_acceleration: Callable
     sign: str
     slope: object
+    carry_rotation: bool
 
     def qdot(self, q, v):
-        _, (c, s), _ = q
         v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v)
+        if not self.carry_rotation:
+            pose, _ = q
+            return kinematics.body_to_world(pose[2], v_body), v
+        _, (c, s), _ = q
         beta_dot = v_body[2]
         return kinematics.rotate_to_world(c, s, v_body), jnp.stack([-s * beta_dot, c * beta_dot]), v
 
@@ -335,25 +340,29 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
          checkpoint_every, save_every):
     """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``."""
     integrator = integrators.get(method)
-    system = _System(coefficients, wheel_acceleration, sign, slope)
+    # A one-stage method evaluates the rotation once a step anyway: it takes it from beta.
+    # A multi-stage method (RK4) carries it as a state of its own instead of calling
+    # sin/cos at every stage.
+    carry_rotation = integrator.stages > 1
+    system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation)
     pose0, phi0, phi_dot0 = state0
-    rotation0 = jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])])
-    one_stage = integrator.stages == 1
 
     def step(carry, x):
-        (pose, rotation, phi), v = carry
-        if one_stage:  # a one-stage method evaluates the rotation once a step: take it from beta
-            rotation = jnp.stack([jnp.cos(pose[2]), jnp.sin(pose[2])])
+        q, v = carry
         k, u_k = x
         t = t0 + k.astype(dt.dtype) * dt
-        carry = integrator.step(system, t, (pose, rotation, phi), v, dt, functools.partial(input_at, t, dt, u_k))
+        carry = integrator.step(system, t, q, v, dt, functools.partial(input_at, t, dt, u_k))
         return carry, observe(carry)
 
     def observe(carry):
-        (pose, _, phi), v = carry
-        return pose, phi, v
+        q, v = carry
+        return q[0], q[-1], v
 
-    carry0 = ((pose0, rotation0, phi0), phi_dot0)
+    if carry_rotation:
+        q0 = (pose0, jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])]), phi0)
+    else:
+        q0 = (pose0, phi0)
+    carry0 = (q0, phi_dot0)
     xs = (jnp.arange(n), inputs)
     if save_every == 1:
         _, (poses, phis, vs) = _scan(step, carry0, xs, checkpoint_every)

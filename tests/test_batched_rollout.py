@@ -135,10 +135,10 @@ def test_rk4_calls_no_sin_or_cos_per_step():
     p = mecjax.RobotParams.paper()
     s = standard_state()
     u = standard_torques(N)
-    for method, per_step in (("rk4", 0), ("semi_implicit_euler", 1)):
+    for method, calls in (("rk4", 1), ("semi_implicit_euler", N), ("euler", N)):
         ops = count_ops(lambda p: mecjax.rollout(p, s, u, DT, method=method).pose, p)
-        assert ops.get("sin", 0) == 1 + per_step * N, (method, ops)
-        assert ops.get("cos", 0) == 1 + per_step * N, (method, ops)
+        assert ops.get("sin", 0) == calls, (method, ops)
+        assert ops.get("cos", 0) == calls, (method, ops)
         assert ops.get("tanh", 0) == (16 if method == "rk4" else 4) * N, (method, ops)  # the friction signs
 
 
@@ -216,3 +216,17 @@ def test_non_finite_per_robot_torque_names_robot_row_and_wheel():
     u[2, 7, 1] = np.nan
     with pytest.raises(ValueError, match=r"torques must be finite: robot \(2,\), row 7, wheel 2"):
         mecjax.rollout(params, standard_state(), u, DT)
+
+
+def test_batched_float32_matches_float64():
+    """float32 in, float32 out, for a batch, close to the float64 batch."""
+    p64 = _robots(4)
+    s64 = _states(p64, 4)
+    u64 = standard_torques(N)
+    p32, s32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), (p64, s64))
+    t32 = mecjax.rollout(p32, s32, u64.astype(jnp.float32), DT, batch_tile=3)
+    t64 = mecjax.rollout(p64, s64, u64, DT)
+    for field in t64._fields:
+        a, b = getattr(t32, field), np.asarray(getattr(t64, field))
+        assert a.dtype == jnp.float32, field
+        np.testing.assert_allclose(np.asarray(a), b, rtol=1e-4, atol=1e-5 * np.abs(b).max(), err_msg=field)
