@@ -24,12 +24,14 @@ def _axpy(a, x, y):
 
 class Integrator(NamedTuple):
     """A fixed-step method: its ``name``, ``order`` of convergence, ``stages``
-    (right-hand-side evaluations per step) and ``step(system, t, q, v, dt, u)``."""
+    (right-hand-side evaluations per step), ``step(system, t, q, v, dt, u)`` and
+    ``nodes``, the distinct stage times ``c`` (in ``t + c dt``) at which it asks for the input."""
 
     name: str
     order: int
     step: Callable
     stages: int
+    nodes: tuple
 
 
 def _euler_step(system, t, q, v, dt, u):
@@ -58,9 +60,9 @@ def _rk4_step(system, t, q, v, dt, u):
     return comb(q, k1q, k2q, k3q, k4q), comb(v, k1v, k2v, k3v, k4v)
 
 
-EULER = Integrator("euler", 1, _euler_step, 1)
-SEMI_IMPLICIT_EULER = Integrator("semi_implicit_euler", 1, _semi_implicit_euler_step, 1)
-RK4 = Integrator("rk4", 4, _rk4_step, 4)
+EULER = Integrator("euler", 1, _euler_step, 1, (0.0,))
+SEMI_IMPLICIT_EULER = Integrator("semi_implicit_euler", 1, _semi_implicit_euler_step, 1, (0.0,))
+RK4 = Integrator("rk4", 4, _rk4_step, 4, (0.0, 0.5, 1.0))
 
 INTEGRATORS = {i.name: i for i in (EULER, SEMI_IMPLICIT_EULER, RK4)}
 
@@ -72,7 +74,7 @@ def get(method: str) -> Integrator:
         method: the integrator's name.
 
     Returns:
-        The :class:`Integrator` (``name``, ``order``, ``step``, ``stages``).
+        The :class:`Integrator` (``name``, ``order``, ``step``, ``stages``, ``nodes``).
 
     Raises:
         ValueError: for an unknown name.

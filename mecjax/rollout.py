@@ -307,7 +307,7 @@ def _batch_last_to_first(x, batch):
 
 
 def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
-               batch, batch_tile):
+               batch, batch_tile, torque_fn=None):
     module = MODULES[model]
     coefficients = module.coefficients(params)
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
@@ -320,7 +320,7 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     def run(robots):
         coefficients, state, inputs = robots
         return _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method, sign, slope,
-                    checkpoint_every, save_every)
+                    checkpoint_every, save_every, torque_fn)
 
     robots = (coefficients, tuple(component_first(x) for x in state0), inputs)
     tile = _tile_for(batch_tile, batch)
@@ -337,8 +337,17 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
 
 
 def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, method, sign, slope,
-         checkpoint_every, save_every):
-    """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``."""
+         checkpoint_every, save_every, torque_fn=None):
+    """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``.
+
+    Inputs are either per-step samples ``inputs`` read by ``input_at(t, dt, u_k, c)``,
+    or a function ``torque_fn(t)`` (component-first torques). A function is
+    evaluated one step ahead, at the integrator's nodes, and its values ride
+    in the scan's carry: a value that crosses the loop boundary is stored
+    once, so XLA cannot fuse the function into the per-robot loops of the
+    step (under ``jax.vmap`` it did, evaluating ``sin``/``cos`` of a shared
+    torque history once per robot and stage, 5x the cost of the step).
+    """
     integrator = integrators.get(method)
     # A one-stage method evaluates the rotation once a step anyway: it takes it from beta.
     # A multi-stage method (RK4) carries it as a state of its own instead of calling
@@ -346,28 +355,41 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
     carry_rotation = integrator.stages > 1
     system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation)
     pose0, phi0, phi_dot0 = state0
+    nodes = integrator.nodes
+
+    def torques_of_step(k):
+        # the last step's values again past the end: no evaluation outside [t0, t0 + n dt]
+        t = t0 + jnp.minimum(k, n - 1).astype(dt.dtype) * dt
+        return tuple(torque_fn(t + c * dt) for c in nodes)
 
     def step(carry, x):
-        q, v = carry
+        (q, v), u_now = carry
         k, u_k = x
         t = t0 + k.astype(dt.dtype) * dt
-        carry = integrator.step(system, t, q, v, dt, functools.partial(input_at, t, dt, u_k))
-        return carry, observe(carry)
+        if torque_fn is None:
+            u = functools.partial(input_at, t, dt, u_k)
+            u_next = u_now
+        else:
+            u = dict(zip(nodes, u_now)).__getitem__
+            u_next = torques_of_step(k + 1)
+        carry = (integrator.step(system, t, q, v, dt, u), u_next)
+        return carry, observe(carry[0])
 
-    def observe(carry):
-        q, v = carry
+    def observe(qv):
+        q, v = qv
         return q[0], q[-1], v
 
     if carry_rotation:
         q0 = (pose0, jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])]), phi0)
     else:
         q0 = (pose0, phi0)
-    carry0 = (q0, phi_dot0)
+    carry0 = ((q0, phi_dot0), () if torque_fn is None else torques_of_step(jnp.asarray(0)))
     xs = (jnp.arange(n), inputs)
     if save_every == 1:
         _, (poses, phis, vs) = _scan(step, carry0, xs, checkpoint_every)
     else:
-        _, (poses, phis, vs) = _scan_saving_every(step, carry0, xs, save_every, checkpoint_every, observe)
+        _, (poses, phis, vs) = _scan_saving_every(step, carry0, xs, save_every, checkpoint_every,
+                                                  lambda c: observe(c[0]))
     return (jnp.concatenate([pose0[None], poses]), jnp.concatenate([phi0[None], phis]),
             jnp.concatenate([phi_dot0[None], vs]))
 
@@ -452,10 +474,10 @@ def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign,
 @functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n"))
 def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every, batch,
                       batch_tile):
-    def input_at(t, dt, u_k, c):
-        return _component_first(fn(t + c * dt), batch)
+    def torque_fn(t):
+        return _component_first(fn(t), batch)
 
     return _integrate(
-        params, state0, dt, t0, n, None, input_at, model, method, sign, slope, checkpoint_every, save_every, batch,
-        batch_tile,
+        params, state0, dt, t0, n, None, None, model, method, sign, slope, checkpoint_every, save_every, batch,
+        batch_tile, torque_fn,
     )

@@ -230,3 +230,21 @@ def test_batched_float32_matches_float64():
         a, b = getattr(t32, field), np.asarray(getattr(t64, field))
         assert a.dtype == jnp.float32, field
         np.testing.assert_allclose(np.asarray(a), b, rtol=1e-4, atol=1e-5 * np.abs(b).max(), err_msg=field)
+
+
+def test_torque_function_is_never_evaluated_past_the_last_step():
+    """The function is evaluated one step ahead inside the loop; past the end it must not be
+    called at new times. A torque amp * sqrt(t_end - t) is NaN after t_end, and so is its
+    derivative in amp: evaluated there, even unused, it would turn the gradient into NaN."""
+    p = mecjax.RobotParams.paper()
+    s = standard_state()
+    t_end = N * DT
+
+    def loss(amp):
+        fn = lambda t: amp * jnp.sqrt(t_end - t) * jnp.array([1.0, 0.5, 0.8, 0.2])
+        return jnp.sum(mecjax.rollout(p, s, fn, DT, n_steps=N).pose[-1] ** 2)
+
+    value, g = jax.value_and_grad(loss)(0.05)
+    assert np.isfinite(value) and np.isfinite(g) and g != 0
+    eps = 1e-6
+    np.testing.assert_allclose(g, (loss(0.05 + eps) - loss(0.05 - eps)) / (2 * eps), rtol=1e-6)
