@@ -317,23 +317,19 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     def component_first(x):
         return jnp.broadcast_to(_component_first(x, batch), x.shape[-1:] + batch)
 
-    def run(robots):
+    def run(robots, local_batch):
+        """``pose, phi, phi_dot, v_body`` of ``robots``, batch-first: ``(*local_batch, n + 1, k)``."""
         coefficients, state, inputs = robots
-        return _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method, sign, slope,
-                    checkpoint_every, save_every, torque_fn)
+        pose, phi, phi_dot = _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method,
+                                  sign, slope, checkpoint_every, save_every, torque_fn)
+        v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0))
+        return tuple(_batch_last_to_first(x, local_batch) for x in (pose, phi, phi_dot, jnp.moveaxis(v_body, 0, 1)))
 
     robots = (coefficients, tuple(component_first(x) for x in state0), inputs)
     tile = _tile_for(batch_tile, batch)
-    pose, phi, phi_dot = run(robots) if tile is None else _map_over_tiles(run, robots, batch, tile)
-    v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0))
+    pose, phi, phi_dot, v_body = run(robots, batch) if tile is None else _map_over_tiles(run, robots, batch, tile)
     t = t0 + jnp.arange(n // save_every + 1, dtype=dtype) * (save_every * dt)
-    return Trajectory(
-        jnp.broadcast_to(t, batch + t.shape),
-        _batch_last_to_first(pose, batch),
-        _batch_last_to_first(phi, batch),
-        _batch_last_to_first(phi_dot, batch),
-        _batch_last_to_first(jnp.moveaxis(v_body, 0, 1), batch),
-    )
+    return Trajectory(jnp.broadcast_to(t, batch + t.shape), pose, phi, phi_dot, v_body)
 
 
 def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, method, sign, slope,
@@ -415,7 +411,7 @@ def _map_over_tiles(fn, robots, batch, tile):
     Leaves of ``robots`` whose trailing axes are ``batch`` are cut into
     tiles (the last one padded by repeating the last robot, whose results are
     dropped); other leaves (shared by all robots) go to every tile whole.
-    ``fn``'s outputs have the tile as their trailing axis.
+    ``fn(robots_of_a_tile, (tile,))`` returns outputs with the tile as their leading axis.
     """
     size = math.prod(batch)
     n_tiles = -(-size // tile)
@@ -434,11 +430,11 @@ def _map_over_tiles(fn, robots, batch, tile):
 
     def one(tile_leaves):
         it = iter(tile_leaves)
-        return fn(jax.tree_util.tree_unflatten(treedef, [next(it) if p else x for x, p in zip(leaves, per_robot)]))
+        return fn(jax.tree_util.tree_unflatten(treedef, [next(it) if p else x for x, p in zip(leaves, per_robot)]),
+                  (tile,))
 
-    def from_tiles(y):
-        y = jnp.moveaxis(y, 0, -2)
-        return y.reshape(y.shape[:-2] + (n_tiles * tile,))[..., :size].reshape(y.shape[:-2] + batch)
+    def from_tiles(y):  # (n_tiles, tile, ...) -> (*batch, ...)
+        return y.reshape((n_tiles * tile,) + y.shape[2:])[:size].reshape(batch + y.shape[2:])
 
     return jax.tree_util.tree_map(from_tiles, jax.lax.map(one, tiled))
 
