@@ -29,7 +29,9 @@ of long logs bounded and the residuals of errors-in-the-torques short-lived.
 
 The default optimiser is Levenberg-Marquardt on the residual Jacobian, which
 forward mode (``jax.jvp`` pushed along the few parameter directions, vmapped
-over segments) gives at the cost of a few rollouts; the normal equations are
+over segments) gives at the cost of a few rollouts (the columns of the
+initial wheel angles and position need none: the motion depends on them
+additively); the normal equations are
 assembled from per-segment blocks, so memory grows with the segment length,
 not with the number of parameters times samples. ``method="lbfgs"`` or
 ``"adam"`` uses optax on the same cost with reverse-mode gradients
@@ -127,6 +129,38 @@ def _linear(z, lin):
     return M @ jnp.exp(z) + c
 
 
+_linear_jit = jax.jit(_linear)  # for the estimate's reporting: one compilation, not one per primitive
+
+
+# XLA's CPU compiler spends most of a fit's compile time generating code for the
+# rollout's fused kernels; its older loop emitters do the same work in about 60 %
+# of the time and give the same kernels' speed (the results agree to 1e-12).
+_CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def _jit(fn=None, *, static_argnames=()):
+    """``jax.jit`` compiled with :data:`_CPU_COMPILER_OPTIONS` on the CPU backend
+    (plain ``jax.jit`` elsewhere, or where this XLA does not know the options)."""
+    if fn is None:
+        return functools.partial(_jit, static_argnames=static_argnames)
+    plain = jax.jit(fn, static_argnames=static_argnames)
+    quick = jax.jit(fn, static_argnames=static_argnames, compiler_options=_CPU_COMPILER_OPTIONS)
+    state = {"options": True}
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        if state["options"] and jax.default_backend() == "cpu":
+            try:
+                return quick(*args, **kwargs)
+            except jax.errors.JaxRuntimeError as exc:
+                if "compile option" not in str(exc):
+                    raise
+                state["options"] = False
+        return plain(*args, **kwargs)
+
+    return call
+
+
 def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh"):
     """Weighted residuals (Ls, 11) of one segment and its end state (native)."""
     params = _robot(geometry, _linear(z, lin))
@@ -138,56 +172,112 @@ def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hol
     return r, end
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+def _segments(z, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh"):
+    """Weighted residuals (K, Ls, 11) and end states (K, ns) of a recording's K segments.
+
+    ``jax.vmap`` of :func:`_segment` over the segments. (The natively batched
+    :func:`mecjax.rollout`, with the segments as its batch, gives the same
+    results, but inside the fit's forward-mode Jacobian it compiled about
+    0.3 s slower and ran no faster for the 30 segments of a 30 s, 1 kHz
+    recording.)
+    """
+    return jax.vmap(lambda s, a, b, c: _segment(z, s, a, b, c, geometry, dt, slope, model, method, sign, lin, hold))(
+        S, tau, y, w)
+
+
+def _additive(model):
+    """The native state coordinates that enter the motion additively, and their output
+    channels: the wheel angles ``phi`` and the position ``x, y``. Neither model's
+    dynamics depends on them (nor does any integrator's step), so a segment's
+    simulated ``phi`` and ``x, y`` move one-for-one with their initial values and
+    nothing else does: their Jacobian columns are the residual weights, exactly."""
+    sp, _, sq = _state_slices(model)
+    return np.r_[sp.start:sp.stop, sq.start, sq.start + 1], np.r_[_GROUPS["phi"], 8, 9]
+
+
+def _tangents(theta_free, S, model, fn):
+    """``fn(theta, S) = (residuals (K, Ls, 11), end states (K, ns))`` and their
+    forward-mode derivatives (tangent axis last) along the block variables
+    ``[theta, s_k]`` (``P = p + ns``) that are not :func:`_additive`.
+
+    One tangent of the batched rollout per log-parameter and per state
+    coordinate, that coordinate of every segment at once (segment ``k``
+    depends on its own initial state only, so one tangent gives every
+    segment's column).
+
+    Returns:
+        ``(r, end), (J_r, J_end), computed``: ``computed`` (n,) the indices of
+        those variables among the ``P``.
+    """
+    p = theta_free.shape[0]
+    computed = np.setdiff1d(np.arange(p + S.shape[1]), p + _additive(model)[0])
+    eye = jnp.eye(p + S.shape[1], dtype=S.dtype)[computed]
+    dS = jnp.broadcast_to(eye[:, None, p:], (len(computed),) + S.shape)
+    out = jax.vmap(lambda a, b: jax.jvp(fn, (theta_free, S), (a, b)), out_axes=(None, -1))(eye[:, :p], dS)
+    return out + (computed,)
+
+
+def _jacobian(theta_free, S, w, model, fn):
+    """``fn(theta, S)`` and its full Jacobians (K, Ls, 11, P) and (K, ns, P) with
+    respect to ``[theta, s_k]``: :func:`_tangents`, with the columns of the
+    :func:`_additive` coordinates set directly."""
+    (r, end), (Jc, Jec), computed = _tangents(theta_free, S, model, fn)
+    p, (K, ns) = theta_free.shape[0], S.shape
+    additive, channels = _additive(model)
+    Jr = jnp.zeros(r.shape + (p + ns,), r.dtype).at[..., computed].set(Jc)
+    Jr = Jr.at[:, :, channels, p + additive].set(w[:, :, channels].astype(r.dtype))
+    Je = jnp.zeros((K, ns, p + ns), end.dtype).at[..., computed].set(Jec).at[:, additive, p + additive].set(1.0)
+    return (r, end), (Jr, Je)
+
+
+@_jit(static_argnames=("model", "method", "sign", "hold"))
 def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
     """Per-segment normal-equation blocks by forward mode.
 
-    Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns) and
-    ``J_end`` (K, ns, P), with ``P = p + ns`` the (free physical, state) variables.
+    Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns),
+    ``J_end`` (K, ns, P) and the residuals (K, Ls, 11), with ``P = p + ns`` the
+    (free physical, state) variables.
     """
-    p = theta_free.shape[0]
+    def f(th, s):
+        return _segments(th, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold)
 
-    def one(s, tau_k, y_k, w_k):
-        def f(x):
-            return _segment(x[:p], x[p:], tau_k, y_k, w_k, geometry, dt, slope, model, method, sign, lin, hold)
+    (r, end), (Jc, Jec), computed = _tangents(theta_free, S, model, f)
+    p, (K, ns) = theta_free.shape[0], S.shape
+    # the additive coordinates' columns are the weights of their channels: J_a[k, t, c_j, j] = w[k, t, c_j]
+    additive, channels = _additive(model)
+    wa = w[:, :, channels].astype(r.dtype)  # (K, Ls, n_a)
+    cross = jnp.einsum("ktjp,ktj->kpj", Jc[:, :, channels], wa)  # (K, n_c, n_a)
+    A = jnp.concatenate([
+        jnp.concatenate([jnp.einsum("ktcp,ktcq->kpq", Jc, Jc), cross], axis=2),
+        jnp.concatenate([jnp.swapaxes(cross, 1, 2), jax.vmap(jnp.diag)(jnp.sum(wa**2, axis=1))], axis=2),
+    ], axis=1)
+    g = jnp.concatenate([jnp.einsum("ktcp,ktc->kp", Jc, r), jnp.sum(wa * r[:, :, channels], axis=1)], axis=1)
+    Je = jnp.concatenate([Jec, jnp.broadcast_to(jnp.eye(ns, dtype=end.dtype)[:, additive], (K, ns, len(additive)))],
+                         axis=2)
+    # from the order [computed, additive] to the variables' order [theta, s]
+    back = np.argsort(np.concatenate([computed, p + additive]))
+    A, g, Je = A[:, back][:, :, back], g[:, back], Je[:, :, back]
+    return A, g, 0.5 * jnp.sum(r**2, axis=(1, 2)), end, Je, r
 
-        x0 = jnp.concatenate([theta_free, s])
-        basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
-        (r, end), (Jr, Je) = jax.vmap(lambda v: jax.jvp(f, (x0,), (v,)), out_axes=(None, -1))(basis)
-        A = jnp.einsum("tcp,tcq->pq", Jr, Jr)
-        g = jnp.einsum("tcp,tc->p", Jr, r)
-        return A, g, 0.5 * jnp.sum(r**2), end, Je
 
-    return jax.vmap(one)(S, tau, y, w)
-
-
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+@_jit(static_argnames=("model", "method", "sign", "hold"))
 def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
     """Per-segment ``G G^T`` (K, P, P) with ``G = J^T dr/dtau`` (P, Ls*4): how white
     noise on the recorded torques moves the normal equations' right-hand side."""
-    p = theta_free.shape[0]
+    def f(th, s, tq):
+        return _segments(th, s, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold)
 
-    def one(s, tau_k, y_k, w_k):
-        def f(x, tq):
-            return _segment(x[:p], x[p:], tq, y_k, w_k, geometry, dt, slope, model, method, sign, lin, hold)[0]
-
-        x0 = jnp.concatenate([theta_free, s])
-        basis = jnp.eye(x0.shape[0], dtype=x0.dtype)
-        Jr = jax.vmap(lambda v: jax.jvp(lambda x: f(x, tau_k), (x0,), (v,))[1], out_axes=-1)(basis)
-        _, vjp = jax.vjp(lambda tq: f(x0, tq), tau_k)
-        G = jax.vmap(lambda ct: vjp(ct)[0])(jnp.moveaxis(Jr, -1, 0))  # (P, Ls, 4)
-        return jnp.einsum("pla,qla->pq", G, G)
-
-    return jax.vmap(one)(S, tau, y, w)
+    Jr = _jacobian(theta_free, S, w, model, lambda th, s: f(th, s, tau))[1][0]  # (K, Ls, 11, P)
+    _, vjp = jax.vjp(lambda tq: f(theta_free, S, tq)[0], tau)
+    G = jax.vmap(lambda ct: vjp(ct)[0])(jnp.moveaxis(Jr, -1, 0))  # (P, K, Ls, 4)
+    return jnp.einsum("pkla,qkla->kpq", G, G)
 
 
-@functools.partial(jax.jit, static_argnames=("model", "method", "sign", "hold"))
+@_jit(static_argnames=("model", "method", "sign", "hold"))
 def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
-    """Weighted residuals (K, Ls, 11) and end states (K, ns) of all segments."""
-    th = theta_free
-    return jax.vmap(lambda s, a, b, c: _segment(th, s, a, b, c, geometry, dt, slope, model, method, sign, lin, hold))(
-        S, tau, y, w
-    )
+    """Weighted residuals (K, Ls, 11), end states (K, ns) and cost (K,) of all segments."""
+    r, end = _segments(theta_free, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold)
+    return r, end, 0.5 * jnp.sum(r**2, axis=(1, 2))
 
 
 def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="rk4", sign="smooth", slope=10.0,
@@ -279,14 +369,19 @@ def _smooth_speed(phi, k, dt, half=5):
     return coef[1]
 
 
+@jax.jit
+def _kinematic_matrices(params):
+    """``J_od`` (3, 4) and ``J`` (4, 3) of ``params``, in one compiled call."""
+    return kinematics.J_od(params), kinematics.J(params)
+
+
 def _initial_states(rec, model, starts, dt, params) -> np.ndarray:
     """Native initial states (K, ns) at the given sample indices, from the data."""
     ns = _n_state(model)
     sp, sv, sq = _state_slices(model)
     S = np.zeros((len(starts), ns))
     pose = rec.unwrapped_pose()
-    Jod = np.asarray(kinematics.J_od(params))
-    Jm = np.asarray(kinematics.J(params))
+    Jod, Jm = (np.asarray(a) for a in _kinematic_matrices(params))
     for j, k in enumerate(starts):
         if rec.phi is not None:
             S[j, sp] = rec.phi[k]
@@ -450,6 +545,7 @@ class _Eval(NamedTuple):
     cost: float
     A: np.ndarray | None
     g: np.ndarray | None
+    residuals: list  # per recording, the weighted residuals (K, Ls, 11)
 
 
 def _static(opts):
@@ -462,19 +558,22 @@ def _continuity(end, S, r):
 
 
 def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Eval:
+    """The cost at ``(theta_free, S_list)``, with the normal equations ``A``, ``g``
+    of all recordings and segments unless ``with_jacobian`` is false."""
     p, n = layout.p, layout.n_var
     A = np.zeros((n, n)) if with_jacobian else None
     g = np.zeros(n) if with_jacobian else None
-    cost = 0.0
+    cost, residuals = 0.0, []
     th = jnp.asarray(theta_free)
     for r, S, idx in zip(recs, S_list, layout.index):
         args = (th, opts["lin"], jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts["slope"])
         if not with_jacobian:
-            res, end = _residuals(*args, **_static(opts))
-            end = np.asarray(end)
-            cost += 0.5 * float(jnp.sum(res**2)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
+            res, end, ck = (np.asarray(a) for a in _residuals(*args, **_static(opts)))
+            residuals.append(res)
+            cost += float(np.sum(ck)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
             continue
-        Ak, gk, ck, end, Je = (np.asarray(a) for a in _blocks(*args, **_static(opts)))
+        Ak, gk, ck, end, Je, res = (np.asarray(a) for a in _blocks(*args, **_static(opts)))
+        residuals.append(res)
         fs = r.free_state
         cols = np.concatenate([np.arange(p), p + np.flatnonzero(fs)])  # block columns that are free
         K = S.shape[0]
@@ -499,7 +598,7 @@ def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Ev
             A[np.ix_(vj, vi)] += cross.T
             g[vi] += Jc_own.T @ ck_
             g[vj] += Jc_next.T @ ck_
-    return _Eval(cost, A, g)
+    return _Eval(cost, A, g, residuals)
 
 
 def _torque_information(theta_free, S_list, recs, layout, opts) -> np.ndarray:
@@ -535,6 +634,10 @@ def _levenberg_marquardt(x0, recs, layout, opts, S_ref):
     trace = [dict(iteration=0, cost=ev.cost, time=0.0, lam=lam)]
     _say(opts["progress"], f"[output-error lm] iter   0  cost {ev.cost:.6e}")
     converged, n_eval = False, 1
+    # Trial points are evaluated with their normal equations (one compiled function, and an
+    # accepted step needs no second evaluation) until a step is first rejected; from then on
+    # by their cost alone (a rejected step then costs one rollout, not a Jacobian).
+    trial_jacobian = True
     for it in range(1, opts["max_iter"] + 1):
         A, g = ev.A, ev.g
         d = np.diag(A).copy()
@@ -543,19 +646,23 @@ def _levenberg_marquardt(x0, recs, layout, opts, S_ref):
         for _ in range(30):
             step = np.linalg.solve(A + lam * np.diag(d), -g)
             x_new = x + step
-            c_new = _evaluate(*_unpack(x_new, recs, S_ref, p), recs, layout, opts, with_jacobian=False).cost
+            trial = _evaluate(*_unpack(x_new, recs, S_ref, p), recs, layout, opts, with_jacobian=trial_jacobian)
             n_eval += 1
-            if np.isfinite(c_new) and c_new <= ev.cost:
+            if np.isfinite(trial.cost) and trial.cost <= ev.cost:
                 accepted = True
                 break
             lam *= 10.0
+            trial_jacobian = False
         if not accepted:
             break
         old = ev.cost
         x = x_new
         lam = max(lam * 0.3, 1e-12)
-        ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
-        n_eval += 1
+        if trial.A is not None:
+            ev = trial
+        else:
+            ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
+            n_eval += 1
         dt_ = time.perf_counter() - t0
         trace.append(dict(iteration=it, cost=ev.cost, time=dt_, lam=lam))
         _say(opts["progress"], f"[output-error lm] iter {it:3d}  cost {ev.cost:.6e}  lambda {lam:.1e}  "
@@ -581,11 +688,8 @@ def _total_cost_fn(recs, opts):
             K, nf = S0.shape[0], int(r.free_state.sum())
             S = S0.at[:, np.flatnonzero(r.free_state)].set(x[k : k + K * nf].reshape(K, nf))
             k += K * nf
-            th = theta
-            res, end = jax.vmap(
-                lambda s, a, b, c: _segment(th, s, a, b, c, r.geometry, r.dt, opts["slope"], st["model"],
-                                            st["method"], st["sign"], opts["lin"], st["hold"])
-            )(S, r.tau, r.y, r.w)
+            res, end = _segments(theta, S, r.tau, r.y, r.w, r.geometry, r.dt, opts["slope"], st["model"],
+                                 st["method"], st["sign"], opts["lin"], st["hold"])
             total = total + 0.5 * jnp.sum(res**2) + 0.5 * jnp.sum((r.wc * (end[:-1] - S[1:])) ** 2)
         return total
 
@@ -786,7 +890,7 @@ def fit_output_error(
     if not recs_in:
         raise ValueError("recordings: need at least one recording")
     warn = []
-    if jnp.zeros(()).dtype != jnp.float64:
+    if jax.dtypes.canonicalize_dtype(jnp.float64) != jnp.float64:
         warn.append("float64 is disabled (jax_enable_x64): the fit runs in float32 and is less accurate")
 
     from .base_parameters import resolve_fixed
@@ -881,13 +985,12 @@ def _surrogate_jacobian(F):
     return np.sqrt(np.clip(e, 0.0, None))[:, None] * V.T
 
 
-def _fit_statistics(theta_free, S_fit, recs, opts):
-    """Unweighted RMS residual and relative RMS (residual / signal) per motion group."""
+def _fit_statistics(ev, recs):
+    """Unweighted RMS residual and relative RMS (residual / signal) per motion group,
+    from the weighted residuals of the evaluation ``ev`` (at the optimum)."""
     sums = {k: [0.0, 0.0, 0] for k in _GROUPS}
-    for r, S in zip(recs, S_fit):
-        res, _ = _residuals(jnp.asarray(theta_free), opts["lin"], jnp.asarray(S), r.tau, r.y, r.w,
-                            r.geometry, r.dt, opts["slope"], **_static(opts))
-        res, w, y = np.asarray(res), r.w, r.y
+    for r, res in zip(recs, ev.residuals):
+        w, y = r.w, r.y
         for k, sl in _GROUPS.items():
             m = w[..., sl] > 0
             if m.any():
@@ -938,7 +1041,7 @@ def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs,
         cov_kind = "Gauss-Newton, scaled by the a-posteriori variance factor"
 
     def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
-        return _linear(zz, opts["lin"])
+        return _linear_jit(zz, opts["lin"])
 
     structure = bp.base_parameters(model)
     q = unc.quantile(0.95, None)  # thousands of residual degrees of freedom: normal quantile
@@ -967,7 +1070,7 @@ def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs,
         values=dict(values),
         quantile=q,
     )
-    fit = _fit_statistics(z, S_fit, recs, opts)
+    fit = _fit_statistics(ev, recs)
     fit["cost"] = ev.cost
     return Estimate(
         model=model,
