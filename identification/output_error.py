@@ -195,39 +195,41 @@ def _additive(model):
     return np.r_[sp.start:sp.stop, sq.start, sq.start + 1], np.r_[_GROUPS["phi"], 8, 9]
 
 
-def _tangents(theta_free, S, model, fn):
-    """``fn(theta, S) = (residuals (K, Ls, 11), end states (K, ns))`` and their
-    forward-mode derivatives (tangent axis last) along the block variables
-    ``[theta, s_k]`` (``P = p + ns``) that are not :func:`_additive`.
-
-    One tangent of the batched rollout per log-parameter and per state
-    coordinate, that coordinate of every segment at once (segment ``k``
-    depends on its own initial state only, so one tangent gives every
+def _directions(p, S, model):
+    """The forward-mode tangent directions of the block variables ``[theta, s_k]``
+    (``P = p + ns``) that are not :func:`_additive`: one per log-parameter and one
+    per state coordinate, that coordinate of every segment at once (segment
+    ``k`` depends on its own initial state only, so one tangent gives every
     segment's column).
 
     Returns:
-        ``(r, end), (J_r, J_end), computed``: ``computed`` (n,) the indices of
-        those variables among the ``P``.
+        ``computed`` (n,) those variables' indices among the ``P``, and the
+        directions ``d_theta`` (n, p) and ``d_S`` (n, K, ns).
     """
-    p = theta_free.shape[0]
     computed = np.setdiff1d(np.arange(p + S.shape[1]), p + _additive(model)[0])
     eye = jnp.eye(p + S.shape[1], dtype=S.dtype)[computed]
-    dS = jnp.broadcast_to(eye[:, None, p:], (len(computed),) + S.shape)
-    out = jax.vmap(lambda a, b: jax.jvp(fn, (theta_free, S), (a, b)), out_axes=(None, -1))(eye[:, :p], dS)
+    return computed, eye[:, :p], jnp.broadcast_to(eye[:, None, p:], (len(computed),) + S.shape)
+
+
+def _tangents(theta_free, S, model, fn):
+    """``fn(theta, S) = (residuals (K, Ls, 11), end states (K, ns))`` and their
+    derivatives along :func:`_directions` (tangent axis last).
+
+    Returns:
+        ``(r, end), (J_r, J_end), computed``.
+    """
+    computed, d_theta, d_S = _directions(theta_free.shape[0], S, model)
+    out = jax.vmap(lambda a, b: jax.jvp(fn, (theta_free, S), (a, b)), out_axes=(None, -1))(d_theta, d_S)
     return out + (computed,)
 
 
-def _jacobian(theta_free, S, w, model, fn):
-    """``fn(theta, S)`` and its full Jacobians (K, Ls, 11, P) and (K, ns, P) with
-    respect to ``[theta, s_k]``: :func:`_tangents`, with the columns of the
-    :func:`_additive` coordinates set directly."""
-    (r, end), (Jc, Jec), computed = _tangents(theta_free, S, model, fn)
-    p, (K, ns) = theta_free.shape[0], S.shape
+def _full_residual_jacobian(Jc, computed, w, model, p):
+    """The residuals' Jacobian (K, Ls, 11, P) with respect to ``[theta, s_k]``: the
+    tangents ``Jc`` (K, Ls, 11, n) in the ``computed`` columns, and the
+    :func:`_additive` coordinates' columns, the weights of their channels."""
     additive, channels = _additive(model)
-    Jr = jnp.zeros(r.shape + (p + ns,), r.dtype).at[..., computed].set(Jc)
-    Jr = Jr.at[:, :, channels, p + additive].set(w[:, :, channels].astype(r.dtype))
-    Je = jnp.zeros((K, ns, p + ns), end.dtype).at[..., computed].set(Jec).at[:, additive, p + additive].set(1.0)
-    return (r, end), (Jr, Je)
+    Jr = jnp.zeros(Jc.shape[:-1] + (p + _n_state(model),), Jc.dtype).at[..., computed].set(Jc)
+    return Jr.at[:, :, channels, p + additive].set(w[:, :, channels].astype(Jc.dtype))
 
 
 @_jit(static_argnames=("model", "method", "sign", "hold"))
@@ -265,11 +267,15 @@ def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model,
     """Per-segment ``G G^T`` (K, P, P) with ``G = J^T dr/dtau`` (P, Ls*4): how white
     noise on the recorded torques moves the normal equations' right-hand side."""
     def f(th, s, tq):
-        return _segments(th, s, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold)
+        return _segments(th, s, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold)[0]
 
-    Jr = _jacobian(theta_free, S, w, model, lambda th, s: f(th, s, tau))[1][0]  # (K, Ls, 11, P)
-    _, vjp = jax.vjp(lambda tq: f(theta_free, S, tq)[0], tau)
-    G = jax.vmap(lambda ct: vjp(ct)[0])(jnp.moveaxis(Jr, -1, 0))  # (P, K, Ls, 4)
+    # one linearisation serves both the tangents along [theta, s] and, transposed, the cotangents on tau
+    _, f_lin = jax.linearize(f, theta_free, S, tau)
+    computed, d_theta, d_S = _directions(theta_free.shape[0], S, model)
+    Jc = jax.vmap(lambda a, b: f_lin(a, b, jnp.zeros_like(tau)), out_axes=-1)(d_theta, d_S)
+    Jr = _full_residual_jacobian(Jc, computed, w, model, theta_free.shape[0])  # (K, Ls, 11, P)
+    transpose = jax.linear_transpose(lambda dtq: f_lin(jnp.zeros_like(theta_free), jnp.zeros_like(S), dtq), tau)
+    G = jax.vmap(lambda ct: transpose(ct)[0])(jnp.moveaxis(Jr, -1, 0))  # (P, K, Ls, 4)
     return jnp.einsum("pkla,qkla->kpq", G, G)
 
 
