@@ -523,12 +523,14 @@ def section_gradient(settings) -> list:
         loss = _loss_fn(n, model=model)
         fwd = compile_and_time(loss, p, budget_s=settings.budget_s)
         rev = compile_and_time(jax.grad(loss), p, budget_s=settings.budget_s)
+        remat = compile_and_time(jax.grad(_loss_fn(n, checkpoint_every=1, model=model)), p, budget_s=settings.budget_s)
         jf = compile_and_time(jax.jacfwd(loss), p, budget_s=settings.budget_s)
         g_rev = rev["compiled"](p)
         g_fwd = jf["compiled"](p)
         diff = max(float(jnp.abs(a - b) / (jnp.abs(a) + 1e-300)) for a, b in
                    zip(jax.tree_util.tree_leaves(g_rev), jax.tree_util.tree_leaves(g_fwd)))
         row = dict(model=model, n_steps=n, n_params=len(jax.tree_util.tree_leaves(p)),
+                   **_remat_fields(remat, fwd),
                    forward_s=fwd["median_s"], reverse_s=rev["median_s"], jacfwd_s=jf["median_s"],
                    forward_compile_s=fwd["compile_s"], reverse_compile_s=rev["compile_s"],
                    jacfwd_compile_s=jf["compile_s"],
@@ -536,10 +538,10 @@ def section_gradient(settings) -> list:
                    reverse_ratio_cpu=rev["median_cpu_s"] / fwd["median_cpu_s"],
                    jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"],
                    max_relative_difference=diff)
-        row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
+        row["best"] = _best_mode(row)
         row["batch"] = 1
-        _log(f"gradient {model}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
-             f"(agree to {diff:.1e})")
+        _log(f"gradient {model}: reverse x{row['reverse_ratio']:.2f} (remat x{row['reverse_remat_ratio']:.2f}), "
+             f"jacfwd x{row['jacfwd_ratio']:.2f} (agree to {diff:.1e})")
         rows.append(row)
     # A batch of robots, each with its own parameters: per-robot losses from one batched rollout.
     b, n = settings.gradient_batch, settings.gradient_batch_steps
@@ -558,8 +560,10 @@ def section_gradient(settings) -> list:
             stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *basis)
             return jax.vmap(lambda t: jax.jvp(losses, (pb,), (t,))[1])(stacked)  # (fields, batch)
 
+        remat_losses = _batch_loss_fn(n, b, model=model, checkpoint_every=1)
         fwd = compile_and_time(loss, pb, budget_s=settings.budget_s)
         rev = compile_and_time(jax.grad(loss), pb, budget_s=settings.budget_s)
+        remat = compile_and_time(jax.grad(lambda pb: jnp.sum(remat_losses(pb))), pb, budget_s=settings.budget_s)
         jf = compile_and_time(jac_forward, pb, budget_s=settings.budget_s)
         g_rev = jnp.stack([getattr(rev["compiled"](pb), name) for name in FIELDS])
         g_fwd = jf["compiled"](pb)
@@ -570,15 +574,31 @@ def section_gradient(settings) -> list:
                    jacfwd_compile_s=jf["compile_s"],
                    reverse_ratio=rev["median_s"] / fwd["median_s"], jacfwd_ratio=jf["median_s"] / fwd["median_s"],
                    reverse_ratio_cpu=rev["median_cpu_s"] / fwd["median_cpu_s"],
-                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"], max_relative_difference=diff)
-        row["best"] = "reverse" if row["reverse_ratio"] <= row["jacfwd_ratio"] else "jacfwd"
-        _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f}, jacfwd x{row['jacfwd_ratio']:.2f} "
-             f"(agree to {diff:.1e})")
+                   jacfwd_ratio_cpu=jf["median_cpu_s"] / fwd["median_cpu_s"], max_relative_difference=diff,
+                   **_remat_fields(remat, fwd))
+        row["best"] = _best_mode(row)
+        _log(f"gradient {model} B={b}: reverse x{row['reverse_ratio']:.2f} (remat x{row['reverse_remat_ratio']:.2f}), "
+             f"jacfwd x{row['jacfwd_ratio']:.2f} (agree to {diff:.1e})")
         rows.append(row)
     return rows
 
 
-def _batch_loss_fn(n_steps, batch, model="paper"):
+def _remat_fields(remat, fwd):
+    return dict(reverse_remat_s=remat["median_s"], reverse_remat_compile_s=remat["compile_s"],
+                reverse_remat_ratio=remat["median_s"] / fwd["median_s"],
+                reverse_remat_ratio_cpu=remat["median_cpu_s"] / fwd["median_cpu_s"])
+
+
+GRADIENT_MODES = (("reverse", "reverse_ratio"), ("reverse_remat", "reverse_remat_ratio"), ("jacfwd", "jacfwd_ratio"))
+"""The gradient modes measured: reverse (``jax.grad``), reverse with every step rematerialised
+(``rollout(..., checkpoint_every=1)``) and forward mode; the key of each one's cost ratio."""
+
+
+def _best_mode(row, suffix=""):
+    return min((m for m, key in GRADIENT_MODES if key + suffix in row), key=lambda m: row[dict(GRADIENT_MODES)[m] + suffix])
+
+
+def _batch_loss_fn(n_steps, batch, model="paper", checkpoint_every=None):
     """Per-robot losses (batch,) of :func:`_loss_fn`'s kind, from one batched rollout of the robots."""
     from ..params import RobotParams
 
@@ -586,7 +606,8 @@ def _batch_loss_fn(n_steps, batch, model="paper"):
     ref = rollout(RobotParams.paper(), state0, workload.torque, workload.DT, n_steps=n_steps, model=model).pose
 
     def losses(pb):
-        traj = rollout(pb, state0, workload.torque, workload.DT, n_steps=n_steps, model=model)
+        traj = rollout(pb, state0, workload.torque, workload.DT, n_steps=n_steps, model=model,
+                       checkpoint_every=checkpoint_every)
         return jnp.mean((traj.pose - ref) ** 2, axis=(-2, -1))
 
     return losses
@@ -701,7 +722,7 @@ def goals(report) -> dict:
                 note=f"the same RK4 step on a batch of {rs[0]['batch']} trajectories, time per trajectory")
     for b in sorted({r["batch"] for r in report.get("gradient", [])}):
         for suffix in ("", "_cpu"):
-            best = max(min(r["reverse_ratio" + suffix], r["jacfwd_ratio" + suffix])
+            best = max(min(r[key + suffix] for _, key in GRADIENT_MODES if key + suffix in r)
                        for r in report["gradient"] if r["batch"] == b)
             out[f"gradient_cost_ratio{suffix}_batch_{b}"] = dict(value=best, goal=4, met=best <= 4)
     mem = [r for r in report.get("memory", []) if r["n_steps"] == 1_000_000]
@@ -781,7 +802,8 @@ def table(report) -> str:
                                for s in r["mecjax_dt_scan"])))
     for r in report.get("gradient", []):
         rows.append(("gradient", f"{r['model']} B={r['batch']} n={r['n_steps']} ({r['n_params']} params)",
-                     f"reverse x{r['reverse_ratio']:.2f}, jacfwd x{r['jacfwd_ratio']:.2f} of forward "
+                     f"reverse x{r['reverse_ratio']:.2f}, reverse remat x{_fmt(r.get('reverse_remat_ratio'))}, "
+                     f"jacfwd x{r['jacfwd_ratio']:.2f} of forward "
                      f"{r['forward_s'] * 1e3:.1f} ms (CPU time: x{r['reverse_ratio_cpu']:.2f}, "
                      f"x{r['jacfwd_ratio_cpu']:.2f})"))
     for r in report.get("memory", []):
@@ -954,13 +976,16 @@ def markdown(report) -> str:
         out.append("")
     grad = report.get("gradient", [])
     if grad:
-        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | forward mode (`jax.jacfwd`) | same in CPU time: reverse, forward | compile fwd / rev / jacfwd [s] |")
-        out.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | reverse, every step "
+                   "rematerialised (`checkpoint_every=1`) | forward mode (`jax.jvp` per field) | same in CPU time: "
+                   "reverse, remat, forward | compile fwd / rev / remat / forward mode [s] |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in grad:
             out.append(f"| {r['model']} | {r['batch']} | {r['n_steps']} | {r['forward_s'] * 1e3:.2f} | "
-                       f"x{r['reverse_ratio']:.2f} | x{r['jacfwd_ratio']:.2f} | "
-                       f"x{r['reverse_ratio_cpu']:.2f}, x{r['jacfwd_ratio_cpu']:.2f} | {r['forward_compile_s']:.1f} / "
-                       f"{r['reverse_compile_s']:.1f} / {r['jacfwd_compile_s']:.1f} |")
+                       f"x{r['reverse_ratio']:.2f} | x{_fmt(r.get('reverse_remat_ratio'))} | x{r['jacfwd_ratio']:.2f} | "
+                       f"x{r['reverse_ratio_cpu']:.2f}, x{_fmt(r.get('reverse_remat_ratio_cpu'))}, "
+                       f"x{r['jacfwd_ratio_cpu']:.2f} | {r['forward_compile_s']:.1f} / {r['reverse_compile_s']:.1f} / "
+                       f"{_fmt(r.get('reverse_remat_compile_s'))} / {r['jacfwd_compile_s']:.1f} |")
         out.append("")
     mem = report.get("memory", [])
     if mem:
