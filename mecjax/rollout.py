@@ -309,6 +309,9 @@ def _batch_last_to_first(x, batch):
 def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
                batch, batch_tile, torque_fn=None):
     module = MODULES[model]
+    # Parameters shared by the batch are broadcast to it before the coefficients are formed:
+    # with scalar coefficients XLA built a slower loop (rigid model, 30 robots: 8x the time).
+    params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch), params)
     coefficients = module.coefficients(params)
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     dt = jnp.asarray(dt, dtype)
