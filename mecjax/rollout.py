@@ -470,9 +470,36 @@ def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign,
     )
 
 
+PRECOMPUTED_TORQUES_MAX = 2**21
+"""A torque function shared by the batch is evaluated for the whole rollout
+before the loop (one vectorised call over all stage times) when that takes
+at most this many values (``n_steps * nodes * 4``; 16 MiB in float64, about
+170,000 RK4 steps); longer rollouts evaluate it one step ahead inside the
+loop instead. Either way it is never evaluated past ``t0 + n dt``."""
+
+
 @functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n"))
 def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every, batch,
                       batch_tile):
+    nodes = integrators.get(method).nodes
+    shared = jax.eval_shape(fn, jnp.asarray(t0, jnp.result_type(state0.pose))).shape == (4,)
+    if shared and n * len(nodes) * 4 <= PRECOMPUTED_TORQUES_MAX:
+        # The same times as the loop forms them (t0 + k dt, then + c dt), evaluated at once:
+        # the loop then reads samples, with no sin/cos of the torque history inside it.
+        dtype = jnp.result_type(state0.pose, state0.phi_dot)
+        dt_, t0_ = jnp.asarray(dt, dtype), jnp.asarray(t0, dtype)
+        t = t0_ + jnp.arange(n).astype(dtype) * dt_
+        values = jax.vmap(lambda tk: jnp.stack([fn(tk + c * dt_) for c in nodes]))(t)  # (n, nodes, 4)
+        row = {c: i for i, c in enumerate(nodes)}
+
+        def input_at(t, dt, u_k, c):
+            return u_k[row[c]]
+
+        return _integrate(
+            params, state0, dt, t0, n, _component_first(values, batch, n_lead=2), input_at, model, method, sign,
+            slope, checkpoint_every, save_every, batch, batch_tile,
+        )
+
     def torque_fn(t):
         return _component_first(fn(t), batch)
 

@@ -2,6 +2,8 @@
 tiling, the carried rotation, the models' coefficient form, and batch-shape validation.
 Sizes are tiny (a few robots, tens of steps) to keep the suite fast."""
 
+import importlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -232,10 +234,14 @@ def test_batched_float32_matches_float64():
         np.testing.assert_allclose(np.asarray(a), b, rtol=1e-4, atol=1e-5 * np.abs(b).max(), err_msg=field)
 
 
-def test_torque_function_is_never_evaluated_past_the_last_step():
-    """The function is evaluated one step ahead inside the loop; past the end it must not be
-    called at new times. A torque amp * sqrt(t_end - t) is NaN after t_end, and so is its
-    derivative in amp: evaluated there, even unused, it would turn the gradient into NaN."""
+@pytest.mark.parametrize("precompute", [True, False])
+def test_torque_function_is_never_evaluated_past_the_last_step(monkeypatch, precompute):
+    """A torque function is evaluated before the loop (short rollouts) or one step ahead inside
+    it (long ones, forced here); past the end it must not be called at new times. A torque
+    amp * sqrt(t_end - t) is NaN after t_end, and so is its derivative in amp: evaluated there,
+    even unused, it would turn the gradient into NaN."""
+    if not precompute:
+        monkeypatch.setattr(importlib.import_module("mecjax.rollout"), "PRECOMPUTED_TORQUES_MAX", 0)
     p = mecjax.RobotParams.paper()
     s = standard_state()
     t_end = N * DT
@@ -248,3 +254,18 @@ def test_torque_function_is_never_evaluated_past_the_last_step():
     assert np.isfinite(value) and np.isfinite(g) and g != 0
     eps = 1e-6
     np.testing.assert_allclose(g, (loss(0.05 + eps) - loss(0.05 - eps)) / (2 * eps), rtol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_torque_function_before_the_loop_equals_one_step_ahead(monkeypatch, method):
+    """The two ways of evaluating a shared torque function give the same trajectory."""
+    params = _robots(3)
+    state0 = _states(params, 3)
+
+    def run():
+        fn = lambda t: 0.03 * jnp.stack([jnp.cos(3 * t), jnp.sin(t), 1.0 + 0 * t, -jnp.sin(2 * t)])
+        return mecjax.rollout(params, state0, fn, DT, n_steps=N, method=method)
+
+    before = run()
+    monkeypatch.setattr(importlib.import_module("mecjax.rollout"), "PRECOMPUTED_TORQUES_MAX", 0)
+    _assert_same(run(), before, rtol=1e-14)
