@@ -5,7 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..friction import DEFAULT_SLOPE, rolling_friction_moment
+from ..friction import DEFAULT_SLOPE
+from ..friction import sign as sign_function
 from ..params import RobotParams
 
 
@@ -22,7 +23,25 @@ def wheel_forces(params: RobotParams, phi_dot, tau, sign="smooth", slope=DEFAULT
     Returns:
         (4,) ``Q`` [N m].
     """
-    return tau - rolling_friction_moment(params, phi_dot, sign, slope)
+    return friction_reduced_torques(params.N * params.f, phi_dot, tau, sign, slope)
+
+
+def friction_reduced_torques(friction, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:
+    """:func:`wheel_forces` with the friction moment ``N f`` [N m] given (the models' coefficient form).
+
+    Component-first: ``phi_dot`` and ``tau`` may be ``(4, *batch)`` with
+    ``friction`` of shape ``batch``.
+
+    Args:
+        friction: ``N f`` [N m], (3.47).
+        phi_dot: (4, ...) wheel speeds [rad/s].
+        tau: (4, ...) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4, ...) ``Q = tau - N f sgn(phi_dot)`` [N m].
+    """
+    return tau - friction * sign_function(phi_dot, sign, slope)
 
 
 def body_mass_diagonal(params: RobotParams) -> jax.Array:

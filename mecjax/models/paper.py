@@ -19,7 +19,7 @@ from .. import kinematics
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..friction import sign as sign_function
 from ..params import RobotParams
-from ._common import body_mass_diagonal, matvec, wheel_forces
+from ._common import body_mass_diagonal, friction_reduced_torques, matvec, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -130,7 +130,7 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     Returns:
         (4, ...) wheel accelerations [rad/s^2].
     """
-    Q = tau - c.friction * sign_function(phi_dot, sign, slope)
+    Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
     Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
     d23, d14 = Q2 - Q3, Q1 - Q4
     return jnp.stack(

@@ -23,9 +23,8 @@ import jax.numpy as jnp
 
 from .. import kinematics
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
-from ..friction import sign as sign_function
 from ..params import RobotParams
-from ._common import body_mass_diagonal, matvec, wheel_forces
+from ._common import body_mass_diagonal, friction_reduced_torques, matvec, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -132,7 +131,7 @@ def coefficients(params: RobotParams) -> Coefficients:
 
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
     """``dV/dt`` from the coefficients, component-first: the three equations of the module docstring."""
-    Q = tau - c.friction * sign_function(phi_dot, sign, slope)
+    Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
     Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
     v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
     return jnp.stack(
