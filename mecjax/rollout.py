@@ -221,11 +221,12 @@ def rollout(
         if not shape or shape[-1] != 4 or (len(shape) > 1 and (not batch or shape[:-1] != batch)):
             expected = "(4,)" + (f" or {batch + (4,)}" if batch else "")
             raise ValueError(f"the torque function must return shape {expected} [N m], got {shape}")
-        if len(shape) > 1:
+        per_robot = len(shape) > 1
+        if per_robot:
             batch_tile = None  # per-robot torques from a function cannot be cut into tiles
         return _rollout_function(
             params, state0, dt, t0, torques, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
-            save_every, batch, _check_batch_tile(batch_tile),
+            save_every, batch, _check_batch_tile(batch_tile), per_robot,
         )
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
@@ -306,8 +307,13 @@ def _batch_last_to_first(x, batch):
     return jnp.moveaxis(x, (0, 1), (-2, -1)) if batch else x
 
 
+def _step_time(t0, dt, k):
+    """Start time ``t0 + k dt`` [s] of step ``k`` (an integer array), in ``dt``'s dtype."""
+    return t0 + k.astype(dt.dtype) * dt
+
+
 def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
-               batch, batch_tile, torque_fn=None):
+               batch, batch_tile, torque_fn=None, torque_fn_shared=False):
     module = MODULES[model]
     # Parameters shared by the batch are broadcast to it before the coefficients are formed:
     # with scalar coefficients XLA built a slower loop (rigid model, 30 robots: 8x the time).
@@ -316,6 +322,18 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
+    nodes = integrators.get(method).nodes
+    if torque_fn is not None and torque_fn_shared and n * len(nodes) * 4 <= PRECOMPUTED_TORQUES_MAX:
+        # Evaluated at once at the times the loop forms (t0 + k dt, then + c dt): the loop
+        # then reads samples, with nothing of the torque function inside it.
+        stage_torques = jax.vmap(lambda t: jnp.stack([torque_fn(t + c * dt) for c in nodes]))
+        inputs = stage_torques(_step_time(t0, dt, jnp.arange(n)))  # (n, nodes, 4, 1...)
+        row = {c: i for i, c in enumerate(nodes)}
+
+        def input_at(t, dt, u_k, c):
+            return u_k[row[c]]
+
+        torque_fn = None
 
     def component_first(x):
         return jnp.broadcast_to(_component_first(x, batch), x.shape[-1:] + batch)
@@ -358,13 +376,13 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
 
     def torques_of_step(k):
         # the last step's values again past the end: no evaluation outside [t0, t0 + n dt]
-        t = t0 + jnp.minimum(k, n - 1).astype(dt.dtype) * dt
+        t = _step_time(t0, dt, jnp.minimum(k, n - 1))
         return tuple(torque_fn(t + c * dt) for c in nodes)
 
     def step(carry, x):
         (q, v), u_now = carry
         k, u_k = x
-        t = t0 + k.astype(dt.dtype) * dt
+        t = _step_time(t0, dt, k)
         if torque_fn is None:
             u = functools.partial(input_at, t, dt, u_k)
             u_next = u_now
@@ -478,32 +496,13 @@ at most this many values (``n_steps * nodes * 4``; 16 MiB in float64, about
 loop instead. Either way it is never evaluated past ``t0 + n dt``."""
 
 
-@functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n"))
+@functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n", "per_robot"))
 def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every, batch,
-                      batch_tile):
-    nodes = integrators.get(method).nodes
-    shared = jax.eval_shape(fn, jnp.asarray(t0, jnp.result_type(state0.pose))).shape == (4,)
-    if shared and n * len(nodes) * 4 <= PRECOMPUTED_TORQUES_MAX:
-        # The same times as the loop forms them (t0 + k dt, then + c dt), evaluated at once:
-        # the loop then reads samples, with no sin/cos of the torque history inside it.
-        dtype = jnp.result_type(state0.pose, state0.phi_dot)
-        dt_, t0_ = jnp.asarray(dt, dtype), jnp.asarray(t0, dtype)
-        t = t0_ + jnp.arange(n).astype(dtype) * dt_
-        values = jax.vmap(lambda tk: jnp.stack([fn(tk + c * dt_) for c in nodes]))(t)  # (n, nodes, 4)
-        row = {c: i for i, c in enumerate(nodes)}
-
-        def input_at(t, dt, u_k, c):
-            return u_k[row[c]]
-
-        return _integrate(
-            params, state0, dt, t0, n, _component_first(values, batch, n_lead=2), input_at, model, method, sign,
-            slope, checkpoint_every, save_every, batch, batch_tile,
-        )
-
+                      batch_tile, per_robot):
     def torque_fn(t):
         return _component_first(fn(t), batch)
 
     return _integrate(
         params, state0, dt, t0, n, None, None, model, method, sign, slope, checkpoint_every, save_every, batch,
-        batch_tile, torque_fn,
+        batch_tile, torque_fn, torque_fn_shared=not per_robot,
     )
