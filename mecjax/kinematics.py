@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._components import unstack
 from .params import RobotParams
 
 # Direction of torques/wheel speeds that no slip-free motion can absorb:
@@ -117,7 +118,7 @@ def wheel_speeds(inv_rho, L, v_body: jax.Array) -> jax.Array:
     Returns:
         (4, ...) wheel speeds [rad/s].
     """
-    v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
+    v_x, v_y, beta_dot = unstack(v_body)
     w = L * beta_dot
     return jnp.stack([v_x - v_y - w, v_x + v_y + w, v_x + v_y - w, v_x - v_y + w]) * inv_rho
 
@@ -165,7 +166,7 @@ def body_velocity(k, k_beta, phi_dot: jax.Array) -> jax.Array:
     Returns:
         (3, ...) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
     """
-    p1, p2, p3, p4 = phi_dot[0], phi_dot[1], phi_dot[2], phi_dot[3]
+    p1, p2, p3, p4 = unstack(phi_dot)
     # Summed in pairs, so that mirror-symmetric wheel speeds (p1 = p4, p2 = p3: no yaw)
     # give exactly zero yaw rate in floating point.
     return jnp.stack([k * ((p1 + p2) + (p3 + p4)), k * ((p2 - p1) + (p3 - p4)), k_beta * ((p2 - p1) + (p4 - p3))])
@@ -241,8 +242,8 @@ def rotate_to_world(cos_beta, sin_beta, v_body: jax.Array) -> jax.Array:
     Returns:
         (3, ...) ``[x_dot, y_dot, beta_dot]``.
     """
-    v_x, v_y = v_body[0], v_body[1]
-    return jnp.stack([cos_beta * v_x - sin_beta * v_y, sin_beta * v_x + cos_beta * v_y, v_body[2]])
+    v_x, v_y, beta_dot = unstack(v_body)
+    return jnp.stack([cos_beta * v_x - sin_beta * v_y, sin_beta * v_x + cos_beta * v_y, beta_dot])
 
 
 def _se2_increment(d: jax.Array) -> jax.Array:

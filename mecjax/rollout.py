@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import integrators, kinematics
+from ._components import unstack
 from .friction import DEFAULT_SLOPE, SIGNS
 from .models import MODULES
 from .params import FIELDS, RobotParams, check_for_model
@@ -46,9 +47,10 @@ class _System(NamedTuple):
         v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v)
         if not self.carry_rotation:
             pose, _ = q
-            return kinematics.body_to_world(pose[2], v_body), v
-        _, (c, s), _ = q
-        beta_dot = v_body[2]
+            return kinematics.body_to_world(unstack(pose)[2], v_body), v
+        _, rotation, _ = q
+        c, s = unstack(rotation)
+        beta_dot = unstack(v_body)[2]
         return kinematics.rotate_to_world(c, s, v_body), jnp.stack([-s * beta_dot, c * beta_dot]), v
 
     def vdot(self, t, q, v, tau):

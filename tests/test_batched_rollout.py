@@ -144,6 +144,64 @@ def test_rk4_calls_no_sin_or_cos_per_step():
         assert ops.get("tanh", 0) == (16 if method == "rk4" else 4) * N, (method, ops)  # the friction signs
 
 
+def _primitives_in_loops(fn, *args) -> dict:
+    """Number of equations of each primitive inside the scans of ``fn(*args)``'s jaxpr."""
+    counts: dict = {}
+
+    def visit(jaxpr, in_loop):
+        for eqn in jaxpr.eqns:
+            if in_loop:
+                counts[eqn.primitive.name] = counts.get(eqn.primitive.name, 0) + 1
+            for value in eqn.params.values():
+                for sub in value if isinstance(value, (tuple, list)) else (value,):
+                    if isinstance(sub, jax.extend.core.ClosedJaxpr):
+                        visit(sub.jaxpr, in_loop or eqn.primitive.name == "scan")
+                    elif isinstance(sub, jax.extend.core.Jaxpr):
+                        visit(sub, in_loop or eqn.primitive.name == "scan")
+
+    visit(jax.make_jaxpr(fn)(*args).jaxpr, False)
+    return counts
+
+
+@pytest.mark.parametrize("model", ["paper", "rigid"])
+@pytest.mark.parametrize("method", ["rk4", "semi_implicit_euler", "euler"])
+def test_reverse_mode_loop_has_no_pad(model, method):
+    """Reverse mode turns each component index ``x[i]`` into a ``pad`` of the whole array and an
+    ``add``, one small kernel each per component and stage: 50 of the 78 kernels of the paper
+    model's backward RK4 step at 512 robots, 2.5x its cost. The step splits components with
+    ``lax.split`` (``mecjax._components.unstack``), whose transpose is one ``concatenate``; the
+    loops of a gradient must hold no ``pad``."""
+    s = standard_state()
+    u = standard_torques(N)
+
+    def loss(p):
+        return jnp.sum(mecjax.rollout(p, s, u, DT, model=model, method=method).pose ** 2)
+
+    forward = _primitives_in_loops(loss, _robots(3))
+    backward = _primitives_in_loops(jax.grad(loss), _robots(3))
+    assert forward.get("tanh", 0) > 0 and backward.get("tanh", 0) > 0  # the walk does reach the loops
+    assert backward.get("pad", 0) == 0, backward
+
+
+def test_unstack_splits_like_indexing_and_transposes_to_a_concatenate():
+    from mecjax._components import unstack
+
+    x = jnp.arange(12.0).reshape(4, 3)
+    parts = unstack(x)
+    assert len(parts) == 4
+    for i, part in enumerate(parts):
+        np.testing.assert_array_equal(part, x[i])
+    weights = jnp.arange(1.0, 5.0)
+
+    def f(x):
+        return sum(w * jnp.sum(p**2) for w, p in zip(weights, unstack(x)))
+
+    np.testing.assert_allclose(jax.grad(f)(x), 2 * weights[:, None] * x)
+    ops = jax.make_jaxpr(jax.grad(f))(x).jaxpr.eqns
+    names = [e.primitive.name for e in ops]
+    assert "pad" not in names and "concatenate" in names
+
+
 def test_carried_rotation_tracks_the_heading_over_a_long_fast_spin():
     """A coasting spin at 3 rad/s for 20 s (60 rad of turning, no friction) on the rigid model.
     The body velocity turns in the body frame at (m_pc/m_e) beta_dot, so the world velocity, of

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import kinematics
+from .._components import unstack
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..friction import sign as sign_function
 from ..params import RobotParams
@@ -131,7 +132,7 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
         (4, ...) wheel accelerations [rad/s^2].
     """
     Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
-    Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
+    Q1, Q2, Q3, Q4 = unstack(Q)
     d23, d14 = Q2 - Q3, Q1 - Q4
     return jnp.stack(
         [

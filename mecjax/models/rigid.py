@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import kinematics
+from .._components import unstack
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..params import RobotParams
 from ._common import body_mass_diagonal, friction_reduced_torques, matvec, wheel_forces
@@ -132,8 +133,8 @@ def coefficients(params: RobotParams) -> Coefficients:
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
     """``dV/dt`` from the coefficients, component-first: the three equations of the module docstring."""
     Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
-    Q1, Q2, Q3, Q4 = Q[0], Q[1], Q[2], Q[3]
-    v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
+    Q1, Q2, Q3, Q4 = unstack(Q)
+    v_x, v_y, beta_dot = unstack(v_body)
     return jnp.stack(
         [
             c.force * ((Q1 + Q2) + (Q3 + Q4)) + c.coriolis * beta_dot * v_y,
