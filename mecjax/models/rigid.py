@@ -102,6 +102,9 @@ class Coefficients(NamedTuple):
         friction: ``N f`` (3.47) [N m].
         inv_rho, L: ``1/rho`` [1/m] and ``L`` [m] of the inverse kinematics (2.5)-(2.8).
         k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+        pair, spin, coriolis_pair: the same model in wheel space, for :func:`wheel_acceleration`:
+            ``2 / (rho^2 m_e)`` [1/(kg m^2)], ``L^2 / (rho^2 I_e)`` [1/(kg m^2)] and
+            ``m_pc rho / (8 L m_e)`` [-] (``J dV/dt`` written out; see there).
     """
 
     force: jax.Array
@@ -112,6 +115,9 @@ class Coefficients(NamedTuple):
     L: jax.Array
     k: jax.Array
     k_beta: jax.Array
+    pair: jax.Array
+    spin: jax.Array
+    coriolis_pair: jax.Array
 
 
 def coefficients(params: RobotParams) -> Coefficients:
@@ -127,7 +133,7 @@ def coefficients(params: RobotParams) -> Coefficients:
     rho, L = params.rho, params.L
     k, k_beta = kinematics.forward_coefficients(params)
     return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, 1.0 / rho, L,
-                        k, k_beta)
+                        k, k_beta, 2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e))
 
 
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
@@ -160,9 +166,24 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
 
     Returns:
         (4, ...) wheel accelerations [rad/s^2] in the range of ``J``.
+
+    ``J dV/dt`` with ``V = J_od phi_dot`` (2.5)-(2.8), (2.16)-(2.18) and the
+    body accelerations of the module docstring, multiplied out: the wheel
+    pairs (1, 4) and (2, 3) share a translational part and differ by the yaw
+    part, which gives
+    ``phi_ddot_1,4 = pair (Q1 + Q4) + coriolis_pair w (p2 + p3) -/+ spin e`` and
+    ``phi_ddot_2,3 = pair (Q2 + Q3) - coriolis_pair w (p1 + p4) +/- spin e``,
+    with ``e = (Q2 - Q1) + (Q4 - Q3)`` and ``w = (p2 - p1) + (p4 - p3)`` (the
+    yaw rate times ``4 L / rho``). Written this way the loop of a rollout has
+    four coefficients instead of seven, and its gradient accumulates four.
     """
-    v_body = kinematics.body_velocity(c.k, c.k_beta, phi_dot)
-    return kinematics.wheel_speeds(c.inv_rho, c.L, _body_acceleration(c, v_body, phi_dot, tau, sign, slope))
+    Q1, Q2, Q3, Q4 = unstack(friction_reduced_torques(c.friction, phi_dot, tau, sign, slope))
+    p1, p2, p3, p4 = unstack(phi_dot)
+    w = (p2 - p1) + (p4 - p3)  # in pairs: exactly 0 for mirror-symmetric wheel speeds
+    yaw = c.spin * ((Q2 - Q1) + (Q4 - Q3))
+    along = c.pair * (Q1 + Q4) + c.coriolis_pair * w * (p2 + p3)
+    across = c.pair * (Q2 + Q3) - c.coriolis_pair * w * (p1 + p4)
+    return jnp.stack([along - yaw, across + yaw, across - yaw, along + yaw])
 
 
 def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAULT_SLOPE, null_space=0.0):
