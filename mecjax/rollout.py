@@ -135,7 +135,7 @@ def rollout(
     n_steps: int | None = None,
     sign: str = "smooth",
     slope=DEFAULT_SLOPE,
-    checkpoint_every: int | None = None,
+    checkpoint_every: int | None = 1,
     save_every: int = 1,
     batch_tile: int | str | None = "auto",
 ) -> Trajectory:
@@ -171,10 +171,16 @@ def rollout(
         n_steps: number of steps, for a torque function.
         sign: ``"smooth"`` (4.2) or ``"exact"`` sign in the rolling friction.
         slope: slope of the smooth sign [s/rad].
-        checkpoint_every: if given, rematerialise the scan in chunks of this
-            many steps (``jax.checkpoint``): reverse-mode memory then grows
-            with ``n / checkpoint_every + checkpoint_every`` instead of ``n``,
-            at the cost of one more forward pass.
+        checkpoint_every: what reverse mode keeps of the loop (``jax.checkpoint``):
+            the state every ``checkpoint_every`` steps, recomputing the steps in
+            between, so its memory grows with ``n / checkpoint_every +
+            checkpoint_every`` states. The default, ``1``, keeps each step's
+            state and recomputes the step's intermediates: on CPU this is also
+            the fastest gradient (3-4x the forward rollout; ``None``, which
+            stores every intermediate of every step, takes 9-11x and several
+            times the memory; see ``docs/performance.md``). Larger values trade
+            one more forward pass for memory, for very long rollouts.
+            Forward-mode derivatives and plain evaluation are unaffected.
         save_every: keep every ``save_every``-th state only (it must divide
             the number of steps ``n``); ``save_every=n`` keeps the initial and
             the final state, so a large batch does not materialise its
@@ -257,6 +263,8 @@ def _scan(step, carry, xs, checkpoint_every):
     """``lax.scan`` of ``step``, optionally checkpointed in chunks (nested scans)."""
     if checkpoint_every is None:
         return jax.lax.scan(step, carry, xs)
+    if checkpoint_every == 1:
+        return jax.lax.scan(jax.checkpoint(step), carry, xs)
     n = jax.tree_util.tree_leaves(xs)[0].shape[0]
     k = min(checkpoint_every, n)
     n_chunks, rest = divmod(n, k)

@@ -229,9 +229,27 @@ def test_checkpoint_every_identical_trajectory():
 
 @pytest.mark.slow
 def test_checkpoint_every_identical_gradient():
-    """The gradient with respect to every parameter through 50 steps in chunks of 7 (remainder 1)."""
+    """The gradient with respect to every parameter through 50 steps: every intermediate stored
+    (``None``), every step rematerialised (``1``, the default) and chunks of 7 (remainder 1)."""
     x0 = jnp.ones(11)
     g0 = jax.grad(rollout_loss)(x0)
-    g1 = jax.grad(lambda x: rollout_loss(x, checkpoint_every=7))(x0)
-    np.testing.assert_allclose(g1, g0, rtol=1e-12, atol=1e-16)
+    for ce in (1, 7):
+        g1 = jax.grad(lambda x: rollout_loss(x, checkpoint_every=ce))(x0)
+        np.testing.assert_allclose(g1, g0, rtol=1e-12, atol=1e-16)
     assert float(jnp.min(jnp.abs(g0))) > 0
+
+
+def test_default_gradient_keeps_states_not_intermediates():
+    """By default reverse mode keeps one state a step and recomputes the step: XLA's buffer
+    assignment for a 2,000-step gradient needs under half the memory of storing everything."""
+    from mecjax.benchmarks.timing import memory
+
+    p = mecjax.RobotParams.paper()
+    s, u = _state(p), jnp.full((2000, 4), 0.05)
+
+    def peak(**kw):
+        loss = lambda p: jnp.sum(mecjax.rollout(p, s, u, 1e-3, **kw).pose ** 2)
+        return memory(jax.jit(jax.grad(loss)).lower(p).compile())["peak_bytes"]
+
+    default, stored = peak(), peak(checkpoint_every=None)
+    assert default < 0.5 * stored, (default, stored)

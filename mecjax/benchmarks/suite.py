@@ -590,8 +590,9 @@ def _remat_fields(remat, fwd):
 
 
 GRADIENT_MODES = (("reverse", "reverse_ratio"), ("reverse_remat", "reverse_remat_ratio"), ("jacfwd", "jacfwd_ratio"))
-"""The gradient modes measured: reverse (``jax.grad``), reverse with every step rematerialised
-(``rollout(..., checkpoint_every=1)``) and forward mode; the key of each one's cost ratio."""
+"""The gradient modes measured: reverse (``jax.grad``) storing every intermediate
+(``checkpoint_every=None``), reverse with every step rematerialised (``checkpoint_every=1``,
+``rollout``'s default) and forward mode; the key of each one's cost ratio."""
 
 
 def _best_mode(row, suffix=""):
@@ -618,7 +619,7 @@ def section_memory(settings) -> list:
     rows = []
     p = _robot0()
     for n in settings.memory_steps:
-        for k in (None, int(round(math.sqrt(n)))):
+        for k in (None, 1, int(round(math.sqrt(n)))):
             for mode in ("reverse", "jacfwd"):
                 if mode == "jacfwd" and k is not None:
                     continue  # forward mode stores nothing per step: checkpointing changes nothing
@@ -976,8 +977,9 @@ def markdown(report) -> str:
         out.append("")
     grad = report.get("gradient", [])
     if grad:
-        out.append("| model | batch | steps | forward [ms] | reverse (`jax.grad`) | reverse, every step "
-                   "rematerialised (`checkpoint_every=1`) | forward mode (`jax.jvp` per field) | same in CPU time: "
+        out.append("| model | batch | steps | forward [ms] | reverse, all stored (`checkpoint_every=None`) | "
+                   "reverse, every step rematerialised (`checkpoint_every=1`, the default) | forward mode "
+                   "(`jax.jvp` per field) | same in CPU time: "
                    "reverse, remat, forward | compile fwd / rev / remat / forward mode [s] |")
         out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in grad:
