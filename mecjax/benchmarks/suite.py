@@ -45,7 +45,7 @@ from ..params import FIELDS
 from ..rollout import rollout
 from . import ceiling as ceiling_mod
 from . import external, numpy_baseline, workload
-from .timing import compile_and_time, cost, machine, memory, time_calls
+from .timing import compile_and_time, compile_and_time_interleaved, cost, machine, memory, time_calls
 
 MODELS = ("paper", "rigid")
 METHODS = ("rk4", "semi_implicit_euler")
@@ -521,10 +521,9 @@ def section_gradient(settings) -> list:
     p = _robot0()
     for model in MODELS:
         loss = _loss_fn(n, model=model)
-        fwd = compile_and_time(loss, p, budget_s=settings.budget_s)
-        rev = compile_and_time(jax.grad(loss), p, budget_s=settings.budget_s)
-        remat = compile_and_time(jax.grad(_loss_fn(n, checkpoint_every=1, model=model)), p, budget_s=settings.budget_s)
-        jf = compile_and_time(jax.jacfwd(loss), p, budget_s=settings.budget_s)
+        fwd, rev, remat, jf = _gradient_timings(
+            p, settings, loss, jax.grad(loss), jax.grad(_loss_fn(n, checkpoint_every=1, model=model)),
+            jax.jacfwd(loss))
         g_rev = rev["compiled"](p)
         g_fwd = jf["compiled"](p)
         diff = max(float(jnp.abs(a - b) / (jnp.abs(a) + 1e-300)) for a, b in
@@ -561,10 +560,8 @@ def section_gradient(settings) -> list:
             return jax.vmap(lambda t: jax.jvp(losses, (pb,), (t,))[1])(stacked)  # (fields, batch)
 
         remat_losses = _batch_loss_fn(n, b, model=model, checkpoint_every=1)
-        fwd = compile_and_time(loss, pb, budget_s=settings.budget_s)
-        rev = compile_and_time(jax.grad(loss), pb, budget_s=settings.budget_s)
-        remat = compile_and_time(jax.grad(lambda pb: jnp.sum(remat_losses(pb))), pb, budget_s=settings.budget_s)
-        jf = compile_and_time(jac_forward, pb, budget_s=settings.budget_s)
+        fwd, rev, remat, jf = _gradient_timings(pb, settings, loss, jax.grad(loss),
+                                                jax.grad(lambda pb: jnp.sum(remat_losses(pb))), jac_forward)
         g_rev = jnp.stack([getattr(rev["compiled"](pb), name) for name in FIELDS])
         g_fwd = jf["compiled"](pb)
         diff = float(jnp.max(jnp.abs(g_rev - g_fwd) / (jnp.abs(g_rev) + 1e-300)))
@@ -581,6 +578,14 @@ def section_gradient(settings) -> list:
              f"jacfwd x{row['jacfwd_ratio']:.2f} (agree to {diff:.1e})")
         rows.append(row)
     return rows
+
+
+def _gradient_timings(params, settings, forward, reverse, reverse_remat, jacfwd):
+    """The forward rollout and the three gradient modes compiled, then timed in turn (their ratios
+    under the same load)."""
+    fns = dict(forward=forward, reverse=reverse, reverse_remat=reverse_remat, jacfwd=jacfwd)
+    out = compile_and_time_interleaved(fns, params, budget_s=settings.budget_s)
+    return tuple(out[name] for name in fns)
 
 
 def _remat_fields(remat, fwd):

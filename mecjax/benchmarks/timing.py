@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform
@@ -37,6 +38,54 @@ def time_calls(call: Callable[[], object], *, min_runs: int = 3, max_runs: int =
         cpu.append(time.process_time() - c)
     return {"median_s": statistics.median(times), "min_s": min(times), "runs": len(times), "warmup_s": warmup,
             "median_cpu_s": statistics.median(cpu)}
+
+
+def time_interleaved(calls: dict, *, min_runs: int = 3, max_runs: int = 15, budget_s: float = 2.0) -> dict:
+    """:func:`time_calls` for several calls at once, timed in turn (``a, b, c, a, b, c, ...``).
+
+    Ratios between the calls are then measured under the same machine
+    state: on a shared machine, timing one call after the other lets the
+    load change between them.
+
+    Args:
+        calls: name -> ``call()``.
+        budget_s: the time budget of each call.
+
+    Returns:
+        name -> the :func:`time_calls` dict.
+    """
+    warmup = {}
+    for name, call in calls.items():
+        t = time.perf_counter()
+        _block(call())
+        warmup[name] = time.perf_counter() - t
+    times = {name: [] for name in calls}
+    cpu = {name: [] for name in calls}
+
+    def more():
+        n = len(next(iter(times.values())))
+        return n < min_runs or (n < max_runs and all(sum(v) < budget_s for v in times.values()))
+
+    while more():
+        for name, call in calls.items():
+            t, c = time.perf_counter(), time.process_time()
+            _block(call())
+            times[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - c)
+    return {name: {"median_s": statistics.median(times[name]), "min_s": min(times[name]), "runs": len(times[name]),
+                   "warmup_s": warmup[name], "median_cpu_s": statistics.median(cpu[name])} for name in calls}
+
+
+def compile_and_time_interleaved(fns: dict, *args, **kwargs) -> dict:
+    """:func:`compile_and_time` for several functions of the same ``args``, timed with :func:`time_interleaved`."""
+    compiled, out = {}, {}
+    for name, fn in fns.items():
+        t, c = time.perf_counter(), time.process_time()
+        compiled[name] = jax.jit(fn).lower(*args).compile()
+        out[name] = {"compile_s": time.perf_counter() - t, "compile_cpu_s": time.process_time() - c,
+                     "compiled": compiled[name]}
+    timed = time_interleaved({name: functools.partial(c, *args) for name, c in compiled.items()}, **kwargs)
+    return {name: {**timed[name], **out[name]} for name in fns}
 
 
 def compile_and_time(fn: Callable, *args, **kwargs) -> dict:
