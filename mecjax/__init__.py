@@ -8,6 +8,7 @@ JAX's configuration; for float64 call
 """
 
 from . import (
+    adaptive,
     dynamics,
     excitation,
     friction,
@@ -34,6 +35,7 @@ __all__ = [
     "State",
     "Trajectory",
     "rollout",
+    "adaptive",
     "dynamics",
     "excitation",
     "friction",

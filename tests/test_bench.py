@@ -186,9 +186,21 @@ def test_equal_accuracy_section_goal_and_tables(capsys):
     assert goal["goal"] == 50 and goal["met"] == (goal["value"] >= 50)
     assert goal["value"] == min(r["speedup_equal_accuracy"] for r in rows if r["rtol"] == 1e-4)
     assert not report["goals"]["scipy_speedup_equal_accuracy_min_rtol_1e-12"]["met"]
+    for r in rows:  # the adaptive solver: the loosest tried tolerance as accurate as SciPy, or none
+        tried = [r["rtol"] * f for f in suite.ADAPTIVE_RTOL_FACTORS]
+        assert r["adaptive_rtol"] in tried
+        if r["adaptive_reached"]:
+            assert r["adaptive_success"] and r["adaptive_error"] <= r["scipy_error"]
+            assert r["speedup_equal_accuracy_adaptive"] == pytest.approx(r["scipy_s"] / r["adaptive_s"])
+        else:
+            assert r["adaptive_rtol"] == tried[-1]
+    loose = [r for r in rows if r["rtol"] == 1e-4]
+    assert all(r["adaptive_reached"] for r in loose)
+    best = report["goals"]["scipy_speedup_equal_accuracy_best_min_rtol_0.0001"]
+    assert best["value"] == min(max(r["speedup_equal_accuracy_adaptive"], r["speedup_equal_accuracy"]) for r in loose)
     assert "equal accuracy" in capsys.readouterr().out
     md = suite.markdown(report)
-    assert "speed-up at equal accuracy" in md and "final-state error" in md
+    assert "speed-up at equal accuracy" in md and "final-state error" in md and "mecjax adaptive" in md
 
 
 # ------------------------------------------------------------ compile time

@@ -403,7 +403,7 @@ def _state_vector(s, i=0):
 
 
 def section_equal_accuracy(settings) -> list:
-    """SciPy ``solve_ivp`` (DOP853) against mecjax RK4 at equal accuracy, one trajectory.
+    """SciPy ``solve_ivp`` (DOP853) against mecjax RK4, and mecjax's adaptive solver, at equal accuracy, one trajectory.
 
     For each model, on robot 0 of the workload over ``settings.equal_accuracy_t1``
     (10 s): the reference is DOP853 at rtol = atol = :data:`REFERENCE_TOL`;
@@ -485,11 +485,49 @@ def section_equal_accuracy(settings) -> list:
             if at_1ms is not None:
                 row.update(mecjax_1ms_error=at_1ms["error"], mecjax_1ms_s=at_1ms["median_s"],
                            speedup_fixed_1ms=sp["median_s"] / at_1ms["median_s"])
+            row.update(_adaptive_at_equal_accuracy(model, rtol, t1, ref, sp, settings))
             _log(f"equal accuracy {model} rtol={rtol:g}: SciPy error {sp['error']:.2e} in {sp['median_s']:.3f} s; "
                  + (f"RK4 dt={dt * 1e3:g} ms error {row['mecjax_error']:.2e}: x{row['speedup_equal_accuracy']:.1f}"
-                    if dt is not None else "no RK4 step reaches it"))
+                    if dt is not None else "no RK4 step reaches it")
+                 + (f"; adaptive rtol={row['adaptive_rtol']:.3g} error {row['adaptive_error']:.2e} in "
+                    f"{row['adaptive_s'] * 1e3:.2f} ms: x{row['speedup_equal_accuracy_adaptive']:.1f}"
+                    if row.get("adaptive_reached") else "; adaptive: not reached"))
             rows.append(row)
     return rows
+
+
+ADAPTIVE_RTOL_FACTORS = (1.0, 1 / 3, 1 / 10, 1 / 30, 1 / 100)
+"""The tolerances :func:`_adaptive_at_equal_accuracy` tries, as fractions of SciPy's ``rtol``."""
+
+
+def _adaptive_at_equal_accuracy(model, rtol, t1, ref, scipy_row, settings) -> dict:
+    """mecjax's adaptive Dormand-Prince 5(4) (:func:`mecjax.adaptive.solve`) on the same trajectory:
+    the loosest tolerance of ``rtol * ADAPTIVE_RTOL_FACTORS`` (atol = tolerance / 100, as SciPy's)
+    that is at least as accurate as SciPy, timed like the RK4 rows (batch 1, float64)."""
+    from ..adaptive import solve
+    from ..state import State
+
+    p = _robot0()
+    s0 = State.zeros(jnp.float64)
+    out = dict(adaptive_reached=False)
+    for factor in ADAPTIVE_RTOL_FACTORS:
+        tol = rtol * factor
+
+        def fn(p, tol=tol):
+            sol = solve(p, s0, workload.torque, t1, model=model, rtol=tol, atol=tol * 1e-2)
+            return sol.state, sol.n_steps, sol.n_rejected, sol.success
+
+        r = compile_and_time(fn, p, budget_s=settings.budget_s)
+        state, n_steps, n_rejected, success = r["compiled"](p)
+        error = float(np.abs(_state_vector(jax.tree_util.tree_map(lambda x: x[None], state)) - ref).max())
+        out.update(adaptive_rtol=tol, adaptive_error=error, adaptive_s=r["median_s"],
+                   adaptive_cpu_s=r["median_cpu_s"], adaptive_compile_s=r["compile_s"],
+                   adaptive_steps=int(n_steps), adaptive_rejected=int(n_rejected), adaptive_success=bool(success))
+        if bool(success) and error <= scipy_row["error"]:
+            out.update(adaptive_reached=True, speedup_equal_accuracy_adaptive=scipy_row["median_s"] / r["median_s"],
+                       speedup_equal_accuracy_adaptive_cpu=scipy_row["median_cpu_s"] / r["median_cpu_s"])
+            break
+    return out
 
 
 # --------------------------------------------------------------- gradient
@@ -721,6 +759,15 @@ def goals(report) -> dict:
         if missed:
             g["note"] = f"no RK4 step of the grid reaches SciPy's accuracy for {', '.join(missed)}"
         out[f"scipy_speedup_equal_accuracy_min_rtol_{rtol:g}"] = g
+        if all(r.get("adaptive_reached") for r in rs):
+            v = min(r["speedup_equal_accuracy_adaptive"] for r in rs)
+            out[f"scipy_speedup_equal_accuracy_adaptive_min_rtol_{rtol:g}"] = dict(
+                value=v, goal=50, met=v >= 50,
+                note="min over models, one trajectory, mecjax.adaptive.solve at the loosest tolerance as accurate as SciPy")
+            best = min(max(r["speedup_equal_accuracy_adaptive"], r["speedup_equal_accuracy"] or 0.0) for r in rs)
+            out[f"scipy_speedup_equal_accuracy_best_min_rtol_{rtol:g}"] = dict(
+                value=best, goal=50, met=best >= 50,
+                note="min over models of mecjax's faster way (fixed-step RK4 or adaptive) to SciPy's accuracy, one trajectory")
         if not missed and all("speedup_equal_accuracy_batch" in r for r in rs):
             v = min(r["speedup_equal_accuracy_batch"] for r in rs)
             out[f"scipy_speedup_equal_accuracy_per_trajectory_in_batch_min_rtol_{rtol:g}"] = dict(
@@ -798,6 +845,9 @@ def table(report) -> str:
                   f"{r['mecjax_s'] * 1e3:.2f} ms -> x{r['speedup_equal_accuracy']:.1f} at equal accuracy")
         else:
             mj = "no RK4 step of the grid reaches it"
+        if r.get("adaptive_reached"):
+            mj += (f"; adaptive rtol {r['adaptive_rtol']:.3g} error {r['adaptive_error']:.2e}, "
+                   f"{r['adaptive_s'] * 1e3:.2f} ms -> x{r['speedup_equal_accuracy_adaptive']:.1f}")
         fixed = f" (x{r['speedup_fixed_1ms']:.1f} at fixed 1 ms)" if "speedup_fixed_1ms" in r else ""
         rows.append(("equal accuracy", f"{r['model']} {r['method']} t1={r['t1']:g} s",
                      f"SciPy error {r['scipy_error']:.2e}, {r['scipy_s'] * 1e3:.1f} ms/trajectory; {mj}{fixed}"))
@@ -972,6 +1022,18 @@ def markdown(report) -> str:
                        + (f"x{r['speedup_fixed_1ms']:.1f} |" if "speedup_fixed_1ms" in r else "- |")
                        + (f" x{r['speedup_equal_accuracy_batch']:.0f} (batch {r['batch']}) |"
                           if "speedup_equal_accuracy_batch" in r else " - |"))
+        out.append("")
+        out.append("| model | SciPy DOP853 rtol | SciPy error | mecjax adaptive (Dormand-Prince 5(4)) rtol | steps "
+                   "(rejected) | mecjax error | mecjax [ms/trajectory] | speed-up at equal accuracy (CPU time) |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in eq:
+            if "adaptive_rtol" not in r:
+                continue
+            speed = (f"x{r['speedup_equal_accuracy_adaptive']:.1f} (x{r['speedup_equal_accuracy_adaptive_cpu']:.1f})"
+                     if r["adaptive_reached"] else "not reached")
+            out.append(f"| {r['model']} | {r['rtol']:g} | {r['scipy_error']:.2e} | {r['adaptive_rtol']:.3g} | "
+                       f"{r['adaptive_steps']} ({r['adaptive_rejected']}) | {r['adaptive_error']:.2e} | "
+                       f"{r['adaptive_s'] * 1e3:.2f} | {speed} |")
         out.append("")
         out.append("| model | mecjax RK4 dt [ms] | steps | final-state error | time per trajectory [ms] | compile [s] |")
         out.append("|---|---:|---:|---:|---:|---:|")
