@@ -45,7 +45,7 @@ from ..params import FIELDS
 from ..rollout import rollout
 from . import ceiling as ceiling_mod
 from . import external, numpy_baseline, workload
-from .timing import compile_and_time, compile_and_time_interleaved, cost, machine, memory, time_calls
+from .timing import compile_and_time, compile_and_time_interleaved, cost, machine, memory, time_calls, time_interleaved
 
 MODELS = ("paper", "rigid")
 METHODS = ("rk4", "semi_implicit_euler")
@@ -244,14 +244,21 @@ def section_baselines(settings, forward_rows) -> list:
                 n = int(min(settings.n_steps, max(100, settings.diffrax_work // batch)))
                 fn = external.diffrax_final_states(model, n)
                 args = (workload.batch_params(batch), jnp.zeros((batch, 11)))
-                t = compile_and_time(fn, *args, budget_s=settings.budget_s)
+                # mecjax on exactly the same number of steps, timed in turn with diffrax (same load)
+                mj_fn = mecjax_final_state(model, "rk4", n, workload.DT)
+                mj_args = (workload.batch_params(batch), workload.batch_state(batch))
+                t0 = time.perf_counter()
+                compiled = jax.jit(fn).lower(*args).compile()
+                compile_s = time.perf_counter() - t0
+                mj = jax.jit(mj_fn).lower(*mj_args).compile()
+                timed = time_interleaved({"diffrax": lambda: compiled(*args), "mecjax": lambda: mj(*mj_args)},
+                                         budget_s=settings.budget_s)
+                t, ref = timed["diffrax"], timed["mecjax"]
                 row = dict(impl="diffrax", model=model, method="rk4", dtype="float64", batch=batch, n_steps=n,
-                           compile_s=t["compile_s"], median_s=t["median_s"], runs=t["runs"],
+                           compile_s=compile_s, median_s=t["median_s"], runs=t["runs"],
                            robot_steps_per_s=batch * n / t["median_s"])
-                # mecjax on exactly the same number of steps
-                ref = forward_row(model, "rk4", "float64", batch, n, settings)
-                row["mecjax_robot_steps_per_s"] = ref["robot_steps_per_s"]
-                row["mecjax_speedup"] = ref["robot_steps_per_s"] / row["robot_steps_per_s"]
+                row["mecjax_robot_steps_per_s"] = batch * n / ref["median_s"]
+                row["mecjax_speedup"] = t["median_s"] / ref["median_s"]
                 row["median_cpu_s"] = t["median_cpu_s"]
                 row["mecjax_speedup_cpu"] = t["median_cpu_s"] / ref["median_cpu_s"]
                 _log(f"diffrax {model} B={batch}: {row['robot_steps_per_s']:.3g} (mecjax x{row['mecjax_speedup']:.1f})")
