@@ -100,7 +100,6 @@ class Coefficients(NamedTuple):
         coriolis: ``m_pc / m_e`` [-]: weight of the velocity-product term.
         yaw: ``L / (rho I_e)`` [1/(kg m^2)]: yaw acceleration per unit wheel-force sum.
         friction: ``N f`` (3.47) [N m].
-        inv_rho, L: ``1/rho`` [1/m] and ``L`` [m] of the inverse kinematics (2.5)-(2.8).
         k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
         pair, spin, coriolis_pair: the same model in wheel space, for :func:`wheel_acceleration`:
             ``2 / (rho^2 m_e)`` [1/(kg m^2)], ``L^2 / (rho^2 I_e)`` [1/(kg m^2)] and
@@ -111,8 +110,6 @@ class Coefficients(NamedTuple):
     coriolis: jax.Array
     yaw: jax.Array
     friction: jax.Array
-    inv_rho: jax.Array
-    L: jax.Array
     k: jax.Array
     k_beta: jax.Array
     pair: jax.Array
@@ -132,8 +129,8 @@ def coefficients(params: RobotParams) -> Coefficients:
     m_e, _, I_e = (d for d in body_mass_diagonal(params))
     rho, L = params.rho, params.L
     k, k_beta = kinematics.forward_coefficients(params)
-    return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, 1.0 / rho, L,
-                        k, k_beta, 2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e))
+    return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, k, k_beta,
+                        2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e))
 
 
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
