@@ -263,8 +263,6 @@ def _scan(step, carry, xs, checkpoint_every):
     """``lax.scan`` of ``step``, optionally checkpointed in chunks (nested scans)."""
     if checkpoint_every is None:
         return jax.lax.scan(step, carry, xs)
-    if checkpoint_every == 1:
-        return jax.lax.scan(jax.checkpoint(step), carry, xs)
     n = jax.tree_util.tree_leaves(xs)[0].shape[0]
     k = min(checkpoint_every, n)
     n_chunks, rest = divmod(n, k)
