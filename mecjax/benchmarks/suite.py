@@ -45,7 +45,8 @@ from ..params import FIELDS
 from ..rollout import rollout
 from . import ceiling as ceiling_mod
 from . import external, numpy_baseline, workload
-from .timing import compile_and_time, compile_and_time_interleaved, cost, machine, memory, time_calls, time_interleaved
+from .timing import (compile_and_time, compile_and_time_interleaved, compile_timed, cost, machine, memory, time_calls,
+                     time_interleaved)
 
 MODELS = ("paper", "rigid")
 METHODS = ("rk4", "semi_implicit_euler")
@@ -247,15 +248,13 @@ def section_baselines(settings, forward_rows) -> list:
                 # mecjax on exactly the same number of steps, timed in turn with diffrax (same load)
                 mj_fn = mecjax_final_state(model, "rk4", n, workload.DT)
                 mj_args = (workload.batch_params(batch), workload.batch_state(batch))
-                t0 = time.perf_counter()
-                compiled = jax.jit(fn).lower(*args).compile()
-                compile_s = time.perf_counter() - t0
-                mj = jax.jit(mj_fn).lower(*mj_args).compile()
-                timed = time_interleaved({"diffrax": lambda: compiled(*args), "mecjax": lambda: mj(*mj_args)},
+                dfx = compile_timed(fn, *args)
+                dfx_run, mj_run = dfx["compiled"], compile_timed(mj_fn, *mj_args)["compiled"]
+                timed = time_interleaved({"diffrax": lambda: dfx_run(*args), "mecjax": lambda: mj_run(*mj_args)},
                                          budget_s=settings.budget_s)
                 t, ref = timed["diffrax"], timed["mecjax"]
                 row = dict(impl="diffrax", model=model, method="rk4", dtype="float64", batch=batch, n_steps=n,
-                           compile_s=compile_s, median_s=t["median_s"], runs=t["runs"],
+                           compile_s=dfx["compile_s"], median_s=t["median_s"], runs=t["runs"],
                            robot_steps_per_s=batch * n / t["median_s"])
                 row["mecjax_robot_steps_per_s"] = batch * n / ref["median_s"]
                 row["mecjax_speedup"] = t["median_s"] / ref["median_s"]
@@ -675,10 +674,9 @@ def section_memory(settings) -> list:
                     continue  # forward mode stores nothing per step: checkpointing changes nothing
                 loss = _loss_fn(n, checkpoint_every=k)
                 grad = jax.grad(loss) if mode == "reverse" else jax.jacfwd(loss)
-                t = time.perf_counter()
-                compiled = jax.jit(grad).lower(p).compile()
-                row = dict(mode=mode, n_steps=n, checkpoint_every=k, compile_s=time.perf_counter() - t,
-                           **memory(compiled))
+                c = compile_timed(grad, p)
+                compiled = c["compiled"]
+                row = dict(mode=mode, n_steps=n, checkpoint_every=k, compile_s=c["compile_s"], **memory(compiled))
                 if n <= settings.memory_time_max_steps:
                     row["median_s"] = time_calls(lambda: compiled(p), budget_s=settings.budget_s)["median_s"]
                 _log(f"memory {mode} n={n} checkpoint={k}: {row['peak_bytes'] / 2**20:.1f} MiB")

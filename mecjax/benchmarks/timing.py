@@ -27,17 +27,7 @@ def time_calls(call: Callable[[], object], *, min_runs: int = 3, max_runs: int =
         ``{"median_s", "min_s", "runs", "warmup_s", "median_cpu_s"}`` (wall
         clock, and this process's CPU time of the median run).
     """
-    t = time.perf_counter()
-    _block(call())
-    warmup = time.perf_counter() - t
-    times, cpu = [], []
-    while len(times) < min_runs or (sum(times) < budget_s and len(times) < max_runs):
-        t, c = time.perf_counter(), time.process_time()
-        _block(call())
-        times.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    return {"median_s": statistics.median(times), "min_s": min(times), "runs": len(times), "warmup_s": warmup,
-            "median_cpu_s": statistics.median(cpu)}
+    return time_interleaved({"call": call}, min_runs=min_runs, max_runs=max_runs, budget_s=budget_s)["call"]
 
 
 def time_interleaved(calls: dict, *, min_runs: int = 3, max_runs: int = 15, budget_s: float = 2.0) -> dict:
@@ -76,15 +66,19 @@ def time_interleaved(calls: dict, *, min_runs: int = 3, max_runs: int = 15, budg
                    "warmup_s": warmup[name], "median_cpu_s": statistics.median(cpu[name])} for name in calls}
 
 
+def compile_timed(fn: Callable, *args) -> dict:
+    """``jax.jit(fn)`` compiled ahead of time for ``args``: ``{"compiled", "compile_s", "compile_cpu_s"}``
+    (tracing, lowering and XLA compilation, by the wall clock and in this process's CPU time, which
+    other processes' load does not inflate)."""
+    t, c = time.perf_counter(), time.process_time()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return {"compiled": compiled, "compile_s": time.perf_counter() - t, "compile_cpu_s": time.process_time() - c}
+
+
 def compile_and_time_interleaved(fns: dict, *args, **kwargs) -> dict:
     """:func:`compile_and_time` for several functions of the same ``args``, timed with :func:`time_interleaved`."""
-    compiled, out = {}, {}
-    for name, fn in fns.items():
-        t, c = time.perf_counter(), time.process_time()
-        compiled[name] = jax.jit(fn).lower(*args).compile()
-        out[name] = {"compile_s": time.perf_counter() - t, "compile_cpu_s": time.process_time() - c,
-                     "compiled": compiled[name]}
-    timed = time_interleaved({name: functools.partial(c, *args) for name, c in compiled.items()}, **kwargs)
+    out = {name: compile_timed(fn, *args) for name, fn in fns.items()}
+    timed = time_interleaved({name: functools.partial(o["compiled"], *args) for name, o in out.items()}, **kwargs)
     return {name: {**timed[name], **out[name]} for name in fns}
 
 
@@ -92,18 +86,10 @@ def compile_and_time(fn: Callable, *args, **kwargs) -> dict:
     """``jax.jit(fn)`` compiled ahead of time for ``args`` (timed), then :func:`time_calls`.
 
     Returns:
-        the :func:`time_calls` dict plus ``compile_s`` (tracing, lowering and
-        XLA compilation, wall clock), ``compile_cpu_s`` (the same in this
-        process's CPU time, which other processes' load does not inflate) and ``compiled`` (the executable, for cost analysis).
+        the :func:`time_calls` dict plus :func:`compile_timed`'s ``compile_s``,
+        ``compile_cpu_s`` and ``compiled`` (the executable, for cost analysis).
     """
-    t, c = time.perf_counter(), time.process_time()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s, compile_cpu_s = time.perf_counter() - t, time.process_time() - c
-    out = time_calls(lambda: compiled(*args), **kwargs)
-    out["compile_s"] = compile_s
-    out["compile_cpu_s"] = compile_cpu_s
-    out["compiled"] = compiled
-    return out
+    return compile_and_time_interleaved({"fn": fn}, *args, **kwargs)["fn"]
 
 
 COMPILE_EVENTS = (
