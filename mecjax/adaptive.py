@@ -26,12 +26,11 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .friction import DEFAULT_SLOPE, SIGNS
 from .models import MODULES
 from .params import RobotParams, check_for_model
-from .rollout import _System, _check_state
+from .rollout import _check_positive, _check_state, _System
 from .state import State
 
 # Dormand-Prince 5(4): nodes c, stage weights a, fifth-order weights b (FSAL: the
@@ -147,8 +146,7 @@ def solve(
         raise ValueError("solve integrates one robot: state0 must have pose (3,), phi (4,), phi_dot (4,); "
                          "use jax.vmap for a batch")
     for name, value in (("rtol", rtol), ("atol", atol), ("dt0", dt0)):
-        if not isinstance(value, jax.core.Tracer) and not (np.all(np.isfinite(value)) and np.all(np.asarray(value) > 0)):
-            raise ValueError(f"{name} must be a positive number, got {value!r}")
+        _check_positive(value, name, "a positive number")
     if not isinstance(t1, jax.core.Tracer) and not isinstance(t0, jax.core.Tracer) and not float(t1) > float(t0):
         raise ValueError(f"t1 must be after t0, got t0={t0!r}, t1={t1!r}")
     if int(max_steps) != max_steps or max_steps < 1:

@@ -115,11 +115,16 @@ def _check_state(state0):
     return batch
 
 
-def _check_dt(dt):
-    if isinstance(dt, jax.core.Tracer):
+def _check_positive(value, name, expected="a positive finite number"):
+    """A concrete ``value`` must be a finite scalar above 0 (traced values are not checked)."""
+    if isinstance(value, jax.core.Tracer):
         return
-    if np.ndim(dt) != 0 or not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    if np.ndim(value) != 0 or not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be {expected}, got {value!r}")
+
+
+def _check_dt(dt):
+    _check_positive(dt, "dt", "a positive finite number of seconds")
 
 
 def rollout(
