@@ -458,8 +458,8 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)  # before any array is made
     parser = argparse.ArgumentParser(prog="mujoco_validation.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", required=True, help="output folder (must be new or empty)")
-    parser.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
+    parser.add_argument("--out", required=True, help="output folder (created if missing; other files in it are kept)")
+    parser.add_argument("--overwrite", action="store_true", help="replace this script's own files (in --out, --write-xml)")
     parser.add_argument("--duration", type=float, default=4.0, help="simulated time per case [s] (default 4)")
     parser.add_argument("--rollers", type=int, default=12, help="rollers per wheel (default 12)")
     parser.add_argument("--timestep", type=float, default=5e-4, help="MuJoCo time step [s] (default 5e-4)")
@@ -471,24 +471,25 @@ def main(argv=None) -> int:
         print(f"{parser.prog}: error: mujoco is not installed (pip install 'mecjax[validation]')", file=sys.stderr)
         return 1
     try:
-        from mecjax.reproduction import prepare_out_dir
+        from mecjax.cli import exit_status
+        from mecjax.outputs import Outputs, in_folder
 
         if not (args.duration > 0 and args.timestep > 0):
             raise ValueError("--duration and --timestep must be positive")
-        if args.write_xml and Path(args.write_xml).exists() and not args.overwrite:
-            raise FileExistsError(f"--write-xml {args.write_xml!r} exists; pass --overwrite to replace it")
-        out = prepare_out_dir(args.out, args.overwrite)
-        import mecjax
+        out = Path(args.out)
+        targets = in_folder(out, (*FIGURES, SUMMARY)) + ([Path(args.write_xml)] if args.write_xml else [])
+        with Outputs(targets, overwrite=args.overwrite) as outs:
+            import mecjax
 
-        if args.write_xml:
-            Path(args.write_xml).write_text(mjcf(mecjax.RobotParams.paper(), args.rollers, args.timestep))
-        summary, results = compute(duration=args.duration, n_rollers=args.rollers, timestep=args.timestep)
-        plot(results, out)
-        with open(out / SUMMARY, "w") as fh:
-            json.dump(summary, fh, indent=2)
-    except (ValueError, FileExistsError) as exc:
+            if args.write_xml:
+                outs.path(args.write_xml).write_text(mjcf(mecjax.RobotParams.paper(), args.rollers, args.timestep))
+            summary, results = compute(duration=args.duration, n_rollers=args.rollers, timestep=args.timestep)
+            plot(results, outs.path(out / SUMMARY).parent)
+            with open(outs.path(out / SUMMARY), "w") as fh:
+                json.dump(summary, fh, indent=2)
+    except (ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 1
+        return exit_status(exc)
     for name in results:
         d = summary[name]["distance_from_mujoco"]
         print(f"{name}: final distance from MuJoCo: paper {d['paper']['final_position_m']:.4f} m, "

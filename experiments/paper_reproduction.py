@@ -20,16 +20,16 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # before any array is made
-    from mecjax.cli import reproduce
+    from mecjax.cli import exit_status, reproduce
 
     parser = argparse.ArgumentParser(prog="paper_reproduction.py", description=__doc__.splitlines()[0])
     reproduce.add_arguments(parser)
     args = parser.parse_args(argv)
     try:
         return reproduce.run(args)
-    except (ValueError, FileExistsError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 1
+        return exit_status(exc)
 
 
 if __name__ == "__main__":

@@ -202,11 +202,12 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # before any array is made
-    from mecjax.reproduction import prepare_out_dir
+    from mecjax.cli import exit_status
+    from mecjax.outputs import Outputs, in_folder
 
     parser = argparse.ArgumentParser(prog="turning_comparison.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", required=True, help="output folder (must be new or empty)")
-    parser.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
+    parser.add_argument("--out", required=True, help="output folder (created if missing; other files in it are kept)")
+    parser.add_argument("--overwrite", action="store_true", help="replace this script's own files in --out")
     parser.add_argument("--dt", type=float, default=0.01, help="time step [s] (default 0.01)")
     parser.add_argument("--duration", type=float, default=6.0, help="duration of the turn [s] (default 6)")
     parser.add_argument("--straight-duration", type=float, default=10.0, help="duration of the line [s] (default 10)")
@@ -215,26 +216,27 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         _check(args.dt, args.duration, args.yaw_rate, args.straight_duration)
-        out = prepare_out_dir(args.out, args.overwrite)
-        results = compute(args.dt, args.duration, args.speed, args.yaw_rate, args.straight_duration)
-        summary = {
-            "dt": args.dt,
-            "method": "rk4",
-            "hold": "linear",
-            "turn": dict(
-                duration=args.duration, speed_m_s=args.speed, yaw_rate_rad_s=args.yaw_rate,
-                **summarize(results["turn"]),
-            ),
-            "straight": dict(duration=args.straight_duration, **summarize(results["straight"])),
-        }
-        import mecjax
+        out = Path(args.out)
+        with Outputs(in_folder(out, (*FIGURES, SUMMARY)), overwrite=args.overwrite) as outs:
+            results = compute(args.dt, args.duration, args.speed, args.yaw_rate, args.straight_duration)
+            summary = {
+                "dt": args.dt,
+                "method": "rk4",
+                "hold": "linear",
+                "turn": dict(
+                    duration=args.duration, speed_m_s=args.speed, yaw_rate_rad_s=args.yaw_rate,
+                    **summarize(results["turn"]),
+                ),
+                "straight": dict(duration=args.straight_duration, **summarize(results["straight"])),
+            }
+            import mecjax
 
-        plot(mecjax.RobotParams.paper(), results, out)
-        with open(out / SUMMARY, "w") as fh:
-            json.dump(summary, fh, indent=2)
-    except (ValueError, FileExistsError) as exc:
+            plot(mecjax.RobotParams.paper(), results, outs.path(out / SUMMARY).parent)
+            with open(outs.path(out / SUMMARY), "w") as fh:
+                json.dump(summary, fh, indent=2)
+    except (ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 1
+        return exit_status(exc)
     t = summary["turn"]
     print(
         f"turn: paper torques on the rigid model end {t['open_loop']['paper_torques']['final_position_difference_m']:.3f} m "

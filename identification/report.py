@@ -99,8 +99,8 @@ def table(estimate: Estimate, truth: dict | None = None) -> str:
         row = f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}"
         if truth:
             tv = truth.get(name)
-            rel = (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
-            row += f" {_fmt(tv)} {_fmt(rel, 10)}"
+            rel = 100.0 * (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
+            row += f" {_fmt(tv)} {_fmt(rel, 8)} %"
         lines.append(row + f"  [{UNITS[name]}]")
     lines.append("")
     lines.append("base parameters:")
@@ -129,9 +129,10 @@ def result_dict(estimate: Estimate, *, validation: dict | None = None, recording
 
     Args:
         estimate: the :class:`~identification.result.Estimate` of a fit.
-        validation: the held-out validation report
-            (:func:`identification.validation.validate`), stored under
-            ``"validation"`` when given.
+        validation: the held-out validation reports, a list with one
+            :func:`identification.validation.validate` report per held-out
+            file (each with its ``file``), stored under ``"validation"`` when
+            given.
         recordings: the recordings' paths, stored as strings.
         prediction: a prediction report, stored under ``fit["prediction"]``.
 
@@ -179,14 +180,42 @@ def _strip_series(v: dict) -> dict:
     return {k: val for k, val in v.items() if k != "series"}
 
 
-def figures(estimate: Estimate, out_dir, series: list, *, validation_series: dict | None = None) -> list:
-    """Write the figures; returns the file names.
+def figure_names(n_fit: int, n_validate: int = 0, *, trace: bool = True) -> list[str]:
+    """Every file :func:`figures` may write for ``n_fit`` fitted and ``n_validate`` held-out recordings.
+
+    Args:
+        n_fit: number of fitted recordings (their figures are numbered from 1).
+        n_validate: number of held-out recordings (numbered from 1).
+        trace: include the optimisation trace's figure.
+
+    Returns:
+        The file names, in the order :func:`figures` writes them; a figure
+        that does not apply (no recorded motion, no trace) is not written.
+    """
+    names = []
+    for i in range(1, n_fit + 1):
+        names += [f"torques_fit_{i}.png", f"motion_fit_{i}.png"]
+    for k in range(1, n_validate + 1):
+        names += [f"torques_validation_{k}.png", f"motion_validation_{k}.png"]
+    names.append("residuals.png")
+    if trace:
+        names.append("trace.png")
+    return names
+
+
+def figures(estimate: Estimate, out_dir, series: list, *, validation_series=None, labels=None,
+            validation_labels=None) -> list:
+    """Write the figures named by :func:`figure_names`; returns the file names written.
 
     Args:
         estimate: the fit.
         out_dir: folder to write into.
         series: time series of the fitted recordings (``validate(..., return_series=True)["series"]``).
-        validation_series: the same for the held-out recording.
+        validation_series: the same for the held-out recordings (a list; one
+            ``dict`` is taken as a list of one).
+        labels: names of the fitted recordings for titles and legends
+            (default ``recording 1, 2, ...``).
+        validation_labels: names of the held-out recordings.
     """
     import matplotlib
 
@@ -232,39 +261,57 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series: dic
         written.append(fname)
 
     def residual_fig(items, fname):
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6))
+        has_phi = any("phi" in s["recorded"] for _, s in items)
+        has_pose = any("pose" in s["recorded"] for _, s in items)
+        n = 1 + has_phi + has_pose
+        fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n + 0.6), sharex=True, squeeze=False)
+        axes = axes[:, 0]
         for label, s in items:
             r = s["tau_measured"] - s["tau_predicted"]
             axes[0].plot(s["t_torque"], np.sqrt(np.mean(r**2, axis=1)), lw=0.8, label=label)
-            if "phi" in s["recorded"]:
-                rec = s["recorded"]["phi"]
-                e = s["simulated"]["phi"][: len(rec)] - rec
-                axes[1].plot(s["t"][: len(rec)], np.sqrt(np.mean(e**2, axis=1)), lw=0.8, label=label)
-            elif "pose" in s["recorded"]:
+            k = 1
+            if has_phi:
+                if "phi" in s["recorded"]:
+                    rec = s["recorded"]["phi"]
+                    e = s["simulated"]["phi"][: len(rec)] - rec
+                    axes[k].plot(s["t"][: len(rec)], np.sqrt(np.mean(e**2, axis=1)), lw=0.8, label=label)
+                k += 1
+            if has_pose and "pose" in s["recorded"]:
                 rec = s["recorded"]["pose"]
                 e = s["simulated"]["pose"][: len(rec), :2] - rec[:, :2]
-                axes[1].plot(s["t"][: len(rec)], np.hypot(e[:, 0], e[:, 1]), lw=0.8, label=label)
-        axes[0].set_ylabel("torque residual RMS [N m]")
-        axes[1].set_ylabel("motion residual (phi RMS [rad] / position [m])")
+                axes[k].plot(s["t"][: len(rec)], np.hypot(e[:, 0], e[:, 1]), lw=0.8, label=label)
+        axes[0].set_ylabel("torque residual\nRMS over wheels [N m]")
+        k = 1
+        if has_phi:
+            axes[k].set_ylabel("wheel-angle error\nRMS over wheels [rad]")
+            k += 1
+        if has_pose:
+            axes[k].set_ylabel("position error [m]")
+        axes[0].set_title("residuals (simulation from each recording's first state)")
+        axes[-1].set_xlabel("t [s]")
         for ax in axes:
-            ax.set_xlabel("t [s]")
             ax.legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(out_dir / fname, dpi=110)
         plt.close(fig)
         written.append(fname)
 
+    if isinstance(validation_series, dict):
+        validation_series = [validation_series]
+    validation_series = list(validation_series or [])
+    labels = list(labels or [f"recording {i + 1}" for i in range(len(series))])
+    validation_labels = list(validation_labels or [f"held-out {k + 1}" for k in range(len(validation_series))])
     items = []
     for i, s in enumerate(series):
-        torque_fig(s, f"fit, recording {i}: torques ({estimate.model}, {estimate.method})", f"torques_fit_{i}.png")
+        torque_fig(s, f"fit, {labels[i]}: torques ({estimate.model}, {estimate.method})", f"torques_fit_{i + 1}.png")
         if s["recorded"]:
-            motion_fig(s, f"fit, recording {i}: motion", f"motion_fit_{i}.png")
-        items.append((f"fit {i}", s))
-    if validation_series is not None:
-        torque_fig(validation_series, "held-out recording: torques", "torques_validation.png")
-        if validation_series["recorded"]:
-            motion_fig(validation_series, "held-out recording: motion", "motion_validation.png")
-        items.append(("held-out", validation_series))
+            motion_fig(s, f"fit, {labels[i]}: motion", f"motion_fit_{i + 1}.png")
+        items.append((f"fit: {labels[i]}", s))
+    for k, s in enumerate(validation_series):
+        torque_fig(s, f"held out, {validation_labels[k]}: torques", f"torques_validation_{k + 1}.png")
+        if s["recorded"]:
+            motion_fig(s, f"held out, {validation_labels[k]}: motion", f"motion_validation_{k + 1}.png")
+        items.append((f"held out: {validation_labels[k]}", s))
     if items:
         residual_fig(items, "residuals.png")
     trace = estimate.trace or []

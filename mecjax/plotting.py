@@ -129,6 +129,28 @@ WHEEL_STYLES = (
 )
 
 
+# A panel whose series spread less than this, relative to their size (at
+# least 1), is constant up to rounding: it is drawn as a flat line on a
+# readable scale instead of autoscaling rounding noise to fill the panel.
+FLAT_SPREAD = 1e-9
+
+
+def _flat_limits(ax, ys) -> None:
+    """Fix the y limits of a panel whose series are constant up to rounding (see :data:`FLAT_SPREAD`)."""
+    values = np.concatenate([y.ravel() for y in ys]) if ys else np.zeros(0)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return
+    size = max(1.0, float(np.max(np.abs(values))))
+    if float(np.ptp(values)) > FLAT_SPREAD * size:
+        return
+    centre = float(np.mean(values))
+    half = max(0.1 * abs(centre), 1e-3)
+    ax.set_ylim(centre - half, centre + half)
+    ax.text(0.99, 0.95, f"constant (spread {float(np.ptp(values)):.1g}: rounding)", transform=ax.transAxes,
+            ha="right", va="top", fontsize="small", color="0.4")
+
+
 def time_panels(
     t,
     panels: Sequence[tuple[str, Mapping[str, object]]],
@@ -168,6 +190,7 @@ def time_panels(
             ax.plot(t, y, label=label, **styles.get(label, {}))
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
+        _flat_limits(ax, [np.asarray(y) for y in series.values()])
         if len(series) > 1:
             ax.legend(loc="best", fontsize="small")
     axes[-1].set_xlabel(xlabel)

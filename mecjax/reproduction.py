@@ -45,7 +45,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -337,36 +336,6 @@ def plot(study: Study, out_dir, outline_every=1.0) -> list[str]:
     return paths
 
 
-def prepare_out_dir(out_dir, overwrite=False) -> Path:
-    """Create ``out_dir``, or accept it if it exists and is empty.
-
-    Args:
-        out_dir: the output folder (``str`` or :class:`~pathlib.Path`); missing
-            parents are created.
-        overwrite: accept a non-empty folder (this study's files in it will be
-            replaced by the caller).
-
-    Returns:
-        ``Path(out_dir)``, now an existing folder.
-
-    Raises:
-        FileExistsError: ``out_dir`` is a file, or a non-empty folder and
-            ``overwrite`` is false (nothing of the user's is ever overwritten
-            silently; with ``overwrite`` only this study's files are replaced,
-            nothing is deleted).
-    """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {str(out)!r} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise FileExistsError(
-            f"--out {str(out)!r} is not empty; choose a new folder or pass --overwrite "
-            f"to replace this study's files in it"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
 def reproduce(
     out_dir,
     *,
@@ -374,33 +343,57 @@ def reproduce(
     figures: bool = True,
     params: RobotParams | None = None,
     scenario: trajectories.StraightLine | None = None,
+    progress=None,
+    annotate=None,
     **settings,
 ) -> dict:
     """Run the study and write Figs 8-17 and ``summary.json`` into ``out_dir``.
 
+    The files follow mecjax's output policy (:mod:`mecjax.outputs`): only
+    ``summary.json`` and the files named in :data:`FIGURES` are written, each
+    atomically after the whole study has run; other files in ``out_dir`` are
+    never touched.
+
     Args:
-        out_dir: output folder; created if missing, refused if it is a
-            non-empty folder and ``overwrite`` is false.
-        overwrite: allow writing into a non-empty folder (replaces only the
-            files named in :data:`FIGURES` and ``summary.json``).
+        out_dir: output folder; created if missing (other files in it are kept).
+        overwrite: replace this study's files (``summary.json``, the figures)
+            if they exist; without it an existing one is refused before any work
+            (:class:`~mecjax.outputs.OutputExistsError`).
         figures: draw the PNG files (``False``: summary only).
         params, scenario, settings: as in :func:`compute`.
+        progress: an object whose ``stage(name)`` is a context manager around
+            each stage (:class:`mecjax.cli.progress.Stages`); ``None``: silent.
+        annotate: ``annotate(summary) -> dict`` of extra keys written into
+            ``summary.json`` (the command line adds its provenance).
 
     Returns:
         The summary (also written to ``out_dir/summary.json``), with the
         wall times ``compute_s`` and ``plot_s`` [s] and the files written.
     """
-    out = prepare_out_dir(out_dir, overwrite)
-    start = time.perf_counter()
-    study = compute(params, scenario, **settings)
-    jax.block_until_ready(study.simulated.pose)
-    summary = summarize(study)
-    summary["compute_s"] = time.perf_counter() - start
-    start = time.perf_counter()
-    files = plot(study, out) if figures else []
-    summary["plot_s"] = time.perf_counter() - start
-    summary["figures"] = [os.path.basename(f) for f in files]
-    with open(out / SUMMARY, "w") as fh:
-        json.dump(summary, fh, indent=2)
-        fh.write("\n")
+    import contextlib
+
+    from .outputs import Outputs, in_folder
+
+    stage = progress.stage if progress is not None else (lambda name: contextlib.nullcontext())
+    out = Path(out_dir)
+    names = [SUMMARY, *(FIGURES if figures else ())]
+    with Outputs(in_folder(out, names), overwrite=overwrite) as outs:
+        staging = outs.path(out / SUMMARY).parent
+        start = time.perf_counter()
+        with stage("computing the study (inverse and forward dynamics)"):
+            study = compute(params, scenario, **settings)
+            jax.block_until_ready(study.simulated.pose)
+        summary = summarize(study)
+        summary["compute_s"] = time.perf_counter() - start
+        start = time.perf_counter()
+        if figures:
+            with stage(f"drawing {len(FIGURES)} figures"):
+                plot(study, staging)
+        summary["plot_s"] = time.perf_counter() - start
+        summary["figures"] = list(FIGURES) if figures else []
+        if annotate is not None:
+            summary.update(annotate(summary))
+        with open(outs.path(out / SUMMARY), "w") as fh:
+            json.dump(summary, fh, indent=2)
+            fh.write("\n")
     return summary

@@ -1,6 +1,7 @@
 """``mecjax identify``: outputs, fixing, identifiability, and bad recordings leaving no output."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,11 +54,25 @@ def test_identify_writes_table_json_and_figures(files, tmp_path, capsys):
     assert not res["parameters"]["I_pzp"]["identifiable"] and "I_pc = I_pzp + 4 I_kzp" in res["parameters"]["I_pzp"]["note"]
     assert set(res["base_parameters"]) == {"m_e", "m_pc", "I_e", "m_pc_f"}
     assert res["fit"]["residual_relative"] < 0.1
-    assert res["validation"]["torque"]["relative"] < 0.1
-    assert set(res["validation"]["motion"]) == {"phi"}
-    for f in ("torques_fit_0.png", "motion_fit_0.png", "residuals.png", "torques_validation.png"):
+    (val,) = res["validation"]  # one entry per --validate file
+    assert val["file"] == str(files / "part.csv")
+    assert val["torque"]["relative"] < 0.1
+    assert set(val["motion"]) == {"phi"}
+    for f in ("torques_fit_1.png", "motion_fit_1.png", "residuals.png", "torques_validation_1.png"):
         assert (out / f).stat().st_size > 1000
     assert [p.name for p in tmp_path.iterdir()] == ["fit"]  # no temp folder left behind
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    # provenance: versions, the command line, the inputs' hashes, the stages' times
+    prov = res["provenance"]
+    assert prov["dtype"] == "float64" and prov["backend"] == "cpu" and prov["mecjax_version"] == mecjax.__version__
+    assert "--fix m_k=0.4" in prov["command_line"]
+    import hashlib
+
+    digests = {Path(i["path"]).name: i["sha256"] for i in prov["inputs"]}
+    assert digests["rich.npz"] == hashlib.sha256((files / "rich.npz").read_bytes()).hexdigest()
+    assert {"rich.npz", "rich.json", "part.csv", "part.json"} <= set(digests)
+    assert any(k.startswith("fitting") for k in prov["stages_s"]) and prov["wall_s"] > 0
+    assert res["truth"]["m_pc"] == pytest.approx(3.6)
 
 
 def test_straight_line_reports_m_pc_and_I_k_not_separable(files, tmp_path):
@@ -120,13 +135,18 @@ def test_out_folder_is_protected(files, tmp_path, capsys):
     out = tmp_path / "taken"
     out.mkdir()
     (out / "mine.txt").write_text("keep")
-    assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures"]) == 1
+    # a folder with other files is fine: only result.json is added
+    assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "result.json"]
+    first = (out / "result.json").read_bytes()
+    # this command's own file exists: refused (usage, exit 2) without --overwrite, nothing touched
+    assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures"]) == 2
     assert "--overwrite" in capsys.readouterr().err
-    assert [p.name for p in out.iterdir()] == ["mine.txt"]
+    assert (out / "result.json").read_bytes() == first
     assert main(["identify", str(files / "rich.npz"), "--out", str(tmp_path / "new"), "--fix", "mass=3"]) == 1
     assert "cannot fix" in capsys.readouterr().err and not (tmp_path / "new").exists()
     assert main(["identify", str(files / "rich.npz"), "--out", str(out), "--no-figures", "--overwrite"]) == 0
-    assert (out / "result.json").exists() and not (out / "mine.txt").exists()
+    assert (out / "result.json").exists() and (out / "mine.txt").read_text() == "keep"
 
 
 @pytest.mark.slow

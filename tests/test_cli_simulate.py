@@ -62,14 +62,14 @@ def test_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "run.npz"
     out.write_bytes(b"precious")
     rc = main(["simulate", "--out", str(out), *FAST])
-    assert rc == 1
+    assert rc == 2  # usage: the output exists
     assert "exists; pass --overwrite" in capsys.readouterr().err
     assert out.read_bytes() == b"precious"
     assert not (tmp_path / "run.json").exists()
     # A sidecar alone also blocks, and --overwrite replaces both.
     out2 = tmp_path / "other.npz"
     (tmp_path / "other.json").write_text("{}")
-    assert main(["simulate", "--out", str(out2), *FAST]) == 1
+    assert main(["simulate", "--out", str(out2), *FAST]) == 2
     assert not out2.exists()
     assert main(["simulate", "--out", str(out2), *FAST, "--overwrite", "--torque-hold", "zoh"]) == 0
     assert load(out2).n == 301
@@ -80,7 +80,6 @@ def test_refuses_to_overwrite(tmp_path, capsys):
     "extra, message",
     [
         (["--out", "{d}/run.txt"], "--out must end in .npz or .csv"),
-        (["--out", "{d}/missing/run.npz"], "does not exist"),
         (["--out", "{d}/run.npz", "--duration", "3.005", "--rate", "100"], "not a whole number of samples"),
         (["--out", "{d}/run.npz", "--duration", "3", "--rate", "-5"], "--rate must be a positive"),
         (["--out", "{d}/run.npz", "--torque-noise-rel", "-0.1"], "torque_sd_rel must be non-negative"),
@@ -105,14 +104,12 @@ def test_errors_exit_1_and_leave_nothing(tmp_path, capsys, extra, message):
     rc = main(["simulate", *args])
     err = capsys.readouterr().err
     assert rc == 1
-    assert err.startswith("mecjax simulate: error:")
+    assert err.splitlines()[-1].startswith("mecjax simulate: error:")  # after progress lines, if any
     assert re.search(message, err), err
     assert set(tmp_path.iterdir()) == before  # no partial output
 
 
 def test_bad_choice_is_a_usage_error(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["simulate", "--out", str(tmp_path / "run.npz"), "--scenario", "zigzag"])
-    assert exc.value.code == 2
+    assert main(["simulate", "--out", str(tmp_path / "run.npz"), "--scenario", "zigzag"]) == 2
     assert "invalid choice: 'zigzag'" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []

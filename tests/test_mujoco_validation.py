@@ -93,8 +93,9 @@ def test_rigid_model_is_closer_to_mujoco_while_turning(mv, tmp_path):
     json.dumps(summary)  # the summary is plain JSON
 
 
-def test_cli_refuses_non_empty_out(mv, tmp_path, capsys):
+def test_cli_refuses_its_own_existing_files(mv, tmp_path, capsys):
     (tmp_path / "keep.txt").write_text("mine")
-    assert mv.main(["--out", str(tmp_path), "--duration", "0.1"]) == 1
-    assert "not empty" in capsys.readouterr().err
-    assert (tmp_path / "keep.txt").read_text() == "mine"
+    (tmp_path / "summary.json").write_text("old")
+    assert mv.main(["--out", str(tmp_path), "--duration", "0.1"]) == 2
+    assert "summary.json' exists; pass --overwrite" in capsys.readouterr().err
+    assert (tmp_path / "keep.txt").read_text() == "mine" and (tmp_path / "summary.json").read_text() == "old"

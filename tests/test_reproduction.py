@@ -115,7 +115,7 @@ def _script():
     return module
 
 
-def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
+def test_cli_keeps_other_files_and_refuses_its_own_without_overwrite(tmp_path, capsys):
     out = tmp_path / "out"
     # Zero-order hold at the setting of test_holds_order_the_errors: the compiled rollout is reused.
     argv = ["reproduce-paper", "--out", str(out), "--dt", "0.01", "--duration", "2", "--no-figures", "--hold", "zoh"]
@@ -123,11 +123,11 @@ def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_steps"] == 200 and summary["duration"] == 2.0 and summary["hold"] == "zoh"
     zoh_paper = summary["max_position_error_m"]
-    # A user's file in the folder: refused without --overwrite, and left alone with it.
+    # Its own file exists: refused (exit 2) without --overwrite; a user's file is left alone either way.
     (out / "notes.txt").write_text("mine")
     (out / "summary.json").write_text("old")
-    assert cli_main(argv) == 1
-    assert "not empty" in capsys.readouterr().err
+    assert cli_main(argv) == 2
+    assert "summary.json' exists; pass --overwrite" in capsys.readouterr().err
     assert (out / "summary.json").read_text() == "old"
     # The experiment script (same options), here with the rigid-body model.
     assert _script().main(argv[1:] + ["--overwrite", "--model", "rigid"]) == 0
@@ -136,8 +136,10 @@ def test_cli_runs_and_refuses_a_non_empty_folder(tmp_path, capsys):
     assert summary["model"] == "rigid" and summary["n_steps"] == 200
     # With beta_dot = 0 the rigid-body model moves exactly like the paper's (ERRATA).
     np.testing.assert_allclose(summary["max_position_error_m"], zoh_paper, rtol=1e-6)
-    # --out naming a file is refused too.
-    assert cli_main(["reproduce-paper", "--out", str(out / "notes.txt"), "--no-figures"]) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json"]
+    # --out naming a file is refused too (usage), before any work.
+    assert cli_main(["reproduce-paper", "--out", str(out / "notes.txt"), "--no-figures"]) == 2
+    assert "is a file; expected a folder" in capsys.readouterr().err
 
 
 def test_bad_settings_are_refused(tmp_path):

@@ -53,10 +53,10 @@ def test_writes_figures_and_summary(script, ran):
         assert straight["closed_loop_tracking"][m]["max_position_difference_m"] < 1e-4
 
 
-def test_refuses_non_empty_out(script, ran, capsys):
+def test_refuses_its_own_existing_files(script, ran, capsys):
     out, summary, argv = ran
-    assert script.main(argv) == 1
-    assert "not empty" in capsys.readouterr().err
+    assert script.main(argv) == 2
+    assert "exists; pass --overwrite" in capsys.readouterr().err
     assert json.loads((out / "summary.json").read_text()) == summary  # untouched
 
 

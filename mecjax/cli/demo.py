@@ -16,9 +16,7 @@ output-error fit, and prints the estimates against the truth.
 from __future__ import annotations
 
 import argparse
-import shutil
-import tempfile
-import time
+import json
 from pathlib import Path
 
 DEMO_NAME = "demo_recording.npz"
@@ -46,8 +44,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "true values."
         ),
     )
-    p.add_argument("--out", default=None, metavar="DIR", help="also write result.json and figures per method into DIR")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing, non-empty DIR")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="also write result.json and figures per method into DIR/ls and DIR/output-error")
+    p.add_argument("--overwrite", action="store_true", help="replace this command's own files in DIR if they exist")
     p.add_argument("--recording", default=None, metavar="FILE", help="use another recording instead of the bundled one")
     p.set_defaults(func=run)
     return p
@@ -92,17 +91,41 @@ def _true_base(truth):
         return None
 
 
-def _row(name, truth, estimates):
+def _cell(value, stderr, truth) -> str:
+    """``value +- stderr (relative error)`` in a fixed width, or ``-``."""
     import math
 
-    def cell(pe):
-        if pe is None or not math.isfinite(pe.value):
-            return f"{'-':>11s} {'':>9s}"
-        rel = (pe.value - truth) / truth if truth else float("nan")
-        return f"{pe.value:11.5g} {rel:+9.2%}"
+    if value is None or not math.isfinite(value):
+        return f"{'-':>34s}"
+    se = f"{stderr:.2g}" if stderr is not None and math.isfinite(stderr) else "-"
+    rel = f"{100 * (value - truth) / truth:+.2f} %" if truth else ""
+    return f"{value:11.5g} +- {se:8s} {rel:>10s}"
 
-    t = f"{truth:11.5g}" if truth is not None else f"{'-':>11s}"
-    return f"{name:8s} {t} " + " ".join(cell(e.parameters.get(name)) for e in estimates)
+
+def table(ls, oe, truth: dict, true_base) -> list[str]:
+    """The demo's table: each parameter's unit, true value, and both estimates with standard errors."""
+    from identification.base_parameters import UNITS
+
+    head = f"{'parameter':10s} {'unit':8s} {'true':>11s} {'least squares':>34s} {'output error':>34s}"
+    lines = [head, "-" * len(head)]
+    for name in ("m_pc", "I_pc", "I_k", "f"):
+        tv = truth.get(name)
+        t = f"{tv:11.5g}" if tv is not None else f"{'-':>11s}"
+        cells = [_cell(e.parameters[name].value, e.parameters[name].stderr, tv) for e in (ls, oe)]
+        lines.append(f"{name:10s} {UNITS[name]:8s} {t} " + " ".join(cells))
+    lines.append("base parameters (the combinations the data determine):")
+    for j, name in enumerate(ls.base_names):
+        tv = float(true_base[j]) if true_base is not None else None
+        t = f"{tv:11.5g}" if tv is not None else f"{'-':>11s}"
+        cells = [_cell(float(e.base_values[j]), float(e.base_stderr()[j]), tv) for e in (ls, oe)]
+        lines.append(f"  {name:8s} {'':8s} {t} " + " ".join(cells))
+    lines.append("(+- one standard error, relative error in brackets; m_p, m_k, I_pzp and I_kzp enter only "
+                 "through m_pc and I_pc: fix one of a pair to separate them)")
+    return lines
+
+
+NEXT_STEP = ("next: simulate a recording of your own (mecjax simulate --out run.npz) or bring a log, then "
+             "mecjax identify run.npz --out fit/ (docs/identification.md explains the output)")
 
 
 def run(args) -> int:
@@ -110,65 +133,72 @@ def run(args) -> int:
 
     Args:
         args: the parsed ``argparse.Namespace`` (``out``, ``overwrite``,
-            ``recording``).
+            ``recording``, ``quiet``).
 
     Returns:
         0 on success (errors raise, and :func:`mecjax.cli.main` turns them
-        into exit status 1).
+        into exit status 1 or 2).
     """
     from identification import report
     from identification.least_squares import fit_least_squares
     from identification.output_error import fit_output_error
     from mecjax import recording
 
-    from .identify import _check_out, write_outputs
+    from . import provenance
+    from .identify import figure_names, fit_and_report, input_files
+    from .messages import warn
+    from ..outputs import Outputs, in_folder
+    from .progress import Stages
 
-    if args.out:
-        _check_out(Path(args.out), args.overwrite)
+    started = provenance.utc_now()
     path = Path(args.recording) if args.recording else demo_recording_path()
-    rec = recording.load(path)
-    truth = report.truth_of((rec.meta or {}).get("truth")) or {}
-    print(f"recording: {path.name}: {rec.n} samples, {rec.duration:.1f} s at {rec.sample_rate:.0f} Hz, "
-          f"groups {', '.join(rec.groups)}")
-    noise = (rec.meta or {}).get("noise")
-    if noise:
-        print(f"sensor noise: {noise}")
-    t0 = time.perf_counter()
-    ls = fit_least_squares(rec, model="rigid")
-    t_ls = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    oe = fit_output_error(rec, model="rigid")
-    t_oe = time.perf_counter() - t0
+    methods = ("ls", "output-error")
+    outs = None
+    if args.out:
+        names = [f"{m}/{n}" for m in methods for n in ["result.json", *figure_names(1, 0)]]
+        outs = Outputs(in_folder(args.out, names), overwrite=args.overwrite, inputs=input_files([path]))
+        outs.check()
+    stages = Stages("demo", 3 + (4 if args.out else 0), quiet=getattr(args, "quiet", False))
+    try:
+        with stages:
+            with stages.stage("loading the recording"):
+                rec = recording.load(path)
+            truth = report.truth_of((rec.meta or {}).get("truth")) or {}
+            print(f"recording: {path.name}: {rec.n} samples, {rec.duration:.1f} s at {rec.sample_rate:.0f} Hz, "
+                  f"groups {', '.join(rec.groups)} (the paper's robot simulated with realistic sensor noise)")
+            noise = (rec.meta or {}).get("noise")
+            if noise:
+                print(f"sensor noise: {noise}")
+            with stages.stage("fitting (least squares)"):
+                ls = fit_least_squares(rec, model="rigid")
+            with stages.stage("fitting (output error)"):
+                oe = fit_output_error(rec, model="rigid")
+            results = {}
+            if outs is not None:
+                for est in (ls, oe):
+                    target = Path(args.out) / est.method / "result.json"
+                    result = fit_and_report(est, [rec], [str(path)], stages=stages, staging=outs.path(target).parent,
+                                            truth=truth)
+                    result["provenance"] = provenance.record(argv=getattr(args, "argv", None),
+                                                             inputs=input_files([path]), started=started,
+                                                             stages=stages.times, wall_s=stages.elapsed())
+                    outs.path(target).write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+                    results[est.method] = result
+                outs.commit()
+    except BaseException:
+        if outs is not None:
+            outs.discard()
+        raise
     print()
-    print(f"{'':8s} {'true':>11s} {'least squares':>21s} {'output error':>21s}")
-    for name in ("m_pc", "I_pc", "I_k", "f"):
-        print(_row(name, truth.get(name), (ls, oe)))
-    print("base parameters (what the data determine):")
-    true_base = _true_base(truth)
-    for j, name in enumerate(ls.base_names):
-        tv = float(true_base[j]) if true_base is not None else None
-        cells = []
-        for est in (ls, oe):
-            v = float(est.base_values[j])
-            cells.append(f"{v:11.5g} {((v - tv) / tv if tv else float('nan')):+9.2%}")
-        t = f"{tv:11.5g}" if tv is not None else f"{'-':>11s}"
-        print(f"{name:8s} {t} " + " ".join(cells))
-    print("(m_p, m_k, I_pzp, I_kzp enter only through m_pc and I_pc: not identifiable unless one of a pair is fixed)")
-    print(f"least squares: {t_ls:.1f} s, output error: {t_oe:.1f} s")
+    for line in table(ls, oe, truth, _true_base(truth)):
+        print(line)
+    t_ls, t_oe = stages.times["fitting (least squares)"], stages.times["fitting (output error)"]
+    print(f"least squares: {t_ls:.1f} s, output error: {t_oe:.1f} s (run time {stages.elapsed():.1f} s)")
     for est in (ls, oe):
         for w in est.warnings:
-            print(f"warning ({est.method}): {w}")
-    if args.out:
-        out = Path(args.out)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent))
-        try:
-            for est in (ls, oe):
-                write_outputs(est, [rec], [str(path)], tmp / est.method, truth=truth)
-            if out.exists():
-                shutil.rmtree(out)
-            tmp.rename(out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        print(f"wrote {out}/ls and {out}/output-error")
+            warn(args, f"({est.method}) {w}")
+    if outs is not None:
+        print(f"wrote {len(outs.written)} files into {args.out}/ls and {args.out}/output-error "
+              "(result.json and figures for each method)")
+    print(NEXT_STEP)
     return 0

@@ -6,21 +6,27 @@ Examples::
     mecjax identify run1.npz run2.csv --model rigid --method ls --fix m_pc=3.6 --out fit/
     mecjax identify run.npz --method output-error --validate heldout.npz --out fit/ --overwrite
 
-Prints the parameter table and writes ``DIR/result.json`` (keys ``model``,
-``method``, ``parameters``, ``base_parameters``, ``fit``, ``validation`` when
-asked, ``identifiability``) and the figures. Everything is written into a
-temporary folder beside ``DIR`` and moved into place at the end: a failure
-(a bad recording, a failed fit) leaves no partial output.
+Prints the parameter table, then what the fit found (residual per signal
+group, variance factor, validation, warnings, run time, the files written),
+and writes ``DIR/result.json`` (keys ``model``, ``method``, ``parameters``,
+``base_parameters``, ``fit``, ``validation`` (a list, one entry per
+``--validate`` file), ``identifiability``, ``warnings``, ``truth`` when the
+recording knows it, ``provenance``) and the figures. Only those files are
+written (see :mod:`mecjax.cli.outputs`): other files in ``DIR`` are never
+touched, ``--overwrite`` replaces only this command's files, and a failure
+leaves nothing behind.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
-import sys
-import tempfile
+import math
 from pathlib import Path
+
+from .. import outputs as _outputs
+from .messages import warn
+from .progress import Stages
 
 METHODS = ("ls", "output-error")
 
@@ -49,9 +55,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="ls: inverse-dynamics least squares; output-error: simulation-error fit (default: ls)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
-    p.add_argument("--validate", metavar="HELDOUT", default=None, help="a held-out recording to predict")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (result.json and figures)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing, non-empty DIR")
+    p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
+                   help="held-out recordings to predict (one or more)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder for result.json and the figures (created if missing; other files in it are kept)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace this command's own files (result.json, figures) if DIR already has them")
     p.add_argument("--cutoff", type=float, default=None, metavar="HZ",
                    help="zero-phase low-pass cut-off for least squares [Hz] (default: 5)")
     p.add_argument("--filter", choices=("butterworth", "savgol", "none"), default="butterworth",
@@ -69,15 +78,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    if out.exists():
-        if not out.is_dir():
-            raise FileExistsError(f"--out {str(out)!r} exists and is not a folder")
-        if any(out.iterdir()) and not overwrite:
-            raise FileExistsError(f"--out {str(out)!r} exists and is not empty; pass --overwrite to replace it")
-    parent = out.absolute().parent
-    if not parent.exists():
-        raise FileNotFoundError(f"the folder {str(parent)!r} for --out does not exist")
+def figure_names(n_fit: int, n_validate: int, *, trace: bool = True) -> list[str]:
+    """Every figure ``identify`` may write for ``n_fit`` fitted and ``n_validate`` held-out recordings.
+
+    The names are fixed before the fit (so that existing files are checked
+    first); a figure that does not apply (no recorded motion, no trace) is
+    simply not written.
+    """
+    from identification.report import figure_names as names
+
+    return names(n_fit, n_validate, trace=trace)
 
 
 def _load(paths, overrides):
@@ -85,10 +95,7 @@ def _load(paths, overrides):
 
     recs = []
     for path in paths:
-        try:
-            rec = recording.load(path)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+        rec = recording.load(path)
         if overrides:
             rec = rec.replace(geometry={**rec.geometry, **overrides})
         missing = [k for k in ("R", "r", "s_x", "s_y") if k not in rec.geometry]
@@ -100,7 +107,21 @@ def _load(paths, overrides):
     return recs
 
 
-def fit(recs, args):
+def input_files(paths) -> list[Path]:
+    """The files a command reads for recordings ``paths``: each data file and its sidecar."""
+    from mecjax import recording
+
+    files = []
+    for p in paths:
+        files.append(Path(p))
+        try:
+            files.append(recording.sidecar_path(p))
+        except ValueError:
+            pass
+    return files
+
+
+def fit(recs, args, *, progress: bool = False):
     """Run the chosen estimator (shared with ``mecjax demo``)."""
     from identification import least_squares
     from identification.base_parameters import parse_fixed
@@ -110,48 +131,112 @@ def fit(recs, args):
     if args.method == "ls":
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
         return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion)
-    try:
-        from identification.output_error import fit_output_error
-    except ImportError as exc:  # pragma: no cover - the module ships with the package
-        raise ValueError(f"--method output-error is not available: {exc}") from None
+    from identification.output_error import fit_output_error
+
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments,
-                            max_iter=args.max_iter, progress=sys.stderr.isatty())
+                            max_iter=args.max_iter, progress=progress)
 
 
-def write_outputs(est, recs, paths, out: Path, *, heldout=None, heldout_path=None, figures=True,
-                  overwrite=False, spec=None, truth=None) -> dict:
-    """Validate, then write result.json and the figures into a temp folder moved to ``out``."""
+def physical_warnings(est) -> list[str]:
+    """Warnings for reported values no robot can have (a negative mass, inertia or friction)."""
+    out = []
+    for name in ("m_pc", "I_pc", "I_k", "f", "m_p", "m_k", "I_pzp", "I_kzp"):
+        pe = est.parameters.get(name)
+        if pe is None or pe.fixed or not math.isfinite(pe.value):
+            continue
+        strict = name in ("m_pc", "I_pc", "m_p")
+        if pe.value < 0 or (strict and pe.value == 0):
+            out.append(f"{name} = {pe.value:.4g} is physically impossible (it must be {'>' if strict else '>='} 0): "
+                       "the model does not explain these data (check the wheel order and signs, the units, "
+                       "and the excitation)")
+    return out
+
+
+def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_paths=(), figures=True,
+                   spec=None, truth=None) -> dict:
+    """Validate, then write the figures into ``staging``; returns the content of ``result.json``.
+
+    Args:
+        est: the :class:`~identification.result.Estimate`.
+        recs, paths: the fitted recordings and their paths.
+        stages: the run's :class:`~mecjax.cli.progress.Stages`.
+        staging: the folder to draw the figures in (the outputs' staging folder).
+        validate, validate_paths: held-out recordings and their paths.
+        figures: draw the figures.
+        spec: least squares' filter (validation differentiates with it).
+        truth: the true parameters when the recordings know them.
+    """
     from identification import report, validation
 
     prediction, series = [], []
-    for path, rec in zip(paths, recs):
-        v = validation.validate(est, rec, spec=spec, return_series=figures)
-        series.append(v.pop("series", None))
-        prediction.append({"recording": str(path), **v})
-    val = None
-    val_series = None
-    if heldout is not None:
-        val = validation.validate(est, heldout, spec=spec, return_series=figures)
-        val_series = val.pop("series", None)
-        val = {"recording": str(heldout_path), **val}
-    result = report.result_dict(est, validation=val, recordings=paths, prediction=prediction)
+    with stages.stage("predicting the fitted recordings"):
+        for path, rec in zip(paths, recs):
+            v = validation.validate(est, rec, spec=spec, return_series=figures)
+            series.append(v.pop("series", None))
+            prediction.append({"recording": str(path), **v})
+    held, held_series = [], []
+    if validate:
+        with stages.stage(f"validating on {len(validate)} held-out recording(s)"):
+            for path, rec in zip(validate_paths, validate):
+                v = validation.validate(est, rec, spec=spec, return_series=figures)
+                held_series.append(v.pop("series", None))
+                held.append({"file": str(path), "recording": str(path), **v})
+    result = report.result_dict(est, validation=held or None, recordings=paths, prediction=prediction)
+    warnings = list(result.get("warnings") or [])
+    for w in physical_warnings(est):
+        if w not in warnings:
+            warnings.append(w)
+    result["warnings"] = warnings
     if truth:
         result["truth"] = report.jsonable(truth)
-    out = Path(out)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent))
-    try:
-        (tmp / "result.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
-        if figures:
-            report.figures(est, tmp, [s for s in series if s is not None], validation_series=val_series)
-        if out.exists():
-            if any(out.iterdir()) and not overwrite:
-                raise FileExistsError(f"--out {str(out)!r} appeared while fitting; not replacing it")
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    if figures:
+        with stages.stage("drawing figures"):
+            report.figures(est, staging, [s for s in series if s is not None],
+                           validation_series=[s for s in held_series if s is not None],
+                           labels=[Path(p).name for p in paths],
+                           validation_labels=[Path(p).name for p in validate_paths])
     return result
+
+
+def _pct(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{100 * x:.3g} %"
+
+
+def findings(result: dict) -> list[str]:
+    """The lines ``identify`` prints after the table: residuals per signal group, variance factor, validation.
+
+    Args:
+        result: the content of ``result.json``.
+    """
+    fit = result.get("fit") or {}
+    lines = []
+    groups = fit.get("groups")
+    if groups:
+        parts = []
+        for g, s in groups.items():
+            part = f"{g} {_pct(s.get('relative_rms'))}"
+            if s.get("lag1_autocorrelation") is not None:
+                part += f" (lag-1 autocorrelation {s['lag1_autocorrelation']:.2f})"
+            parts.append(part)
+        lines.append("relative residual RMS: " + ", ".join(parts))
+    elif fit.get("residual_relative") is not None:
+        lines.append(f"relative residual RMS: torque {_pct(fit['residual_relative'])}")
+    vf = fit.get("variance_factor", (result.get("identifiability") or {}).get("variance_factor"))
+    if vf is not None:
+        lines.append(f"variance factor {vf:.3g} (about 1 when the residuals match the assumed noise)")
+    for v in result.get("validation") or []:
+        parts = []
+        tq = v.get("torque") or {}
+        if tq.get("relative") is not None:
+            parts.append(f"torque {_pct(tq['relative'])}")
+        for g, s in (v.get("motion") or {}).items():
+            if isinstance(s, dict) and s.get("relative") is not None:
+                parts.append(f"{g} {_pct(s['relative'])}")
+        err = (v.get("motion") or {}).get("error")
+        if err:
+            parts.append(f"motion not simulated ({err})")
+        lines.append(f"validation {Path(v['file']).name}: relative residual RMS " + (", ".join(parts) or "-"))
+    return lines
 
 
 def run(args) -> int:
@@ -159,31 +244,53 @@ def run(args) -> int:
 
     Args:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``model``,
-            ``method``, ``fix``, ``validate``, ``out``, ``overwrite``,
-            ``cutoff`` [Hz], ``filter``, ``motion``, ``segments``,
-            ``max_iter``, ``no_figures`` and the geometry overrides
-            ``geom_R, geom_r, geom_s_x, geom_s_y`` [m], ``geom_g`` [m/s^2]).
+            ``method``, ``fix``, ``validate`` (a list), ``out``,
+            ``overwrite``, ``cutoff`` [Hz], ``filter``, ``motion``,
+            ``segments``, ``max_iter``, ``no_figures``, ``quiet`` and the
+            geometry overrides ``geom_R, geom_r, geom_s_x, geom_s_y`` [m],
+            ``geom_g`` [m/s^2]).
 
     Returns:
-        0 on success (a bad recording or option raises ``ValueError``,
-        an existing ``--out`` ``FileExistsError``; :func:`mecjax.cli.main`
-        turns them into exit status 1).
+        0 on success (errors raise; :func:`mecjax.cli.main` turns them into
+        exit status 1 for bad data, 2 for bad usage).
     """
     from identification import report
     from identification.base_parameters import parse_fixed
     from identification.differentiation import FilterSpec
 
-    out = Path(args.out)
-    _check_out(out, args.overwrite)
+    from . import provenance
+
+    started = provenance.utc_now()
+    quiet = getattr(args, "quiet", False)
+    stages = Stages("identify", 4 + bool(args.validate) + (not args.no_figures), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
-    overrides = {k: getattr(args, f"geom_{k}") for k in ("R", "r", "s_x", "s_y", "g") if getattr(args, f"geom_{k}") is not None}
-    recs = _load(args.recordings, overrides)
-    heldout = _load([args.validate], overrides)[0] if args.validate else None
-    est = fit(recs, args)
-    spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
-    truth = report.truth_of((recs[0].meta or {}).get("truth"))
-    write_outputs(est, recs, args.recordings, out, heldout=heldout, heldout_path=args.validate,
-                  figures=not args.no_figures, overwrite=args.overwrite, spec=spec)
+    out = Path(args.out)
+    names = ["result.json"] + ([] if args.no_figures else figure_names(len(args.recordings), len(args.validate)))
+    targets = _outputs.in_folder(out, names)
+    inputs = input_files([*args.recordings, *args.validate])
+    with stages, _outputs.Outputs(targets, overwrite=args.overwrite, inputs=inputs) as outs:
+        overrides = {k: getattr(args, f"geom_{k}") for k in ("R", "r", "s_x", "s_y", "g") if getattr(args, f"geom_{k}") is not None}
+        with stages.stage("loading recordings"):
+            recs = _load(args.recordings, overrides)
+            heldout = _load(args.validate, overrides) if args.validate else []
+        with stages.stage(f"fitting ({'least squares' if args.method == 'ls' else 'output error'}, {args.model} model)"):
+            est = fit(recs, args)
+        spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
+        truth = report.truth_of((recs[0].meta or {}).get("truth"))
+        result = fit_and_report(est, recs, args.recordings, stages=stages, staging=outs.path(targets[0]).parent,
+                                validate=heldout, validate_paths=args.validate, figures=not args.no_figures,
+                                spec=spec, truth=truth)
+        with stages.stage("writing result.json"):
+            result["provenance"] = provenance.record(argv=getattr(args, "argv", None),
+                                                     inputs=[p for p in inputs if p.exists()], started=started,
+                                                     stages=stages.times, wall_s=stages.elapsed())
+            outs.path(targets[0]).write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
     print(report.table(est, truth=truth))
-    print(f"wrote {out / 'result.json'}")
+    for line in findings(result):
+        print(line)
+    for w in result["warnings"]:
+        warn(args, w)
+    times = ", ".join(f"{k} {v:.1f}" for k, v in stages.times.items())
+    print(f"run time {stages.elapsed():.1f} s ({times})")
+    print("wrote " + ", ".join(str(p) for p in outs.written))
     return 0

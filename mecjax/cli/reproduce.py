@@ -17,9 +17,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ..params import MODELS
     from ..reproduction import HOLDS
 
-    parser.add_argument("--out", required=True, help="output folder (created; refused if not empty)")
+    parser.add_argument("--out", required=True,
+                        help="output folder (created if missing; other files in it are kept)")
     parser.add_argument("--overwrite", action="store_true",
-                        help="write into a non-empty --out, replacing only this study's files")
+                        help="replace this study's own files (summary.json, the figures) if --out has them")
     parser.add_argument("--model", choices=MODELS, default="paper",
                         help="model for inverse and forward dynamics (default: paper, eqs. 3.28/3.29)")
     parser.add_argument("--method", choices=tuple(INTEGRATORS), default="rk4", help="integrator (default: rk4)")
@@ -79,13 +80,24 @@ def run(args) -> int:
     """
     from ..reproduction import reproduce
     from ..trajectories import StraightLine
+    from . import provenance
+    from .progress import Stages
 
+    started = provenance.utc_now()
     scenario = StraightLine(alpha=args.alpha, beta0=args.beta0, v_ust=args.v_ust, c=args.c,
                             t_r=args.t_r, t_h=args.t_h, T=args.duration)
-    summary = reproduce(
-        args.out, overwrite=args.overwrite, figures=not args.no_figures, scenario=scenario,
-        model=args.model, method=args.method, hold=args.hold, dt=args.dt, sign=args.sign, slope=args.slope,
-    )
+    stages = Stages("reproduce-paper", 1 + (not args.no_figures), quiet=getattr(args, "quiet", False))
+
+    def annotate(summary):
+        return {"provenance": provenance.record(argv=getattr(args, "argv", None), started=started,
+                                                stages=stages.times, wall_s=stages.elapsed())}
+
+    with stages:
+        summary = reproduce(
+            args.out, overwrite=args.overwrite, figures=not args.no_figures, scenario=scenario,
+            model=args.model, method=args.method, hold=args.hold, dt=args.dt, sign=args.sign, slope=args.slope,
+            progress=stages, annotate=annotate,
+        )
     s = summary
     print(f"{s['model']} model, {s['method']}, dt = {s['dt']:g} s, hold = {s['hold']}, "
           f"{s['n_steps']} steps over {s['duration']:g} s")
@@ -93,6 +105,6 @@ def run(args) -> int:
     print(f"max angle error         {s['max_angle_error_rad']:.3e} rad")
     print(f"max velocity error      {s['max_velocity_error_m_s']:.3e} m/s")
     print("peak torques            " + ", ".join(f"{v:.4f}" for v in s["peak_torques_Nm"]) + " N m")
-    print(f"wrote {len(s['figures'])} figures and summary.json to {args.out} "
+    print(f"wrote {len(s['figures'])} figures and summary.json into {args.out} "
           f"(compute {s['compute_s']:.1f} s, plots {s['plot_s']:.1f} s)")
     return 0

@@ -122,24 +122,25 @@ def run(args) -> int:
             ``overwrite``).
 
     Returns:
-        0 on success (bad options raise ``ValueError``, an existing file
-        ``FileExistsError``; :func:`mecjax.cli.main` turns them into exit
-        status 1).
+        0 on success (bad options raise ``ValueError``, an existing output
+        :class:`~mecjax.cli.outputs.OutputExistsError`; :func:`mecjax.cli.main`
+        turns them into exit status 1 and 2). The recording and its sidecar
+        are written through :class:`~mecjax.cli.outputs.Outputs`: both or
+        neither, and nothing else.
     """
     from .. import excitation, recording, trajectories
     from ..sensors import SensorNoise
     from ..simulation import simulate_excitation, simulate_set_trajectory
+    from . import provenance
+    from ..outputs import Outputs
+    from .progress import Stages
 
     out = Path(args.out)
     if out.suffix.lower() not in (".npz", ".csv"):
         raise ValueError(f"--out must end in .npz or .csv, got {args.out!r}")
     side = recording.sidecar_path(out)
-    if not args.overwrite:
-        for p in (out, side):
-            if p.exists():
-                raise FileExistsError(f"{str(p)!r} exists; pass --overwrite to replace it")
-    if not out.parent.exists():
-        raise FileNotFoundError(f"--out: folder {str(out.parent)!r} does not exist")
+    inputs = [Path(args.params_json)] if args.params_json else []
+    outputs = Outputs([out, side], overwrite=args.overwrite, inputs=inputs)
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ValueError(f"--rate must be a positive number of Hz, got {args.rate}")
     duration = _DEFAULT_DURATION[args.scenario] if args.duration is None else args.duration
@@ -161,15 +162,22 @@ def run(args) -> int:
     )
     record = tuple(g.strip() for g in args.record.split(",") if g.strip())
     params = _params(args.params_json)
-    common = dict(model=args.model, method=args.method, torque_hold=args.torque_hold, noise=None if noise.is_zero else noise, seed=args.seed, record=record,
-                  meta={"scenario": args.scenario, "command": "mecjax simulate"})
-    if args.scenario == "paper":
-        rec = simulate_set_trajectory(params, trajectories.StraightLine().pose, duration, dt, **common)
-    else:
-        make = {"excitation": excitation.default_excitation, "straight": excitation.straight_excitation,
-                "turn": excitation.turn_excitation}[args.scenario]
-        rec = simulate_excitation(params, make(duration), dt, **common)
-    recording.save(rec, out, overwrite=args.overwrite)
+    meta = {"scenario": args.scenario, "command": "mecjax simulate",
+            "provenance": provenance.record(argv=getattr(args, "argv", None), inputs=inputs,
+                                            started=provenance.utc_now())}
+    common = dict(model=args.model, method=args.method, torque_hold=args.torque_hold,
+                  noise=None if noise.is_zero else noise, seed=args.seed, record=record, meta=meta)
+    stages = Stages("simulate", 2, quiet=getattr(args, "quiet", False))
+    with stages, outputs:
+        with stages.stage(f"simulating {duration:g} s at {args.rate:g} Hz ({args.model} model, {args.scenario})"):
+            if args.scenario == "paper":
+                rec = simulate_set_trajectory(params, trajectories.StraightLine().pose, duration, dt, **common)
+            else:
+                make = {"excitation": excitation.default_excitation, "straight": excitation.straight_excitation,
+                        "turn": excitation.turn_excitation}[args.scenario]
+                rec = simulate_excitation(params, make(duration), dt, **common)
+        with stages.stage("writing the recording"):
+            recording.save(rec, outputs.path(out))
     print(
         f"wrote {out} and {side}: {rec.n} samples over {rec.duration:g} s at {rec.sample_rate:g} Hz, "
         f"model {args.model}, scenario {args.scenario}, groups {', '.join(rec.groups)}"
