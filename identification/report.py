@@ -73,14 +73,16 @@ def _fmt(x, width=11) -> str:
     return f"{x:{width}.4g}"
 
 
-def table(estimate: Estimate, truth: dict | None = None) -> str:
+def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool = True) -> str:
     """The parameter table: name, estimate, standard error, 95 % interval, identifiable (and truth).
 
     Args:
         estimate: the :class:`~identification.result.Estimate` of a fit.
         truth: reported parameter name -> true value in SI units (see
             :func:`truth_of`); when given, a true-value and a relative-error
-            column are added.
+            column (in percent) are added.
+        show_warnings: end with the fit's warnings (the command line prints
+            them on stderr instead).
 
     Returns:
         Multi-line text: one row per reported parameter with its unit, then
@@ -100,7 +102,7 @@ def table(estimate: Estimate, truth: dict | None = None) -> str:
         if truth:
             tv = truth.get(name)
             rel = 100.0 * (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
-            row += f" {_fmt(tv)} {_fmt(rel, 8)} %"
+            row += f" {_fmt(tv)} {'-' if rel is None else f'{rel:+.3g} %':>10s}"
         lines.append(row + f"  [{UNITS[name]}]")
     lines.append("")
     lines.append("base parameters:")
@@ -119,8 +121,9 @@ def table(estimate: Estimate, truth: dict | None = None) -> str:
         pe = estimate.parameters[name]
         if not pe.identifiable and pe.note:
             lines.append(f"  {name}: {pe.note}")
-    for w in estimate.warnings:
-        lines.append(f"warning: {w}")
+    if show_warnings:
+        for w in estimate.warnings:
+            lines.append(f"warning: {w}")
     return "\n".join(lines)
 
 

@@ -159,3 +159,45 @@ def test_output_error_method(files, tmp_path):
     assert res["method"] == "output-error"
     assert res["parameters"]["m_pc"]["value"] == pytest.approx(3.6, rel=0.1)
     assert (out / "trace.png").exists() and len(res["trace"]) >= 2
+
+
+def test_identify_says_what_it_found(files, tmp_path, capsys):
+    out = tmp_path / "said"
+    argv = ["identify", str(files / "rich.npz"), "--out", str(out), "--validate", str(files / "part.csv"),
+            str(files / "straight.npz"), "--no-figures"]
+    assert main(argv) == 0
+    text, err = capsys.readouterr()
+    lines = text.splitlines()
+    res = _result(out)
+    rel = res["fit"]["residual_relative"]
+    assert f"relative residual RMS: torque {100 * rel:.3g} %" in lines
+    # one validation line per --validate file, with the numbers of result.json
+    for v in res["validation"]:
+        name = Path(v["file"]).name
+        (line,) = [ln for ln in lines if ln.startswith(f"validation {name}:")]
+        assert f"torque {100 * v['torque']['relative']:.3g} %" in line and "phi" in line
+    assert [v["file"] for v in res["validation"]] == [str(files / "part.csv"), str(files / "straight.npz")]
+    (run_line,) = [ln for ln in lines if ln.startswith("run time ")]
+    assert "fitting (least squares, rigid model)" in run_line
+    assert lines[-1] == f"wrote {out / 'result.json'}"
+    # progress on stderr, one plain line per stage (stderr is not a terminal here)
+    progress = [ln for ln in err.splitlines() if ln.startswith("mecjax identify: [")]
+    assert len(progress) == len(res["provenance"]["stages_s"]) + 1 >= 5  # the last stage writes the provenance
+    assert main([*argv, "--overwrite", "--quiet"]) == 0
+    text, err = capsys.readouterr()
+    assert err == "" and "relative residual RMS" in text
+
+
+def test_a_flipped_wheel_is_not_reported_silently(files, tmp_path, capsys):
+    rec = recording.load(files / "rich.npz")
+    tau = np.array(rec.tau)
+    tau[:, 1] *= -1.0  # wheel 2 wired the wrong way round
+    recording.save(rec.replace(tau=tau), tmp_path / "flipped.npz")
+    assert main(["identify", str(tmp_path / "flipped.npz"), "--out", str(tmp_path / "f"), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    res = _result(tmp_path / "f")
+    assert res["warnings"] and all(f"warning: {' '.join(w.split())}" in err for w in res["warnings"])
+    for name in ("m_pc", "I_pc", "I_k", "f"):
+        v = res["parameters"][name]["value"]
+        if v is not None and v < 0:
+            assert any(w.startswith(f"{name} = ") and "physically impossible" in w for w in res["warnings"])

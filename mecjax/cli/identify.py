@@ -285,7 +285,7 @@ def run(args) -> int:
                                                      inputs=[p for p in inputs if p.exists()], started=started,
                                                      stages=stages.times, wall_s=stages.elapsed())
             outs.path(targets[0]).write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
-    print(report.table(est, truth=truth))
+    print(report.table(est, truth=truth, show_warnings=False))
     for line in findings(result):
         print(line)
     for w in result["warnings"]:
