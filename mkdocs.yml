@@ -8,6 +8,7 @@ validation:
   unrecognized_links: warn
 hooks:
   - docs/hooks/sphinx_roles.py
+  - docs/hooks/notebooks.py  # executes the example notebooks at every build
 exclude_docs: |
   hooks/
 
@@ -75,8 +76,11 @@ plugins:
   - autorefs
   - mkdocs-jupyter:
       include: ["examples/*.ipynb"]
+      # docs/hooks/notebooks.py executes the notebooks (in parallel, with a
+      # check that no cell failed) and hands the executed copies to this plugin.
       execute: false
-      include_source: true
+      include_source: true  # the executed notebook, for download
+      cache: false  # the pages change with the library, not only with the notebooks
   - mkdocstrings:
       handlers:
         python:

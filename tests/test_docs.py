@@ -4,36 +4,26 @@ Strict mode turns every warning into an error: a missing page in the nav, a
 broken link between pages, an API reference (``::: mecjax.x``) to a name
 that does not exist, or a cross-reference that does not resolve. Links in
 the notebooks' markdown are not checked by mkdocs, so this test checks them
-in the built site. Skipped only when mkdocs is not installed (CI installs the
-``docs`` extra).
+in the built site. The build executes the example notebooks at small size
+(tests/test_notebooks.py checks them on the built pages; tests/docs_site.py
+builds the site once for both). Skipped only when mkdocs is not installed (CI
+installs the ``docs`` extra).
 """
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
-from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from docs_site import ROOT, build_site
 
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     pytest.importorskip("mkdocs")
-    out = tmp_path_factory.mktemp("site")
-    proc = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"},
-    )
-    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr}"
+    proc, out = build_site(tmp_path_factory.getbasetemp())
+    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr[-20000:]}"
     return out
 
 
