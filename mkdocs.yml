@@ -79,7 +79,7 @@ plugins:
       # docs/hooks/notebooks.py executes the notebooks (in parallel, with a
       # check that no cell failed) and hands the executed copies to this plugin.
       execute: false
-      include_source: true  # the executed notebook, for download
+      include_source: true  # copies the executed notebook next to its page
       cache: false  # the pages change with the library, not only with the notebooks
   - mkdocstrings:
       handlers:

@@ -8,7 +8,7 @@ The site is built once per test session (tests/docs_site.py, shared with
 tests/test_docs.py) at small size: the notebooks read
 ``MECJAX_NOTEBOOK_SMALL=1`` and shrink their batch sizes, steps and
 iterations. These tests check the built pages and the executed notebooks
-the site offers for download; the hook's own checks (a failing cell, a file
+the site holds next to them; the hook's own checks (a failing cell, a file
 left in the working directory) are tested on small notebooks made here.
 """
 
@@ -74,8 +74,8 @@ def test_notebook_enables_float64_itself(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_downloadable_notebook_is_this_one_executed(path, site):
-    """The notebook offered for download next to the page is the stored one, run to the end without error."""
+def test_site_notebook_is_this_one_executed(path, site):
+    """The notebook the site holds next to the page is the stored one, run to the end without error."""
     executed = site / "examples" / path.stem / path.name
     assert executed.is_file(), f"the site has no {executed.relative_to(site)}"
     nb = nbformat.read(executed, as_version=4)

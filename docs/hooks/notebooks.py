@@ -4,8 +4,8 @@ The notebooks in ``docs/examples/`` are kept in git without outputs. At every
 build (``mkdocs build``, ``mkdocs serve``) this hook runs each of them top to
 bottom in a fresh Jupyter kernel (nbclient, kernel ``python3``) and hands the
 executed copy to mkdocs-jupyter, which renders it with its outputs (figures
-included; mkdocs-jupyter itself runs with ``execute: false``) and offers it for
-download next to the page.
+included; mkdocs-jupyter itself runs with ``execute: false``) and copies it
+next to the page (``examples/NAME/NAME.ipynb`` in the site).
 
 - Each notebook runs in an empty temporary working directory, with the
   checkout's root first on ``PYTHONPATH``, so the pages show this checkout's
