@@ -25,6 +25,7 @@ theme:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - The command line: command-line.md
   - The models:
       - Overview: models.md
       - The rigid-body model: rigid_body_model.md
