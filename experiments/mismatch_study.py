@@ -1,0 +1,596 @@
+"""Mismatch study (issue 12): identification on data from physics the estimators' model lacks.
+
+Both estimators, at default settings and with the rigid model
+(``identification.fit_least_squares(rec, model="rigid")`` and
+``identification.fit_output_error(rec, model="rigid")``), are run on:
+
+1. **MuJoCo** logs of the project's roller model (``experiments/mujoco_validation.py``:
+   12 passive ellipsoidal rollers per wheel, soft contacts, sprung wheels, 0.5 ms
+   steps), 1 kHz, torques held over each sample, four excitations
+   (:data:`MUJOCO_EXCITATIONS`), each one 60 s log cut into windows of 30 s
+   and 10 s;
+2. the **rigid model plus one unmodelled effect** (:data:`FAMILIES`), 30 s of the
+   bundled multisine excitation, several noise seeds each; made with
+   ``mecjax.simulation.simulate_recording`` (torque delay, correlated torque
+   noise, and the unchanged model ``none`` as a control) or with the small
+   body-frame model of ``experiments/mismatch_dynamics.py`` (the others).
+
+Every log gets realistic sensors (``SensorNoise.realistic()``: torque noise 2 %
+of the RMS torque, 4096-count encoders; only the wheel angles are recorded).
+For each fit: the relative error of ``m_pc, I_pc, I_k, f``, whether each
+``ParameterEstimate.ci95`` contains the truth, the interval's relative
+half-width, and whether the estimator warned (``Estimate.warnings``).
+
+Usage::
+
+    python experiments/mismatch_study.py --out DIR [--quick] [--overwrite]
+        [--recordings OLD/recordings] [--estimators ls oe] [--only NAME ...]
+
+Writes ``DIR/mismatch_study.json`` (every fit), ``DIR/mismatch_study.md`` (the
+tables), ``DIR/mismatch_errors.png``, ``DIR/mismatch_coverage.png`` and
+``DIR/recordings/mujoco_*.npz`` (the noisy MuJoCo logs, with sidecars). It
+refuses to replace any of these unless ``--overwrite`` (which replaces only
+them). ``--recordings`` reuses the MuJoCo logs of an earlier run (the slow
+part), so a rerun after an estimator change costs the fits only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+PARAMS = ("m_pc", "I_pc", "I_k", "f")
+ESTIMATORS = ("ls", "oe")
+MUJOCO_EXCITATIONS = ("multisine", "translate_turn", "straight", "feedback")
+FAMILIES = ("none", "viscous", "delay", "lateral_gain", "ripple", "friction_per_wheel", "com_offset",
+            "correlated_noise")
+RATE = 1000.0  # log rate [Hz]
+MJ_STEPS_PER_SAMPLE = 2  # MuJoCo steps of 0.5 ms per log sample
+OUTPUTS = ("mismatch_study.json", "mismatch_study.md", "mismatch_errors.png", "mismatch_coverage.png")
+RECORDINGS = "recordings"
+
+# The unmodelled effects, one per family (see FAMILY_TEXT).
+VISCOUS_B = 3.0e-3  # [N m s/rad] per wheel: at the log's RMS wheel speed (~5 rad/s) about 0.85 N f
+DELAY_S = 5e-3
+LATERAL_GAIN = 0.99
+RIPPLE_LEVER = 3.0e-4  # [m]: the roller model's largest contact lever; ripple amplitude = N * lever
+RIPPLE_ROLLERS = 12
+FRICTION_SCALE = (1.3, 0.8, 1.1, 0.8)  # mean 1: the truth f is their mean times f
+COM_OFFSET = (0.01, 0.0)  # [m], forward
+NOISE_TAU_C = 0.02  # [s] time constant of the correlated (AR(1)) torque noise
+FEEDBACK_KP, FEEDBACK_KI = 0.08, 0.5  # [N m s/rad], [N m/rad]: wheel-speed PI, about 5 Hz bandwidth
+
+FAMILY_TEXT = {
+    "none": "the rigid model itself (control)",
+    "viscous": f"viscous wheel friction b phi_dot, b = {VISCOUS_B:g} N m s/rad per wheel",
+    "delay": f"the torques act {1e3 * DELAY_S:g} ms after they are logged",
+    "lateral_gain": f"lateral kinematic gain {LATERAL_GAIN:g} (finite rollers)",
+    "ripple": (f"roller ripple acting on the wheels, N * {1e3 * RIPPLE_LEVER:g} mm sin({RIPPLE_ROLLERS} phi_i + theta_i), "
+               "random phases"),
+    "friction_per_wheel": f"per-wheel rolling resistance f_i = f x {FRICTION_SCALE} (truth: their mean)",
+    "com_offset": f"centre of mass {100 * COM_OFFSET[0]:g} cm ahead of S (loads shifted by statics)",
+    "correlated_noise": f"torque noise AR(1), time constant {1e3 * NOISE_TAU_C:g} ms, same 2 % RMS",
+}
+MUJOCO_TEXT = {
+    "multisine": "the bundled multisine (turning while translating), open loop",
+    "translate_turn": "forward speed and yaw rate with mild multisine variation, no sideways motion, open loop",
+    "straight": "back and forth along one straight line (never turning), open loop",
+    "feedback": "wheel-speed PI controller tracking a random multisine's wheel speeds (torques from feedback only)",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """What one run covers."""
+
+    mujoco_duration: float = 60.0  # [s] per excitation
+    windows: tuple = (30.0, 10.0)  # [s]
+    synthetic_duration: float = 30.0  # [s]
+    seeds: int = 4  # noise seeds per synthetic family
+
+    @classmethod
+    def quick(cls):
+        return cls(mujoco_duration=2.0, windows=(2.0,), synthetic_duration=2.0, seeds=1)
+
+
+def _load_module(name):
+    spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(name, mod)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ----------------------------------------------------------------------------
+# Data: MuJoCo
+
+
+def mujoco_truth(sim) -> dict:
+    """``m_pc, I_pc, I_k, f`` of the MuJoCo model from its own parameters: the total
+    mass, the joint-space mass matrix at the yaw joint and at the wheel joints
+    (rollers included: they carry mass and turn with the wheel), and each wheel's
+    Coulomb joint friction over its share of the weight, ``f = frictionloss / (m g / 4)``."""
+    import mujoco
+
+    m = sim.model
+    data = mujoco.MjData(m)
+    data.qpos[:] = sim._rest_qpos
+    mujoco.mj_forward(m, data)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, data, M)
+    m_pc = float(np.sum(m.body_mass))
+    g = float(-m.opt.gravity[2])
+    wheels = list(sim.v_wheel)
+    I_k = [float(M[i, i]) for i in wheels]
+    f = [float(m.dof_frictionloss[i]) / (m_pc * g / 4.0) for i in wheels]
+    return {"m_pc": m_pc, "I_pc": float(M[sim.v_pose[2], sim.v_pose[2]]), "I_k": float(np.mean(I_k)),
+            "f": float(np.mean(f))}
+
+
+def _excitation(name, duration):
+    import mecjax.excitation as ex
+
+    if name == "multisine":
+        return ex.default_excitation(duration)
+    if name == "straight":
+        return ex.straight_excitation(duration)
+    if name == "translate_turn":
+        a = np.zeros((3, 6))
+        b = np.zeros((3, 6))
+        a[0], b[0] = 0.3 * ex._DEFAULT_A[0], 0.3 * ex._DEFAULT_B[0]
+        a[2], b[2] = 0.3 * ex._DEFAULT_A[2], 0.3 * ex._DEFAULT_B[2]
+        return ex.fourier_body_velocity(6, min(10.0, duration), duration=duration, boundary="rest",
+                                        coefficients=(a, b, np.array([0.6, 0.0, 1.2])), **ex.DEFAULT_BOUNDS)
+    if name == "feedback":
+        return ex.fourier_body_velocity(6, min(10.0, duration), duration=duration, boundary="rest", seed=1,
+                                        **ex.DEFAULT_BOUNDS)
+    raise ValueError(f"unknown excitation {name!r}; choose from {MUJOCO_EXCITATIONS}")
+
+
+def mujoco_log(sim, name, duration):
+    """Drive the MuJoCo robot for ``duration`` s; returns the clean :class:`Recording`
+    (``t, tau, phi`` at 1 kHz, torques held over each sample)."""
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+
+    from mecjax import kinematics
+    from mecjax.recording import Recording
+
+    p = sim.params
+    exc = _excitation(name, duration)
+    n = int(round(duration * RATE))
+    t = np.arange(n) / RATE
+    sim.reset()
+    if name == "feedback":
+        v = jax.vmap(lambda s: exc.velocity_and_rate(s)[0])(jnp.asarray(t))
+        ref = np.asarray(jax.vmap(lambda vb: kinematics.inverse(p, vb))(v))
+        tau = np.zeros((n, 4))
+    else:
+        tau = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
+    phi = np.zeros((n, 4))
+    integral = np.zeros(4)
+    d = sim.data
+    for k in range(n):
+        phi[k] = d.qpos[sim.q_wheel]
+        if name == "feedback":
+            e = ref[k] - d.qvel[sim.v_wheel]
+            integral += e / RATE
+            tau[k] = FEEDBACK_KP * e + FEEDBACK_KI * integral
+        d.ctrl[:] = tau[k]
+        mujoco.mj_step(sim.model, d, MJ_STEPS_PER_SAMPLE)
+    geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
+    meta = {"source": "MuJoCo roller model (experiments/mujoco_validation.py)", "excitation_name": name,
+            "hold": "zoh", "sample_rate_hz": RATE, "truth_identification": mujoco_truth(sim),
+            "mismatch_study": {"kind": "mujoco", "name": name, "duration": duration}}
+    return Recording(t, tau, phi=phi, geometry=geometry, meta=meta)
+
+
+def mujoco_recordings(setting, out_dir, reuse=None, overwrite=False, names=MUJOCO_EXCITATIONS, progress=True):
+    """name -> noisy MuJoCo recording; simulated and saved under ``out_dir/recordings``,
+    or loaded from ``reuse`` (a folder of an earlier run's recordings)."""
+    from mecjax import recording as rec_io
+    from mecjax.sensors import SensorNoise, apply_noise
+
+    out = {}
+    for i, name in enumerate(names):
+        fname = f"mujoco_{name}.npz"
+        if reuse is not None:
+            path = Path(reuse) / fname
+            if not path.exists():
+                raise FileNotFoundError(f"--recordings: {str(path)!r} does not exist")
+            rec = rec_io.load(path)
+            got = (rec.meta or {}).get("mismatch_study", {}).get("duration")
+            if got != setting.mujoco_duration:
+                raise ValueError(f"--recordings: {str(path)!r} is {got} s long; this run needs {setting.mujoco_duration} s")
+            out[name] = rec
+            continue
+        mv = _load_module("mujoco_validation")
+        import mecjax
+
+        t0 = time.perf_counter()
+        sim = mv.Sim(mecjax.RobotParams.paper())
+        clean = mujoco_log(sim, name, setting.mujoco_duration)
+        rec = apply_noise(clean, SensorNoise.realistic(), 1000 + i)
+        if progress:
+            print(f"[mismatch] MuJoCo {name}: {setting.mujoco_duration:g} s simulated in {time.perf_counter() - t0:.1f} s",
+                  file=sys.stderr, flush=True)
+        (Path(out_dir) / RECORDINGS).mkdir(exist_ok=True)
+        rec_io.save(rec, Path(out_dir) / RECORDINGS / fname, overwrite=overwrite)
+        out[name] = rec
+    return out
+
+
+def windows(rec, lengths):
+    """``(length, start_s, window)`` for consecutive, non-overlapping windows of each length."""
+    out = []
+    for T in lengths:
+        n = int(round(T * RATE))
+        for k in range(rec.n // n):
+            out.append((T, k * T, rec.slice(k * n, (k + 1) * n)))
+    return out
+
+
+# ----------------------------------------------------------------------------
+# Data: the rigid model plus one effect
+
+
+def synthetic_recording(family, duration, seed):
+    """The noisy recording of ``family`` (see :data:`FAMILY_TEXT`) and its truth."""
+    import jax.numpy as jnp
+
+    import mecjax
+    from mecjax.excitation import default_excitation
+    from mecjax.recording import Recording
+    from mecjax.sensors import SensorNoise, apply_noise
+    from mecjax.simulation import simulate_recording
+
+    md = _load_module("mismatch_dynamics")
+    p = mecjax.RobotParams.paper()
+    exc = default_excitation(duration)
+    n = int(round(duration * RATE))
+    t = np.arange(n) / RATE
+    tau = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
+    state0 = exc.initial_state(p)
+    truth = {"m_pc": float(p.m_pc), "I_pc": float(p.I_pc), "I_k": float(p.I_k), "f": float(p.f)}
+    geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
+    meta = {"source": f"mismatch study: rigid model + {family}", "hold": "zoh", "sample_rate_hz": RATE,
+            "mismatch_study": {"kind": "synthetic", "name": family, "duration": duration}}
+    rng = np.random.default_rng(10_000 + FAMILIES.index(family))
+    if family in ("none", "correlated_noise"):
+        clean = simulate_recording(p, tau, 1 / RATE, model="rigid", state0=state0, record=("phi",), meta=meta)
+    elif family == "delay":
+        d = int(round(DELAY_S * RATE))
+        acting = np.concatenate([np.repeat(tau[:1], d, axis=0), tau[:-d]])
+        sim = simulate_recording(p, acting, 1 / RATE, model="rigid", state0=state0, record=("phi",), meta=meta)
+        clean = sim.replace(tau=tau)  # the log holds the commanded torques
+    else:
+        effects = {
+            "viscous": md.Effects(viscous=VISCOUS_B),
+            "lateral_gain": md.Effects(lateral_gain=LATERAL_GAIN),
+            "ripple": md.Effects(ripple=float(p.N) * RIPPLE_LEVER, n_rollers=RIPPLE_ROLLERS,
+                                 ripple_phase=tuple(rng.uniform(0, 2 * math.pi, 4))),
+            "friction_per_wheel": md.Effects(friction_scale=FRICTION_SCALE),
+            "com_offset": md.Effects(com_offset=COM_OFFSET),
+        }[family]
+        phi, _ = md.simulate(p, tau, 1 / RATE, effects, phi0=np.asarray(state0.phi))
+        clean = Recording(t, tau, phi=phi, geometry=geometry, meta=meta)
+        if family == "friction_per_wheel":
+            truth["f"] = float(p.f) * float(np.mean(FRICTION_SCALE))
+    if family == "correlated_noise":
+        rec = apply_noise(clean, SensorNoise(encoder_counts=4096), seed)
+        sd = SensorNoise.realistic().torque_sd_for(clean.tau)
+        a = math.exp(-1.0 / (NOISE_TAU_C * RATE))
+        w = np.random.default_rng([seed, 7]).normal(0.0, sd * math.sqrt(1 - a * a), (n, 4))
+        e = np.zeros((n, 4))
+        e[0] = np.random.default_rng([seed, 8]).normal(0.0, sd, 4)
+        for k in range(1, n):
+            e[k] = a * e[k - 1] + w[k]
+        m = dict(rec.meta)
+        m["noise"] = dict(m["noise"], torque_sd_rel=0.02, torque_sd_total=sd, torque_noise_time_constant_s=NOISE_TAU_C)
+        rec = rec.replace(tau=rec.tau + e, meta=m)
+    else:
+        rec = apply_noise(clean, SensorNoise.realistic(), seed)
+    return rec, truth
+
+
+# ----------------------------------------------------------------------------
+# Fits
+
+
+def fit_one(estimator, rec, truth):
+    """One default fit; returns a JSON-ready dict."""
+    from identification import fit_least_squares, fit_output_error
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            if estimator == "ls":
+                est = fit_least_squares(rec, model="rigid")
+            else:
+                est = fit_output_error(rec, model="rigid")
+            error = None
+        except Exception as exc:  # a failure is a result of the study, not a crash of it
+            est, error = None, f"{type(exc).__name__}: {exc}"
+    row = {"estimator": estimator, "seconds": time.perf_counter() - t0, "error": error,
+           "python_warnings": [str(w.message) for w in caught]}
+    if est is None:
+        row.update(warned=True, warnings=[error], params={})
+        return row
+    params = {}
+    for k in PARAMS:
+        pe = est.parameters[k]
+        v, lo, hi = float(pe.value), float(pe.ci95[0]), float(pe.ci95[1])
+        tr = float(truth[k])
+        params[k] = {
+            "truth": tr, "value": v if np.isfinite(v) else None, "stderr": float(pe.stderr) if np.isfinite(pe.stderr) else None,
+            "ci95": [lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None],
+            "identifiable": bool(pe.identifiable),
+            "rel_error": (v / tr - 1.0) if np.isfinite(v) else None,
+            "covered": bool(lo <= tr <= hi),  # False for a nan interval
+            "half_width_rel": (0.5 * (hi - lo) / abs(tr)) if np.isfinite(hi - lo) else None,
+        }
+    row.update(warned=bool(est.warnings), warnings=list(est.warnings), params=params,
+               variance_factor=_num(est.extra.get("variance_factor")), iterations=est.extra.get("iterations"),
+               noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")))
+    return row
+
+
+def _num(x):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def run(setting, out_dir, estimators=ESTIMATORS, reuse=None, overwrite=False, only=None, progress=True):
+    """All fits of the study; returns the list of rows (one per window and estimator)."""
+    rows = []
+    mj_names = [n for n in MUJOCO_EXCITATIONS if only is None or n in only]
+    fam_names = [n for n in FAMILIES if only is None or n in only]
+
+    def log(row, case):
+        if progress:
+            errs = " ".join(f"{k} {100 * row['params'][k]['rel_error']:+.2f}%" if row["params"].get(k, {}).get("rel_error")
+                            is not None else f"{k} n/a" for k in PARAMS)
+            cov = sum(bool(row["params"].get(k, {}).get("covered")) for k in PARAMS)
+            print(f"[mismatch] {case} {row['estimator']}: {errs} cover {cov}/4 warned {row['warned']} "
+                  f"{row['seconds']:.1f} s", file=sys.stderr, flush=True)
+
+    if mj_names:
+        recs = mujoco_recordings(setting, out_dir, reuse, overwrite, mj_names, progress)
+        for name in mj_names:
+            truth = recs[name].meta["truth_identification"]
+            for T, start, win in windows(recs[name], setting.windows):
+                for est in estimators:
+                    row = fit_one(est, win, truth)
+                    row.update(source="mujoco", case=name, window_s=T, start_s=start, seed=None)
+                    rows.append(row)
+                    log(row, f"mujoco/{name} {T:g}s@{start:g}")
+    for fam in fam_names:
+        for seed in range(setting.seeds):
+            rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed)
+            for est in estimators:
+                row = fit_one(est, rec, truth)
+                row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed)
+                rows.append(row)
+                log(row, f"rigid+{fam} seed {seed}")
+    return rows
+
+
+# ----------------------------------------------------------------------------
+# Summary, table, figures
+
+
+def summarise(rows):
+    """One dict per (source, case, window, estimator), in the order of first appearance."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["source"], r["case"], r["window_s"], r["estimator"]), []).append(r)
+    out = []
+    for (source, case, T, est), rs in groups.items():
+        s = {"source": source, "case": case, "window_s": T, "estimator": est, "windows": len(rs),
+             "warned": sum(bool(r["warned"]) for r in rs), "failed": sum(r["error"] is not None for r in rs),
+             "median_variance_factor": _median([r.get("variance_factor") for r in rs])}
+        for k in PARAMS:
+            ps = [r["params"].get(k, {}) for r in rs]
+            errs = [p.get("rel_error") for p in ps]
+            finite = [e for e in errs if e is not None]
+            s[k] = {
+                "median_rel_error": _median(errs),
+                "max_abs_rel_error": max((abs(e) for e in finite), default=None),
+                "covered": sum(bool(p.get("covered")) for p in ps),
+                "identifiable": sum(bool(p.get("identifiable")) for p in ps),
+                "median_half_width_rel": _median([p.get("half_width_rel") for p in ps]),
+            }
+        s["covered"] = sum(s[k]["covered"] for k in PARAMS)
+        out.append(s)
+    return out
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None]
+    return float(np.median(xs)) if xs else None
+
+
+def _pct(x, digits=2, sign=True):
+    if x is None:
+        return "n/a"
+    return f"{100 * x:+.{digits}f}" if sign else f"{100 * x:.{digits}f}"
+
+
+def totals(summary):
+    """Coverage of the truth over (parameter, window) pairs: per source and estimator."""
+    out = {}
+    for s in summary:
+        key = f"{s['source']}/{s['estimator']}"
+        t = out.setdefault(key, {"pairs": 0, "covered": 0, "warned": 0, "windows": 0})
+        t["pairs"] += 4 * s["windows"]
+        t["covered"] += s["covered"]
+        t["warned"] += s["warned"]
+        t["windows"] += s["windows"]
+    return out
+
+
+def markdown(summary, info) -> str:
+    name = lambda s: f"MuJoCo {s['case']}" if s["source"] == "mujoco" else f"rigid + {s['case']}"
+    lines = [
+        f"Generated by `experiments/mismatch_study.py` ({info['mode']} run, {info['date']}, commit `{info['commit']}`, "
+        f"{info['runtime_s'] / 60:.1f} min). Errors: median relative error over the windows [%] and, in brackets, the "
+        "largest absolute one; `n/a`: no value (not identifiable). Coverage: windows whose 95 % interval contains the "
+        "truth. Half-width: median over the windows of the 95 % interval's half-width relative to the truth [%]. "
+        "`warned`: windows with a non-empty `Estimate.warnings`; `VF`: median variance factor (output error).",
+        "",
+        "| data | T [s] | windows | est | m_pc | I_pc | I_k | f | covered m_pc / I_pc / I_k / f | half-width m_pc / I_pc / I_k / f [%] | warned | VF |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summary:
+        err = [f"{_pct(s[k]['median_rel_error'])} ({_pct(s[k]['max_abs_rel_error'], sign=False)})" for k in PARAMS]
+        cov = " / ".join(f"{s[k]['covered']}" for k in PARAMS) + f" of {s['windows']}"
+        hw = " / ".join(_pct(s[k]["median_half_width_rel"], 2, sign=False) for k in PARAMS)
+        vf = "" if s["median_variance_factor"] is None else f"{s['median_variance_factor']:.3g}"
+        warned = f"{s['warned']}/{s['windows']}" + (f" ({s['failed']} failed)" if s["failed"] else "")
+        lines.append(f"| {name(s)} | {s['window_s']:g} | {s['windows']} | {s['estimator']} | " + " | ".join(err)
+                     + f" | {cov} | {hw} | {warned} | {vf} |")
+    lines += ["", "Coverage over all (parameter, window) pairs:", ""]
+    for key, t in totals(summary).items():
+        lines.append(f"- {key}: {t['covered']}/{t['pairs']} ({100 * t['covered'] / max(t['pairs'], 1):.0f} %), "
+                     f"warned in {t['warned']}/{t['windows']} windows")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows, summary, out_dir):
+    from mecjax import plotting
+
+    cases = []
+    for s in summary:
+        key = (s["source"], s["case"], s["window_s"])
+        if key not in cases:
+            cases.append(key)
+    label = lambda c: (f"MuJoCo {c[1]} {c[2]:g}s" if c[0] == "mujoco" else f"rigid+{c[1]}")
+    files = []
+    fig, axes = plotting.new_figure(1, 4, figsize=(16, 0.32 * len(cases) + 2), sharex=False)
+    colours = {"ls": "tab:blue", "oe": "tab:orange"}
+    for ax, k in zip(axes, PARAMS):
+        for i, c in enumerate(cases):
+            for j, est in enumerate(ESTIMATORS):
+                for r in rows:
+                    if (r["source"], r["case"], r["window_s"], r["estimator"]) != (*c, est):
+                        continue
+                    p = r["params"].get(k, {})
+                    if p.get("rel_error") is None:
+                        continue
+                    y = i + (j - 0.5) * 0.3
+                    lo, hi = p["ci95"]
+                    tr = p["truth"]
+                    if lo is not None and hi is not None:
+                        ax.plot([100 * (lo / tr - 1), 100 * (hi / tr - 1)], [y, y], color=colours[est], lw=0.8, alpha=0.6)
+                    ax.plot(100 * p["rel_error"], y, "o", ms=3, color=colours[est], mfc="none" if not p["covered"] else colours[est])
+        ax.axvline(0.0, color="k", lw=0.6)
+        ax.set_yticks(range(len(cases)))
+        ax.set_yticklabels([label(c) for c in cases] if k == PARAMS[0] else [""] * len(cases), fontsize="x-small")
+        ax.set_xlabel(f"{k}: relative error [%] (95 % interval)")
+        ax.set_xlim(-25, 25)
+        ax.grid(True, alpha=0.3)
+    axes[0].plot([], [], "o", color=colours["ls"], label="ls")
+    axes[0].plot([], [], "o", color=colours["oe"], label="oe")
+    axes[0].legend(fontsize="x-small", loc="lower left")
+    fig.tight_layout()
+    files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[2]))
+
+    fig, axes = plotting.new_figure(1, 1, figsize=(10, 0.3 * len(cases) + 2))
+    ax = axes[0]
+    for j, est in enumerate(ESTIMATORS):
+        vals = []
+        for c in cases:
+            s = next((s for s in summary if (s["source"], s["case"], s["window_s"], s["estimator"]) == (*c, est)), None)
+            vals.append(np.nan if s is None else 100 * s["covered"] / (4 * s["windows"]))
+        ax.barh(np.arange(len(cases)) + (j - 0.5) * 0.4, vals, height=0.4, color=colours[est], label=est)
+    ax.axvline(80, color="k", ls="--", lw=0.8, label="80 %")
+    ax.axvline(95, color="k", ls=":", lw=0.8, label="95 %")
+    ax.set_yticks(range(len(cases)))
+    ax.set_yticklabels([label(c) for c in cases], fontsize="x-small")
+    ax.set_xlabel("coverage of the truth by the 95 % intervals [% of (parameter, window) pairs]")
+    ax.set_xlim(0, 100)
+    ax.legend(fontsize="x-small")
+    fig.tight_layout()
+    files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[3]))
+    return files
+
+
+def _commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
+def main(argv=None) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # before any array is made
+    parser = argparse.ArgumentParser(prog="mismatch_study.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="output folder (created if missing)")
+    parser.add_argument("--quick", action="store_true", help="a tiny subset: 2 s logs, one seed (for the tests)")
+    parser.add_argument("--overwrite", action="store_true", help="replace this study's own outputs in --out")
+    parser.add_argument("--recordings", default=None, help="reuse the MuJoCo logs in this folder (an earlier run's recordings/)")
+    parser.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), choices=ESTIMATORS)
+    parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
+                        help="run only these MuJoCo excitations / synthetic families")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    try:
+        if out.exists() and not out.is_dir():
+            raise FileExistsError(f"--out {str(out)!r} exists and is not a folder")
+        mine = [out / n for n in OUTPUTS] + ([out / RECORDINGS] if args.recordings is None else [])
+        present = [str(p) for p in mine if p.exists()]
+        if present and not args.overwrite:
+            raise FileExistsError(f"{', '.join(present)} exist(s); pass --overwrite to replace this study's outputs")
+        if args.recordings is not None and not Path(args.recordings).is_dir():
+            raise FileNotFoundError(f"--recordings {args.recordings!r} is not a folder")
+        try:
+            import mujoco  # noqa: F401
+        except ImportError:
+            if args.only is None or set(args.only) & set(MUJOCO_EXCITATIONS):
+                raise ValueError("mujoco is not installed (pip install 'mecjax[validation]'); "
+                                 f"use --only with some of {FAMILIES}") from None
+        out.mkdir(parents=True, exist_ok=True)
+        setting = Setting.quick() if args.quick else Setting()
+        t0 = time.perf_counter()
+        rows = run(setting, out, tuple(args.estimators), args.recordings, args.overwrite, args.only)
+        runtime = time.perf_counter() - t0
+        summary = summarise(rows)
+        info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
+                "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
+                "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
+                "recordings": args.recordings or str(out / RECORDINGS)}
+        text = markdown(summary, info)
+        (out / OUTPUTS[1]).write_text(text)
+        plot(rows, summary, out)
+        with open(out / OUTPUTS[0], "w") as fh:
+            json.dump({"info": info, "summary": summary, "totals": totals(summary), "fits": rows}, fh, indent=1)
+    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
+    print(text)
+    print(f"wrote {out} in {runtime:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
