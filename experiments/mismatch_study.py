@@ -25,6 +25,12 @@ Usage::
 
     python experiments/mismatch_study.py --out DIR [--quick] [--overwrite]
         [--recordings OLD/recordings] [--estimators ls oe] [--only NAME ...]
+        [--windows 30 10] [--seeds 4] [--render-only]
+
+    # after an estimator change: the same data, fits only (about 17 min on 2 busy cores)
+    python experiments/mismatch_study.py --out new --recordings old/recordings
+    # a faster look (30 s windows, 2 seeds: about a third of the fits)
+    python experiments/mismatch_study.py --out new --recordings old/recordings --windows 30 --seeds 2
 
 Writes ``DIR/mismatch_study.json`` (every fit), ``DIR/mismatch_study.md`` (the
 tables), ``DIR/mismatch_errors.png``, ``DIR/mismatch_coverage.png`` and
@@ -396,6 +402,13 @@ def run(setting, out_dir, estimators=ESTIMATORS, reuse=None, overwrite=False, on
 # Summary, table, figures
 
 
+def impossible(row) -> bool:
+    """Whether a fit returned a physically impossible value (``m_pc, I_pc <= 0`` or ``I_k, f < 0``)."""
+    v = {k: row["params"].get(k, {}).get("value") for k in PARAMS}
+    return any(v[k] is not None and v[k] <= 0 for k in ("m_pc", "I_pc")) or any(
+        v[k] is not None and v[k] < 0 for k in ("I_k", "f"))
+
+
 def summarise(rows):
     """One dict per (source, case, window, estimator), in the order of first appearance."""
     groups = {}
@@ -405,6 +418,7 @@ def summarise(rows):
     for (source, case, T, est), rs in groups.items():
         s = {"source": source, "case": case, "window_s": T, "estimator": est, "windows": len(rs),
              "warned": sum(bool(r["warned"]) for r in rs), "failed": sum(r["error"] is not None for r in rs),
+             "impossible": sum(impossible(r) for r in rs),
              "median_variance_factor": _median([r.get("variance_factor") for r in rs])}
         for k in PARAMS:
             ps = [r["params"].get(k, {}) for r in rs]
@@ -430,6 +444,8 @@ def _median(xs):
 def _pct(x, digits=2, sign=True):
     if x is None:
         return "n/a"
+    if abs(x) >= 100:  # 10 000 % and more: powers of ten
+        return f"{100 * x:+.1e}" if sign else f"{100 * x:.1e}"
     return f"{100 * x:+.{digits}f}" if sign else f"{100 * x:.{digits}f}"
 
 
@@ -438,7 +454,8 @@ def totals(summary):
     out = {}
     for s in summary:
         key = f"{s['source']}/{s['estimator']}"
-        t = out.setdefault(key, {"pairs": 0, "covered": 0, "warned": 0, "windows": 0})
+        t = out.setdefault(key, {"pairs": 0, "covered": 0, "warned": 0, "windows": 0, "impossible": 0})
+        t["impossible"] += s["impossible"]
         t["pairs"] += 4 * s["windows"]
         t["covered"] += s["covered"]
         t["warned"] += s["warned"]
@@ -453,10 +470,11 @@ def markdown(summary, info) -> str:
         f"{info['runtime_s'] / 60:.1f} min). Errors: median relative error over the windows [%] and, in brackets, the "
         "largest absolute one; `n/a`: no value (not identifiable). Coverage: windows whose 95 % interval contains the "
         "truth. Half-width: median over the windows of the 95 % interval's half-width relative to the truth [%]. "
-        "`warned`: windows with a non-empty `Estimate.warnings`; `VF`: median variance factor (output error).",
+        "`warned`: windows with a non-empty `Estimate.warnings` (a fit that raised counts as warned and failed); "
+        "`impossible`: windows with m_pc or I_pc <= 0, or I_k or f < 0; `VF`: median variance factor (output error).",
         "",
-        "| data | T [s] | windows | est | m_pc | I_pc | I_k | f | covered m_pc / I_pc / I_k / f | half-width m_pc / I_pc / I_k / f [%] | warned | VF |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| data | T [s] | windows | est | m_pc | I_pc | I_k | f | covered m_pc / I_pc / I_k / f | half-width m_pc / I_pc / I_k / f [%] | warned | impossible | VF |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         err = [f"{_pct(s[k]['median_rel_error'])} ({_pct(s[k]['max_abs_rel_error'], sign=False)})" for k in PARAMS]
@@ -465,11 +483,11 @@ def markdown(summary, info) -> str:
         vf = "" if s["median_variance_factor"] is None else f"{s['median_variance_factor']:.3g}"
         warned = f"{s['warned']}/{s['windows']}" + (f" ({s['failed']} failed)" if s["failed"] else "")
         lines.append(f"| {name(s)} | {s['window_s']:g} | {s['windows']} | {s['estimator']} | " + " | ".join(err)
-                     + f" | {cov} | {hw} | {warned} | {vf} |")
+                     + f" | {cov} | {hw} | {warned} | {s['impossible']} | {vf} |")
     lines += ["", "Coverage over all (parameter, window) pairs:", ""]
     for key, t in totals(summary).items():
         lines.append(f"- {key}: {t['covered']}/{t['pairs']} ({100 * t['covered'] / max(t['pairs'], 1):.0f} %), "
-                     f"warned in {t['warned']}/{t['windows']} windows")
+                     f"warned in {t['warned']}/{t['windows']} windows, a physically impossible value in {t['impossible']}")
     return "\n".join(lines) + "\n"
 
 
@@ -509,7 +527,6 @@ def plot(rows, summary, out_dir):
     axes[0].plot([], [], "o", color=colours["ls"], label="ls")
     axes[0].plot([], [], "o", color=colours["oe"], label="oe")
     axes[0].legend(fontsize="x-small", loc="lower left")
-    fig.tight_layout()
     files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[2]))
 
     fig, axes = plotting.new_figure(1, 1, figsize=(10, 0.3 * len(cases) + 2))
@@ -526,8 +543,7 @@ def plot(rows, summary, out_dir):
     ax.set_yticklabels([label(c) for c in cases], fontsize="x-small")
     ax.set_xlabel("coverage of the truth by the 95 % intervals [% of (parameter, window) pairs]")
     ax.set_xlim(0, 100)
-    ax.legend(fontsize="x-small")
-    fig.tight_layout()
+    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.0, 1.0))
     files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[3]))
     return files
 
@@ -550,10 +566,31 @@ def main(argv=None) -> int:
     parser.add_argument("--overwrite", action="store_true", help="replace this study's own outputs in --out")
     parser.add_argument("--recordings", default=None, help="reuse the MuJoCo logs in this folder (an earlier run's recordings/)")
     parser.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), choices=ESTIMATORS)
+    parser.add_argument("--windows", nargs="+", type=float, default=None,
+                        help="window lengths [s] cut from the MuJoCo logs (default 30 10; quick: 2)")
+    parser.add_argument("--seeds", type=int, default=None, help="noise seeds per synthetic family (default 4; quick: 1)")
+    parser.add_argument("--render-only", action="store_true",
+                        help="rewrite the table and figures from --out's mismatch_study.json (needs --overwrite)")
     parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
                         help="run only these MuJoCo excitations / synthetic families")
     args = parser.parse_args(argv)
     out = Path(args.out)
+    if args.render_only:
+        try:
+            if not args.overwrite:
+                raise FileExistsError("--render-only replaces mismatch_study.md and the figures: pass --overwrite")
+            data = json.loads((out / OUTPUTS[0]).read_text())
+        except (FileExistsError, FileNotFoundError, ValueError) as exc:
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 1
+        summary = summarise(data["fits"])
+        text = markdown(summary, data["info"])
+        (out / OUTPUTS[1]).write_text(text)
+        plot(data["fits"], summary, out)
+        data.update(summary=summary, totals=totals(summary))
+        (out / OUTPUTS[0]).write_text(json.dumps(data, indent=1))
+        print(text)
+        return 0
     try:
         if out.exists() and not out.is_dir():
             raise FileExistsError(f"--out {str(out)!r} exists and is not a folder")
@@ -569,8 +606,16 @@ def main(argv=None) -> int:
             if args.only is None or set(args.only) & set(MUJOCO_EXCITATIONS):
                 raise ValueError("mujoco is not installed (pip install 'mecjax[validation]'); "
                                  f"use --only with some of {FAMILIES}") from None
-        out.mkdir(parents=True, exist_ok=True)
         setting = Setting.quick() if args.quick else Setting()
+        if args.windows is not None:
+            if any(not (w > 0) or w > setting.mujoco_duration for w in args.windows):
+                raise ValueError(f"--windows must be in (0, {setting.mujoco_duration:g}] s, got {args.windows}")
+            setting = dataclasses.replace(setting, windows=tuple(args.windows))
+        if args.seeds is not None:
+            if args.seeds < 1:
+                raise ValueError(f"--seeds must be a positive integer, got {args.seeds}")
+            setting = dataclasses.replace(setting, seeds=args.seeds)
+        out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         rows = run(setting, out, tuple(args.estimators), args.recordings, args.overwrite, args.only)
         runtime = time.perf_counter() - t0
