@@ -29,8 +29,9 @@ Usage::
 
     # after an estimator change: the same data, fits only (about 17 min on 2 busy cores)
     python experiments/mismatch_study.py --out new --recordings old/recordings
-    # a faster look (30 s windows, 2 seeds: about a third of the fits)
-    python experiments/mismatch_study.py --out new --recordings old/recordings --windows 30 --seeds 2
+    # a faster look (30 s windows, 2 seeds: about a third of the fits), with a table of the changes
+    python experiments/mismatch_study.py --out new --recordings old/recordings --windows 30 --seeds 2 \
+        --baseline old/mismatch_study.json
 
 Writes ``DIR/mismatch_study.json`` (every fit), ``DIR/mismatch_study.md`` (the
 tables), ``DIR/mismatch_errors.png``, ``DIR/mismatch_coverage.png`` and
@@ -491,6 +492,30 @@ def markdown(summary, info) -> str:
     return "\n".join(lines) + "\n"
 
 
+def comparison(summary, baseline_summary) -> str:
+    """A markdown table of the change against an earlier run's summary: per case and
+    estimator, coverage (of 4 x windows pairs), median |relative error| over the four
+    parameters, warned windows and impossible values, ``old -> new``."""
+    key = lambda s: (s["source"], s["case"], s["window_s"], s["estimator"])
+    old = {key(s): s for s in baseline_summary}
+    name = lambda s: f"MuJoCo {s['case']}" if s["source"] == "mujoco" else f"rigid + {s['case']}"
+
+    def med_err(s):
+        e = [abs(s[k]["median_rel_error"]) for k in PARAMS if s[k]["median_rel_error"] is not None]
+        return _pct(float(np.median(e)), sign=False) if e else "n/a"
+
+    lines = ["| data | T [s] | est | covered (old -> new) | median abs error [%] (old -> new) | warned (old -> new) | impossible (old -> new) |",
+             "|---|---|---|---|---|---|---|"]
+    for s in summary:
+        o = old.get(key(s))
+        if o is None:
+            continue
+        lines.append(f"| {name(s)} | {s['window_s']:g} | {s['estimator']} | {o['covered']}/{4 * o['windows']} -> "
+                     f"{s['covered']}/{4 * s['windows']} | {med_err(o)} -> {med_err(s)} | {o['warned']} -> {s['warned']} | "
+                     f"{o.get('impossible', 'n/a')} -> {s['impossible']} |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(rows, summary, out_dir):
     from mecjax import plotting
 
@@ -569,6 +594,8 @@ def main(argv=None) -> int:
     parser.add_argument("--windows", nargs="+", type=float, default=None,
                         help="window lengths [s] cut from the MuJoCo logs (default 30 10; quick: 2)")
     parser.add_argument("--seeds", type=int, default=None, help="noise seeds per synthetic family (default 4; quick: 1)")
+    parser.add_argument("--baseline", default=None,
+                        help="an earlier run's mismatch_study.json: add a table of the changes against it")
     parser.add_argument("--render-only", action="store_true",
                         help="rewrite the table and figures from --out's mismatch_study.json (needs --overwrite)")
     parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
@@ -585,6 +612,9 @@ def main(argv=None) -> int:
             return 1
         summary = summarise(data["fits"])
         text = markdown(summary, data["info"])
+        if args.baseline:
+            text += "\nChange against " + args.baseline + ":\n\n" + comparison(
+                summary, summarise(json.loads(Path(args.baseline).read_text())["fits"]))
         (out / OUTPUTS[1]).write_text(text)
         plot(data["fits"], summary, out)
         data.update(summary=summary, totals=totals(summary))
@@ -598,6 +628,8 @@ def main(argv=None) -> int:
         present = [str(p) for p in mine if p.exists()]
         if present and not args.overwrite:
             raise FileExistsError(f"{', '.join(present)} exist(s); pass --overwrite to replace this study's outputs")
+        if args.baseline is not None and not Path(args.baseline).is_file():
+            raise FileNotFoundError(f"--baseline {args.baseline!r} is not a file")
         if args.recordings is not None and not Path(args.recordings).is_dir():
             raise FileNotFoundError(f"--recordings {args.recordings!r} is not a folder")
         try:
@@ -625,6 +657,9 @@ def main(argv=None) -> int:
                 "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
                 "recordings": args.recordings or str(out / RECORDINGS)}
         text = markdown(summary, info)
+        if args.baseline:
+            text += "\nChange against " + args.baseline + ":\n\n" + comparison(
+                summary, summarise(json.loads(Path(args.baseline).read_text())["fits"]))
         (out / OUTPUTS[1]).write_text(text)
         plot(rows, summary, out)
         with open(out / OUTPUTS[0], "w") as fh:

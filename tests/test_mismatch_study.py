@@ -166,6 +166,12 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
                 assert lo <= hi and q["covered"] == (lo <= q["truth"] <= hi)
                 assert q["half_width_rel"] == pytest.approx(0.5 * (hi - lo) / q["truth"])
         assert r["warned"] == bool(r["warnings"])
+    # against itself, the comparison table shows every case unchanged
+    cmp = ms.comparison(data["summary"], data["summary"]).splitlines()[2:]
+    assert len(cmp) == len(data["summary"])
+    for line in cmp:
+        cells = [c.strip() for c in line.strip("|").split("|")][3:]
+        assert all(a == b for a, b in (c.split(" -> ") for c in cells)), line
     for fig in ms.OUTPUTS[2:]:
         assert (tmp_path / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if _has_mujoco():  # the MuJoCo logs are saved, and a second run can reuse them
