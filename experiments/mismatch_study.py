@@ -167,8 +167,19 @@ def _excitation(name, duration):
 
 
 def mujoco_log(sim, name, duration):
-    """Drive the MuJoCo robot for ``duration`` s; returns the clean :class:`Recording`
-    (``t, tau, phi`` at 1 kHz, torques held over each sample)."""
+    """Drive the MuJoCo robot with one excitation.
+
+    Args:
+        sim: a ``mujoco_validation.Sim`` (0.5 ms steps: :data:`MJ_STEPS_PER_SAMPLE` per sample).
+        name: one of :data:`MUJOCO_EXCITATIONS`.
+        duration: length [s].
+
+    Returns:
+        The clean :class:`mecjax.recording.Recording`: ``t`` (N,) [s], ``tau`` (N, 4) [N m] held
+        over each sample, ``phi`` (N, 4) [rad] at the sample times (before the sample's torque
+        acts), N = ``duration`` x :data:`RATE`; ``meta["truth_identification"]`` holds
+        :func:`mujoco_truth`.
+    """
     import jax
     import jax.numpy as jnp
     import mujoco
@@ -255,8 +266,20 @@ def windows(rec, lengths):
 
 
 def synthetic_recording(family, duration, seed):
-    """The noisy recording of ``family`` (see :data:`FAMILY_TEXT`) and its truth."""
+    """The noisy recording of one synthetic family and its truth.
+
+    Args:
+        family: one of :data:`FAMILIES` (see :data:`FAMILY_TEXT`).
+        duration: length [s] of the bundled multisine (``default_excitation(duration)``).
+        seed: the sensor noise's seed (``int``).
+
+    Returns:
+        ``(recording, truth)``: a :class:`mecjax.recording.Recording` (``t, tau, phi`` at
+        :data:`RATE`, zero-order hold, realistic sensors) and ``{m_pc [kg], I_pc [kg m^2],
+        I_k [kg m^2], f [m]}``.
+    """
     import jax.numpy as jnp
+    import scipy.signal
 
     import mecjax
     from mecjax.excitation import default_excitation
@@ -301,10 +324,8 @@ def synthetic_recording(family, duration, seed):
         sd = SensorNoise.realistic().torque_sd_for(clean.tau)
         a = math.exp(-1.0 / (NOISE_TAU_C * RATE))
         w = np.random.default_rng([seed, 7]).normal(0.0, sd * math.sqrt(1 - a * a), (n, 4))
-        e = np.zeros((n, 4))
-        e[0] = np.random.default_rng([seed, 8]).normal(0.0, sd, 4)
-        for k in range(1, n):
-            e[k] = a * e[k - 1] + w[k]
+        w[0] = np.random.default_rng([seed, 8]).normal(0.0, sd, 4)  # stationary start
+        e = scipy.signal.lfilter([1.0], [1.0, -a], w, axis=0)  # e_k = a e_k-1 + w_k
         m = dict(rec.meta)
         m["noise"] = dict(m["noise"], torque_sd_rel=0.02, torque_sd_total=sd, torque_noise_time_constant_s=NOISE_TAU_C)
         rec = rec.replace(tau=rec.tau + e, meta=m)
@@ -318,7 +339,19 @@ def synthetic_recording(family, duration, seed):
 
 
 def fit_one(estimator, rec, truth):
-    """One default fit; returns a JSON-ready dict."""
+    """One fit at default settings, rigid model.
+
+    Args:
+        estimator: ``"ls"`` (``fit_least_squares``) or ``"oe"`` (``fit_output_error``).
+        rec: the recording.
+        truth: ``{m_pc, I_pc, I_k, f}`` (SI).
+
+    Returns:
+        A JSON-ready dict: ``params[k]`` with ``truth, value, stderr, ci95, identifiable,
+        rel_error, covered, half_width_rel`` (``None`` for non-finite numbers), ``warned``,
+        ``warnings``, ``error`` (a raised exception's text, else ``None``), ``seconds``,
+        ``variance_factor``, ``iterations``, ``python_warnings``.
+    """
     from identification import fit_least_squares, fit_output_error
 
     t0 = time.perf_counter()
