@@ -35,9 +35,10 @@ Usage::
 
 Writes ``DIR/mismatch_study.json`` (every fit), ``DIR/mismatch_study.md`` (the
 tables), ``DIR/mismatch_errors.png``, ``DIR/mismatch_coverage.png`` and
-``DIR/recordings/mujoco_*.npz`` (the noisy MuJoCo logs, with sidecars). It
-refuses to replace any of these unless ``--overwrite`` (which replaces only
-them). ``--recordings`` reuses the MuJoCo logs of an earlier run (the slow
+``DIR/recordings/mujoco_*.npz`` (the noisy MuJoCo logs, with sidecars), by the
+project's output policy (:mod:`mecjax.outputs`): it refuses to replace any of
+these unless ``--overwrite`` (which replaces only them; exit status 2), never
+touches other files, and writes them all only when the run has succeeded. ``--recordings`` reuses the MuJoCo logs of an earlier run (the slow
 part), so a rerun after an estimator change costs the fits only.
 """
 
@@ -216,9 +217,25 @@ def mujoco_log(sim, name, duration):
     return Recording(t, tau, phi=phi, geometry=geometry, meta=meta)
 
 
-def mujoco_recordings(setting, out_dir, reuse=None, overwrite=False, names=MUJOCO_EXCITATIONS, progress=True):
-    """name -> noisy MuJoCo recording; simulated and saved under ``out_dir/recordings``,
-    or loaded from ``reuse`` (a folder of an earlier run's recordings)."""
+def recording_files(names=MUJOCO_EXCITATIONS) -> list[str]:
+    """The files of the saved MuJoCo logs (data and sidecar), relative to ``recordings/``."""
+    return [f"mujoco_{n}{ext}" for n in names for ext in (".npz", ".json")]
+
+
+def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, progress=True):
+    """The noisy MuJoCo logs, simulated or loaded.
+
+    Args:
+        setting: the :class:`Setting` (its ``mujoco_duration``).
+        save: ``file name -> path`` to write a simulated log to (e.g. a staged
+            output), or ``None`` not to save it.
+        reuse: a folder of an earlier run's logs (``recordings/``) to load instead.
+        names: the excitations (:data:`MUJOCO_EXCITATIONS`).
+        progress: report each simulation on stderr.
+
+    Returns:
+        dict name -> :class:`mecjax.recording.Recording`.
+    """
     from mecjax import recording as rec_io
     from mecjax.sensors import SensorNoise, apply_noise
 
@@ -245,8 +262,8 @@ def mujoco_recordings(setting, out_dir, reuse=None, overwrite=False, names=MUJOC
         if progress:
             print(f"[mismatch] MuJoCo {name}: {setting.mujoco_duration:g} s simulated in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
-        (Path(out_dir) / RECORDINGS).mkdir(exist_ok=True)
-        rec_io.save(rec, Path(out_dir) / RECORDINGS / fname, overwrite=overwrite)
+        if save is not None:
+            rec_io.save(rec, save(fname))  # its sidecar goes beside it, as the other named file
         out[name] = rec
     return out
 
@@ -397,8 +414,20 @@ def _num(x):
     return x if math.isfinite(x) else None
 
 
-def run(setting, out_dir, estimators=ESTIMATORS, reuse=None, overwrite=False, only=None, progress=True):
-    """All fits of the study; returns the list of rows (one per window and estimator)."""
+def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progress=True):
+    """All fits of the study.
+
+    Args:
+        setting: the :class:`Setting`.
+        save, reuse: as in :func:`mujoco_recordings`.
+        estimators: some of :data:`ESTIMATORS`.
+        only: names of :data:`MUJOCO_EXCITATIONS` and :data:`FAMILIES` to run (``None``: all).
+        progress: one line per fit on stderr.
+
+    Returns:
+        The list of :func:`fit_one` rows (one per window and estimator) with ``source, case,
+        window_s, start_s, seed`` added.
+    """
     rows = []
     mj_names = [n for n in MUJOCO_EXCITATIONS if only is None or n in only]
     fam_names = [n for n in FAMILIES if only is None or n in only]
@@ -412,7 +441,7 @@ def run(setting, out_dir, estimators=ESTIMATORS, reuse=None, overwrite=False, on
                   f"{row['seconds']:.1f} s", file=sys.stderr, flush=True)
 
     if mj_names:
-        recs = mujoco_recordings(setting, out_dir, reuse, overwrite, mj_names, progress)
+        recs = mujoco_recordings(setting, save, reuse, mj_names, progress)
         for name in mj_names:
             truth = recs[name].meta["truth_identification"]
             for T, start, win in windows(recs[name], setting.windows):
@@ -549,7 +578,7 @@ def comparison(summary, baseline_summary) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(rows, summary, out_dir):
+def plot(rows, summary, out_dir, outs=None):
     from mecjax import plotting
 
     cases = []
@@ -585,7 +614,8 @@ def plot(rows, summary, out_dir):
     axes[0].plot([], [], "o", color=colours["ls"], label="ls")
     axes[0].plot([], [], "o", color=colours["oe"], label="oe")
     axes[0].legend(fontsize="x-small", loc="lower left")
-    files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[2]))
+    where = lambda name: Path(out_dir) / name if outs is None else outs.path(Path(out_dir) / name)
+    files.append(plotting.save(fig, where(OUTPUTS[2])))
 
     fig, axes = plotting.new_figure(1, 1, figsize=(10, 0.3 * len(cases) + 2))
     ax = axes[0]
@@ -602,7 +632,7 @@ def plot(rows, summary, out_dir):
     ax.set_xlabel("coverage of the truth by the 95 % intervals [% of (parameter, window) pairs]")
     ax.set_xlim(0, 100)
     ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    files.append(plotting.save(fig, Path(out_dir) / OUTPUTS[3]))
+    files.append(plotting.save(fig, where(OUTPUTS[3])))
     return files
 
 
@@ -630,47 +660,24 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline", default=None,
                         help="an earlier run's mismatch_study.json: add a table of the changes against it")
     parser.add_argument("--render-only", action="store_true",
-                        help="rewrite the table and figures from --out's mismatch_study.json (needs --overwrite)")
+                        help="rewrite the table and figures from --out's mismatch_study.json (with --overwrite to replace them)")
     parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
                         help="run only these MuJoCo excitations / synthetic families")
     args = parser.parse_args(argv)
+    from mecjax.cli import exit_status
+    from mecjax.outputs import Outputs, in_folder
+
     out = Path(args.out)
-    if args.render_only:
-        try:
-            if not args.overwrite:
-                raise FileExistsError("--render-only replaces mismatch_study.md and the figures: pass --overwrite")
-            data = json.loads((out / OUTPUTS[0]).read_text())
-        except (FileExistsError, FileNotFoundError, ValueError) as exc:
-            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-            return 1
-        summary = summarise(data["fits"])
-        text = markdown(summary, data["info"])
-        if args.baseline:
-            text += "\nChange against " + args.baseline + ":\n\n" + comparison(
-                summary, summarise(json.loads(Path(args.baseline).read_text())["fits"]))
-        (out / OUTPUTS[1]).write_text(text)
-        plot(data["fits"], summary, out)
-        data.update(summary=summary, totals=totals(summary))
-        (out / OUTPUTS[0]).write_text(json.dumps(data, indent=1))
-        print(text)
-        return 0
     try:
-        if out.exists() and not out.is_dir():
-            raise FileExistsError(f"--out {str(out)!r} exists and is not a folder")
-        mine = [out / n for n in OUTPUTS] + ([out / RECORDINGS] if args.recordings is None else [])
-        present = [str(p) for p in mine if p.exists()]
-        if present and not args.overwrite:
-            raise FileExistsError(f"{', '.join(present)} exist(s); pass --overwrite to replace this study's outputs")
-        if args.baseline is not None and not Path(args.baseline).is_file():
-            raise FileNotFoundError(f"--baseline {args.baseline!r} is not a file")
-        if args.recordings is not None and not Path(args.recordings).is_dir():
-            raise FileNotFoundError(f"--recordings {args.recordings!r} is not a folder")
-        try:
-            import mujoco  # noqa: F401
-        except ImportError:
-            if args.only is None or set(args.only) & set(MUJOCO_EXCITATIONS):
-                raise ValueError("mujoco is not installed (pip install 'mecjax[validation]'); "
-                                 f"use --only with some of {FAMILIES}") from None
+        if args.render_only:
+            data = json.loads((out / OUTPUTS[0]).read_text())
+            with Outputs(in_folder(out, OUTPUTS[1:]), overwrite=args.overwrite, inputs=[out / OUTPUTS[0]]) as outs:
+                summary = summarise(data["fits"])
+                text = markdown(summary, data["info"]) + _changes(summary, args.baseline)
+                outs.path(out / OUTPUTS[1]).write_text(text)
+                plot(data["fits"], summary, out, outs)
+            print(text)
+            return 0
         setting = Setting.quick() if args.quick else Setting()
         if args.windows is not None:
             if any(not (w > 0) or w > setting.mujoco_duration for w in args.windows):
@@ -680,29 +687,48 @@ def main(argv=None) -> int:
             if args.seeds < 1:
                 raise ValueError(f"--seeds must be a positive integer, got {args.seeds}")
             setting = dataclasses.replace(setting, seeds=args.seeds)
-        out.mkdir(parents=True, exist_ok=True)
-        t0 = time.perf_counter()
-        rows = run(setting, out, tuple(args.estimators), args.recordings, args.overwrite, args.only)
-        runtime = time.perf_counter() - t0
-        summary = summarise(rows)
-        info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
-                "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
-                "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
-                "recordings": args.recordings or str(out / RECORDINGS)}
-        text = markdown(summary, info)
-        if args.baseline:
-            text += "\nChange against " + args.baseline + ":\n\n" + comparison(
-                summary, summarise(json.loads(Path(args.baseline).read_text())["fits"]))
-        (out / OUTPUTS[1]).write_text(text)
-        plot(rows, summary, out)
-        with open(out / OUTPUTS[0], "w") as fh:
-            json.dump({"info": info, "summary": summary, "totals": totals(summary), "fits": rows}, fh, indent=1)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+        if args.baseline is not None and not Path(args.baseline).is_file():
+            raise FileNotFoundError(f"--baseline {args.baseline!r} is not a file")
+        if args.recordings is not None and not Path(args.recordings).is_dir():
+            raise FileNotFoundError(f"--recordings {args.recordings!r} is not a folder")
+        mj_names = [n for n in MUJOCO_EXCITATIONS if args.only is None or n in args.only]
+        if mj_names and importlib.util.find_spec("mujoco") is None and args.recordings is None:
+            raise ValueError("mujoco is not installed (pip install 'mecjax[validation]'); "
+                             f"use --only with some of {FAMILIES}, or --recordings")
+        targets = in_folder(out, OUTPUTS)
+        inputs = [args.baseline]
+        if args.recordings is None:
+            targets += in_folder(out / RECORDINGS, recording_files(mj_names))
+        else:
+            inputs += in_folder(args.recordings, recording_files(mj_names))
+        with Outputs(targets, overwrite=args.overwrite, inputs=inputs) as outs:
+            save = None if args.recordings is not None else (lambda name: outs.path(out / RECORDINGS / name))
+            t0 = time.perf_counter()
+            rows = run(setting, save, tuple(args.estimators), args.recordings, args.only)
+            runtime = time.perf_counter() - t0
+            summary = summarise(rows)
+            info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
+                    "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
+                    "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
+                    "recordings": args.recordings or str(out / RECORDINGS)}
+            text = markdown(summary, info) + _changes(summary, args.baseline)
+            outs.path(out / OUTPUTS[1]).write_text(text)
+            plot(rows, summary, out, outs)
+            with open(outs.path(out / OUTPUTS[0]), "w") as fh:
+                json.dump({"info": info, "summary": summary, "totals": totals(summary), "fits": rows}, fh, indent=1)
+    except (ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 1
+        return exit_status(exc)
     print(text)
     print(f"wrote {out} in {runtime:.0f} s")
     return 0
+
+
+def _changes(summary, baseline) -> str:
+    if not baseline:
+        return ""
+    old = summarise(json.loads(Path(baseline).read_text())["fits"])
+    return f"\nChange against {baseline}:\n\n" + comparison(summary, old)
 
 
 if __name__ == "__main__":

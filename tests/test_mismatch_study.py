@@ -132,7 +132,7 @@ def test_mujoco_truth_is_the_robot(ms):
 
 def test_refuses_to_replace_its_outputs(ms, tmp_path, capsys):
     (tmp_path / "mismatch_study.md").write_text("mine")
-    assert ms.main(["--out", str(tmp_path), "--quick"]) == 1
+    assert ms.main(["--out", str(tmp_path), "--quick"]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert (tmp_path / "mismatch_study.md").read_text() == "mine"
 
@@ -176,6 +176,6 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
         assert (tmp_path / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if _has_mujoco():  # the MuJoCo logs are saved, and a second run can reuse them
         rec_dir = tmp_path / ms.RECORDINGS
-        assert sorted(p.name for p in rec_dir.glob("*.npz")) == sorted(f"mujoco_{n}.npz" for n in ms.MUJOCO_EXCITATIONS)
-        recs = ms.mujoco_recordings(ms.Setting.quick(), tmp_path, reuse=rec_dir, progress=False)
+        assert sorted(p.name for p in rec_dir.iterdir()) == sorted(ms.recording_files())
+        recs = ms.mujoco_recordings(ms.Setting.quick(), reuse=rec_dir, progress=False)
         assert recs["straight"].n == int(ms.Setting.quick().mujoco_duration * ms.RATE)
