@@ -447,6 +447,27 @@ def plots(rows, bench, figdir: Path) -> list:
     return written
 
 
+# The part of --out this script writes; the rest of the page (the mismatch
+# study's section, written by experiments/mismatch_study.py and by hand) is kept.
+BEGIN = "<!-- begin: written by experiments/identification_study.py -->"
+END = "<!-- end: written by experiments/identification_study.py -->"
+
+
+def within_markers(page: str, text: str) -> str:
+    """``page`` with the part between :data:`BEGIN` and :data:`END` replaced by ``text``.
+
+    A page without the markers is new to this script: it becomes ``text``
+    between the markers, followed by the page's old content unchanged (nothing
+    this script did not write is ever dropped).
+    """
+    block = f"{BEGIN}\n{text.rstrip()}\n{END}\n"
+    if BEGIN in page and END in page and page.index(BEGIN) < page.index(END):
+        head, rest = page.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1].lstrip("\n")
+        return head + block + ("\n" + tail if tail else "")
+    return block + (("\n" + page) if page.strip() else "")
+
+
 def main(argv=None) -> int:
     import jax
 
@@ -514,7 +535,7 @@ def main(argv=None) -> int:
     figs = plots(rows, bench, figdir) if (rows or bench) else []
     if figs:
         text += "\n" + "\n".join(f"![{p.stem}]({p.relative_to(out.parent).as_posix()})" for p in figs) + "\n"
-    out.write_text(text)
+    out.write_text(within_markers(out.read_text() if out.exists() else "", text))
     js.write_text(json.dumps({"settings": d, "settings_text": settings, "rows": rows, "benchmark": bench, "zoh": zoh},
                              indent=1))
     print(text)
