@@ -30,6 +30,7 @@ import os
 import sys
 import warnings
 
+from . import _cache
 from .messages import warn
 from ..outputs import OutputExistsError, UsageError
 
@@ -48,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"mecjax {__version__}")
+    parser.add_argument("--no-cache", action="store_true",
+                        help="do not use the persistent compilation cache (also MECJAX_NO_CACHE=1; "
+                             "its folder: MECJAX_CACHE_DIR, default the per-user cache folder)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
@@ -102,6 +106,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version (0) or a usage error argparse printed (2)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    _cache.enable(no_cache=args.no_cache)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
