@@ -5,6 +5,10 @@ agreeing with mecjax.rollout to rounding is also a cross-check of the core.
 """
 
 import json
+import math
+import subprocess
+import types
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +19,14 @@ import mecjax
 from mecjax.benchmarks import ceiling, numpy_baseline, suite, timing, workload
 
 B, N, DT = 3, 40, 1e-3
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _no_persistent_cache():
+    """Compile times here must be compilations: turn off a cache that an earlier in-process ``main()`` enabled."""
+    from mecjax.cli import _cache
+
+    _cache.disable()
 
 
 def _final(traj):
@@ -227,3 +239,115 @@ def test_compile_time_sees_the_first_call_only_and_unregisters():
         pass
     jax.jit(lambda x: x * 2.0 + 1.0)(x).block_until_ready()  # compiled after exit: not seen
     assert ct.spans == [] and ct.seconds == 0.0
+
+
+# ---------------------------------------------------------------- cli section
+class FakeRunner:
+    """Stands in for subprocess.run: records each command and fakes what the real one leaves behind."""
+
+    def __init__(self, fail=()):
+        self.calls, self.fail = [], fail
+
+    def __call__(self, cmd, env, cwd, timeout):
+        cache = env.get("MECJAX_CACHE_DIR")
+        self.calls.append(dict(cmd=cmd, cache=cache, no_cache="--no-cache" in cmd,
+                               cache_files=len(list(Path(cache).glob("*"))) if cache and Path(cache).exists() else 0))
+        if "-c" in cmd:
+            out = (json.dumps(dict(import_s=0.01, first_use_s=1.5, heavy=["jax"])) if "import mecjax" in cmd[-1]
+                   else "")
+            return subprocess.CompletedProcess(cmd, 0, out, "")
+        if "identify" in cmd:
+            method = cmd[cmd.index("--method") + 1]
+            if method in self.fail:
+                return subprocess.CompletedProcess(cmd, 1, "", "mecjax identify: error: boom")
+            Path(cache).mkdir(exist_ok=True)
+            (Path(cache) / f"entry-{len(list(Path(cache).glob('*')))}").write_bytes(b"x" * 1000)
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+
+def test_cli_section_runs_each_identify_cold_then_warm_in_a_fresh_cache(tmp_path):
+    from mecjax.benchmarks import cli_bench
+
+    runner = FakeRunner()
+    settings = suite.Settings.quick()
+    out = cli_bench.run(settings, runner=runner, workdir=tmp_path)
+    ids = [c for c in runner.calls if "identify" in c["cmd"]]
+    sim = [c for c in runner.calls if "simulate" in c["cmd"]]
+    assert len(sim) == 1 and sim[0]["no_cache"] and sim[0]["cache"] is None  # the recording: no cache
+    assert sim[0]["cmd"][sim[0]["cmd"].index("--duration") + 1] == "30"
+    assert runner.calls.index(sim[0]) < runner.calls.index(ids[0])
+    assert [c["cmd"][c["cmd"].index("--method") + 1] for c in ids] == ["ls", "ls", "output-error", "output-error"]
+    assert ids[0]["cache_files"] == 0 and ids[2]["cache_files"] == 0  # cold: a fresh, empty folder per method
+    assert ids[0]["cache"] == ids[1]["cache"] != ids[2]["cache"] == ids[3]["cache"]
+    assert all(str(tmp_path) in c["cache"] for c in ids)  # never the user's cache
+    assert [(r["method"], r["cache"], r["cache_files"]) for r in out["identify"]] == [
+        ("ls", "cold", 1), ("ls", "warm", 2), ("output-error", "cold", 1), ("output-error", "warm", 2)]
+    assert out["recording"]["duration_s"] == 30 and out["recording"]["rate_hz"] == 1000
+    imp = out["imports"]
+    assert imp["ok"] and imp["runs"] == settings.cli_import_runs and imp["import_s"] == 0.01
+    assert set(out["goals"]) == {"identify_ls_warm_s", "identify_output_error_warm_s", "import_mecjax_s"}
+    full = cli_bench.run(suite.Settings(), runner=FakeRunner(), workdir=tmp_path / "full")
+    assert [r["cache"] for r in full["identify"]] == ["cold", "warm", "warm, --no-figures"] * 2
+
+
+def test_cli_goals_compare_the_warm_runs_and_the_import():
+    from mecjax.benchmarks import cli_bench
+
+    section = dict(identify=[dict(method="ls", cache="cold", wall_s=9.0, ok=True),
+                             dict(method="ls", cache="warm", wall_s=2.5, ok=True),
+                             dict(method="output-error", cache="warm", wall_s=7.0, ok=True)],
+                   imports=dict(ok=True, import_s=0.2))
+    g = cli_bench.goals(section)
+    assert g["identify_ls_warm_s"] == dict(value=2.5, goal=3.0, met=True)
+    assert g["identify_output_error_warm_s"] == dict(value=7.0, goal=6.0, met=False)
+    assert g["import_mecjax_s"] == dict(value=0.2, goal=1.0, met=True)
+    section["identify"][1]["ok"] = False
+    section["imports"] = dict(ok=False)
+    g = cli_bench.goals(section)
+    assert math.isnan(g["identify_ls_warm_s"]["value"]) and not g["identify_ls_warm_s"]["met"]
+    assert not g["import_mecjax_s"]["met"]
+
+
+def test_cli_section_in_the_report_table_and_markdown(tmp_path, monkeypatch, capsys):
+    from mecjax.benchmarks import cli_bench
+
+    monkeypatch.setattr(suite, "section_cli", lambda settings: cli_bench.run(
+        settings, runner=FakeRunner(fail=("output-error",)), workdir=tmp_path))
+    report = suite.run(settings=suite.Settings.quick(), sections=("cli",), out=tmp_path / "b.json")
+    on_disk = json.loads((tmp_path / "b.json").read_text())
+    assert set(on_disk["cli"]) == {"imports", "recording", "identify", "goals"}
+    assert on_disk["goals"]["cli_identify_ls_warm_s"]["goal"] == 3.0
+    assert not on_disk["goals"]["cli_identify_output_error_warm_s"]["met"]  # that run failed
+    assert on_disk["compilation_cache_dir"] is None
+    text = capsys.readouterr().out
+    assert "identify --method ls (warm cache)" in text and "failed" in text and "import mecjax" in text
+    md = suite.markdown(report)
+    assert "`mecjax identify --method ls` | warm" in md and "`import mecjax`" in md
+
+
+def test_cli_import_probe_in_a_real_interpreter():
+    from mecjax.benchmarks import cli_bench
+
+    imp = cli_bench.time_imports(1)
+    assert imp["ok"] and 0 < imp["import_s"] < imp["first_use_s"] < imp["process_s"]
+    assert imp["heavy"] == ["jax"]  # the first use imports JAX, and nothing heavier
+
+
+def test_bench_turns_the_persistent_cache_off(tmp_path, monkeypatch):
+    from mecjax.cli import bench
+
+    seen = {}
+
+    def fake_run(**kwargs):
+        seen["dir"] = jax.config.jax_compilation_cache_dir
+        return {}
+
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+    try:
+        monkeypatch.setattr(suite, "run", fake_run)
+        args = types.SimpleNamespace(quick=True, out=tmp_path / "b.json", overwrite=False, sections=None, plot=None,
+                                     markdown=None)
+        assert bench.run(args) == 0
+    finally:
+        jax.config.update("jax_compilation_cache_dir", None)
+    assert seen["dir"] is None

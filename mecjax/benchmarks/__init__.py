@@ -11,12 +11,25 @@ compile time reported separately and the device named. Modules:
 * :mod:`~mecjax.benchmarks.external`: SciPy ``solve_ivp`` and diffrax baselines.
 * :mod:`~mecjax.benchmarks.ceiling`: this machine's arithmetic rates and the
   ceiling they set for one robot-step.
+* :mod:`~mecjax.benchmarks.cli_bench`: end-to-end wall time of the
+  ``mecjax`` commands (``identify`` cold and with a warm compilation cache,
+  ``import mecjax``), each in a fresh process.
 * :mod:`~mecjax.benchmarks.suite`: the sections, the table and the JSON.
 
 Nothing here changes JAX's configuration at import; :func:`suite.run`
 expects the caller (the CLI) to have enabled float64.
 """
 
-from .suite import run
+SECTIONS = ("rates", "forward", "baselines", "accuracy", "equal_accuracy", "gradient", "memory", "identification",
+            "ceiling", "cli")
+"""The sections of :func:`suite.run`, in the order they run (here, so that ``mecjax bench --help`` needs no JAX)."""
 
-__all__ = ["run"]
+__all__ = ["SECTIONS", "run"]
+
+
+def __getattr__(name):
+    if name == "run":  # imported on use: the suite imports JAX
+        from .suite import run
+
+        return run
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

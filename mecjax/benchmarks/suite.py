@@ -23,7 +23,11 @@
 * ``identification``: wall time of each estimator on the standard
   30 s, 1 kHz recording (where the estimators are importable);
 * ``ceiling``: flops and transcendentals per robot-step and the fraction
-  of this machine's arithmetic ceiling the rollouts reach.
+  of this machine's arithmetic ceiling the rollouts reach;
+* ``cli``: end-to-end wall time of ``mecjax identify`` on a 30 s, 1 kHz
+  recording (least squares and output error, each with a cold and then a
+  warm persistent compilation cache) and of ``import mecjax``, each in a
+  fresh process (:mod:`.cli_bench`).
 
 Each figure is the median after a warm-up run; compile times are separate.
 """
@@ -44,6 +48,7 @@ import numpy as np
 from ..params import FIELDS
 from ..rollout import rollout
 from . import ceiling as ceiling_mod
+from . import SECTIONS  # defined in the package, so that ``mecjax bench --help`` needs no JAX
 from . import external, numpy_baseline, workload
 from .timing import (compile_and_time, compile_and_time_interleaved, compile_timed, cost, machine, memory, time_calls,
                      time_interleaved)
@@ -60,8 +65,6 @@ DT_GRID = tuple(x * 1e-3 for x in (0.25, 0.3125, 0.4, 0.5, 0.625, 0.8, 1, 1.25, 
 DT_GRID_QUICK = tuple(x * 1e-3 for x in (0.25, 0.5, 1, 2, 2.5, 4, 5, 8, 10, 12.5))
 """The ``--quick`` form's coarser grid (fewer compilations; the chosen step can only be coarser-grained)."""
 REFERENCE_TOL = 1e-13  # rtol = atol of the DOP853 reference solution
-SECTIONS = ("rates", "forward", "baselines", "accuracy", "equal_accuracy", "gradient", "memory", "identification",
-            "ceiling")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +98,10 @@ class Settings:
     gradient_batch_steps: int = 1000
     sections: tuple = SECTIONS
     dtypes: tuple = DTYPES
+    cli_duration_s: float = 30.0  # the recording ``identify`` fits end to end [s] (at 1 kHz)
+    cli_import_runs: int = 5  # fresh interpreters timing ``import mecjax``
+    cli_no_figures: bool = True  # also a warm ``identify --no-figures`` per method (what the figures cost)
+    cli_timeout_s: float = 900.0  # per command
 
     @classmethod
     def quick(cls, **changes) -> "Settings":
@@ -119,6 +126,8 @@ class Settings:
             gradient_batch=16,
             gradient_batch_steps=200,
             budget_s=0.5,
+            cli_import_runs=3,
+            cli_no_figures=False,
         )
         values.update(changes)
         return cls(**values)
@@ -692,6 +701,15 @@ def section_identification(settings) -> list:
     return identify_bench.run(settings)
 
 
+# -------------------------------------------------------------------- cli
+def section_cli(settings) -> dict:
+    """End-to-end wall time of ``mecjax identify`` (cold and warm compilation cache) and ``import mecjax``,
+    each in a fresh process (see :mod:`.cli_bench`)."""
+    from . import cli_bench
+
+    return cli_bench.run(settings, log=_log)
+
+
 # ---------------------------------------------------------------- ceiling
 def section_ceiling(settings, rates, forward_rows) -> list:
     """The fraction of the measured arithmetic ceiling that each forward configuration reaches."""
@@ -798,6 +816,9 @@ def goals(report) -> dict:
         out["identification_compile_s_max"] = dict(value=worst["compile_s"], goal=5, met=worst["compile_s"] <= 5,
                                                    estimator=worst["estimator"], first_s=worst["first_s"],
                                                    note="compile time inside the first call (jax.monitoring events)")
+    for name, g in report.get("cli", {}).get("goals", {}).items():
+        out[f"cli_{name}"] = dict(g, note="end to end in a fresh process, 30 s recording at 1 kHz"
+                                  if name.startswith("identify") else "in a fresh interpreter, JAX not yet imported")
     for r in report.get("ceiling", []):
         if (r["model"], r["method"]) == HEADLINE and "fraction_min_from_256" in r:
             v = r["fraction_min_from_256"]
@@ -884,6 +905,23 @@ def table(report) -> str:
         rows.append(("ceiling", f"{r['model']} {r['method']} {r['dtype']}",
                      f"{r['xla_flops_per_robot_step']:.0f} flops + {ops} per robot-step -> "
                      f"{r['ceiling_robot_steps_per_s']:.3g} robot-steps/s{frac}"))
+    cli = report.get("cli", {})
+    imp = cli.get("imports", {})
+    if imp.get("ok"):
+        rows.append(("cli", "import mecjax", f"{imp['import_s']:.3f} s (max {imp['import_max_s']:.3f} s of "
+                     f"{imp['runs']}); with the first use of a name (imports JAX) {imp['first_use_s']:.2f} s; "
+                     f"whole process {imp['process_s']:.2f} s, python -c pass {imp['python_s']:.2f} s"))
+    elif imp:
+        rows.append(("cli", "import mecjax", f"failed: {imp.get('reason', '')[-80:]}"))
+    if cli.get("recording"):
+        r = cli["recording"]
+        rows.append(("cli", f"simulate {r['duration_s']:g} s at {r['rate_hz']} Hz (no cache)",
+                     f"{r['wall_s']:.1f} s" + ("" if r["ok"] else f" failed: {r.get('reason', '')[-80:]}")))
+    for r in cli.get("identify", []):
+        rows.append(("cli", f"identify --method {r['method']} ({r['cache']} cache)",
+                     (f"{r['wall_s']:.1f} s (CPU {_fmt(r.get('cpu_s'))} s)" if r["ok"]
+                      else f"failed: {r.get('reason', '')[-80:]}")
+                     + f"; cache {r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB"))
     for name, g in report.get("goals", {}).items():
         note = f" [{g['note']}]" if g.get("note") else ""
         rows.append(("goal", name, f"{g['value']:.3g} (goal {g['goal']}) {'met' if g['met'] else 'NOT met'}{note}"))
@@ -932,7 +970,11 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
             raise FileExistsError(f"{out} exists (pass --overwrite to replace it)")
     start = time.perf_counter()
     report = dict(machine=machine(), settings=dataclasses.asdict(settings), quick=quick,
-                  started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+                  started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                  compilation_cache_dir=jax.config.jax_compilation_cache_dir)
+    if report["compilation_cache_dir"]:
+        _log(f"note: JAX's persistent compilation cache is on ({report['compilation_cache_dir']}): "
+             "compile times in this process may be cache loads")
     if "rates" in sections or "ceiling" in sections:
         report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in settings.dtypes}
         _log(f"rates: {report['rates']}")
@@ -952,6 +994,8 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
         report["identification"] = section_identification(settings)
     if "ceiling" in sections:
         report["ceiling"] = section_ceiling(settings, report["rates"], report.get("forward", []))
+    if "cli" in sections:
+        report["cli"] = section_cli(settings)
     report["goals"] = goals(report)
     report["machine"]["load_average_end"] = machine().get("load_average")
     report["wall_s"] = time.perf_counter() - start
@@ -1082,6 +1126,25 @@ def markdown(report) -> str:
                            f"{r.get('fit_s', float('nan')):.2f} | {_fmt(r.get('n_compilations'))} | {warm} |")
             else:
                 out.append(f"| {r['estimator']} | not available: {r.get('reason', '')[:120]} | | | | |")
+        out.append("")
+    cli = report.get("cli", {})
+    if cli.get("identify"):
+        out.append("| command (30 s recording at 1 kHz) | compilation cache | wall time [s] | CPU time [s] "
+                   "| cache after the run |")
+        out.append("|---|---|---:|---:|---:|")
+        for r in cli["identify"]:
+            t = f"{r['wall_s']:.1f} | {_fmt(r.get('cpu_s'))}" if r["ok"] else "failed | -"
+            out.append(f"| `mecjax identify --method {r['method']}` | {r['cache']} | {t} | "
+                       f"{r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB |")
+        out.append("")
+    imp = cli.get("imports", {})
+    if imp.get("ok"):
+        out.append("| fresh interpreter (median of {0}) | time [s] |".format(imp["runs"]))
+        out.append("|---|---:|")
+        out.append(f"| `import mecjax` | {imp['import_s']:.3f} |")
+        out.append(f"| `import mecjax` and the first use of a name (imports JAX) | {imp['first_use_s']:.2f} |")
+        out.append(f"| the whole `python -c` process | {imp['process_s']:.2f} |")
+        out.append(f"| `python -c pass` | {imp['python_s']:.2f} |")
         out.append("")
     ceil = report.get("ceiling", [])
     if ceil:

@@ -2,11 +2,19 @@
 
 Prints one table and writes the JSON report; ``--quick`` is the short form
 (under 3 minutes on 2 cores), ``--plot`` draws throughput against batch size.
+The suite times compilation, so it runs without the persistent compilation
+cache (its ``cli`` section times the commands, with and without the cache,
+in processes of their own).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+
+DESCRIPTION = ("Run the benchmark suite (see docs/performance.md): print one table and write the JSON report. "
+               "Compile times are real compilations: the persistent compilation cache is off in this process.")
+"""The ``--help`` description (plain text: argparse shows it as written)."""
 
 
 def add_parser(subparsers):
@@ -19,10 +27,10 @@ def add_parser(subparsers):
     Returns:
         The ``argparse.ArgumentParser`` of ``mecjax bench``.
     """
-    from ..benchmarks.suite import SECTIONS
+    from ..benchmarks import SECTIONS
 
-    p = subparsers.add_parser("bench", help="benchmark rollouts, baselines, gradients and memory",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser("bench", help="benchmark rollouts, baselines, gradients, memory and the commands' wall time",
+                              description=DESCRIPTION)
     p.add_argument("--quick", action="store_true", help="fewer batch sizes and steps (under 3 minutes)")
     p.add_argument("--out", required=True, type=Path, help="the JSON report to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (and --plot) file")
@@ -46,7 +54,9 @@ def run(args) -> int:
         :func:`mecjax.cli.main` turns into exit status 1).
     """
     from ..benchmarks import plot, suite
+    from . import _cache
 
+    _cache.disable()  # compile times must be compilations, not cache loads
     for extra in (args.plot, args.markdown):
         if extra is not None and extra.exists() and not args.overwrite:
             raise FileExistsError(f"{extra} exists (pass --overwrite to replace it)")
