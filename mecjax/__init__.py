@@ -5,36 +5,24 @@ model) are pure functions of (parameters, state, input) that ``jax.jit``,
 ``jax.vmap`` and ``jax.grad`` go through. Importing mecjax does not change
 JAX's configuration; for float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays.
+
+``import mecjax`` is light: the submodules (and JAX with them) are imported
+on first use of a name (``mecjax.rollout``, ``mecjax.RobotParams``,
+``mecjax.sensors``...), so ``mecjax --help`` and tools that only need the
+version start fast. ``from mecjax import rollout`` and
+``import mecjax.sensors`` work as usual.
 """
 
-from . import (
-    adaptive,
-    dynamics,
-    excitation,
-    friction,
-    integrators,
-    kinematics,
-    models,
-    params,
-    recording,
-    sensors,
-    simulation,
-    trajectories,
-)
-from .params import MODELS, RobotParams
-from .recording import Recording
-from .rollout import rollout
-from .state import State, Trajectory
+from __future__ import annotations
+
+import importlib as _importlib
+import sys as _sys
+import types as _types
+from typing import TYPE_CHECKING as _TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "MODELS",
-    "RobotParams",
-    "Recording",
-    "State",
-    "Trajectory",
-    "rollout",
+_SUBMODULES = (
     "adaptive",
     "dynamics",
     "excitation",
@@ -47,4 +35,75 @@ __all__ = [
     "sensors",
     "simulation",
     "trajectories",
+)
+"""The public submodules (``__all__``); any other submodule is also reachable as an attribute."""
+
+_NAMES = {
+    "MODELS": "params",
+    "RobotParams": "params",
+    "Recording": "recording",
+    "rollout": "rollout",
+    "State": "state",
+    "Trajectory": "state",
+}
+"""Each public name of the package and the submodule it comes from."""
+
+__all__ = [
+    "MODELS",
+    "RobotParams",
+    "Recording",
+    "State",
+    "Trajectory",
+    "rollout",
+    *_SUBMODULES,
 ]
+
+if _TYPE_CHECKING:  # for type checkers and static documentation tools
+    from . import (adaptive, dynamics, excitation, friction, integrators, kinematics, models, params, recording,
+                   sensors, simulation, trajectories)
+    from .params import MODELS, RobotParams
+    from .recording import Recording
+    from .rollout import rollout
+    from .state import State, Trajectory
+
+
+def __getattr__(name: str):
+    """Import a public name or any submodule (``mecjax.state``, ``mecjax.sharding``...) on first use (PEP 562)."""
+    if name in _NAMES:
+        value = getattr(_importlib.import_module(f"{__name__}.{_NAMES[name]}"), name)
+        globals()[name] = value  # later look-ups skip __getattr__
+        return value
+    if not name.startswith("__"):
+        try:
+            return _importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{name}":
+                raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(_types.ModuleType):
+    """The package's module type: ``mecjax.rollout`` is always the function :func:`mecjax.rollout.rollout`.
+
+    The name is both a submodule and the function it defines. The import
+    system sets each submodule it loads as an attribute of its package
+    (``import mecjax.simulation`` loads ``mecjax.rollout``), which would
+    shadow a lazily imported function; this property keeps the function.
+    """
+
+    @property
+    def rollout(self):
+        """:func:`mecjax.rollout.rollout` (the submodule stays in ``sys.modules["mecjax.rollout"]``)."""
+        return _importlib.import_module(f"{__name__}.rollout").rollout
+
+    @rollout.setter
+    def rollout(self, value):
+        if not isinstance(value, _types.ModuleType):  # the import system setting the submodule: keep the function
+            raise AttributeError("mecjax.rollout cannot be reassigned (patch mecjax.rollout.rollout instead)")
+
+
+_sys.modules[__name__].__class__ = _Package
