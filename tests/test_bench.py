@@ -262,6 +262,10 @@ class FakeRunner:
                 return subprocess.CompletedProcess(cmd, 1, "", "mecjax identify: error: boom")
             Path(cache).mkdir(exist_ok=True)
             (Path(cache) / f"entry-{len(list(Path(cache).glob('*')))}").write_bytes(b"x" * 1000)
+            out = Path(cwd) / cmd[cmd.index("--out") + 1]
+            out.mkdir()
+            (out / "result.json").write_text(json.dumps(dict(provenance=dict(
+                wall_s=0.0, stages_s={"fitting": 0.0, "drawing figures": 0.0}))))
         return subprocess.CompletedProcess(cmd, 0, "", "")
 
 
@@ -283,6 +287,8 @@ def test_cli_section_runs_each_identify_cold_then_warm_in_a_fresh_cache(tmp_path
     assert [(r["method"], r["cache"], r["cache_files"]) for r in out["identify"]] == [
         ("ls", "cold", 1), ("ls", "warm", 2), ("output-error", "cold", 1), ("output-error", "warm", 2)]
     assert out["recording"]["duration_s"] == 30 and out["recording"]["rate_hz"] == 1000
+    r = out["identify"][1]
+    assert r["stages_s"] == {"fitting": 0.0, "drawing figures": 0.0} and r["startup_s"] == r["wall_s"]
     imp = out["imports"]
     assert imp["ok"] and imp["runs"] == settings.cli_import_runs and imp["import_s"] == 0.01
     assert set(out["goals"]) == {"identify_ls_warm_s", "identify_output_error_warm_s", "import_mecjax_s"}
@@ -322,7 +328,7 @@ def test_cli_section_in_the_report_table_and_markdown(tmp_path, monkeypatch, cap
     text = capsys.readouterr().out
     assert "identify --method ls (warm cache)" in text and "failed" in text and "import mecjax" in text
     md = suite.markdown(report)
-    assert "`mecjax identify --method ls` | warm" in md and "`import mecjax`" in md
+    assert "`mecjax identify --method ls` | warm" in md and "`import mecjax`" in md and "fitting 0.0" in md
 
 
 def test_cli_import_probe_in_a_real_interpreter():

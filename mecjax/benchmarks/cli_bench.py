@@ -114,6 +114,25 @@ def timed(cmd, env, cwd, runner=None, timeout: float = 900.0) -> dict:
                 returncode=proc.returncode, stdout=proc.stdout or "", stderr_tail=(proc.stderr or "")[-400:])
 
 
+def stage_times(result_json: Path, wall_s: float) -> dict:
+    """The stage times ``identify`` wrote into ``result.json`` (``provenance``), and the rest of ``wall_s``.
+
+    Returns:
+        ``{"stages_s": {stage: s}, "command_s": s, "startup_s": s}``:
+        ``command_s`` is the command's own wall time (from its first stage to
+        writing ``result.json``); ``startup_s = wall_s - command_s`` is
+        Python's start-up, the imports and parsing the arguments; ``{}``
+        where ``result.json`` has no such record.
+    """
+    try:
+        prov = json.loads(Path(result_json).read_text()).get("provenance") or {}
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(prov.get("wall_s"), (int, float)) or not isinstance(prov.get("stages_s"), dict):
+        return {}
+    return dict(stages_s=dict(prov["stages_s"]), command_s=float(prov["wall_s"]), startup_s=wall_s - prov["wall_s"])
+
+
 def mecjax_command(*args) -> list:
     """``python -m mecjax ARGS`` with this interpreter."""
     return [sys.executable, "-m", "mecjax", *map(str, args)]
@@ -166,7 +185,8 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
         run that wrote the recording (``wall_s``, ``duration_s``,
         ``rate_hz``); one row per ``identify`` run (``method``, ``cache``:
         ``"cold"``, ``"warm"`` or ``"warm, --no-figures"``, ``wall_s``,
-        ``cpu_s``, ``ok``, ``cache_files``/``cache_bytes`` after the run); the
+        ``cpu_s``, ``ok``, ``cache_files``/``cache_bytes`` after the run,
+        and where ``result.json`` records them, :func:`stage_times`); the
         :func:`time_imports` figures; and each goal of :data:`GOALS` as
         ``{"value", "goal", "met"}`` (``value`` NaN where the run failed).
     """
@@ -199,7 +219,9 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
                       env, work, runner, timeout)
             row = dict(method=method, cache=kind, wall_s=r["wall_s"], cpu_s=r["cpu_s"], ok=r["ok"], **{
                 f"cache_{k}": v for k, v in folder_size(cache).items()})
-            if not r["ok"]:
+            if r["ok"]:
+                row.update(stage_times(work / f"out-{method}-{i}" / "result.json", r["wall_s"]))
+            else:
                 row["reason"] = r["stderr_tail"]
             rows.append(row)
             log(f"cli: identify --method {method} ({kind} cache): {r['wall_s']:.1f} s (CPU {_fmt(r['cpu_s'])} s)"

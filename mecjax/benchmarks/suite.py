@@ -918,10 +918,12 @@ def table(report) -> str:
         rows.append(("cli", f"simulate {r['duration_s']:g} s at {r['rate_hz']} Hz (no cache)",
                      f"{r['wall_s']:.1f} s" + ("" if r["ok"] else f" failed: {r.get('reason', '')[-80:]}")))
     for r in cli.get("identify", []):
+        stages = (f"; start-up and imports {r['startup_s']:.1f} s, "
+                  + ", ".join(f"{k} {v:.1f} s" for k, v in r["stages_s"].items())) if "stages_s" in r else ""
         rows.append(("cli", f"identify --method {r['method']} ({r['cache']} cache)",
                      (f"{r['wall_s']:.1f} s (CPU {_fmt(r.get('cpu_s'))} s)" if r["ok"]
                       else f"failed: {r.get('reason', '')[-80:]}")
-                     + f"; cache {r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB"))
+                     + f"; cache {r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB{stages}"))
     for name, g in report.get("goals", {}).items():
         note = f" [{g['note']}]" if g.get("note") else ""
         rows.append(("goal", name, f"{g['value']:.3g} (goal {g['goal']}) {'met' if g['met'] else 'NOT met'}{note}"))
@@ -1130,11 +1132,13 @@ def markdown(report) -> str:
     cli = report.get("cli", {})
     if cli.get("identify"):
         out.append("| command (30 s recording at 1 kHz) | compilation cache | wall time [s] | CPU time [s] "
-                   "| cache after the run |")
-        out.append("|---|---|---:|---:|---:|")
+                   "| of which start-up and imports [s] | stages [s] | cache after the run |")
+        out.append("|---|---|---:|---:|---:|---|---:|")
         for r in cli["identify"]:
             t = f"{r['wall_s']:.1f} | {_fmt(r.get('cpu_s'))}" if r["ok"] else "failed | -"
-            out.append(f"| `mecjax identify --method {r['method']}` | {r['cache']} | {t} | "
+            st = (f"{r['startup_s']:.1f} | " + ", ".join(f"{k} {v:.1f}" for k, v in r["stages_s"].items())
+                  if "stages_s" in r else "- | -")
+            out.append(f"| `mecjax identify --method {r['method']}` | {r['cache']} | {t} | {st} | "
                        f"{r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB |")
         out.append("")
     imp = cli.get("imports", {})
