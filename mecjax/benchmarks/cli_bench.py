@@ -13,7 +13,8 @@ folder: the first run compiles everything and fills the cache (``cold``),
 the second loads it (``warm``). With ``settings.cli_no_figures`` a third,
 warm run with ``--no-figures`` shows what the figures cost. It also times
 ``import mecjax`` (and the first use of a name, which imports JAX) in fresh
-interpreters. The goals (:data:`GOALS`) are those of the issue on
+interpreters (after the commands, which have warmed the OS's file cache
+and Python's bytecode cache). The goals (:data:`GOALS`) are those of the issue on
 start-up time.
 """
 
@@ -138,8 +139,8 @@ def mecjax_command(*args) -> list:
     return [sys.executable, "-m", "mecjax", *map(str, args)]
 
 
-def time_imports(runs: int, runner=None) -> dict:
-    """``import mecjax`` in ``runs`` fresh interpreters (after one unrecorded warm-up run).
+def time_imports(runs: int, runner=None, warm_up: bool = True) -> dict:
+    """``import mecjax`` in ``runs`` fresh interpreters (after one unrecorded warm-up run, if ``warm_up``).
 
     Returns:
         ``import_s`` (median of ``import mecjax`` inside the interpreter [s]),
@@ -153,7 +154,8 @@ def time_imports(runs: int, runner=None) -> dict:
     """
     env = _env()
     cwd = tempfile.gettempdir()
-    timed([sys.executable, "-c", _IMPORT_PROBE], env, cwd, runner)  # warm-up: the OS file cache, .pyc files
+    if warm_up:  # the OS file cache, .pyc files
+        timed([sys.executable, "-c", _IMPORT_PROBE], env, cwd, runner)
     probes, walls, bare = [], [], []
     for _ in range(runs):
         r = timed([sys.executable, "-c", _IMPORT_PROBE], env, cwd, runner)
@@ -200,10 +202,7 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
             return run(settings, runner, tmp, log)
     work = Path(workdir)
     work.mkdir(parents=True, exist_ok=True)
-    out = dict(imports=time_imports(import_runs, runner))
-    if out["imports"].get("ok"):
-        log(f"cli: import mecjax {out['imports']['import_s']:.3f} s, with the first use (JAX) "
-            f"{out['imports']['first_use_s']:.2f} s")
+    out = {}
     sim = timed(mecjax_command("--no-cache", "simulate", "--out", "run.npz", "--duration", f"{duration:g}", "--rate", 1000),
                 _env(), work, runner, timeout)
     out["recording"] = dict(duration_s=duration, rate_hz=1000, wall_s=sim["wall_s"], cpu_s=sim["cpu_s"], ok=sim["ok"],
@@ -228,6 +227,11 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
                 f"{'' if r['ok'] else ' (failed: ' + r['stderr_tail'][-120:] + ')'}; "
                 f"cache {row['cache_files']} files")
     out["identify"] = rows
+    # last: the commands above have warmed the OS file cache and written the .pyc files
+    out["imports"] = time_imports(import_runs, runner, warm_up=not rows)
+    if out["imports"].get("ok"):
+        log(f"cli: import mecjax {out['imports']['import_s']:.3f} s, with the first use (JAX) "
+            f"{out['imports']['first_use_s']:.2f} s")
     out["goals"] = goals(out)
     return out
 
