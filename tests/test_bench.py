@@ -293,7 +293,8 @@ def test_cli_section_runs_each_identify_cold_then_warm_in_a_fresh_cache(tmp_path
     assert imp["ok"] and imp["runs"] == settings.cli_import_runs and imp["import_s"] == 0.01
     assert set(out["goals"]) == {"identify_ls_warm_s", "identify_output_error_warm_s", "import_mecjax_s"}
     full = cli_bench.run(suite.Settings(), runner=FakeRunner(), workdir=tmp_path / "full")
-    assert [r["cache"] for r in full["identify"]] == ["cold", "warm", "warm, --no-figures"] * 2
+    assert [(r["cache"], r["figures"]) for r in full["identify"]] == [("cold", True), ("warm", True), ("warm", False)] * 2
+    assert full["goals"]["identify_ls_warm_s"]["value"] == full["identify"][1]["wall_s"]  # the run with figures
 
 
 def test_cli_goals_compare_the_warm_runs_and_the_import():

@@ -186,7 +186,7 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
         ``{"recording", "identify", "imports", "goals"}``: the ``simulate``
         run that wrote the recording (``wall_s``, ``duration_s``,
         ``rate_hz``); one row per ``identify`` run (``method``, ``cache``:
-        ``"cold"``, ``"warm"`` or ``"warm, --no-figures"``, ``wall_s``,
+        ``"cold"`` or ``"warm"``, ``figures`` (false for the ``--no-figures`` run), ``wall_s``,
         ``cpu_s``, ``ok``, ``cache_files``/``cache_bytes`` after the run,
         and where ``result.json`` records them, :func:`stage_times`); the
         :func:`time_imports` figures; and each goal of :data:`GOALS` as
@@ -212,18 +212,19 @@ def run(settings=None, runner=None, workdir: str | Path | None = None, log=None)
     for method in METHODS if sim["ok"] else ():
         cache = work / f"cache-{method}"
         env = _env(MECJAX_CACHE_DIR=str(cache))
-        runs = [("cold", ()), ("warm", ())] + ([("warm, --no-figures", ("--no-figures",))] if no_figures else [])
+        runs = [("cold", ()), ("warm", ())] + ([("warm", ("--no-figures",))] if no_figures else [])
         for i, (kind, extra) in enumerate(runs):
             r = timed(mecjax_command("identify", "run.npz", "--method", method, "--out", f"out-{method}-{i}", *extra),
                       env, work, runner, timeout)
-            row = dict(method=method, cache=kind, wall_s=r["wall_s"], cpu_s=r["cpu_s"], ok=r["ok"], **{
+            row = dict(method=method, cache=kind, figures=not extra, wall_s=r["wall_s"], cpu_s=r["cpu_s"], ok=r["ok"], **{
                 f"cache_{k}": v for k, v in folder_size(cache).items()})
             if r["ok"]:
                 row.update(stage_times(work / f"out-{method}-{i}" / "result.json", r["wall_s"]))
             else:
                 row["reason"] = r["stderr_tail"]
             rows.append(row)
-            log(f"cli: identify --method {method} ({kind} cache): {r['wall_s']:.1f} s (CPU {_fmt(r['cpu_s'])} s)"
+            log(f"cli: identify --method {method}{' --no-figures' if extra else ''} ({kind} cache): "
+                f"{r['wall_s']:.1f} s (CPU {_fmt(r['cpu_s'])} s)"
                 f"{'' if r['ok'] else ' (failed: ' + r['stderr_tail'][-120:] + ')'}; "
                 f"cache {row['cache_files']} files")
     out["identify"] = rows
@@ -240,7 +241,8 @@ def goals(section) -> dict:
     """Each goal of :data:`GOALS` as ``{"value", "goal", "met"}`` from a :func:`run` result."""
     out = {}
     for method, key in (("ls", "identify_ls_warm_s"), ("output-error", "identify_output_error_warm_s")):
-        warm = [r for r in section.get("identify", []) if r["method"] == method and r["cache"] == "warm"]
+        warm = [r for r in section.get("identify", []) if r["method"] == method and r["cache"] == "warm"
+                and r.get("figures", True)]
         value = warm[0]["wall_s"] if warm and warm[0]["ok"] else math.nan
         out[key] = dict(value=value, goal=GOALS[key], met=value <= GOALS[key])
     imp = section.get("imports", {})

@@ -920,7 +920,8 @@ def table(report) -> str:
     for r in cli.get("identify", []):
         stages = (f"; start-up and imports {r['startup_s']:.1f} s, "
                   + ", ".join(f"{k} {v:.1f} s" for k, v in r["stages_s"].items())) if "stages_s" in r else ""
-        rows.append(("cli", f"identify --method {r['method']} ({r['cache']} cache)",
+        rows.append(("cli", f"identify --method {r['method']}{'' if r.get('figures', True) else ' --no-figures'} "
+                            f"({r['cache']} cache)",
                      (f"{r['wall_s']:.1f} s (CPU {_fmt(r.get('cpu_s'))} s)" if r["ok"]
                       else f"failed: {r.get('reason', '')[-80:]}")
                      + f"; cache {r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB{stages}"))
@@ -1138,7 +1139,8 @@ def markdown(report) -> str:
             t = f"{r['wall_s']:.1f} | {_fmt(r.get('cpu_s'))}" if r["ok"] else "failed | -"
             st = (f"{r['startup_s']:.1f} | " + ", ".join(f"{k} {v:.1f}" for k, v in r["stages_s"].items())
                   if "stages_s" in r else "- | -")
-            out.append(f"| `mecjax identify --method {r['method']}` | {r['cache']} | {t} | {st} | "
+            flag = "" if r.get("figures", True) else " --no-figures"
+            out.append(f"| `mecjax identify --method {r['method']}{flag}` | {r['cache']} | {t} | {st} | "
                        f"{r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB |")
         out.append("")
     imp = cli.get("imports", {})
