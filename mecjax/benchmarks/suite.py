@@ -837,6 +837,10 @@ def _fmt(x, unit=""):
     return f"{x}{unit}"
 
 
+def _fmt1(x):
+    return "-" if x is None else f"{x:.1f}"
+
+
 def table(report) -> str:
     """The report as one plain-text table: section | case | value."""
     lines = []
@@ -922,7 +926,7 @@ def table(report) -> str:
                   + ", ".join(f"{k} {v:.1f} s" for k, v in r["stages_s"].items())) if "stages_s" in r else ""
         rows.append(("cli", f"identify --method {r['method']}{'' if r.get('figures', True) else ' --no-figures'} "
                             f"({r['cache']} cache)",
-                     (f"{r['wall_s']:.1f} s (CPU {_fmt(r.get('cpu_s'))} s)" if r["ok"]
+                     (f"{r['wall_s']:.1f} s (CPU {_fmt1(r.get('cpu_s'))} s)" if r["ok"]
                       else f"failed: {r.get('reason', '')[-80:]}")
                      + f"; cache {r['cache_files']} files, {r['cache_bytes'] / 2**20:.1f} MiB{stages}"))
     for name, g in report.get("goals", {}).items():
@@ -1136,7 +1140,7 @@ def markdown(report) -> str:
                    "| of which start-up and imports [s] | stages [s] | cache after the run |")
         out.append("|---|---|---:|---:|---:|---|---:|")
         for r in cli["identify"]:
-            t = f"{r['wall_s']:.1f} | {_fmt(r.get('cpu_s'))}" if r["ok"] else "failed | -"
+            t = f"{r['wall_s']:.1f} | {_fmt1(r.get('cpu_s'))}" if r["ok"] else "failed | -"
             st = (f"{r['startup_s']:.1f} | " + ", ".join(f"{k} {v:.1f}" for k, v in r["stages_s"].items())
                   if "stages_s" in r else "- | -")
             flag = "" if r.get("figures", True) else " --no-figures"
