@@ -13,9 +13,9 @@ Where the cache lives (first that applies):
 * Windows: ``%LOCALAPPDATA%\\mecjax\\Cache``.
 
 ``MECJAX_NO_CACHE=1`` (or ``mecjax --no-cache``) turns it off. The folder
-may be deleted at any time (it is only a cache; it is not size-capped).
-JAX treats the cache as trusted code: do not point it at a folder that
-others can write.
+may be deleted at any time (it is only a cache; it is not size-capped:
+JAX's size limit needs the ``filelock`` package). JAX treats the cache as
+trusted code: do not point it at a folder that others can write.
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ ENV_OFF = "MECJAX_NO_CACHE"
 MIN_COMPILE_TIME_S = 0.0
 """Programs that took at least this long to compile are written to the cache [s].
 
-JAX's default (1 s) would leave out the many sub-second compilations of a
-run, which together cost more than the single long one; reading a small
-entry back costs milliseconds."""
+JAX's default (1 s) leaves out the sub-second ones: most of an ``identify``
+run's 34-44 compilations (the small programs of eager ``jax.numpy`` calls,
+and on an idle machine even the rollout that predicts the recording);
+reading an entry back costs milliseconds."""
 
 
 def default_dir(platform: str | None = None, env: dict | None = None, home: Path | None = None) -> Path:
@@ -81,7 +82,7 @@ def enable(no_cache: bool = False) -> Path | None:
     """
     if no_cache or disabled():
         return None
-    path = default_dir()
+    path = default_dir().absolute()  # a relative MECJAX_CACHE_DIR: from the working folder at start
     try:
         path.mkdir(parents=True, exist_ok=True)
         if not os.access(path, os.W_OK | os.X_OK):
