@@ -30,7 +30,7 @@ MIN_COMPILE_TIME_S = 0.0
 """Programs that took at least this long to compile are written to the cache [s].
 
 JAX's default (1 s) leaves out the sub-second ones: most of an ``identify``
-run's 34-44 compilations (the small programs of eager ``jax.numpy`` calls,
+run's 36-44 compilations (the small programs of eager ``jax.numpy`` calls,
 and on an idle machine even the rollout that predicts the recording);
 reading an entry back costs milliseconds."""
 
