@@ -14,8 +14,12 @@ absent motion group is absent columns), and a JSON sidecar ``NAME.json``
 beside it with the keys ``R, r, s_x, s_y, g`` and optionally ``"meta"``.
 
 Validation is strict and never repairs data: rows are never dropped,
-reordered or clipped. Errors are ``ValueError`` naming the field, the row
-(the 0-based sample index) and, where it applies, the column.
+reordered or clipped. Errors are ``ValueError`` naming the file (for a
+recording read by :func:`load`), the field, the row and, where it applies,
+the column, numbered for humans: row ``k`` is the ``k``-th sample (counting
+from 1: ``t[k - 1]`` of an array, line ``k + 1`` of a CSV file, whose line 1
+is the header), column ``j`` the ``j``-th column of the field (``tau3`` is
+column 3 of ``tau``, ``beta`` column 3 of ``pose``).
 
 Wheel angles are checked for plausible units: consecutive samples of one
 wheel may differ by at most ``pi`` (a larger jump means degrees logged as
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
@@ -86,12 +91,30 @@ def _column_names(field: str) -> tuple[str, ...]:
 
 
 def _as_array(name: str, value: Any) -> np.ndarray:
+    """A read-only float64 copy of ``value``, which must hold real numbers
+    (integers or floats: not text, booleans, complex numbers or objects,
+    which a conversion would silently reinterpret or truncate)."""
     try:
-        arr = np.array(value, dtype=np.float64)  # a copy: the recording owns its data
+        raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"Recording.{name} must be an array of numbers: {exc}") from None
+    if raw.dtype.kind == "O":  # e.g. a list mixing ints and floats, or holding None
+        try:
+            raw = raw.astype(np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"Recording.{name} must be an array of numbers, got Python objects") from None
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(
+            f"Recording.{name} must hold real numbers (integers or floats), got an array of dtype {raw.dtype}"
+        )
+    arr = np.array(raw, dtype=np.float64)  # a copy: the recording owns its data
     arr.setflags(write=False)
     return arr
+
+
+def _number(x) -> str:
+    """A value for a message: a plain float (``0.2``, not ``np.float64(0.2)``), in full precision."""
+    return repr(float(x))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -111,6 +134,10 @@ class Recording:
         meta: free metadata, e.g. ``"sample_rate_hz"``, ``"notes"``,
             ``"truth"`` (the true :class:`~mecjax.RobotParams` fields of a
             simulated recording), ``"model"``, ``"dt"``, ``"noise"``.
+
+        source: where the recording came from, for messages (the file
+            :func:`load` read; ``None`` for one built in memory). Errors
+            of a recording with a source start with it.
 
     Arrays are stored as read-only float64 numpy copies. Construction
     validates everything (:func:`validate_recording`); at least one motion
@@ -132,8 +159,19 @@ class Recording:
     pose: np.ndarray | None = None
     geometry: dict = dataclasses.field(default_factory=dict)
     meta: dict = dataclasses.field(default_factory=dict)
+    source: str | None = None
 
     def __post_init__(self):
+        if self.source is not None:
+            object.__setattr__(self, "source", str(self.source))
+        try:
+            self._init()
+        except ValueError as exc:
+            if self.source is None:
+                raise
+            raise ValueError(f"{self.source}: {exc}") from None
+
+    def _init(self):
         for name in ARRAYS:
             value = getattr(self, name)
             if value is not None:
@@ -144,10 +182,15 @@ class Recording:
             raise ValueError(f"Recording.meta must be a dict, got {type(self.meta).__name__}")
         geometry = {}
         for key, value in self.geometry.items():
+            unit = UNITS.get(key, "m")
+            if isinstance(value, (bool, str)):
+                raise ValueError(f"Recording.geometry[{key!r}] must be a number [{unit}], got {value!r}")
             try:
                 geometry[key] = float(value)
             except (TypeError, ValueError):
-                raise ValueError(f"Recording.geometry[{key!r}] must be a number [m], got {value!r}") from None
+                raise ValueError(f"Recording.geometry[{key!r}] must be a number [{unit}], got {value!r}") from None
+            except OverflowError:
+                raise ValueError(f"Recording.geometry[{key!r}] = {value!r} {unit} is too large for a float") from None
         object.__setattr__(self, "geometry", geometry)
         object.__setattr__(self, "meta", dict(self.meta))
         validate_recording(self)
@@ -216,7 +259,7 @@ class Recording:
         """The samples ``start:stop`` (a contiguous part, e.g. a held-out segment)."""
         s = slice(start, stop)
         arrays = {name: (None if getattr(self, name) is None else getattr(self, name)[s]) for name in ARRAYS}
-        return Recording(**arrays, geometry=self.geometry, meta=self.meta)
+        return Recording(**arrays, geometry=self.geometry, meta=self.meta, source=self.source)
 
     def arrays(self) -> dict:
         """Name -> array of the fields present (``t``, ``tau`` and the motion groups)."""
@@ -231,17 +274,28 @@ class Recording:
 # Validation
 
 
-def _check_finite(name: str, arr: np.ndarray) -> None:
+def _rows(source: str | None):
+    """``row(i)``: the human name of the 0-based sample index ``i`` ("row 12", and
+    "row 12 (line 13)" for a CSV file, whose line 1 is the header)."""
+    csv_file = source is not None and source.lower().endswith(".csv")
+
+    def row(i: int) -> str:
+        return f"row {i + 1} (line {i + 2})" if csv_file else f"row {i + 1}"
+
+    return row
+
+
+def _check_finite(name: str, arr: np.ndarray, row) -> None:
     bad = ~np.isfinite(arr)
     if bad.any():
         idx = np.argwhere(bad)[0]
-        row = int(idx[0])
+        i = int(idx[0])
         if arr.ndim == 1:
-            raise ValueError(f"Recording.{name}: row {row} is {arr[row]} (values must be finite)")
+            raise ValueError(f"Recording.{name}: {row(i)} is {_number(arr[i])} (values must be finite)")
         col = int(idx[1])
         raise ValueError(
-            f"Recording.{name}: row {row}, column {col} ({_column_names(name)[col]}) is "
-            f"{arr[row, col]} (values must be finite)"
+            f"Recording.{name}: {row(i)}, column {col + 1} ({_column_names(name)[col]}) is "
+            f"{_number(arr[i, col])} (values must be finite)"
         )
 
 
@@ -269,6 +323,66 @@ def _check_geometry(geometry: dict) -> None:
             )
 
 
+# meta keys that mecjax reads, and what they must hold (anything else in meta is free).
+META_HOLDS = (None, "zoh", "linear")
+# meta["noise"] entries read by the estimators: non-negative numbers (SensorNoise.to_dict()
+# plus "torque_sd_total"; "phi_sd" for a real log without an encoder count).
+_NOISE_NUMBERS = ("torque_sd", "torque_sd_rel", "speed_sd", "roller_ripple", "torque_sd_total", "phi_sd")
+_NOISE_COUNTS = ("encoder_counts", "n_rollers")
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _finite_number(x) -> bool:
+    if not _is_number(x):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int beyond float range
+        return False
+
+
+def _check_meta(meta: dict) -> None:
+    """The ``meta`` entries that mecjax reads must hold what it expects:
+    ``hold`` one of :data:`META_HOLDS`; ``truth`` an object of parameter name ->
+    finite number; ``noise`` an object whose sensor entries are non-negative
+    numbers (``pose_sd`` one or three of them, ``encoder_counts`` and
+    ``n_rollers`` positive integers). Other keys are free."""
+    if "hold" in meta and meta["hold"] not in META_HOLDS:
+        raise ValueError(f"Recording.meta['hold'] must be 'zoh', 'linear' or null, got {meta['hold']!r}")
+    truth = meta.get("truth")
+    if truth is not None:
+        if not isinstance(truth, dict):
+            raise ValueError(
+                f"Recording.meta['truth'] must be an object of parameter name -> value (SI), got {type(truth).__name__}"
+            )
+        for key, value in truth.items():
+            if not _finite_number(value):
+                raise ValueError(f"Recording.meta['truth'][{key!r}] must be a finite number (SI), got {value!r}")
+    noise = meta.get("noise")
+    if noise is not None:
+        if not isinstance(noise, dict):
+            raise ValueError(f"Recording.meta['noise'] must be an object of sensor noise levels, got {type(noise).__name__}")
+        for key in _NOISE_NUMBERS:
+            value = noise.get(key)
+            if value is not None and not (_finite_number(value) and value >= 0):
+                raise ValueError(f"Recording.meta['noise'][{key!r}] must be a finite non-negative number, got {value!r}")
+        for key in _NOISE_COUNTS:
+            value = noise.get(key)
+            if value is not None and not (_finite_number(value) and value >= 1 and float(value).is_integer()):
+                raise ValueError(f"Recording.meta['noise'][{key!r}] must be a positive integer, got {value!r}")
+        sd = noise.get("pose_sd")
+        if sd is not None:
+            values = sd if isinstance(sd, (list, tuple)) else [sd]
+            if len(values) not in (1, 3) or not all(_finite_number(v) and v >= 0 for v in values):
+                raise ValueError(
+                    "Recording.meta['noise']['pose_sd'] must be one non-negative number or three "
+                    f"(x [m], y [m], beta [rad]), got {sd!r}"
+                )
+
+
 def validate_recording(rec: Recording) -> None:
     """Raise ``ValueError`` if ``rec`` is not a valid recording.
 
@@ -278,12 +392,14 @@ def validate_recording(rec: Recording) -> None:
     jump by at most pi between consecutive samples, ``|phi_dot| <=``
     :data:`MAX_WHEEL_SPEED`, and with both ``phi`` and ``phi_dot``, the
     rate of ``phi`` is about ``phi_dot``, not 57.3 times it); the geometry (known keys, positive, ``r``
-    non-negative, not in millimetres). Messages name the field, the row
-    (0-based sample index) and the column.
+    non-negative, not in millimetres); the ``meta`` entries mecjax reads
+    (``hold``, ``truth``, ``noise``). Messages name the field, the row and
+    the column, counted from 1 (see the module docstring).
 
     Args:
         rec: the recording.
     """
+    row = _rows(rec.source)
     t = rec.t
     if t is None:
         raise ValueError("Recording.t is required: (N,) sample times [s]")
@@ -313,38 +429,44 @@ def validate_recording(rec: Recording) -> None:
     for name in ARRAYS:
         arr = getattr(rec, name)
         if arr is not None:
-            _check_finite(name, arr)
-    dt = np.diff(t)
+            _check_finite(name, arr, row)
+    with np.errstate(over="ignore"):  # finite times may differ by more than the float range: inf > 0
+        dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = int(bad[0]) + 1
         kind = "a duplicate of" if dt[i - 1] == 0 else "earlier than"
         raise ValueError(
-            f"Recording.t must be strictly increasing: row {i} (t = {t[i]!r} s) is {kind} "
-            f"row {i - 1} (t = {t[i - 1]!r} s)"
+            f"Recording.t must be strictly increasing: {row(i)} (t = {_number(t[i])} s) is {kind} "
+            f"{row(i - 1)} (t = {_number(t[i - 1])} s)"
         )
     if rec.phi is not None:
-        jumps = np.abs(np.diff(rec.phi, axis=0))
-        big = np.argwhere(jumps > math.pi)
+        with np.errstate(over="ignore", invalid="ignore"):
+            jumps = np.abs(np.diff(rec.phi, axis=0))
+        big = np.argwhere(~(jumps <= math.pi))
         if big.size:
-            row, col = (int(v) for v in big[0])
+            i, col = (int(v) for v in big[0])
+            rate = 1.0 / dt[i]
             raise ValueError(
-                f"Recording.phi: wheel {col + 1} ({_column_names('phi')[col]}) jumps by {jumps[row, col]:.4g} rad "
-                f"between rows {row} and {row + 1} (more than pi in {dt[row]:.4g} s): wheel angles must be "
-                "continuous (unwrapped) and in radians, not degrees or counts"
+                f"Recording.phi: wheel {col + 1} ({_column_names('phi')[col]}) jumps by {jumps[i, col]:.4g} rad "
+                f"between {row(i)} and {row(i + 1)} (more than pi in {dt[i]:.4g} s): wheel angles must be "
+                "continuous (unwrapped) and in radians, not degrees or counts, and sampled often enough that "
+                f"a wheel turns less than half a revolution between samples (here {jumps[i, col] / dt[i]:.4g} "
+                f"rad/s at {rate:.4g} Hz)"
             )
     if rec.phi_dot is not None:
         fast = np.argwhere(np.abs(rec.phi_dot) > MAX_WHEEL_SPEED)
         if fast.size:
-            row, col = (int(v) for v in fast[0])
+            i, col = (int(v) for v in fast[0])
             raise ValueError(
-                f"Recording.phi_dot: row {row}, column {col} ({_column_names('phi_dot')[col]}) is "
-                f"{rec.phi_dot[row, col]:.4g} rad/s, more than the plausible {MAX_WHEEL_SPEED:g} rad/s: "
+                f"Recording.phi_dot: {row(i)}, column {col + 1} ({_column_names('phi_dot')[col]}) is "
+                f"{rec.phi_dot[i, col]:.4g} rad/s, more than the plausible {MAX_WHEEL_SPEED:g} rad/s: "
                 "wheel speeds must be in rad/s (not deg/s or counts/s)"
             )
     if rec.phi is not None and rec.phi_dot is not None:
         _check_rate_consistency(rec.t, rec.phi, rec.phi_dot)
     _check_geometry(rec.geometry)
+    _check_meta(rec.meta)
 
 
 def _check_rate_consistency(t, phi, phi_dot) -> None:
@@ -354,13 +476,14 @@ def _check_rate_consistency(t, phi, phi_dot) -> None:
     ``k`` = 1/57.3, 0.105, 6.28 or -1)."""
     if t.shape[0] < 3:
         return
-    rate = np.gradient(phi, t, axis=0)
-    x, y = phi_dot.ravel(), rate.ravel()
-    xx, yy = float(x @ x), float(y @ y)
-    if xx == 0 or yy == 0:
+    with np.errstate(all="ignore"):  # extreme (finite) values overflow: then nothing is concluded
+        rate = np.gradient(phi, t, axis=0)
+        x, y = phi_dot.ravel(), rate.ravel()
+        xx, yy, xy = float(x @ x), float(y @ y), float(x @ y)
+    if not (xx > 0 and yy > 0 and math.isfinite(xx * yy) and math.isfinite(xy)):
         return
-    k = float(x @ y) / xx
-    corr = abs(float(x @ y)) / math.sqrt(xx * yy)
+    k = xy / xx
+    corr = abs(xy) / math.sqrt(xx * yy)
     if corr > 0.9 and not 0.5 < k < 2.0:
         raise ValueError(
             f"Recording.phi_dot is not the rate of Recording.phi: d phi/dt = {k:.4g} x phi_dot "
@@ -391,14 +514,43 @@ def _format(path) -> str:
     return suffix[1:]
 
 
+def _text(path: Path, data: bytes, what: str) -> str:
+    """``data`` (the bytes of ``path``) decoded as UTF-8, with or without a byte-order mark."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ValueError(f"{path}: the {what} is UTF-16 encoded; save it as UTF-8 (in a spreadsheet: 'CSV UTF-8')")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ValueError(
+            f"{path}: the {what} is not UTF-8 text (byte {data[exc.start]:#04x} on line {line}); save it as UTF-8"
+        ) from None
+
+
+def _no_duplicate_keys(pairs):
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"the key {key!r} appears twice")
+        out[key] = value
+    return out
+
+
 def _read_sidecar(path: Path) -> tuple[dict, dict]:
     side = sidecar_path(path)
     if not side.exists():
         return {}, {}
+    if side.is_dir():
+        raise IsADirectoryError(f"{side}: is a folder, not the JSON sidecar of {path.name}")
+    text = _text(side, side.read_bytes(), "JSON sidecar")
     try:
-        content = json.loads(side.read_text())
+        content = json.loads(text, object_pairs_hook=_no_duplicate_keys)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{side}: not valid JSON ({exc})") from None
+    except ValueError as exc:  # a duplicate key
+        raise ValueError(f"{side}: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{side}: the JSON is nested too deeply") from None
     if not isinstance(content, dict):
         raise ValueError(f"{side}: expected a JSON object with keys {GEOMETRY_KEYS} (and 'meta')")
     meta = content.pop("meta", {})
@@ -413,20 +565,51 @@ def _read_sidecar(path: Path) -> tuple[dict, dict]:
     return content, meta
 
 
+_NPZ_EXPECTED = "an .npz archive (a zip of named arrays t, tau, phi, phi_dot, pose, as numpy.savez writes)"
+
+
+def _looks_like_text(head: bytes) -> bool:
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 3:  # not just a character cut off at the end
+            return False
+    return b"\x00" not in head
+
+
 def _load_npz(path: Path) -> dict:
+    with open(path, "rb") as fh:
+        head = fh.read(512)
+    if not head:
+        raise ValueError(f"{path}: the file is empty, expected {_NPZ_EXPECTED}")
+    if head.startswith(b"\x93NUMPY"):
+        raise ValueError(f"{path}: is a single .npy array, not {_NPZ_EXPECTED}")
+    if not head.startswith(b"PK"):
+        what = "a text file" if _looks_like_text(head) else "not a zip archive"
+        hint = "; a CSV recording must be named .csv" if what == "a text file" else ""
+        raise ValueError(f"{path}: is {what}, not {_NPZ_EXPECTED}{hint}")
     try:
         with np.load(path, allow_pickle=False) as data:
             names = list(data.files)
             unknown = sorted(set(names) - set(ARRAYS))
             if unknown:
                 raise ValueError(f"{path}: unknown array(s) {unknown}; expected some of {ARRAYS}")
-            arrays = {name: data[name] for name in names}
+            arrays = {}
+            for name in names:
+                try:
+                    arrays[name] = data[name]
+                except ValueError as exc:
+                    if "allow_pickle" in str(exc):
+                        raise ValueError(
+                            f"{path}: the array {name!r} holds Python objects, which are not read (store numbers)"
+                        ) from None
+                    raise
     except ValueError as exc:
         if str(exc).startswith(str(path)):
             raise
         raise ValueError(f"{path}: cannot read as .npz ({exc})") from None
-    except (OSError, EOFError) as exc:
-        raise ValueError(f"{path}: cannot read as .npz ({exc})") from None
+    except Exception as exc:  # a damaged archive: zipfile, zlib, numpy's header parser each raise their own
+        raise ValueError(f"{path}: cannot read as .npz ({type(exc).__name__}: {exc})") from None
     for name in ("t", "tau"):
         if name not in arrays:
             raise ValueError(f"{path}: missing the required array {name!r}")
@@ -434,55 +617,61 @@ def _load_npz(path: Path) -> dict:
 
 
 def _load_csv(path: Path) -> dict:
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise ValueError(f"{path}: empty file (expected a header row)") from None
-        known = {c: (field, j) for field, cols in CSV_COLUMNS.items() for j, c in enumerate(cols)}
-        seen = set()
-        for c in header:
-            if c not in known:
-                raise ValueError(
-                    f"{path}: unknown column {c!r} in the header; expected t, tau1..tau4, "
-                    "phi1..phi4, phi_dot1..phi_dot4, x, y, beta"
-                )
-            if c in seen:
-                raise ValueError(f"{path}: column {c!r} appears twice in the header")
-            seen.add(c)
-        for field, cols in CSV_COLUMNS.items():
-            present = [c for c in cols if c in seen]
-            if field in ("t", "tau") and len(present) < len(cols):
-                missing = [c for c in cols if c not in seen]
-                raise ValueError(f"{path}: missing required column(s) {missing}")
-            if 0 < len(present) < len(cols):
-                missing = [c for c in cols if c not in seen]
-                raise ValueError(
-                    f"{path}: the {field} group is only partly present (has {present}, lacks {missing}); "
-                    "give all its columns or none"
-                )
-        rows = []
-        blank = None  # first blank line: allowed only at the end of the file
-        for line_no, row in enumerate(reader, start=2):
-            if not row or all(not cell.strip() for cell in row):
-                blank = line_no if blank is None else blank
-                continue
-            if blank is not None:
-                raise ValueError(f"{path}: line {blank} is empty, between data rows")
-            if len(row) != len(header):
-                raise ValueError(
-                    f"{path}: line {line_no} (row {line_no - 2}) has {len(row)} values, expected {len(header)}"
-                )
-            values = []
-            for c, cell in zip(header, row):
-                try:
-                    values.append(float(cell))
-                except ValueError:
-                    raise ValueError(
-                        f"{path}: line {line_no} (row {line_no - 2}), column {c!r}: cannot read {cell!r} as a number"
-                    ) from None
-            rows.append(values)
+    text = _text(path, path.read_bytes(), "CSV file")
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        return _read_csv_rows(path, reader)
+    except csv.Error as exc:
+        raise ValueError(f"{path}: line {reader.line_num}: not readable as CSV ({exc})") from None
+
+
+def _read_csv_rows(path: Path, reader) -> dict:
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise ValueError(f"{path}: empty file (expected a header row)") from None
+    known = {c: (field, j) for field, cols in CSV_COLUMNS.items() for j, c in enumerate(cols)}
+    seen = set()
+    for j, c in enumerate(header):
+        if c not in known:
+            what = f"an empty column name (column {j + 1})" if not c else f"unknown column {c!r}"
+            raise ValueError(
+                f"{path}: {what} in the header; expected t, tau1..tau4, "
+                "phi1..phi4, phi_dot1..phi_dot4, x, y, beta"
+            )
+        if c in seen:
+            raise ValueError(f"{path}: column {c!r} appears twice in the header")
+        seen.add(c)
+    for field, cols in CSV_COLUMNS.items():
+        present = [c for c in cols if c in seen]
+        if field in ("t", "tau") and len(present) < len(cols):
+            missing = [c for c in cols if c not in seen]
+            raise ValueError(f"{path}: missing required column(s) {missing}")
+        if 0 < len(present) < len(cols):
+            missing = [c for c in cols if c not in seen]
+            raise ValueError(
+                f"{path}: the {field} group is only partly present (has {present}, lacks {missing}); "
+                "give all its columns or none"
+            )
+    rows = []
+    blank = None  # first blank line: allowed only at the end of the file
+    for row in reader:
+        line = reader.line_num
+        if not row or all(not cell.strip() for cell in row):
+            blank = line if blank is None else blank
+            continue
+        if blank is not None:
+            raise ValueError(f"{path}: line {blank} is empty, between data rows")
+        where = f"line {line} (row {len(rows) + 1})"
+        if len(row) != len(header):
+            raise ValueError(f"{path}: {where} has {len(row)} values, expected {len(header)} (one per header column)")
+        values = []
+        for c, cell in zip(header, row):
+            try:
+                values.append(float(cell))
+            except ValueError:
+                raise ValueError(f"{path}: {where}, column {c}: cannot read {cell!r} as a number") from None
+        rows.append(values)
     if not rows:
         raise ValueError(f"{path}: no data rows after the header")
     table = np.asarray(rows, dtype=np.float64)
@@ -499,29 +688,30 @@ def load(path) -> Recording:
     """Read a recording from ``NAME.npz`` or ``NAME.csv`` and its sidecar ``NAME.json``.
 
     A missing sidecar gives an empty geometry (supply it elsewhere, e.g. by
-    CLI flags). The result is validated like the constructor.
+    CLI flags). The result is validated like the constructor. Text files
+    (CSV, sidecar) are read as UTF-8, with or without a byte-order mark.
 
     Args:
         path: the data file.
 
     Returns:
-        The :class:`Recording`.
+        The :class:`Recording`, with ``source`` the path.
 
     Raises:
         FileNotFoundError: no such data file.
-        ValueError: unreadable or invalid data (the message names the file,
-            field, row and column).
+        IsADirectoryError: the path (or its sidecar's) is a folder.
+        ValueError: unreadable or invalid data (the message names the file
+            once, then the field, row and column).
     """
     path = Path(path)
     fmt = _format(path)
     if not path.exists():
         raise FileNotFoundError(f"no such recording file: {str(path)!r}")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a recording file")
     geometry, meta = _read_sidecar(path)
     arrays = _load_npz(path) if fmt == "npz" else _load_csv(path)
-    try:
-        return Recording(**arrays, geometry=geometry, meta=meta)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+    return Recording(**arrays, geometry=geometry, meta=meta, source=str(path))
 
 
 def _jsonable(x):

@@ -86,8 +86,8 @@ def test_unwrapped_pose_removes_2pi_jumps():
 @pytest.mark.parametrize(
     "t, pattern",
     [
-        ([0.0, 0.1, 0.1, 0.3], r"strictly increasing: row 2 .* duplicate of row 1"),
-        ([0.0, 0.2, 0.1, 0.3], r"strictly increasing: row 2 .* earlier than row 1"),
+        ([0.0, 0.1, 0.1, 0.3], r"strictly increasing: row 3 \(t = 0\.1 s\) is a duplicate of row 2 \(t = 0\.1 s\)"),
+        ([0.0, 0.2, 0.1, 0.3], r"strictly increasing: row 3 \(t = 0\.1 s\) is earlier than row 2 \(t = 0\.2 s\)"),
     ],
 )
 def test_bad_time(t, pattern):
@@ -101,14 +101,14 @@ def test_non_finite_names_field_row_column(field, row, col, colname, bad):
     rec = make(6)
     arr = np.array(getattr(rec, field))
     arr[row, col] = bad
-    with pytest.raises(ValueError, match=rf"Recording\.{field}: row {row}, column {col} \({colname}\) is {bad}"):
+    with pytest.raises(ValueError, match=rf"Recording\.{field}: row {row + 1}, column {col + 1} \({colname}\) is {bad}"):
         make(6, **{field: arr})
 
 
 def test_non_finite_time():
     t = np.arange(5) * 1e-3
     t[3] = np.nan
-    with pytest.raises(ValueError, match=r"Recording\.t: row 3 is nan"):
+    with pytest.raises(ValueError, match=r"Recording\.t: row 4 is nan"):
         make(5, t=t)
 
 
@@ -145,7 +145,7 @@ def test_wheel_angles_in_degrees_are_rejected():
     t = np.arange(n) * 1e-3
     phi = np.zeros((n, 4))
     phi[:, 1] = np.rad2deg(np.arange(n) * 0.1)  # 0.1 rad per sample, logged in degrees
-    with pytest.raises(ValueError, match=r"wheel 2 \(phi2\) jumps by 5\.73 rad between rows 0 and 1"):
+    with pytest.raises(ValueError, match=r"wheel 2 \(phi2\) jumps by 5\.73 rad between row 1 and row 2"):
         make(n, t=t, phi=phi)
     # The same motion in radians is accepted, unchanged.
     rec = make(n, t=t, phi=np.deg2rad(phi))
@@ -156,14 +156,14 @@ def test_impossible_speed_at_1khz_is_rejected():
     n = 5
     phi = np.zeros((n, 4))
     phi[3:, 3] = 4.0  # 4 rad in 1 ms = 4000 rad/s, a jump of more than pi
-    with pytest.raises(ValueError, match=r"wheel 4 \(phi4\) jumps by 4 rad between rows 2 and 3"):
+    with pytest.raises(ValueError, match=r"wheel 4 \(phi4\) jumps by 4 rad between row 3 and row 4"):
         make(n, phi=phi)
 
 
 def test_wheel_speed_bound():
     w = np.zeros((6, 4))
     w[2, 1] = 2.0e4
-    with pytest.raises(ValueError, match=r"phi_dot: row 2, column 1 \(phi_dot2\) is 2e\+04 rad/s"):
+    with pytest.raises(ValueError, match=r"phi_dot: row 3, column 2 \(phi_dot2\) is 2e\+04 rad/s"):
         make(6, phi_dot=w)
 
 
@@ -292,10 +292,10 @@ BASE = ["t", "tau1", "tau2", "tau3", "tau4"]
         (BASE + ["x", "y", "yaw"], [[0] * 8] * 2, r"unknown column 'yaw'"),
         (BASE + ["x", "y", "beta", "x"], [[0] * 9] * 2, r"column 'x' appears twice"),
         (BASE, [[0] * 5, [1] * 5], r"at least one motion group"),
-        (BASE + ["x", "y", "beta"], [[0] * 8, [1] * 7], r"line 3 \(row 1\) has 7 values, expected 8"),
-        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "abc", 0, 0, 0, 0]], r"line 3 \(row 1\), column 'tau3': cannot read 'abc'"),
-        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "nan", 0, 0, 0, 0]], r"Recording\.tau: row 1, column 2 \(tau3\) is nan"),
-        (BASE + ["x", "y", "beta"], [[0] * 8, [0] * 8], r"row 1 .* duplicate of row 0"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1] * 7], r"line 3 \(row 2\) has 7 values, expected 8"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "abc", 0, 0, 0, 0]], r"line 3 \(row 2\), column tau3: cannot read 'abc'"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [1, 0, 0, "nan", 0, 0, 0, 0]], r"Recording\.tau: row 2 \(line 3\), column 3 \(tau3\) is nan"),
+        (BASE + ["x", "y", "beta"], [[0] * 8, [0] * 8], r"row 2 \(line 3\) .* duplicate of row 1 \(line 2\)"),
         (BASE + ["x", "y", "beta"], [], r"no data rows"),
     ],
 )
@@ -317,9 +317,52 @@ def test_bad_npz(tmp_path):
     np.savez(path, t=np.arange(3.0), tau=np.zeros((3, 4)), pose=np.zeros((3, 2)))
     with pytest.raises(ValueError, match=r"bad\.npz: Recording\.pose must have shape"):
         load(path)
-    path.write_bytes(b"not a zip file")
+    path.write_bytes(b"PK\x03\x04 a damaged zip archive")
     with pytest.raises(ValueError, match="cannot read as .npz"):
         load(path)
+
+
+@pytest.mark.parametrize(
+    "content, pattern",
+    [
+        (b"t,tau1\n0,1\n", r"x\.npz: is a text file, not an \.npz archive .*; a CSV recording must be named \.csv$"),
+        (b"", r"x\.npz: the file is empty, expected an \.npz archive"),
+        (b"\x00\x01\x02\xff\xfe binary", r"x\.npz: is not a zip archive, not an \.npz archive"),
+        (None, r"x\.npz: is a single \.npy array, not an \.npz archive"),
+    ],
+)
+def test_a_file_that_is_not_an_npz_archive_says_what_it_is(tmp_path, content, pattern):
+    path = tmp_path / "x.npz"
+    if content is None:
+        with open(path, "wb") as fh:
+            np.save(fh, np.zeros((3, 5)))
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match=pattern) as info:
+        load(path)
+    assert "pickle" not in str(info.value)
+
+
+def test_object_arrays_in_an_npz_are_refused_by_name(tmp_path):
+    path = tmp_path / "obj.npz"
+    np.savez(path, t=np.arange(3.0), tau=np.array([[None] * 4] * 3, dtype=object), phi=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"obj\.npz: the array 'tau' holds Python objects"):
+        load(path)
+
+
+@pytest.mark.parametrize(
+    "dtype, values", [("U3", "1.5"), (bool, True), (complex, 1 + 2j), ("datetime64[s]", 0)]
+)
+def test_arrays_that_are_not_real_numbers_are_refused(tmp_path, dtype, values):
+    # np.float64 would turn "1.5" into 1.5, True into 1.0 and drop the imaginary part: refused instead.
+    path = tmp_path / "typed.npz"
+    np.savez(path, t=np.arange(3.0), tau=np.full((3, 4), values, dtype=dtype), phi=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"typed\.npz: Recording\.tau must hold real numbers .* got an array of dtype"):
+        load(path)
+    integers = np.arange(12).reshape(3, 4) // 4  # integers are numbers: accepted, as floats
+    rec = Recording(np.arange(3), integers, phi=np.zeros((3, 4), np.float32))
+    assert rec.t.dtype == rec.tau.dtype == rec.phi.dtype == np.float64
+    np.testing.assert_array_equal(rec.tau, integers)
 
 
 @pytest.mark.parametrize(
@@ -388,12 +431,13 @@ def _bad_cases():
         return edit(field, fn)
 
     return [
-        ("t duplicate", setitem("t", 3, 2e-3), None, r"Recording\.t must be strictly increasing: row 3 .* duplicate of row 2"),
-        ("t decreasing", setitem("t", 4, 1e-3), None, r"row 4 .* earlier than row 3"),
-        ("tau nan", setitem("tau", (2, 1), np.nan), None, r"Recording\.tau: row 2, column 1 \(tau2\) is nan"),
-        ("pose inf", setitem("pose", (5, 0), np.inf), None, r"Recording\.pose: row 5, column 0 \(x\) is inf"),
+        # <k>: row k (1-based); in a CSV file also its line, k + 1 (line 1 is the header)
+        ("t duplicate", setitem("t", 3, 2e-3), None, r"Recording\.t must be strictly increasing: <4> .* duplicate of <3>"),
+        ("t decreasing", setitem("t", 4, 1e-3), None, r"<5> .* earlier than <4>"),
+        ("tau nan", setitem("tau", (2, 1), np.nan), None, r"Recording\.tau: <3>, column 2 \(tau2\) is nan"),
+        ("pose inf", setitem("pose", (5, 0), np.inf), None, r"Recording\.pose: <6>, column 1 \(x\) is inf"),
         ("phi degrees", edit("phi", lambda x: np.rad2deg(x) * 50), None, r"Recording\.phi: wheel \d \(phi\d\) jumps by"),
-        ("speed", setitem("phi_dot", (1, 3), -5e4), None, r"phi_dot: row 1, column 3 \(phi_dot4\) is -5e\+04 rad/s"),
+        ("speed", setitem("phi_dot", (1, 3), -5e4), None, r"phi_dot: <2>, column 4 \(phi_dot4\) is -5e\+04 rad/s"),
         ("no motion", lambda a: {"t": a["t"], "tau": a["tau"]}, None, "at least one motion group"),
         ("geometry mm", None, {"R": 35.0}, r"geometry\['R'\] = 35.0 m is implausibly large"),
         ("geometry negative", None, {"s_y": -0.158}, r"geometry\['s_y'\] must be positive"),
@@ -418,9 +462,12 @@ def test_bad_files_name_the_file_field_and_row(tmp_path, suffix, case):
     side = dict(GEOMETRY)
     side.update(geometry or {})
     sidecar_path(path).write_text(json.dumps(side))
+    for k in range(1, 8):
+        pattern = pattern.replace(f"<{k}>", rf"row {k} \(line {k + 1}\)" if suffix == ".csv" else f"row {k}")
     with pytest.raises(ValueError, match=pattern) as info:
         load(path)
-    assert str(path) in str(info.value)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and message.count(path.name) == 1  # the file named once
 
 
 @pytest.mark.parametrize(
@@ -439,3 +486,107 @@ def test_bad_shapes_in_npz_files(tmp_path, arrays, pattern):
     np.savez(path, **good)
     with pytest.raises(ValueError, match=pattern):
         load(path)
+
+
+# ----------------------------------------------------------------------
+# Input as users write it (issue 11): encodings, messages for humans
+
+
+CSV_TEXT = "t,tau1,tau2,tau3,tau4,phi1,phi2,phi3,phi4\n0,0.1,0.2,0.3,0.4,0,0,0,0\n0.01,0.1,0.2,0.3,0.4,0.01,0.02,0.03,0.04\n"
+
+
+def test_utf8_csv_and_sidecar_with_a_byte_order_mark_are_read(tmp_path):
+    # Excel's "CSV UTF-8" starts the file with the BOM EF BB BF; Windows editors do the same to JSON.
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + CSV_TEXT.encode())
+    sidecar_path(path).write_bytes(b"\xef\xbb\xbf" + json.dumps(GEOMETRY).encode())
+    rec = load(path)
+    np.testing.assert_array_equal(rec.t, [0.0, 0.01])
+    np.testing.assert_array_equal(rec.tau[1], [0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_array_equal(rec.phi[1], [0.01, 0.02, 0.03, 0.04])
+    assert rec.geometry == GEOMETRY
+
+
+@pytest.mark.parametrize(
+    "data, pattern",
+    [
+        (CSV_TEXT.encode("utf-16"), r"u16\.csv: the CSV file is UTF-16 encoded; save it as UTF-8"),
+        (CSV_TEXT.encode() + b"0.02,\xff,0,0,0,0,0,0,0\n", r"u16\.csv: the CSV file is not UTF-8 text \(byte 0xff on line 4\); save it as UTF-8"),
+        (CSV_TEXT.encode() + b'0.02,"1\n2",0,0,0,0,0,0,0\n', r"line 5 \(row 3\), column tau1: cannot read '1\\n2' as a number"),
+        (b"t,tau1,tau2,tau3,tau4,phi1,phi2,phi3,phi4,\n0,0,0,0,0,0,0,0,0,\n", r"an empty column name \(column 10\) in the header"),
+    ],
+)
+def test_csv_that_is_not_plain_utf8_numbers(tmp_path, data, pattern):
+    path = tmp_path / "u16.csv"
+    path.write_bytes(data)
+    with pytest.raises(ValueError, match=pattern):
+        load(path)
+
+
+def test_messages_show_plain_numbers_and_name_the_file_once(tmp_path):
+    t = np.array([0.0, 0.1, 0.2, 0.2])
+    path = tmp_path / "dup.npz"
+    np.savez(path, t=t, tau=np.zeros((4, 4)), phi=np.zeros((4, 4)))
+    with pytest.raises(ValueError) as info:
+        load(path)
+    assert str(info.value) == (
+        f"{path}: Recording.t must be strictly increasing: row 4 (t = 0.2 s) is a duplicate of row 3 (t = 0.2 s)"
+    )
+    assert "np.float64" not in str(info.value)
+
+
+def test_a_recording_with_a_source_names_it_in_every_later_error(tmp_path):
+    path = tmp_path / "run.npz"
+    save(make(6), path)
+    rec = load(path)
+    assert rec.source == str(path)
+    assert rec.replace(meta={}).source == rec.slice(1, 4).source == str(path)
+    with pytest.raises(ValueError, match=rf"^{path}: Recording\.geometry\['R'\] = 35\.0 m is implausibly large"):
+        rec.replace(geometry={**rec.geometry, "R": 35.0})
+    assert make(6).source is None  # built in memory: messages start with the field
+    with pytest.raises(ValueError, match=r"^Recording\.geometry\['R'\]"):
+        make(6, geometry={"R": 35.0})
+
+
+def test_a_folder_is_not_a_recording(tmp_path):
+    path = tmp_path / "d.npz"
+    path.mkdir()
+    with pytest.raises(IsADirectoryError, match=r"d\.npz: is a folder, not a recording file"):
+        load(path)
+    good = tmp_path / "run.csv"
+    save(make(4), good)
+    sidecar_path(good).unlink()
+    sidecar_path(good).mkdir()
+    with pytest.raises(IsADirectoryError, match=r"run\.json: is a folder, not the JSON sidecar of run\.csv"):
+        load(good)
+
+
+@pytest.mark.parametrize(
+    "content, pattern",
+    [
+        ('{"R": 0.035, "R": 0.04}', r"run\.json: the key 'R' appears twice"),
+        ('{"R": 1' + "0" * 400 + "}", r"run\.npz: Recording\.geometry\['R'\] = 10{400} m is too large for a float"),
+        ('{"meta": {"truth": [1, 2]}}', r"Recording\.meta\['truth'\] must be an object of parameter name -> value"),
+        ('{"meta": {"truth": {"m_p": "2 kg"}}}', r"Recording\.meta\['truth'\]\['m_p'\] must be a finite number"),
+        ('{"meta": {"hold": "cubic"}}', r"Recording\.meta\['hold'\] must be 'zoh', 'linear' or null, got 'cubic'"),
+        ('{"meta": {"noise": 0.1}}', r"Recording\.meta\['noise'\] must be an object"),
+        ('{"meta": {"noise": {"encoder_counts": 40.5}}}', r"\['encoder_counts'\] must be a positive integer, got 40\.5"),
+        ('{"meta": {"noise": {"pose_sd": [0.1, 0.1]}}}', r"\['pose_sd'\] must be one non-negative number or three"),
+        ('{"meta": {"noise": {"torque_sd_total": -1}}}', r"\['torque_sd_total'\] must be a finite non-negative number"),
+        ("[" * 100000 + "]" * 100000, r"run\.json: the JSON is nested too deeply"),
+    ],
+)
+def test_sidecar_values_that_mecjax_reads_are_checked(tmp_path, content, pattern):
+    path = tmp_path / "run.npz"
+    save(make(4), path)
+    sidecar_path(path).write_text(content)
+    with pytest.raises(ValueError, match=pattern):
+        load(path)
+
+
+def test_meta_that_mecjax_writes_passes_its_own_checks():
+    from mecjax.sensors import SensorNoise, apply_noise
+
+    noisy = apply_noise(make(6), SensorNoise(torque_sd=0.01, encoder_counts=4096, pose_sd=(0.001, 0.001, 0.01)), 3)
+    again = noisy.replace(meta=dict(noisy.meta, hold=None))  # validated again
+    assert again.meta["noise"]["encoder_counts"] == 4096
