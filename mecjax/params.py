@@ -38,8 +38,8 @@ def _validate_field(name: str, value: Any) -> None:
     if not _is_concrete(value):
         return
     arr = np.asarray(value)
-    if not np.issubdtype(arr.dtype, np.number):
-        raise TypeError(f"RobotParams.{name} must be a number, got {value!r}")
+    if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
+        raise TypeError(f"RobotParams.{name} must be a real number [SI], got {value!r}")
     flat = arr.reshape(-1)
     where = (lambda i: f" (robot {i} of the batch)") if arr.ndim else (lambda i: "")
     for i, v in enumerate(flat):
@@ -224,6 +224,12 @@ def check_for_model(params: RobotParams, model: str) -> None:
     ``C = I_k``. Traced values are not checked.
     """
     check_model(model)
+    if not isinstance(params, RobotParams):
+        raise TypeError(
+            f"params must be a mecjax.RobotParams, got {type(params).__name__}: build one with "
+            "RobotParams.paper() (the paper's robot), RobotParams.paper(m_p=..., f=...) (some fields changed) "
+            f"or RobotParams(**fields) (a dict of all of {FIELDS})"
+        )
     if model == "paper" and _is_concrete(params.I_k):
         ik = np.asarray(params.I_k).reshape(-1)
         for i, v in enumerate(ik):

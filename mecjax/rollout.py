@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import Callable, NamedTuple
 
 import jax
@@ -85,20 +86,16 @@ def _check_array_input(torques, hold, batch):
     need = 2 if hold == "linear" else 1
     if shape[-2] < need:
         raise ValueError(f"torques needs at least {need} row(s) for hold={hold!r}, got {shape[-2]}")
-    if not isinstance(torques, jax.core.Tracer):
-        arr = np.asarray(torques)
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            where = np.argwhere(bad)[0]
-            robot = f"robot {tuple(int(i) for i in where[:-2])}, " if len(where) > 2 else ""
-            row, col = where[-2], where[-1]
-            raise ValueError(
-                f"torques must be finite: {robot}row {row}, wheel {col + 1} is {arr[tuple(where)]}"
-            )
+    _check_finite_array(torques, "torques", ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), inner_axes=1)
+
+
+_STATE_COLUMNS = {"pose": ("x", "y", "beta"), "phi": ("phi1", "phi2", "phi3", "phi4"),
+                  "phi_dot": ("phi_dot1", "phi_dot2", "phi_dot3", "phi_dot4")}
 
 
 def _check_state(state0):
-    """The batch shape of ``state0`` (the leading axes of ``pose``, shared by ``phi`` and ``phi_dot``)."""
+    """The batch shape of ``state0`` (the leading axes of ``pose``, shared by ``phi`` and ``phi_dot``);
+    concrete values must be finite numbers (traced values are not checked)."""
     if not isinstance(state0, State):
         raise TypeError(f"state0 must be a mecjax.State, got {type(state0).__name__}")
     pose_shape = tuple(np.shape(state0.pose))
@@ -112,19 +109,152 @@ def _check_state(state0):
                 f"state0.{name} must have shape {batch + (n,)} (state0.pose's batch shape {batch}, then {n}), "
                 f"got {shape}"
             )
+    for name in ("pose", "phi", "phi_dot"):
+        _check_finite_array(getattr(state0, name), f"state0.{name}", _STATE_COLUMNS[name])
     return batch
 
 
+def _check_finite_array(x, name, columns, inner_axes=0):
+    """A concrete ``x`` of shape ``(*batch, *inner, k)`` (``inner_axes`` axes, e.g. time)
+    must hold finite real numbers: else a ``TypeError`` (not numbers) or a ``ValueError``
+    giving the element's index and naming the robot and the column."""
+    if isinstance(x, jax.core.Tracer):
+        return
+    try:
+        arr = np.asarray(x)  # a few microseconds; an eager jnp.isfinite(x).all() costs 150 us
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of numbers: {exc}") from None
+    if arr.dtype.kind not in "iuf" and not np.issubdtype(arr.dtype, np.floating):  # (bfloat16 is kind "V")
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.dtype.kind in "iu" or np.isfinite(arr).all():
+        return
+    where = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+    raise ValueError(f"{name} must be finite: {_element(name, where, columns[where[-1]], arr.ndim - 1 - inner_axes)} is "
+                     f"{float(arr[where])}")
+
+
+def _element(name, where, column, n_batch):
+    """``name[i, j] (robot (i,), column)``: a numpy index (from 0) with what it names."""
+    robot = f"robot {where[:n_batch]}, " if n_batch else ""
+    return f"{name}[{', '.join(map(str, where))}] ({robot}{column})"
+
+
+def _show(value) -> str:
+    """``value`` for a message: a scalar as a plain number (``0.2``, not ``np.float64(0.2)``)."""
+    if hasattr(value, "shape") and np.ndim(value) == 0 and hasattr(value, "item"):
+        return repr(value.item())
+    if hasattr(value, "shape") and np.ndim(value):
+        return f"an array of shape {tuple(np.shape(value))}"
+    return repr(value)
+
+
 def _check_positive(value, name, expected="a positive finite number"):
-    """A concrete ``value`` must be a finite scalar above 0 (traced values are not checked)."""
+    """A concrete ``value`` must be a finite scalar above 0 (traced values are not checked):
+    a ``TypeError`` if it is no real number at all (a string, a bool, None), else a ``ValueError``."""
     if isinstance(value, jax.core.Tracer):
         return
+    if isinstance(value, (bool, np.bool_, str, bytes)) or not (
+        isinstance(value, (int, float)) or np.issubdtype(getattr(value, "dtype", np.dtype(object)), np.number)
+    ):
+        raise TypeError(f"{name} must be {expected}, got {type(value).__name__} {_show(value)}")
+    if np.iscomplexobj(value):
+        raise TypeError(f"{name} must be {expected}, got the complex number {_show(value)}")
     if np.ndim(value) != 0 or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be {expected}, got {value!r}")
+        raise ValueError(f"{name} must be {expected}, got {_show(value)}")
 
 
 def _check_dt(dt):
     _check_positive(dt, "dt", "a positive finite number of seconds")
+
+
+STABILITY_LIMITS = {"euler": 2.0, "semi_implicit_euler": 2.0, "rk4": 2.78}
+"""``dt |lambda|`` up to which each method is stable for a linear damper ``v' = -lambda v``
+(where its stability region meets the negative real axis; RK4's is 2.785)."""
+
+
+class StepSizeWarning(UserWarning):
+    """A rollout's ``dt`` exceeds the stability bound of :func:`stable_dt`: the smooth friction
+    near zero wheel speed makes the explicit step unstable (see ``docs/faq.md``,
+    "Choosing the sign-function slope")."""
+
+
+def stable_dt(params: RobotParams, model: str = "paper", method: str = "rk4", slope=DEFAULT_SLOPE) -> float:
+    """The largest step [s] at which ``method`` is stable near zero wheel speed (smooth sign).
+
+    Near ``phi_dot = 0`` the smooth sign makes the rolling friction a damper of
+    ``N f slope / 2`` [N m s/rad] per wheel (``N = m_pc g / 4``), whose fastest mode decays at
+
+    * ``model="paper"``: ``|lambda| = N f slope / (2 I_k)`` (the wheels counter-rotating
+      along ``n = [1, 1, -1, -1]``, whose inertia is only ``I_k``);
+    * ``model="rigid"``: ``|lambda| = max(2 N f slope / (rho^2 m_e), 2 N f slope L^2 / (rho^2 I_e))``
+      with ``m_e = m_pc + 4 I_k / rho^2``, ``I_e = I_pc + 4 I_k L^2 / rho^2``, ``rho = R + r``,
+      ``L = s_x + s_y``;
+
+    and an explicit method is stable while ``dt |lambda|`` stays below
+    :data:`STABILITY_LIMITS` (2 for Euler and semi-implicit Euler, 2.78 for RK4).
+    :func:`rollout` warns (:class:`StepSizeWarning`) above this bound. Stay
+    well inside it (a factor of 5) for accuracy. Without friction (``f = 0``)
+    or with ``slope = 0`` the bound is infinite.
+
+    Args:
+        params: concrete :class:`~mecjax.RobotParams`, one robot or a batch
+            (then the smallest bound of the batch).
+        model: ``"paper"`` or ``"rigid"``.
+        method: ``"rk4"``, ``"semi_implicit_euler"`` or ``"euler"``.
+        slope: slope of the smooth sign [s/rad] (paper: 10).
+
+    Returns:
+        The bound [s] (``inf`` without friction damping).
+
+    Examples:
+        >>> import mecjax
+        >>> from mecjax.rollout import stable_dt
+        >>> round(stable_dt(mecjax.RobotParams.paper(), "paper", "rk4"), 4)
+        0.0157
+    """
+    check_for_model(params, model)
+    name = integrators.get(method).name
+    lam = _friction_rate(params, model, slope)
+    return math.inf if lam == 0 else STABILITY_LIMITS[name] / lam
+
+
+def _friction_rate(params, model, slope) -> float:
+    """The largest ``|lambda|`` [1/s] of the friction damper at zero wheel speed (see :func:`stable_dt`)."""
+    raw = [getattr(params, name) for name in FIELDS]
+    if all(getattr(x, "ndim", 0) == 0 for x in raw):  # one robot: plain floats (numpy scalars cost 100 us here)
+        R, r, s_x, s_y, m_p, m_k, I_k, I_pzp, I_kzp, f, g = map(float, raw)
+        maximum = max
+    else:
+        R, r, s_x, s_y, m_p, m_k, I_k, I_pzp, I_kzp, f, g = (np.asarray(x, dtype=np.float64) for x in raw)
+        maximum = np.maximum
+    rho, L = R + r, s_x + s_y
+    m_pc = m_p + 4.0 * m_k
+    damping = m_pc * g / 4.0 * f * abs(float(slope))  # N f slope [N m s/rad]
+    if model == "paper":
+        lam = damping / (2.0 * I_k)
+    else:
+        m_e = m_pc + 4.0 * I_k / rho**2
+        I_e = I_pzp + 4.0 * I_kzp + 4.0 * I_k * L**2 / rho**2
+        lam = maximum(2.0 * damping / (rho**2 * m_e), 2.0 * damping * L**2 / (rho**2 * I_e))
+    return float(np.max(lam)) if maximum is np.maximum else lam
+
+
+def _warn_if_unstable(params, model, method, dt, sign, slope):
+    """Warn when a concrete ``dt`` exceeds :func:`stable_dt` (smooth sign, concrete parameters)."""
+    if sign != "smooth" or any(isinstance(x, jax.core.Tracer) for x in (dt, slope, *(getattr(params, n) for n in FIELDS))):
+        return
+    lam = _friction_rate(params, model, slope)
+    limit = STABILITY_LIMITS[method]
+    if float(dt) * lam > limit:
+        warnings.warn(
+            f"dt = {float(dt):g} s is above the stability bound {limit / lam:.3g} s of method {method!r} for the "
+            f"{model} model's rolling friction with slope {float(slope):g} s/rad (dt |lambda| = {float(dt) * lam:.3g} "
+            f"> {limit:g}): the rollout may oscillate or diverge near zero wheel speed. Use dt <= {limit / lam:.3g} s "
+            "(a fifth of it for accuracy), a smaller slope, or mecjax.adaptive; see docs/faq.md, "
+            "'Choosing the sign-function slope'",
+            StepSizeWarning,
+            stacklevel=3,
+        )
 
 
 def rollout(
@@ -220,6 +350,7 @@ def rollout(
         raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
     batch = _join(_batch_of_params(params), _check_state(state0), "state0")
     _check_dt(dt)
+    _warn_if_unstable(params, model, integrator.name, dt, sign, slope)
     if checkpoint_every is not None and (int(checkpoint_every) != checkpoint_every or checkpoint_every < 1):
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
     if int(save_every) != save_every or save_every < 1:

@@ -171,6 +171,8 @@ def simulate_recording(
         keep = np.arange(tau.shape[0])  # zoh: N states; linear: N states (N - 1 steps)
     keep = keep[::sample_every]
     groups = {g: np.asarray(getattr(traj, g), dtype=np.float64)[keep] for g in record}
+    if "phi" in groups:
+        _check_sample_rate(groups["phi"], float(dt) * sample_every, sample_every)
     info = {
         "source": "mecjax.simulation.simulate_recording",
         "truth": truth,
@@ -192,6 +194,25 @@ def simulate_recording(
     if noise is not None:
         rec = apply_noise(rec, noise, seed)
     return rec
+
+
+def _check_sample_rate(phi, interval, sample_every):
+    """The simulated wheel angles are radians and continuous: a jump of more than pi between
+    two kept samples means the sample rate is too low for the motion (a real log would then be
+    taken for degrees, counts or wrapped angles, and :class:`Recording` refuses it)."""
+    jumps = np.abs(np.diff(phi, axis=0))
+    if not jumps.size or jumps.max() <= math.pi:
+        return
+    i, col = np.unravel_index(int(np.argmax(jumps > math.pi)), jumps.shape)
+    rate = 1.0 / interval
+    needed = rate * float(jumps.max()) / math.pi
+    every = f", every {sample_every}th step of dt = {interval / sample_every:g} s" if sample_every > 1 else ""
+    raise ValueError(
+        f"the sample rate {rate:g} Hz (samples {interval:g} s apart{every}) is too low for this motion: wheel "
+        f"{col + 1} turns {jumps[i, col]:.4g} rad between samples {i + 1} and {i + 2}, more than half a revolution, "
+        f"so its angles cannot be recorded unambiguously; sample faster than {needed:.3g} Hz (several times that "
+        "for accuracy), or record only phi_dot and pose"
+    )
 
 
 @functools.partial(jax.jit, static_argnums=0)

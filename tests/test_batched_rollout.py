@@ -274,7 +274,7 @@ def test_non_finite_per_robot_torque_names_robot_row_and_wheel():
     params = _robots(3)
     u = np.array(jnp.stack([standard_torques(N)] * 3))
     u[2, 7, 1] = np.nan
-    with pytest.raises(ValueError, match=r"torques must be finite: robot \(2,\), row 7, wheel 2"):
+    with pytest.raises(ValueError, match=r"torques must be finite: torques\[2, 7, 1\] \(robot \(2,\), wheel 2\) is nan"):
         mecjax.rollout(params, standard_state(), u, DT)
 
 

@@ -165,3 +165,16 @@ def test_astype_float32():
     assert p.A.dtype == jnp.float32 and p.N.dtype == jnp.float32
     assert float(p.A) == pytest.approx(0.001125, rel=1e-6)
     assert p.astype(jnp.float64).m_p.dtype == jnp.float64
+
+
+@pytest.mark.parametrize("value", ["0.4", 0.4 + 0.1j, None, True])
+def test_a_field_that_is_no_real_number_is_a_type_error_naming_it(value):
+    with pytest.raises(TypeError, match=r"RobotParams\.m_k must be a real number"):
+        mecjax.RobotParams.paper(m_k=value)
+
+
+def test_check_for_model_wants_robot_params():
+    from mecjax.params import check_for_model
+
+    with pytest.raises(TypeError, match=r"params must be a mecjax\.RobotParams, got dict: build one with RobotParams\.paper\(\)"):
+        check_for_model(mecjax.RobotParams.paper().to_dict(), "rigid")

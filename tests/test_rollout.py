@@ -19,6 +19,9 @@ RHO = 0.05
 
 _state = standard_state
 _torques = standard_torques
+# dt beyond the friction's stability bound (a few large steps keep the test fast): the test compares
+# two evaluations of the same steps, which agree stable or not.
+_LARGE_STEPS = pytest.mark.filterwarnings("ignore::mecjax.rollout.StepSizeWarning")
 
 
 # ---------------------------------------------------------------------------
@@ -62,6 +65,7 @@ def test_holds_hand_value():
     assert float(lin.phi[1, 0]) == pytest.approx(0.1 * k * dt**2 / 6, rel=1e-12)
 
 
+@_LARGE_STEPS
 def test_torque_function_with_t0():
     """A torque function is evaluated at absolute time t0 + stage time."""
     p = mecjax.RobotParams.paper()
@@ -97,6 +101,7 @@ def _robots():
     return ps, batch
 
 
+@_LARGE_STEPS
 @pytest.mark.parametrize("model", ["paper", "rigid"])
 def test_vmap_over_robots_states_and_torques_equals_loop(model):
     ps, batch = _robots()
@@ -118,6 +123,7 @@ def test_vmap_over_robots_states_and_torques_equals_loop(model):
     assert np.min(np.ptp(np.stack(finals), axis=0)) > 1e-3
 
 
+@_LARGE_STEPS
 def test_jit_of_rollout():
     p = mecjax.RobotParams.paper()
     u = _torques()
@@ -127,6 +133,7 @@ def test_jit_of_rollout():
 
 # ---------------------------------------------------------------------------
 # float32
+@_LARGE_STEPS
 def test_float32_rollout_close_to_float64():
     p64 = mecjax.RobotParams.paper()
     p32 = p64.astype(jnp.float32)
@@ -172,7 +179,7 @@ def test_non_finite_torque_names_row(setup, bad):
     p, s, u = setup
     u = np.array(u)
     u[3, 2] = bad
-    with pytest.raises(ValueError, match=r"torques must be finite: row 3, wheel 3"):
+    with pytest.raises(ValueError, match=r"^torques must be finite: torques\[3, 2\] \(wheel 3\) is " + str(bad)):
         mecjax.rollout(p, s, u, 0.01)
 
 
@@ -212,6 +219,117 @@ def test_bad_function_input_and_state(setup):
         mecjax.rollout(p, mecjax.State(jnp.zeros(3), jnp.zeros(4), jnp.zeros((2, 4))), u, 0.01)
     with pytest.raises(TypeError, match=r"state0 must be a mecjax\.State"):
         mecjax.rollout(p, (jnp.zeros(3), jnp.zeros(4), jnp.zeros(4)), u, 0.01)
+
+
+@pytest.mark.parametrize("dt", ["0.001", True, None, b"1e-3", 1e-3 + 0j])
+def test_dt_that_is_not_a_number_is_a_type_error_naming_dt(setup, dt):
+    p, s, u = setup
+    with pytest.raises(TypeError, match=r"^dt must be a positive finite number of seconds, got "):
+        mecjax.rollout(p, s, u, dt)
+
+
+def test_dt_in_messages_is_a_plain_number(setup):
+    p, s, u = setup
+    with pytest.raises(ValueError, match=r"got -0\.2$"):
+        mecjax.rollout(p, s, u, np.float64(-0.2))
+
+
+def test_params_that_are_not_robot_params_is_a_type_error_saying_how_to_build_one(setup):
+    p, s, u = setup
+    for params in (p.to_dict(), list(p.to_dict().values()), None):
+        with pytest.raises(TypeError, match=r"params must be a mecjax\.RobotParams, got .*RobotParams\.paper\(\)"):
+            mecjax.rollout(params, s, u, 0.01)
+    # what the message suggests works: a dict of all fields
+    traj = mecjax.rollout(mecjax.RobotParams(**p.to_dict()), s, u, 0.01)
+    np.testing.assert_array_equal(traj.pose, mecjax.rollout(p, s, u, 0.01).pose)
+
+
+@pytest.mark.parametrize(
+    "field, index, name", [("pose", 2, "beta"), ("phi", 0, "phi1"), ("phi_dot", 3, "phi_dot4")]
+)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_state0_is_refused_like_non_finite_torques(setup, field, index, name, bad):
+    p, s, u = setup
+    arr = np.array(getattr(s, field))
+    arr[index] = bad
+    with pytest.raises(ValueError, match=rf"^state0\.{field} must be finite: state0\.{field}\[{index}\] \({name}\) is "):
+        mecjax.rollout(p, s._replace(**{field: arr}), u, 0.01)
+    batch = mecjax.State(*(np.stack([np.asarray(x)] * 3) for x in s))
+    arr = np.array(batch.phi_dot)
+    arr[1, 2] = bad
+    with pytest.raises(ValueError, match=r"state0\.phi_dot\[1, 2\] \(robot \(1,\), phi_dot3\) is "):
+        mecjax.rollout(p, batch._replace(phi_dot=arr), u, 0.01)
+
+
+def test_state0_of_text_is_a_type_error(setup):
+    p, s, u = setup
+    with pytest.raises(TypeError, match=r"state0\.pose must hold real numbers, got dtype <U"):
+        mecjax.rollout(p, s._replace(pose=np.array(["0", "0", "0"])), u, 0.01)
+
+
+def test_checks_leave_traced_values_alone():
+    """Under jit/vmap/grad dt, state0 and params are tracers: nothing is checked, nothing warns."""
+    import warnings
+
+    p = mecjax.RobotParams.paper()
+    s = _state(p)
+    u = _torques(10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a = jax.jit(lambda dt, s0: mecjax.rollout(p, s0, u, dt).pose[-1])(0.5, s)  # dt far beyond the bound
+        g = jax.grad(lambda m: mecjax.rollout(p.replace(m_p=m), s, u, 1e-3).pose[-1, 0])(2.0)
+        b = jax.vmap(lambda x: mecjax.rollout(p, s._replace(pose=s.pose.at[0].set(x)), u, 1e-3).pose[-1, 0])(
+            jnp.array([0.0, np.nan]))
+    assert np.all(np.isfinite(a)) and np.isfinite(g)
+    assert np.isfinite(b[0]) and np.isnan(b[1])  # a NaN inside a traced batch is the caller's to see
+
+
+# ---------------------------------------------------------------------------
+# Stability bound of the smooth friction (docs/faq.md, "Choosing the sign-function slope")
+def _growth(model, method, dt, n=40):
+    """|phi_dot| after n unforced steps over |phi_dot| at the start, from a tiny speed (tanh linear)
+    along the fastest friction mode: the counter-rotation n = [1, 1, -1, -1] (paper), the yaw (rigid)."""
+    p = mecjax.RobotParams.paper()
+    if model == "paper":
+        s0 = mecjax.State(jnp.zeros(3), jnp.zeros(4), 1e-6 * jnp.array([1.0, 1.0, -1.0, -1.0]))
+    else:
+        s0 = mecjax.State.from_body(p, jnp.zeros(3), jnp.array([0.0, 0.0, 1e-6]))
+    traj = mecjax.rollout(p, s0, jnp.zeros((n, 4)), dt, model=model, method=method)
+    return float(jnp.linalg.norm(traj.phi_dot[-1]) / jnp.linalg.norm(traj.phi_dot[0]))
+
+
+# The FAQ's table for the paper's robot, slope 10 s/rad [s]
+FAQ_BOUNDS = {("paper", "euler"): 0.011, ("paper", "rk4"): 0.016, ("rigid", "euler"): 0.028, ("rigid", "rk4"): 0.038}
+
+
+@pytest.mark.parametrize("model, method", list(FAQ_BOUNDS))
+def test_stable_dt_is_where_the_step_becomes_unstable(model, method):
+    import warnings
+
+    from mecjax.rollout import StepSizeWarning, stable_dt
+
+    bound = stable_dt(mecjax.RobotParams.paper(), model, method)
+    assert bound == pytest.approx(FAQ_BOUNDS[model, method], rel=0.05)  # the FAQ's table, to its 2 digits
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _growth(model, method, 0.9 * bound) < 1.0  # decays just inside the bound, without a warning
+    with pytest.warns(StepSizeWarning, match=rf"dt = {1.1 * bound:g} s is above the stability bound {bound:.3g} s"):
+        assert _growth(model, method, 1.1 * bound) > 10.0  # grows just outside it
+
+
+def test_stable_dt_scales_with_the_slope_and_ignores_the_exact_sign():
+    import warnings
+
+    from mecjax.rollout import stable_dt
+
+    p = mecjax.RobotParams.paper()
+    assert stable_dt(p, "paper", "euler", slope=100.0) == pytest.approx(stable_dt(p, "paper", "euler") / 10)
+    assert stable_dt(p.replace(f=0.0), "rigid", "rk4") == math.inf
+    batch = mecjax.params.broadcast(p, 3).replace(I_k=jnp.array([5e-4, 2.5e-4, 1e-3]))
+    assert stable_dt(batch, "paper", "rk4") == pytest.approx(stable_dt(p.replace(I_k=2.5e-4), "paper", "rk4"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the exact sign has no smooth damper: no bound, no warning
+        mecjax.rollout(p, mecjax.State.zeros(), jnp.zeros((3, 4)), 0.5, sign="exact")
 
 
 # ---------------------------------------------------------------------------
