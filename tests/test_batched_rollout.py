@@ -17,6 +17,9 @@ from mecjax.models import paper, rigid
 
 DT = 0.02
 N = 20
+# DT is beyond the friction's stability bound (16 ms for the paper's robot, docs/faq.md): these tests
+# compare two evaluations of the same steps, which agree stable or not.
+pytestmark = pytest.mark.filterwarnings("ignore::mecjax.rollout.StepSizeWarning")
 
 
 def _robots(n, seed=0):
