@@ -446,12 +446,13 @@ def validate_recording(rec: Recording) -> None:
         big = np.argwhere(~(jumps <= math.pi))
         if big.size:
             i, col = (int(v) for v in big[0])
-            rate = 1.0 / dt[i]
+            with np.errstate(over="ignore", divide="ignore"):
+                rate, speed = 1.0 / dt[i], jumps[i, col] / dt[i]
             raise ValueError(
                 f"Recording.phi: wheel {col + 1} ({_column_names('phi')[col]}) jumps by {jumps[i, col]:.4g} rad "
                 f"between {row(i)} and {row(i + 1)} (more than pi in {dt[i]:.4g} s): wheel angles must be "
                 "continuous (unwrapped) and in radians, not degrees or counts, and sampled often enough that "
-                f"a wheel turns less than half a revolution between samples (here {jumps[i, col] / dt[i]:.4g} "
+                f"a wheel turns less than half a revolution between samples (here {speed:.4g} "
                 f"rad/s at {rate:.4g} Hz)"
             )
     if rec.phi_dot is not None:
@@ -631,6 +632,13 @@ def _read_csv_rows(path: Path, reader) -> dict:
     except StopIteration:
         raise ValueError(f"{path}: empty file (expected a header row)") from None
     known = {c: (field, j) for field, cols in CSV_COLUMNS.items() for j, c in enumerate(cols)}
+    if len(header) == 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars"), (" ", "spaces")):
+            if sep in header[0].strip() and header[0].split(sep)[0].strip() in known:
+                raise ValueError(
+                    f"{path}: the header is separated by {name}, not commas: a CSV recording must be "
+                    "comma-separated (t,tau1,tau2,...)"
+                )
     seen = set()
     for j, c in enumerate(header):
         if c not in known:

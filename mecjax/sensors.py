@@ -38,6 +38,22 @@ __all__ = ["SensorNoise", "apply_noise", "quantize_angle", "make_rng"]
 _CHANNELS = ("tau", "phi_dot", "pose", "ripple")
 
 
+def _is_real(x) -> bool:
+    """A real number (not a bool, not text), finite or not, within float range."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        return False
+    try:
+        float(x)
+    except OverflowError:
+        return False
+    return True
+
+
+def _is_count(x) -> bool:
+    """A positive integer (an integer-valued float such as 4096.0 counts)."""
+    return _is_real(x) and math.isfinite(x) and x >= 1 and float(x).is_integer()
+
+
 @dataclasses.dataclass(frozen=True)
 class SensorNoise:
     """Noise levels of the robot's sensors (all zero: perfect sensors).
@@ -65,19 +81,19 @@ class SensorNoise:
     n_rollers: int = 8
 
     def __post_init__(self):
-        if isinstance(self.n_rollers, bool) or int(self.n_rollers) != self.n_rollers or self.n_rollers < 1:
+        if not _is_count(self.n_rollers):
             raise ValueError(f"SensorNoise.n_rollers must be a positive integer, got {self.n_rollers!r}")
         object.__setattr__(self, "n_rollers", int(self.n_rollers))
         for name in ("torque_sd", "torque_sd_rel", "speed_sd", "roller_ripple"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
+            if not _is_real(value) or not math.isfinite(value):
                 raise ValueError(f"SensorNoise.{name} must be a finite number, got {value!r}")
             if value < 0:
                 raise ValueError(f"SensorNoise.{name} must be non-negative, got {value!r}")
             object.__setattr__(self, name, float(value))
         counts = self.encoder_counts
         if counts is not None:
-            if isinstance(counts, bool) or int(counts) != counts or counts < 1:
+            if not _is_count(counts):
                 raise ValueError(f"SensorNoise.encoder_counts must be a positive integer [counts/rev] or None, got {counts!r}")
             object.__setattr__(self, "encoder_counts", int(counts))
         sd = self.pose_sd
@@ -85,7 +101,7 @@ class SensorNoise:
         if len(sd) != 3:
             raise ValueError(f"SensorNoise.pose_sd must be one number or (x [m], y [m], beta [rad]), got {self.pose_sd!r}")
         for i, v in enumerate(sd):
-            if not math.isfinite(float(v)) or float(v) < 0:
+            if not (_is_real(v) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"SensorNoise.pose_sd[{i}] must be finite and non-negative, got {v!r}")
         object.__setattr__(self, "pose_sd", tuple(float(v) for v in sd))
 
@@ -165,6 +181,8 @@ def make_rng(key_or_seed, n_streams: int = len(_CHANNELS)) -> list[np.random.Gen
     if isinstance(key_or_seed, np.random.SeedSequence):
         seq = key_or_seed
     elif isinstance(key_or_seed, (int, np.integer)) and not isinstance(key_or_seed, bool):
+        if key_or_seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {int(key_or_seed)}")
         seq = np.random.SeedSequence(int(key_or_seed))
     elif hasattr(key_or_seed, "dtype") and hasattr(key_or_seed, "shape"):
         import jax
@@ -206,6 +224,25 @@ def apply_noise(rec: Recording, noise: SensorNoise, key_or_seed=0) -> Recording:
     if not isinstance(noise, SensorNoise):
         raise ValueError(f"noise must be a SensorNoise, got {type(noise).__name__}")
     rng_tau, rng_speed, rng_pose, rng_ripple = make_rng(key_or_seed)
+    with np.errstate(over="ignore"):  # an overflow is reported below, naming the setting
+        changes = _noisy(rec, noise, rng_tau, rng_speed, rng_pose, rng_ripple)
+    for name, value in changes.items():
+        if not np.all(np.isfinite(value)):
+            field = {"tau": "torque_sd, torque_sd_rel or roller_ripple", "phi_dot": "speed_sd", "pose": "pose_sd"}.get(name)
+            raise ValueError(
+                f"SensorNoise: the noise on {name} is not finite: {field} is too large for float64 "
+                f"(got {noise.to_dict()})"
+            )
+    meta = dict(rec.meta)
+    meta["noise"] = noise.to_dict()
+    meta["noise"]["torque_sd_total"] = noise.torque_sd_for(rec.tau)
+    seed = key_or_seed if isinstance(key_or_seed, (int, np.integer)) and not isinstance(key_or_seed, bool) else None
+    meta["noise_seed"] = None if seed is None else int(seed)
+    return rec.replace(meta=meta, **changes)
+
+
+def _noisy(rec, noise, rng_tau, rng_speed, rng_pose, rng_ripple) -> dict:
+    """The measured arrays that differ from ``rec``'s (field -> array)."""
     changes = {}
     sd_tau = noise.torque_sd_for(rec.tau)
     tau = rec.tau
@@ -224,9 +261,4 @@ def apply_noise(rec: Recording, noise: SensorNoise, key_or_seed=0) -> Recording:
         changes["phi_dot"] = rec.phi_dot + rng_speed.normal(0.0, noise.speed_sd, rec.phi_dot.shape)
     if rec.pose is not None and any(noise.pose_sd):
         changes["pose"] = rec.pose + rng_pose.normal(0.0, 1.0, rec.pose.shape) * np.asarray(noise.pose_sd)
-    meta = dict(rec.meta)
-    meta["noise"] = noise.to_dict()
-    meta["noise"]["torque_sd_total"] = sd_tau
-    seed = key_or_seed if isinstance(key_or_seed, (int, np.integer)) and not isinstance(key_or_seed, bool) else None
-    meta["noise_seed"] = None if seed is None else int(seed)
-    return rec.replace(meta=meta, **changes)
+    return changes

@@ -514,6 +514,8 @@ def test_utf8_csv_and_sidecar_with_a_byte_order_mark_are_read(tmp_path):
         (CSV_TEXT.encode() + b"0.02,\xff,0,0,0,0,0,0,0\n", r"u16\.csv: the CSV file is not UTF-8 text \(byte 0xff on line 4\); save it as UTF-8"),
         (CSV_TEXT.encode() + b'0.02,"1\n2",0,0,0,0,0,0,0\n', r"line 5 \(row 3\), column tau1: cannot read '1\\n2' as a number"),
         (b"t,tau1,tau2,tau3,tau4,phi1,phi2,phi3,phi4,\n0,0,0,0,0,0,0,0,0,\n", r"an empty column name \(column 10\) in the header"),
+        (CSV_TEXT.replace(",", ";").encode(), r"the header is separated by semicolons, not commas"),
+        (CSV_TEXT.replace(",", "\t").encode(), r"the header is separated by tabs, not commas"),
     ],
 )
 def test_csv_that_is_not_plain_utf8_numbers(tmp_path, data, pattern):

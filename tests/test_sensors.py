@@ -112,6 +112,11 @@ def test_reproducible_with_a_seed():
         (dict(pose_sd=(1.0, 2.0)), r"pose_sd must be one number or \(x"),
         (dict(pose_sd=(1.0, -2.0, 0.0)), r"pose_sd\[1\] must be finite and non-negative"),
         (dict(speed_sd="big"), "speed_sd must be a finite number"),
+        (dict(torque_sd=10**400), "torque_sd must be a finite number"),
+        (dict(pose_sd="abc"), r"pose_sd\[0\] must be finite and non-negative, got 'abc'"),
+        (dict(pose_sd=(0.1, None, 0.1)), r"pose_sd\[1\] must be finite and non-negative, got None"),
+        (dict(encoder_counts="4096"), "encoder_counts must be a positive integer"),
+        (dict(n_rollers=float("nan")), "n_rollers must be a positive integer"),
     ],
 )
 def test_bad_settings(kwargs, pattern):
@@ -124,6 +129,15 @@ def test_dict_round_trip_and_bad_seed():
     assert SensorNoise.from_dict(noise.to_dict()) == noise
     with pytest.raises(ValueError, match="seed must be"):
         apply_noise(clean(10), noise, "seven")
+    with pytest.raises(ValueError, match="seed must be a non-negative integer, got -1"):
+        apply_noise(clean(10), noise, -1)
+
+
+@pytest.mark.parametrize("kwargs, field", [(dict(pose_sd=1e308), "pose_sd"), (dict(torque_sd=1e308), "torque_sd")])
+def test_noise_too_large_for_float64_is_named(kwargs, field):
+    # 1e308 is a finite sd, but sd * N(0, 1) overflows for about a third of the samples
+    with pytest.raises(ValueError, match=rf"SensorNoise: the noise on \w+ is not finite: .*{field}.* too large"):
+        apply_noise(clean(50), SensorNoise(**kwargs), 0)
 
 
 def test_roller_ripple_amplitude_and_order():
