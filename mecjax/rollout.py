@@ -241,7 +241,8 @@ def _friction_rate(params, model, slope) -> float:
 
 def _warn_if_unstable(params, model, method, dt, sign, slope):
     """Warn when a concrete ``dt`` exceeds :func:`stable_dt` (smooth sign, concrete parameters)."""
-    if sign != "smooth" or any(isinstance(x, jax.core.Tracer) for x in (dt, slope, *(getattr(params, n) for n in FIELDS))):
+    if sign != "smooth" or np.ndim(slope) != 0 or any(
+            isinstance(x, jax.core.Tracer) for x in (dt, slope, *(getattr(params, n) for n in FIELDS))):
         return
     lam = _friction_rate(params, model, slope)
     limit = STABILITY_LIMITS[method]
@@ -332,6 +333,19 @@ def rollout(
         initial state first; ``n + 1`` by default) at ``t0 + j save_every dt``;
         for a batch every field has the leading shape ``batch`` (``pose``
         ``(*batch, n + 1, 3)``, ``t`` ``(*batch, n + 1)``).
+
+    Raises:
+        TypeError: ``params`` is not a :class:`~mecjax.RobotParams`, ``state0``
+            not a :class:`~mecjax.State`, or ``dt``, ``state0`` or ``torques``
+            hold no real numbers (text, ``None``, a bool).
+        ValueError: a bad shape, option or value, e.g. a non-finite torque or
+            state (the message gives its index and names the wheel or column)
+            or a ``dt`` that is not positive. Traced values (under ``jit``,
+            ``vmap``, ``grad``) are not checked.
+
+    Warns:
+        StepSizeWarning: a concrete ``dt`` above :func:`stable_dt`, the
+            stability bound of the smooth friction (``sign="smooth"``).
 
     Examples:
         >>> import jax.numpy as jnp, mecjax
