@@ -772,6 +772,9 @@ def save(rec: Recording, path, overwrite: bool = False) -> None:
     path = Path(path)
     fmt = _format(path)
     side = sidecar_path(path)
+    for p in (path, side):
+        if p.is_dir():
+            raise IsADirectoryError(f"{str(p)!r} is a folder: a recording cannot be written there")
     if not overwrite:
         for p in (path, side):
             if p.exists():
@@ -794,10 +797,13 @@ def save(rec: Recording, path, overwrite: bool = False) -> None:
             np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
     tmp_data = _write_atomic(path, write_data)
+    tmp_side = None
     try:
         tmp_side = _write_atomic(side, lambda p: p.write_text(text))
+        os.replace(tmp_data, path)
+        os.replace(tmp_side, side)
     except BaseException:
-        tmp_data.unlink(missing_ok=True)
+        for tmp in (tmp_data, tmp_side):
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
         raise
-    os.replace(tmp_side, side)
-    os.replace(tmp_data, path)

@@ -592,3 +592,13 @@ def test_meta_that_mecjax_writes_passes_its_own_checks():
     noisy = apply_noise(make(6), SensorNoise(torque_sd=0.01, encoder_counts=4096, pose_sd=(0.001, 0.001, 0.01)), 3)
     again = noisy.replace(meta=dict(noisy.meta, hold=None))  # validated again
     assert again.meta["noise"]["encoder_counts"] == 4096
+
+
+def test_save_refuses_a_folder_and_leaves_nothing_behind(tmp_path):
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"'.*d\.npz' is a folder: a recording cannot be written there"):
+        save(make(4), tmp_path / "d.npz", overwrite=True)
+    (tmp_path / "e.json").mkdir()  # the sidecar's name taken by a folder
+    with pytest.raises(IsADirectoryError, match=r"e\.json' is a folder"):
+        save(make(4), tmp_path / "e.csv", overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz", "e.json"]  # no sidecar, no temp file
