@@ -151,6 +151,8 @@ def _show(value) -> str:
 def _check_positive(value, name, expected="a positive finite number"):
     """A concrete ``value`` must be a finite scalar above 0 (traced values are not checked):
     a ``TypeError`` if it is no real number at all (a string, a bool, None), else a ``ValueError``."""
+    if type(value) is float and math.isfinite(value) and value > 0:  # the common case, in 0.1 us
+        return
     if isinstance(value, jax.core.Tracer):
         return
     if isinstance(value, (bool, np.bool_, str, bytes)) or not (
