@@ -19,11 +19,14 @@ def _recording(folder, name, n=600, **changes):
     return arrays
 
 
-def _error(argv, folder, inputs):
+def _error(argv, folder, inputs, stderr=None):
     code, _, err = check_cli(argv, folder, inputs=inputs)
+    if stderr is not None:
+        stderr.append(err)
     assert code == 1, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err  # one line
+    lines = [line for line in err.splitlines() if ": error: " in line]
+    assert len(lines) == 1, err  # one error line (besides progress and warnings)
+    assert "Traceback" not in err
     return lines[0]
 
 
@@ -87,10 +90,11 @@ def test_a_geometry_flag_error_names_the_file_it_applies_to(tmp_path):
 
 
 def test_simulate_at_one_hertz_names_the_sample_rate(tmp_path):
-    from mecjax.rollout import StepSizeWarning
-
-    with pytest.warns(StepSizeWarning, match=r"dt = 1 s is above the stability bound 0\.0383 s"):  # 1 s steps too
-        line = _error(["simulate", "--rate", "1", "--duration", "10", "--out", "run.npz"], tmp_path, [])
+    stderr = []
+    line = _error(["simulate", "--rate", "1", "--duration", "10", "--out", "run.npz"], tmp_path, [], stderr)
+    err = stderr[0]
+    # the 1 s integration step is beyond the friction's stability bound too: a warning says so
+    assert "mecjax simulate: warning: dt = 1 s is above the stability bound 0.0383 s" in err
     assert line.startswith("mecjax simulate: error: the sample rate 1 Hz (samples 1 s apart) is too low for this "
                            "motion: wheel ")
     assert "degrees" not in line
