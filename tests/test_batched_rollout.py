@@ -17,6 +17,9 @@ from mecjax.models import paper, rigid
 
 DT = 0.02
 N = 20
+# DT is beyond the friction's stability bound (16 ms for the paper's robot, docs/faq.md): these tests
+# compare two evaluations of the same steps, which agree stable or not.
+pytestmark = pytest.mark.filterwarnings("ignore::mecjax.rollout.StepSizeWarning")
 
 
 def _robots(n, seed=0):
@@ -274,7 +277,7 @@ def test_non_finite_per_robot_torque_names_robot_row_and_wheel():
     params = _robots(3)
     u = np.array(jnp.stack([standard_torques(N)] * 3))
     u[2, 7, 1] = np.nan
-    with pytest.raises(ValueError, match=r"torques must be finite: robot \(2,\), row 7, wheel 2"):
+    with pytest.raises(ValueError, match=r"torques must be finite: torques\[2, 7, 1\] \(robot \(2,\), wheel 2\) is nan"):
         mecjax.rollout(params, standard_state(), u, DT)
 
 
