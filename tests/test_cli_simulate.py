@@ -56,6 +56,10 @@ def test_params_json_overrides_the_paper_values(tmp_path):
     pj.write_text('{"m_p": "heavy"}')
     with pytest.raises(ValueError, match="'m_p' must be a number"):
         simulate_cli._params(str(pj))
+    for huge in ("1" + "0" * 400, "1e999"):  # an integer float() cannot hold; JSON's way to write inf
+        pj.write_text('{"m_p": %s}' % huge)
+        with pytest.raises(ValueError, match="'m_p' must be a finite number"):
+            simulate_cli._params(str(pj))
 
 
 def test_refuses_to_overwrite(tmp_path, capsys):

@@ -39,6 +39,7 @@ class Stages:
 
     @property
     def stream(self):
+        """Where the progress goes: the stream given, else ``sys.stderr`` as it is now."""
         return self._stream if self._stream is not None else sys.stderr
 
     def _interactive(self) -> bool:

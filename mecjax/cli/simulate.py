@@ -96,6 +96,12 @@ def _params(path):
     for key, value in values.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"--params-json {path}: {key!r} must be a number, got {value!r}")
+        try:
+            finite = math.isfinite(float(value))
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise ValueError(f"--params-json {path}: {key!r} must be a finite number in SI units, got {str(value)[:40]}")
     return RobotParams.paper(**{k: float(v) for k, v in values.items()})
 
 
