@@ -111,7 +111,7 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
 
     out = tmp_path / "exists.json"
     out.write_text("{}")
-    assert main(["bench", "--quick", "--out", str(out)]) == 1
+    assert main(["bench", "--quick", "--out", str(out)]) == 2  # usage: the output exists
     assert "exists" in capsys.readouterr().err
     assert out.read_text() == "{}"
 

@@ -89,6 +89,13 @@ def test_reproduce_paper_into_a_used_folder(data, monkeypatch):
     assert summary["provenance"]["command_line"].startswith("mecjax reproduce-paper --out .")
 
 
+def test_bench_into_a_used_folder(data):
+    _twice(["bench", "--sections", "rates", "--out", str(data / "bench.json"), "--markdown", str(data / "bench.md")],
+           data, ["bench.json", "bench.md"])
+    report = json.loads((data / "bench.json").read_text())
+    assert "rates" in report and report["provenance"]["command_line"].startswith("mecjax bench --sections rates")
+
+
 @pytest.mark.slow
 def test_demo_into_the_recordings_folder(data):
     _twice(["demo", "--recording", str(data / "run.npz"), "--out", str(data)], data,

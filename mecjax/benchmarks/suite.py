@@ -34,6 +34,7 @@ Each figure is the median after a warm-up run; compile times are separate.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -951,15 +952,18 @@ def _jsonable(x):
 
 
 def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = False,
-        settings: Settings | None = None, sections=None) -> dict:
+        settings: Settings | None = None, sections=None, progress=None) -> dict:
     """Run the suite, print the table and write the JSON report to ``out``.
 
     Args:
         quick: the short form (:meth:`Settings.quick`), under 3 minutes.
-        out: path of the JSON report (``None``: do not write).
+        out: path of the JSON report (``None``: do not write; ``mecjax bench``
+            writes it itself, through :mod:`mecjax.outputs`).
         overwrite: replace an existing ``out``.
         settings: explicit :class:`Settings` (overrides ``quick``).
         sections: names from :data:`SECTIONS` to run (default all).
+        progress: an object whose ``stage(name)`` is a context manager around
+            each section (:class:`mecjax.cli.progress.Stages`); ``None``: none.
 
     Returns:
         the report (a dict, as written).
@@ -982,27 +986,26 @@ def run(quick: bool = False, out: str | Path | None = None, overwrite: bool = Fa
     if report["compilation_cache_dir"]:
         _log(f"note: JAX's persistent compilation cache is on ({report['compilation_cache_dir']}): "
              "compile times in this process may be cache loads")
+    stage = progress.stage if progress is not None else (lambda name: contextlib.nullcontext())
     if "rates" in sections or "ceiling" in sections:
-        report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in settings.dtypes}
+        with stage("rates (the arithmetic ceiling's inputs)"):
+            report["rates"] = {d: ceiling_mod.rates(_dtype(d)) for d in settings.dtypes}
         _log(f"rates: {report['rates']}")
-    if "forward" in sections:
-        report["forward"] = section_forward(settings)
-    if "baselines" in sections:
-        report["baselines"] = section_baselines(settings, report.get("forward", []))
-    if "accuracy" in sections:
-        report["accuracy"] = section_accuracy(settings)
-    if "equal_accuracy" in sections:
-        report["equal_accuracy"] = section_equal_accuracy(settings)
-    if "gradient" in sections:
-        report["gradient"] = section_gradient(settings)
-    if "memory" in sections:
-        report["memory"] = section_memory(settings)
-    if "identification" in sections:
-        report["identification"] = section_identification(settings)
-    if "ceiling" in sections:
-        report["ceiling"] = section_ceiling(settings, report["rates"], report.get("forward", []))
-    if "cli" in sections:
-        report["cli"] = section_cli(settings)
+    runs = {
+        "forward": lambda: section_forward(settings),
+        "baselines": lambda: section_baselines(settings, report.get("forward", [])),
+        "accuracy": lambda: section_accuracy(settings),
+        "equal_accuracy": lambda: section_equal_accuracy(settings),
+        "gradient": lambda: section_gradient(settings),
+        "memory": lambda: section_memory(settings),
+        "identification": lambda: section_identification(settings),
+        "ceiling": lambda: section_ceiling(settings, report["rates"], report.get("forward", [])),
+        "cli": lambda: section_cli(settings),
+    }
+    for name, section in runs.items():
+        if name in sections:
+            with stage(f"section {name}"):
+                report[name] = section()
     report["goals"] = goals(report)
     report["machine"]["load_average_end"] = machine().get("load_average")
     report["wall_s"] = time.perf_counter() - start

@@ -47,25 +47,40 @@ def run(args) -> int:
 
     Args:
         args: the parsed ``argparse.Namespace`` (``quick``, ``out``,
-            ``overwrite``, ``sections``, ``plot``, ``markdown``).
+            ``overwrite``, ``sections``, ``plot``, ``markdown``, ``quiet``).
 
     Returns:
-        0 on success (errors raise ``ValueError``/``FileExistsError``, which
-        :func:`mecjax.cli.main` turns into exit status 1).
+        0 on success. The report, the plot and the Markdown are written
+        through :class:`mecjax.outputs.Outputs` (checked before the suite
+        runs, in place only when it has finished); errors raise, and
+        :func:`mecjax.cli.main` turns them into exit status 1 or 2.
     """
+    import contextlib
+    import io
+    import json
+
     from ..benchmarks import plot, suite
-    from . import _cache
+    from ..outputs import Outputs
+    from . import _cache, provenance
+    from .progress import Stages
 
     _cache.disable()  # compile times must be compilations, not cache loads
-    for extra in (args.plot, args.markdown):
-        if extra is not None and extra.exists() and not args.overwrite:
-            raise FileExistsError(f"{extra} exists (pass --overwrite to replace it)")
-    report = suite.run(quick=args.quick, out=args.out, overwrite=args.overwrite, sections=args.sections)
-    print(f"wrote {args.out}")
-    if args.plot is not None:
-        plot.throughput(report, args.plot)
-        print(f"wrote {args.plot}")
-    if args.markdown is not None:
-        args.markdown.write_text(suite.markdown(report))
-        print(f"wrote {args.markdown}")
+    started = provenance.utc_now()
+    targets = [t for t in (args.out, args.plot, args.markdown) if t is not None]
+    quiet = getattr(args, "quiet", False)
+    n_sections = len(args.sections or (suite.Settings.quick() if args.quick else suite.Settings()).sections)
+    stages = Stages("bench", n_sections + 1, quiet=quiet)
+    with Outputs(targets, overwrite=args.overwrite) as outs, stages:
+        # --quiet: the sections' own detail lines go too (warnings are still printed by main)
+        with contextlib.redirect_stderr(io.StringIO()) if quiet else contextlib.nullcontext():
+            report = suite.run(quick=args.quick, sections=args.sections, progress=stages)
+        report["provenance"] = provenance.record(argv=getattr(args, "argv", None), started=started,
+                                                 stages=stages.times, wall_s=stages.elapsed())
+        outs.path(args.out).write_text(json.dumps(report, indent=1))
+        if args.plot is not None:
+            with stages.stage("drawing the throughput plot"):
+                plot.throughput(report, outs.path(args.plot))
+        if args.markdown is not None:
+            outs.path(args.markdown).write_text(suite.markdown(report))
+    print("wrote " + ", ".join(str(p) for p in outs.written))
     return 0
