@@ -1,17 +1,46 @@
 """Recordings of wheel torques and motion: the data that identification consumes.
 
-A :class:`Recording` holds the sample times ``t`` (N,) [s], the wheel
-torques ``tau`` (N, 4) [N m], and at least one motion group: wheel angles
-``phi`` (N, 4) [rad] (encoders), wheel speeds ``phi_dot`` (N, 4) [rad/s],
-and/or the platform pose ``pose`` (N, 3) = ``[x, y, beta]`` [m, m, rad]
-(motion capture). The known geometry ``R, r, s_x, s_y`` [m] and ``g``
-[m/s^2] travel with it, plus free metadata.
+A :class:`Recording` holds the sample times ``t`` (N,) [s], exactly one
+input kind, and motion groups that determine the motion.
 
-On disk a recording is a data file, ``NAME.npz`` (arrays ``t, tau, phi,
-phi_dot, pose``) or ``NAME.csv`` (a header row, then one row per sample,
-columns ``t, tau1..tau4, phi1..phi4, phi_dot1..phi_dot4, x, y, beta``; an
-absent motion group is absent columns), and a JSON sidecar ``NAME.json``
-beside it with the keys ``R, r, s_x, s_y, g`` and optionally ``"meta"``.
+Inputs (one kind per recording, :attr:`Recording.input_kind`):
+
+- ``tau`` (N, 4) wheel torques [N m];
+- ``current`` (N, 4) motor currents [A] (``tau = G k_t i``);
+- ``duty`` (N, 4) duty cycles in [-1, 1] with ``voltage`` (N,) the supply
+  voltage [V] (a DC motor driven by ``u V``).
+
+Motion groups: wheel angles ``phi`` (N, 4) [rad] (encoders), wheel speeds
+``phi_dot`` (N, 4) [rad/s], the platform pose ``pose`` (N, 3) = ``[x, y,
+beta]`` [m, m, rad] (motion capture or odometry), the body-frame twist
+``twist`` (N, 3) = ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s] (odometry)
+and the yaw rate ``yaw_rate`` (N,) [rad/s] (a gyro). At least one of
+``phi, phi_dot, pose, twist`` is required: ``yaw_rate`` alone gives only
+the heading rate.
+
+The known geometry ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2] travel with
+it, the motor constants ``motor`` (``gear_ratio`` [-], ``k_t`` [N m/A],
+``k_e`` [V s/rad], ``resistance`` [Ohm], each a number or ``None`` for
+unknown, and ``zero_power``: ``"brake"``, ``"coast"`` or ``None``), plus
+free metadata. A robot whose wheels are known only by their rolling
+radius ``rho`` may give ``rolling_radius`` instead of ``R`` and ``r``: it
+is stored as ``R = rho, r = 0``, since the kinematics and both models use
+only ``rho = R + r`` (:mod:`mecjax.kinematics`; ``R`` alone only draws
+the wheel in :mod:`mecjax.plotting`).
+
+On disk a recording is a data file, ``NAME.npz`` (arrays named as the
+fields: ``t, tau, current, duty, voltage, phi, phi_dot, pose, twist,
+yaw_rate``) or ``NAME.csv`` (a header row, then one row per sample,
+columns ``t``, ``tau1..tau4``, ``current1..current4``, ``duty1..duty4``,
+``voltage``, ``phi1..phi4``, ``phi_dot1..phi_dot4``, ``x, y, beta``,
+``v_x, v_y, beta_dot``, ``yaw_rate``; an absent field is absent columns),
+and a JSON sidecar ``NAME.json`` beside it with the keys ``R, r, s_x, s_y,
+g`` (or ``rolling_radius`` for ``R`` and ``r``) and optionally ``"motor"``
+and ``"meta"``.
+
+Sample times need not be uniform (real logs jitter), only strictly
+increasing. :func:`stale_rows` finds the rows a logger repeated (motion
+unchanged while the inputs change); they are reported, not removed.
 
 Validation is strict and never repairs data: rows are never dropped,
 reordered or clipped. Errors are ``ValueError`` naming the file (for a
@@ -53,15 +82,43 @@ __all__ = [
     "MOTION_GROUPS",
     "CSV_COLUMNS",
     "MAX_WHEEL_SPEED",
+    "INPUT_KINDS",
+    "ODOMETRY_GROUPS",
+    "ALL_MOTION_GROUPS",
+    "MOTOR_KEYS",
+    "ZERO_POWER",
+    "stale_rows",
+    "describe_rows",
 ]
 
 GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g")
+# The motion groups of wheel encoders and motion capture (what the estimators read today).
 MOTION_GROUPS = ("phi", "phi_dot", "pose")
-ARRAYS = ("t", "tau") + MOTION_GROUPS
-WIDTHS = {"tau": 4, "phi": 4, "phi_dot": 4, "pose": 3}
+# Odometry and gyro groups: body-frame twist [v_x, v_y, beta_dot] and the yaw rate.
+ODOMETRY_GROUPS = ("twist", "yaw_rate")
+ALL_MOTION_GROUPS = MOTION_GROUPS + ODOMETRY_GROUPS
+# Input kind -> the arrays it consists of; a recording has exactly one kind.
+INPUT_KINDS = {"tau": ("tau",), "current": ("current",), "duty": ("duty", "voltage")}
+INPUTS = ("tau", "current", "duty", "voltage")
+ARRAYS = ("t",) + INPUTS + ALL_MOTION_GROUPS
+# Width of each (N, k) array; absent: an (N,) array.
+WIDTHS = {"tau": 4, "current": 4, "duty": 4, "phi": 4, "phi_dot": 4, "pose": 3, "twist": 3}
+# Sidecar "motor": constant -> unit (numbers, or null for unknown), and zero_power's values.
+MOTOR_KEYS = {"gear_ratio": "-", "k_t": "N m/A", "k_e": "V s/rad", "resistance": "Ohm", "zero_power": None}
+ZERO_POWER = ("brake", "coast", None)
+# Plausibility limits (a larger value is taken for a unit error).
+MAX_VOLTAGE = 1000.0  # [V]; 12000 would be millivolts
+MAX_BODY_SPEED = 50.0  # [m/s]; 500 would be mm/s
+MAX_YAW_RATE = 100.0  # [rad/s]; 360 would be deg/s
 UNITS = {
     "t": "s",
     "tau": "N m",
+    "current": "A",
+    "duty": "-",
+    "voltage": "V",
+    "twist": "m/s, m/s, rad/s",
+    "yaw_rate": "rad/s",
+    "rolling_radius": "m",
     "phi": "rad",
     "phi_dot": "rad/s",
     "pose": "m, m, rad",
@@ -78,6 +135,11 @@ CSV_COLUMNS = {
     "phi": ("phi1", "phi2", "phi3", "phi4"),
     "phi_dot": ("phi_dot1", "phi_dot2", "phi_dot3", "phi_dot4"),
     "pose": ("x", "y", "beta"),
+    "current": ("current1", "current2", "current3", "current4"),
+    "duty": ("duty1", "duty2", "duty3", "duty4"),
+    "voltage": ("voltage",),
+    "twist": ("v_x", "v_y", "beta_dot"),
+    "yaw_rate": ("yaw_rate",),
 }
 # Wheel speeds above this [rad/s] (about 95 000 rpm) are taken for a unit error.
 MAX_WHEEL_SPEED = 1.0e4
@@ -119,18 +181,21 @@ def _number(x) -> str:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Recording:
-    """Wheel torques and measured motion of one run of one robot.
+    """Inputs and measured motion of one run of one robot.
 
     Attributes:
         t: (N,) sample times [s], strictly increasing (need not be uniform).
         tau: (N, 4) wheel torques [N m], wheels 1..4 = front-left,
-            front-right, rear-left, rear-right.
+            front-right, rear-left, rear-right, or ``None`` for a recording
+            with another input kind.
         phi: (N, 4) wheel angles [rad] (encoders), or ``None``.
         phi_dot: (N, 4) wheel speeds [rad/s], or ``None``.
         pose: (N, 3) ``[x, y, beta]`` [m, m, rad] of the centre S in the
             world frame (motion capture), or ``None``.
         geometry: the known geometry, any of ``R, r, s_x, s_y`` [m] and
-            ``g`` [m/s^2].
+            ``g`` [m/s^2]; ``rolling_radius`` [m] is accepted for ``R`` and
+            ``r`` and stored as ``R = rolling_radius, r = 0`` (the models use
+            only ``rho = R + r``).
         meta: free metadata, e.g. ``"sample_rate_hz"``, ``"notes"``,
             ``"truth"`` (the true :class:`~mecjax.RobotParams` fields of a
             simulated recording), ``"model"``, ``"dt"``, ``"noise"``.
@@ -138,10 +203,22 @@ class Recording:
         source: where the recording came from, for messages (the file
             :func:`load` read; ``None`` for one built in memory). Errors
             of a recording with a source start with it.
+        current: (N, 4) motor currents [A], or ``None``.
+        duty: (N, 4) motor duty cycles in [-1, 1] (with ``voltage``), or ``None``.
+        voltage: (N,) supply (battery) voltage [V] (with ``duty``), or ``None``.
+        twist: (N, 3) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s], the
+            platform velocity in the body frame (odometry), or ``None``.
+        yaw_rate: (N,) heading rate [rad/s] (a gyro), or ``None``.
+        motor: the motor constants, any of ``gear_ratio`` [-], ``k_t``
+            [N m/A], ``k_e`` [V s/rad], ``resistance`` [Ohm] (a positive
+            number, or ``None`` for unknown) and ``zero_power``
+            (``"brake"``, ``"coast"`` or ``None``: what the driver does at
+            zero duty).
 
     Arrays are stored as read-only float64 numpy copies. Construction
-    validates everything (:func:`validate_recording`); at least one motion
-    group is required.
+    validates everything (:func:`validate_recording`); exactly one input
+    kind (:data:`INPUT_KINDS`) and at least one motion group that
+    determines the motion are required.
 
     Examples:
         >>> import numpy as np
@@ -153,13 +230,19 @@ class Recording:
     """
 
     t: np.ndarray
-    tau: np.ndarray
+    tau: np.ndarray | None = None
     phi: np.ndarray | None = None
     phi_dot: np.ndarray | None = None
     pose: np.ndarray | None = None
     geometry: dict = dataclasses.field(default_factory=dict)
     meta: dict = dataclasses.field(default_factory=dict)
     source: str | None = None
+    current: np.ndarray | None = None
+    duty: np.ndarray | None = None
+    voltage: np.ndarray | None = None
+    twist: np.ndarray | None = None
+    yaw_rate: np.ndarray | None = None
+    motor: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         if self.source is not None:
@@ -181,7 +264,7 @@ class Recording:
         if not isinstance(self.meta, dict):
             raise ValueError(f"Recording.meta must be a dict, got {type(self.meta).__name__}")
         geometry = {}
-        for key, value in self.geometry.items():
+        for key, value in _split_rolling_radius(self.geometry, "Recording.geometry").items():
             unit = UNITS.get(key, "m")
             if isinstance(value, (bool, str)):
                 raise ValueError(f"Recording.geometry[{key!r}] must be a number [{unit}], got {value!r}")
@@ -193,6 +276,7 @@ class Recording:
                 raise ValueError(f"Recording.geometry[{key!r}] = {value!r} {unit} is too large for a float") from None
         object.__setattr__(self, "geometry", geometry)
         object.__setattr__(self, "meta", dict(self.meta))
+        object.__setattr__(self, "motor", _check_motor(self.motor, "Recording.motor"))
         validate_recording(self)
 
     # ------------------------------------------------------------------
@@ -218,8 +302,52 @@ class Recording:
 
     @property
     def groups(self) -> tuple[str, ...]:
-        """The motion groups present, in the order ``phi, phi_dot, pose``."""
-        return tuple(g for g in MOTION_GROUPS if getattr(self, g) is not None)
+        """The motion groups present, in the order ``phi, phi_dot, pose, twist, yaw_rate``."""
+        return tuple(g for g in ALL_MOTION_GROUPS if getattr(self, g) is not None)
+
+    @property
+    def input_kind(self) -> str:
+        """The input kind: ``"tau"`` (wheel torques), ``"current"`` (motor
+        currents) or ``"duty"`` (duty cycles with the supply voltage)."""
+        for kind, names in INPUT_KINDS.items():
+            if getattr(self, names[0]) is not None:
+                return kind
+        raise AssertionError("a validated recording has an input")  # pragma: no cover
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """The input arrays side by side (N, 4), (N, 4) or (N, 5) (duty, then voltage)."""
+        arrays = [getattr(self, name) for name in INPUT_KINDS[self.input_kind]]
+        return np.column_stack(arrays)
+
+    def require(self, what: str, inputs=("tau",), groups=MOTION_GROUPS) -> None:
+        """Refuse (``ValueError``) a recording that ``what`` cannot use.
+
+        For a consumer that supports only some input kinds or motion groups
+        (today's estimators take ``tau`` with ``phi``, ``phi_dot``, ``pose``).
+
+        Args:
+            what: the consumer's name, for the message (e.g. ``"least squares"``).
+            inputs: the input kinds it supports (keys of :data:`INPUT_KINDS`).
+            groups: the motion groups it reads; the recording needs at least
+                one of them (others present are ignored by it).
+
+        Raises:
+            ValueError: naming the recording's input kind or groups and what ``what`` supports.
+        """
+        prefix = f"{self.source}: " if self.source else ""
+        if self.input_kind not in inputs:
+            names = {"tau": "tau (wheel torques)", "current": "current (motor currents)",
+                     "duty": "duty with voltage (duty cycles and supply voltage)"}
+            raise ValueError(
+                f"{prefix}{what} supports the input kind(s) {', '.join(names[k] for k in inputs)}; this recording's "
+                f"input is {names[self.input_kind]}"
+            )
+        if not any(getattr(self, g) is not None for g in groups):
+            raise ValueError(
+                f"{prefix}{what} reads the motion group(s) {', '.join(groups)}; this recording has only "
+                f"{', '.join(self.groups)}"
+            )
 
     @property
     def torque_hold(self) -> str:
@@ -259,15 +387,54 @@ class Recording:
         """The samples ``start:stop`` (a contiguous part, e.g. a held-out segment)."""
         s = slice(start, stop)
         arrays = {name: (None if getattr(self, name) is None else getattr(self, name)[s]) for name in ARRAYS}
-        return Recording(**arrays, geometry=self.geometry, meta=self.meta, source=self.source)
+        return Recording(**arrays, geometry=self.geometry, meta=self.meta, source=self.source, motor=self.motor)
 
     def arrays(self) -> dict:
-        """Name -> array of the fields present (``t``, ``tau`` and the motion groups)."""
+        """Name -> array of the fields present (``t``, the inputs and the motion groups)."""
         return {name: getattr(self, name) for name in ARRAYS if getattr(self, name) is not None}
 
     def __repr__(self) -> str:
         groups = ", ".join(self.groups)
-        return f"Recording(n={self.n}, duration={self.duration:g} s, groups=({groups}), geometry={self.geometry})"
+        return (f"Recording(n={self.n}, duration={self.duration:g} s, input={self.input_kind}, groups=({groups}), "
+                f"geometry={self.geometry})")
+
+
+def _split_rolling_radius(geometry, where: str) -> dict:
+    """``geometry`` with ``rolling_radius`` (if given) replaced by ``R = rolling_radius, r = 0``."""
+    if not isinstance(geometry, dict) or "rolling_radius" not in geometry:
+        return geometry
+    clash = [k for k in ("R", "r") if k in geometry]
+    if clash:
+        raise ValueError(
+            f"{where}: give either 'rolling_radius' or 'R' and 'r', not both (got rolling_radius and {clash})"
+        )
+    out = {k: v for k, v in geometry.items() if k != "rolling_radius"}
+    out["R"], out["r"] = geometry["rolling_radius"], 0.0
+    return out
+
+
+def _check_motor(motor, where: str) -> dict:
+    """A copy of ``motor`` with its constants as floats (or ``None``); ``ValueError`` names a bad key."""
+    if not isinstance(motor, dict):
+        raise ValueError(f"{where} must be an object of motor constants, got {type(motor).__name__}")
+    out = {}
+    for key, value in motor.items():
+        if key not in MOTOR_KEYS:
+            raise ValueError(f"{where} has an unknown key {key!r}; expected some of {tuple(MOTOR_KEYS)}")
+        if key == "zero_power":
+            if value not in ZERO_POWER:
+                raise ValueError(f"{where}['zero_power'] must be 'brake', 'coast' or null (unknown), got {value!r}")
+            out[key] = value
+            continue
+        if value is None:
+            out[key] = None
+            continue
+        if not _finite_number(value) or value <= 0:
+            raise ValueError(
+                f"{where}[{key!r}] must be a positive number [{MOTOR_KEYS[key]}] or null (unknown), got {value!r}"
+            )
+        out[key] = float(value)
+    return out
 
 
 # ----------------------------------------------------------------------
@@ -386,9 +553,15 @@ def _check_meta(meta: dict) -> None:
 def validate_recording(rec: Recording) -> None:
     """Raise ``ValueError`` if ``rec`` is not a valid recording.
 
-    Checks, in order: shapes (``t`` (N,) with N >= 2, ``tau`` (N, 4),
-    ``phi``/``phi_dot`` (N, 4), ``pose`` (N, 3)); at least one motion group;
-    finite values; ``t`` strictly increasing; plausible units (wheel angles
+    Checks, in order: exactly one input kind (``tau``; ``current``; or
+    ``duty`` with ``voltage``); shapes (``t`` (N,) with N >= 2, ``tau``,
+    ``current``, ``duty``, ``phi``, ``phi_dot`` (N, 4), ``pose``, ``twist``
+    (N, 3), ``voltage``, ``yaw_rate`` (N,)); at least one motion group that
+    determines the motion (``yaw_rate`` alone does not);
+    finite values; ``t`` strictly increasing (not necessarily uniform);
+    ``|duty| <= 1``, ``0 < voltage <=`` :data:`MAX_VOLTAGE`, body speeds
+    at most :data:`MAX_BODY_SPEED` and yaw rates at most :data:`MAX_YAW_RATE`;
+    plausible units (wheel angles
     jump by at most pi between consecutive samples, ``|phi_dot| <=``
     :data:`MAX_WHEEL_SPEED`, and with both ``phi`` and ``phi_dot``, the
     rate of ``phi`` is about ``phi_dot``, not 57.3 times it); the geometry (known keys, positive, ``r``
@@ -408,11 +581,14 @@ def validate_recording(rec: Recording) -> None:
     n = t.shape[0]
     if n < 2:
         raise ValueError(f"Recording.t needs at least 2 samples, got {n}")
-    if rec.tau is None:
-        raise ValueError("Recording.tau is required: (N, 4) wheel torques [N m]")
-    for name in ("tau",) + MOTION_GROUPS:
+    _check_input_kind(rec)
+    for name in ARRAYS[1:]:
         arr = getattr(rec, name)
         if arr is None:
+            continue
+        if name not in WIDTHS:
+            if arr.shape != (n,):
+                raise ValueError(f"Recording.{name} must have shape (N,) = ({n},), got {arr.shape}")
             continue
         expected = (n, WIDTHS[name])
         if arr.ndim != 2 or arr.shape[1] != WIDTHS[name]:
@@ -421,10 +597,11 @@ def validate_recording(rec: Recording) -> None:
             raise ValueError(
                 f"Recording.{name} has {arr.shape[0]} rows but t has {n}: expected shape {expected}, got {arr.shape}"
             )
-    if not rec.groups:
+    if not any(getattr(rec, g) is not None for g in ALL_MOTION_GROUPS[:-1]):
+        got = "only yaw_rate, which gives the heading rate alone" if rec.yaw_rate is not None else "none"
         raise ValueError(
-            "Recording needs at least one motion group: phi (wheel angles), phi_dot (wheel speeds) "
-            "or pose (x, y, beta); got none"
+            "Recording needs at least one motion group: phi (wheel angles), phi_dot (wheel speeds), "
+            f"pose (x, y, beta) or twist (v_x, v_y, beta_dot); got {got}"
         )
     for name in ARRAYS:
         arr = getattr(rec, name)
@@ -466,8 +643,70 @@ def validate_recording(rec: Recording) -> None:
             )
     if rec.phi is not None and rec.phi_dot is not None:
         _check_rate_consistency(rec.t, rec.phi, rec.phi_dot)
+    _check_ranges(rec, row)
     _check_geometry(rec.geometry)
     _check_meta(rec.meta)
+
+
+def _check_input_kind(rec) -> None:
+    present = [name for name in INPUTS if getattr(rec, name) is not None]
+    if not present:
+        raise ValueError(
+            "Recording needs one input: tau (N, 4) wheel torques [N m], current (N, 4) motor currents [A], "
+            "or duty (N, 4) duty cycles with voltage (N,) [V]; got none"
+        )
+    if ("duty" in present) != ("voltage" in present):
+        have, lack = ("duty", "voltage") if "duty" in present else ("voltage", "duty")
+        raise ValueError(f"Recording.{have} needs Recording.{lack}: a duty-cycle input is duty (N, 4) with voltage (N,) [V]")
+    kinds = [k for k, names in INPUT_KINDS.items() if getattr(rec, names[0]) is not None]
+    if len(kinds) > 1:
+        raise ValueError(
+            f"Recording has more than one input kind ({', '.join(kinds)}); give exactly one of tau, current, "
+            "or duty with voltage"
+        )
+
+
+def _check_ranges(rec, row) -> None:
+    """Duty cycles in [-1, 1], voltages positive and plausible, body speeds and yaw rates plausible."""
+    def first(mask):
+        idx = np.argwhere(mask)
+        return tuple(int(v) for v in idx[0]) if idx.size else None
+
+    if rec.duty is not None:
+        hit = first(np.abs(rec.duty) > 1.0)
+        if hit:
+            i, col = hit
+            raise ValueError(
+                f"Recording.duty: {row(i)}, column {col + 1} (duty{col + 1}) is {_number(rec.duty[i, col])}: duty "
+                "cycles must be fractions in [-1, 1] (not percent or PWM counts)"
+            )
+    if rec.voltage is not None:
+        hit = first(~((rec.voltage > 0) & (rec.voltage <= MAX_VOLTAGE)))
+        if hit:
+            (i,) = hit
+            raise ValueError(
+                f"Recording.voltage: {row(i)} is {_number(rec.voltage[i])} V: the supply voltage must be positive "
+                f"and at most {MAX_VOLTAGE:g} V (volts, not millivolts)"
+            )
+    if rec.twist is not None:
+        hit = first(np.abs(rec.twist[:, :2]) > MAX_BODY_SPEED)
+        if hit:
+            i, col = hit
+            raise ValueError(
+                f"Recording.twist: {row(i)}, column {col + 1} ({CSV_COLUMNS['twist'][col]}) is "
+                f"{rec.twist[i, col]:.4g} m/s, more than the plausible {MAX_BODY_SPEED:g} m/s (m/s, not mm/s)"
+            )
+    for name, arr in (("twist", None if rec.twist is None else rec.twist[:, 2]), ("yaw_rate", rec.yaw_rate)):
+        if arr is None:
+            continue
+        hit = first(np.abs(arr) > MAX_YAW_RATE)
+        if hit:
+            (i,) = hit
+            col = ", column 3 (beta_dot)" if name == "twist" else ""
+            raise ValueError(
+                f"Recording.{name}: {row(i)}{col} is {arr[i]:.4g} rad/s, more than the plausible "
+                f"{MAX_YAW_RATE:g} rad/s (rad/s, not deg/s)"
+            )
 
 
 def _check_rate_consistency(t, phi, phi_dot) -> None:
@@ -490,6 +729,74 @@ def _check_rate_consistency(t, phi, phi_dot) -> None:
             f"Recording.phi_dot is not the rate of Recording.phi: d phi/dt = {k:.4g} x phi_dot "
             f"(correlation {corr:.3f}); both must be in radians (phi [rad], phi_dot [rad/s], same sign convention)"
         )
+
+
+# ----------------------------------------------------------------------
+# Stale rows
+
+_POSITION_GROUPS = ("phi", "pose")
+_VELOCITY_GROUPS = ("phi_dot", "twist", "yaw_rate")
+
+
+def stale_rows(rec: Recording) -> np.ndarray:
+    """The rows a logger repeated: motion unchanged while the robot was driven.
+
+    Row ``k`` repeats the motion if every motion group present has exactly
+    the values of row ``k - 1`` (bit for bit: a sensor's fresh reading of a
+    moving robot never does). Within a run of such rows, starting after the
+    last fresh row ``j``, row ``k`` is *stale* if the inputs at ``k`` differ
+    from those at ``j`` (the robot was driven, but nothing was measured), or
+    if a position group (``phi`` or ``pose``) is present and the repeated
+    velocity (``phi_dot``, ``twist`` or ``yaw_rate``) is not zero (a moving
+    robot cannot hold its position). A robot at rest under constant inputs
+    repeats its motion too; that is not stale. Nor is one held still by
+    static friction while its inputs change, though this rule flags it: its
+    motion carries no information then either, so treating it as missing
+    loses nothing.
+
+    Detection only: the recording is not changed (treating the rows as
+    missing is the estimators' job).
+
+    Args:
+        rec: the recording.
+
+    Returns:
+        The stale rows' 0-based sample indices (K,) int, increasing
+        (``describe_rows`` names them 1-based for people).
+    """
+    motion = np.column_stack([getattr(rec, g).reshape(rec.n, -1) for g in rec.groups])
+    inputs = rec.inputs
+    same = np.all(motion[1:] == motion[:-1], axis=1)  # row k+1 repeats row k
+    velocity = [getattr(rec, g).reshape(rec.n, -1) for g in _VELOCITY_GROUPS if getattr(rec, g) is not None]
+    has_position = any(getattr(rec, g) is not None for g in _POSITION_GROUPS)
+    moving = np.any(np.column_stack(velocity) != 0, axis=1) if (velocity and has_position) else np.zeros(rec.n, bool)
+    out = []
+    fresh = 0
+    for k in range(1, rec.n):
+        if not same[k - 1]:
+            fresh = k
+            continue
+        if moving[k] or np.any(inputs[k] != inputs[fresh]):
+            out.append(k)
+    return np.asarray(out, dtype=int)
+
+
+def describe_rows(rows, what: str = "stale rows", limit: int = 10) -> str:
+    """``"3 stale rows: rows 5, 6, 19"``: 0-based indices named 1-based for a message.
+
+    Args:
+        rows: 0-based sample indices.
+        what: the rows' kind.
+        limit: at most this many are listed (then ``", ..."``).
+
+    Returns:
+        The message text (``"no stale rows"`` for none).
+    """
+    rows = [int(r) + 1 for r in rows]
+    if not rows:
+        return f"no {what}"
+    listed = ", ".join(str(r) for r in rows[:limit]) + (", ..." if len(rows) > limit else "")
+    return f"{len(rows)} {what}: row{'s' if len(rows) > 1 else ''} {listed}"
 
 
 # ----------------------------------------------------------------------
@@ -537,10 +844,13 @@ def _no_duplicate_keys(pairs):
     return out
 
 
-def _read_sidecar(path: Path) -> tuple[dict, dict]:
+SIDECAR_KEYS = GEOMETRY_KEYS + ("rolling_radius",)
+
+
+def _read_sidecar(path: Path) -> tuple[dict, dict, dict]:
     side = sidecar_path(path)
     if not side.exists():
-        return {}, {}
+        return {}, {}, {}
     if side.is_dir():
         raise IsADirectoryError(f"{side}: is a folder, not the JSON sidecar of {path.name}")
     text = _text(side, side.read_bytes(), "JSON sidecar")
@@ -557,13 +867,22 @@ def _read_sidecar(path: Path) -> tuple[dict, dict]:
     meta = content.pop("meta", {})
     if not isinstance(meta, dict):
         raise ValueError(f"{side}: 'meta' must be a JSON object, got {type(meta).__name__}")
-    unknown = sorted(set(content) - set(GEOMETRY_KEYS))
+    motor = content.pop("motor", {})
+    unknown = sorted(set(content) - set(SIDECAR_KEYS))
     if unknown:
-        raise ValueError(f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} and optionally 'meta'")
+        raise ValueError(
+            f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} (or 'rolling_radius' for R and r) "
+            "and optionally 'motor' and 'meta'"
+        )
     for key, value in content.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{side}: {key!r} must be a number [{UNITS[key]}], got {value!r}")
-    return content, meta
+    try:
+        content = _split_rolling_radius(content, "the sidecar")
+        motor = _check_motor(motor, "'motor'")
+    except ValueError as exc:
+        raise ValueError(f"{side}: {exc}") from None
+    return content, meta, motor
 
 
 _NPZ_EXPECTED = "an .npz archive (a zip of named arrays t, tau, phi, phi_dot, pose, as numpy.savez writes)"
@@ -611,9 +930,13 @@ def _load_npz(path: Path) -> dict:
         raise ValueError(f"{path}: cannot read as .npz ({exc})") from None
     except Exception as exc:  # a damaged archive: zipfile, zlib, numpy's header parser each raise their own
         raise ValueError(f"{path}: cannot read as .npz ({type(exc).__name__}: {exc})") from None
-    for name in ("t", "tau"):
-        if name not in arrays:
-            raise ValueError(f"{path}: missing the required array {name!r}")
+    if "t" not in arrays:
+        raise ValueError(f"{path}: missing the required array 't'")
+    if not any(name in arrays for name in INPUTS):
+        raise ValueError(
+            f"{path}: missing the required array 'tau' (wheel torques); or give the input as 'current', "
+            "or as 'duty' with 'voltage'"
+        )
     return arrays
 
 
@@ -645,14 +968,17 @@ def _read_csv_rows(path: Path, reader) -> dict:
             what = f"an empty column name (column {j + 1})" if not c else f"unknown column {c!r}"
             raise ValueError(
                 f"{path}: {what} in the header; expected t, tau1..tau4, "
-                "phi1..phi4, phi_dot1..phi_dot4, x, y, beta"
+                "phi1..phi4, phi_dot1..phi_dot4, x, y, beta (or current1..current4, duty1..duty4, voltage, "
+                "v_x, v_y, beta_dot, yaw_rate)"
             )
         if c in seen:
             raise ValueError(f"{path}: column {c!r} appears twice in the header")
         seen.add(c)
+    other_input = any(c in seen for f in ("current", "duty", "voltage") for c in CSV_COLUMNS[f])
     for field, cols in CSV_COLUMNS.items():
         present = [c for c in cols if c in seen]
-        if field in ("t", "tau") and len(present) < len(cols):
+        required = field == "t" or (field == "tau" and (present or not other_input))
+        if required and len(present) < len(cols):
             missing = [c for c in cols if c not in seen]
             raise ValueError(f"{path}: missing required column(s) {missing}")
         if 0 < len(present) < len(cols):
@@ -688,7 +1014,7 @@ def _read_csv_rows(path: Path, reader) -> dict:
     for field, cols in CSV_COLUMNS.items():
         if cols[0] in col:
             idx = [col[c] for c in cols]
-            arrays[field] = table[:, idx[0]] if field == "t" else table[:, idx]
+            arrays[field] = table[:, idx] if field in WIDTHS else table[:, idx[0]]
     return arrays
 
 
@@ -717,9 +1043,9 @@ def load(path) -> Recording:
         raise FileNotFoundError(f"no such recording file: {str(path)!r}")
     if path.is_dir():
         raise IsADirectoryError(f"{path}: is a folder, not a recording file")
-    geometry, meta = _read_sidecar(path)
+    geometry, meta, motor = _read_sidecar(path)
     arrays = _load_npz(path) if fmt == "npz" else _load_csv(path)
-    return Recording(**arrays, geometry=geometry, meta=meta, source=str(path))
+    return Recording(**arrays, geometry=geometry, meta=meta, source=str(path), motor=motor)
 
 
 def _jsonable(x):
@@ -782,6 +1108,8 @@ def save(rec: Recording, path, overwrite: bool = False) -> None:
     if not path.parent.exists():
         raise FileNotFoundError(f"folder {str(path.parent)!r} does not exist")
     content = dict(rec.geometry)
+    if rec.motor:
+        content["motor"] = dict(rec.motor)
     if rec.meta:
         content["meta"] = _jsonable(rec.meta)
     text = json.dumps(content, indent=2, allow_nan=True) + "\n"
