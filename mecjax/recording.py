@@ -744,12 +744,15 @@ def stale_rows(rec: Recording) -> np.ndarray:
     Row ``k`` repeats the motion if every motion group present has exactly
     the values of row ``k - 1`` (bit for bit: a sensor's fresh reading of a
     moving robot never does). Within a run of such rows, starting after the
-    last fresh row ``j``, row ``k`` is *stale* if the inputs at ``k`` differ
-    from those at ``j`` (the robot was driven, but nothing was measured), or
-    if a position group (``phi`` or ``pose``) is present and the repeated
-    velocity (``phi_dot``, ``twist`` or ``yaw_rate``) is not zero (a moving
-    robot cannot hold its position). A robot at rest under constant inputs
-    repeats its motion too; that is not stale. Nor is one held still by
+    last fresh row ``j``, row ``k`` is *stale* if the input that acted just
+    before it (row ``k - 1``'s: an input sample acts until the next one)
+    differs from the one that acted before row ``j`` (row ``j - 1``'s; row
+    0's for ``j = 0``): the robot was driven differently, but nothing was
+    measured. It is stale too if a position group (``phi`` or ``pose``) is
+    present and the repeated velocity (``phi_dot``, ``twist`` or
+    ``yaw_rate``) is not zero (a moving robot cannot hold its position). A
+    robot at rest under constant inputs repeats its motion too; that is not
+    stale. Nor is one held still by
     static friction while its inputs change, though this rule flags it: its
     motion carries no information then either, so treating it as missing
     loses nothing.
@@ -771,12 +774,12 @@ def stale_rows(rec: Recording) -> np.ndarray:
     has_position = any(getattr(rec, g) is not None for g in _POSITION_GROUPS)
     moving = np.any(np.column_stack(velocity) != 0, axis=1) if (velocity and has_position) else np.zeros(rec.n, bool)
     out = []
-    fresh = 0
+    before_fresh = 0  # the row whose input acted just before the last fresh row
     for k in range(1, rec.n):
         if not same[k - 1]:
-            fresh = k
+            before_fresh = k - 1
             continue
-        if moving[k] or np.any(inputs[k] != inputs[fresh]):
+        if moving[k] or np.any(inputs[k - 1] != inputs[before_fresh]):
             out.append(k)
     return np.asarray(out, dtype=int)
 
