@@ -86,10 +86,14 @@ def align(series: dict, input_name: str, base: str = "input", rate: float | None
         keep = (candidates >= lo) & (candidates <= hi)
         times = candidates[keep]
         dropped = int(candidates.size - times.size)
-    else:
-        step = 1.0 / (rate * scale)
-        n = int(np.floor((hi - lo) / step + 1e-9)) + 1 if hi >= lo else 0
-        times = lo + np.arange(n) * step
+    else:  # the grid lo + k / rate, in stamp units (integer nanoseconds stay integers: exact comparisons)
+        span = float(hi - lo) * scale if hi >= lo else -1.0
+        n = int(np.floor(span * rate + 1e-9)) + 1 if span >= 0 else 0
+        offsets = np.arange(n) / (rate * scale)
+        if np.issubdtype(np.asarray(lo).dtype, np.integer):
+            offsets = np.round(offsets).astype(np.int64)
+        times = lo + offsets
+        times = times[times <= hi]
         dropped = 0
     if times.size < 2:
         late = max(firsts, key=firsts.get)
@@ -107,7 +111,7 @@ def align(series: dict, input_name: str, base: str = "input", rate: float | None
         if base == "input" and name == input_name:
             out[name] = v[keep]
         elif name in INPUT_FIELDS:
-            out[name] = _hold(rel(s), v, t)
+            out[name] = _hold(s, v, times)  # in stamp units: a sample at a grid time is that time's
         else:
             out[name] = _linear(rel(s), v, t)
     return t0, t, out, dropped
