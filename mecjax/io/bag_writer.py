@@ -64,7 +64,7 @@ def _default(ts, typename: str, **values):
 
 
 def write_bag(rec, path, *, storage: str = "mcap", t0_ns: int = 1_765_000_000_000_000_000,
-              joints=DEFAULT_JOINTS, mocap: bool = False, topics=None, skip_wheels=()):
+              joints=DEFAULT_JOINTS, mocap: bool = False, topics=None, skip_wheels=(), compress: bool = False):
     """Write ``rec`` as a rosbag2 folder at ``path`` (which must not exist).
 
     Args:
@@ -77,11 +77,12 @@ def write_bag(rec, path, *, storage: str = "mcap", t0_ns: int = 1_765_000_000_00
         topics: overrides of :data:`DEFAULT_TOPICS`.
         skip_wheels: JointState members (``"position"``, ``"velocity"``,
             ``"effort"``) to leave empty, as many drivers do.
+        compress: zstd compression (MCAP: of its chunks; sqlite3: of each message).
 
     Returns:
         The bag's folder (``Path``).
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
@@ -104,7 +105,11 @@ def write_bag(rec, path, *, storage: str = "mcap", t0_ns: int = 1_765_000_000_00
     def vec(x=0.0, y=0.0, z=0.0):
         return ts.types["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
 
-    with Writer(path, version=9, storage_plugin=plugin) as writer:
+    writer = Writer(path, version=9, storage_plugin=plugin)
+    if compress:
+        mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+        writer.set_compression(mode, CompressionFormat.ZSTD)
+    with writer:
         conn = {}
         per_wheel = any(getattr(rec, f) is not None for f in ("phi", "phi_dot")) or effort is not None
         if per_wheel:

@@ -1,0 +1,45 @@
+"""The example bag and map shipped for docs/your-robot.md: small, regenerable, and
+importing to the simulated recording that docs/examples/data/make_example_bag.py writes."""
+
+import importlib.util
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags", reason="the example bag needs the rosbags library (pip install 'mecjax[ros]')")
+
+from mecjax.io import import_log, mapping
+
+jax.config.update("jax_enable_x64", True)
+
+DATA = Path(__file__).resolve().parents[1] / "docs" / "examples" / "data"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("make_example_bag", DATA / "make_example_bag.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_example_bag_is_small():
+    files = list((DATA / "example_bag").iterdir())
+    assert sorted(p.name for p in files) == ["example_bag.mcap", "metadata.yaml"]
+    assert sum(p.stat().st_size for p in files) < 300 * 1024
+
+
+def test_example_bag_imports_to_the_simulation_it_was_made_from(tmp_path):
+    script = _script()
+    truth = script.example_recording()  # a fresh simulation, not the bag
+    shipped, report = import_log(DATA / "example_bag", DATA / "example_map.toml")
+    assert report["format"] == "rosbag2 (mcap)" and report["stale_rows"] == [] and report["dropped_samples"] == 0
+    np.testing.assert_allclose(shipped.t, truth.t, rtol=0, atol=1e-9)
+    for name in ("tau", "phi", "phi_dot", "pose", "twist", "yaw_rate"):
+        np.testing.assert_allclose(getattr(shipped, name), getattr(truth, name), rtol=1e-9, atol=1e-12, err_msg=name)
+    assert shipped.geometry == pytest.approx(truth.geometry, rel=1e-12)
+    # The script regenerates the same bag content.
+    fresh, _ = import_log(script.main(tmp_path / "again"), mapping.load(DATA / "example_map.toml"))
+    for name in ("t", "tau", "phi", "phi_dot", "pose", "twist", "yaw_rate"):
+        np.testing.assert_allclose(getattr(fresh, name), getattr(shipped, name), rtol=1e-9, atol=1e-12, err_msg=name)
