@@ -43,3 +43,16 @@ def test_example_bag_imports_to_the_simulation_it_was_made_from(tmp_path):
     fresh, _ = import_log(script.main(tmp_path / "again"), mapping.load(DATA / "example_map.toml"))
     for name in ("t", "tau", "phi", "phi_dot", "pose", "twist", "yaw_rate"):
         np.testing.assert_allclose(getattr(fresh, name), getattr(shipped, name), rtol=1e-9, atol=1e-12, err_msg=name)
+
+
+def test_the_guides_maps_parse(tmp_path):
+    """Every TOML map in docs/your-robot.md is a valid mapping (the guide shows working maps)."""
+    import re
+
+    guide = (DATA.parents[1] / "your-robot.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", guide, re.S)
+    assert len(blocks) >= 2
+    for k, block in enumerate(blocks):
+        (tmp_path / f"m{k}.toml").write_text(block)
+        mapping.load(tmp_path / f"m{k}.toml")
+    mapping.load(DATA / "example_map.toml")

@@ -103,9 +103,9 @@ def factor(unit, dimension: str, *, counts_per_rev=None, where: str = "unit") ->
     unit = unit.strip()
     found = dimension_of(unit)
     if found is None:
-        raise ValueError(f"{where}: unknown unit {unit!r} for a {dimension} (SI: {SI[dimension]!r})")
+        raise ValueError(f"{where}: unknown unit {unit!r}; expected a unit of {dimension} such as {SI[dimension]!r}")
     if found != dimension:
-        raise ValueError(f"{where}: {unit!r} is a unit of {found}, but this is a {dimension} (SI: {SI[dimension]!r})")
+        raise ValueError(f"{where}: {unit!r} is a unit of {found}; expected a unit of {dimension} such as {SI[dimension]!r}")
     if dimension in OTHER:
         return OTHER[dimension][unit]
     if dimension == "time":
