@@ -132,6 +132,46 @@ class RobotParams:
         values.update(overrides)
         return cls(**values)
 
+    @classmethod
+    def competition(cls, **overrides) -> "RobotParams":
+        """A 13 kg competition-class mecanum chassis (12 V gear motors, 96 mm wheels).
+
+        For simulated logs like a competition robot's (issue 13); the motors
+        are :meth:`MotorParams.gobilda_5203_312rpm`. Geometry: rolling radius
+        ``R + r = 0.048 m`` (96 mm mecanum wheels, split as ``R = 0.038``,
+        ``r = 0.010``; only the sum enters the models), wheel centres
+        0.23 m front to back and 0.27 m side to side (``s_x = 0.115``,
+        ``s_y = 0.135`` [m]). Masses: ``m_p = 12.0`` (chassis, motors,
+        battery), ``m_k = 0.25`` [kg] per wheel, 13 kg in all. Inertias,
+        estimated: ``I_k = m_k rho^2 / 2 = 2.88e-4`` [kg m^2] (the wheel as
+        a disc; the motors' rotors, reflected through the gearbox, would add
+        to it but the datasheet does not give their inertia); ``I_pzp =
+        0.21`` [kg m^2] (12 kg spread over a 0.30 m x 0.34 m plate:
+        ``m (a^2 + b^2) / 12``); ``I_kzp = m_k (s_x^2 + s_y^2) + m_k
+        (3 rho^2 + w^2) / 12 = 0.00806`` [kg m^2] (parallel axis, wheel
+        width ``w = 0.05 m``). ``f = 0.002`` [m], the paper's value.
+        Keyword arguments override single fields.
+        """
+        m_k, rho, s_x, s_y = 0.25, 0.048, 0.115, 0.135
+        values = dict(
+            R=0.038,
+            r=0.010,
+            s_x=s_x,
+            s_y=s_y,
+            m_p=12.0,
+            m_k=m_k,
+            I_k=0.5 * m_k * rho**2,
+            I_pzp=0.21,
+            I_kzp=m_k * (s_x**2 + s_y**2) + m_k * (3 * rho**2 + 0.05**2) / 12.0,
+            f=0.002,
+            g=9.81,
+        )
+        unknown = set(overrides) - set(values)
+        if unknown:
+            raise TypeError(f"unknown RobotParams field(s): {sorted(unknown)}")
+        values.update(overrides)
+        return cls(**values)
+
     def astype(self, dtype) -> "RobotParams":
         """The same parameters as JAX arrays of ``dtype`` (e.g. ``jnp.float32``)."""
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), self)
@@ -270,3 +310,73 @@ def stack(robots) -> RobotParams:
     if not robots:
         raise ValueError("stack needs at least one RobotParams")
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *robots)
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorParams:
+    """Constants of one DC gear motor, as the recording sidecar's ``motor`` holds them.
+
+    With the wheel speed ``phi_dot`` [rad/s], the duty ``u`` in [-1, 1] and
+    the supply ``V`` [V], the wheel torque is ``tau = G k_t (u V - G k_e
+    phi_dot) / R_a`` (back-EMF in the loop; issue 13's actuator model).
+
+    Attributes:
+        gear_ratio: ``G`` [-], motor turns per wheel turn.
+        k_t: torque constant at the motor [N m/A].
+        k_e: back-EMF constant at the motor [V s/rad].
+        resistance: armature resistance ``R_a`` [Ohm].
+        voltage: the rated supply [V] the constants were taken at.
+        friction_torque: the no-load (Coulomb) friction torque at the
+            wheel [N m], ``G k_t I_0`` from the no-load current ``I_0``.
+    """
+
+    gear_ratio: float
+    k_t: float
+    k_e: float
+    resistance: float
+    voltage: float
+    friction_torque: float = 0.0
+
+    @classmethod
+    def from_datasheet(cls, *, voltage, stall_torque, stall_current, no_load_speed, no_load_current,
+                       gear_ratio) -> "MotorParams":
+        """Constants from a gear motor's datasheet (all at the output shaft, at ``voltage``).
+
+        ``R_a = V / I_stall``; ``k_t = T_stall / (G I_stall)`` (so that the
+        model's stall torque ``G k_t V / R_a`` is the datasheet's, gearbox
+        losses included); ``k_e = (V - R_a I_0) / (G omega_0)`` (so that the
+        no-load speed is the datasheet's); ``friction_torque = G k_t I_0``.
+        ``k_t < k_e`` (in SI they would be equal for a lossless motor and
+        gearbox) measures those losses at stall.
+
+        Args:
+            voltage: [V]; stall_torque: [N m] at the output; stall_current: [A];
+            no_load_speed: [rad/s] at the output; no_load_current: [A];
+            gear_ratio: [-].
+
+        Returns:
+            The :class:`MotorParams`.
+        """
+        resistance = voltage / stall_current
+        k_t = stall_torque / (gear_ratio * stall_current)
+        k_e = (voltage - resistance * no_load_current) / (gear_ratio * no_load_speed)
+        return cls(gear_ratio=gear_ratio, k_t=k_t, k_e=k_e, resistance=resistance, voltage=voltage,
+                   friction_torque=gear_ratio * k_t * no_load_current)
+
+    @classmethod
+    def gobilda_5203_312rpm(cls) -> "MotorParams":
+        """goBILDA 5203 series Yellow Jacket planetary gear motor, 19.2:1, 312 rpm (5203-2402-0019).
+
+        From its product page, at 12 V: stall torque 24.3 kg cm (338 oz in)
+        = 2.383 N m, stall current 9.2 A, no-load speed 312 rpm = 32.67
+        rad/s, no-load current 0.25 A, gear ratio 19.2:1 (encoder: 537.7
+        counts per output revolution). Gives ``R_a = 1.304 Ohm``, ``k_t =
+        0.01349 N m/A``, ``k_e = 0.01861 V s/rad``, a stall torque of 2.383
+        N m and a no-load friction torque of 0.0648 N m at the wheel.
+        """
+        return cls.from_datasheet(voltage=12.0, stall_torque=24.3 * 9.80665e-2, stall_current=9.2,
+                                  no_load_speed=312.0 * 2.0 * np.pi / 60.0, no_load_current=0.25, gear_ratio=19.2)
+
+    def to_sidecar(self) -> dict:
+        """The recording sidecar's ``motor`` entry: ``gear_ratio``, ``k_t``, ``k_e``, ``resistance``."""
+        return {"gear_ratio": self.gear_ratio, "k_t": self.k_t, "k_e": self.k_e, "resistance": self.resistance}

@@ -182,3 +182,25 @@ def test_contract_names():
     assert recording.CSV_COLUMNS["twist"] == ("v_x", "v_y", "beta_dot")
     assert recording.INPUT_KINDS == {"tau": ("tau",), "current": ("current",), "duty": ("duty", "voltage")}
     assert tuple(recording.MOTOR_KEYS) == ("gear_ratio", "k_t", "k_e", "resistance", "zero_power")
+
+
+def test_competition_preset_and_its_motor_in_the_sidecar(tmp_path):
+    """RobotParams.competition(): 13 kg, 96 mm wheels, 0.23 m x 0.27 m; the goBILDA 5203 312 rpm
+    motor's constants reproduce its datasheet's stall torque and no-load speed (hand values)."""
+    from mecjax.params import MotorParams
+
+    p = mecjax.RobotParams.competition()
+    assert float(p.m_pc) == pytest.approx(13.0)
+    assert float(p.rho) == pytest.approx(0.048) and 2 * p.s_x == pytest.approx(0.23) and 2 * p.s_y == pytest.approx(0.27)
+    assert mecjax.RobotParams.competition(m_p=14.0).m_p == 14.0
+    with pytest.raises(TypeError, match="unknown RobotParams field"):
+        mecjax.RobotParams.competition(mass=13.0)
+    m = MotorParams.gobilda_5203_312rpm()
+    stall = m.gear_ratio * m.k_t * m.voltage / m.resistance  # [N m] at the wheel, u = 1, phi_dot = 0
+    assert stall == pytest.approx(24.3 * 0.0980665, rel=1e-12)  # 24.3 kg cm
+    # No load: V = R_a I_0 + G k_e omega_0, with I_0 = 0.25 A and omega_0 = 312 rpm.
+    assert (12.0 - m.resistance * 0.25) / (m.gear_ratio * m.k_e) == pytest.approx(312 * 2 * np.pi / 60, rel=1e-12)
+    assert m.resistance == pytest.approx(12.0 / 9.2) and m.k_t < m.k_e
+    rec = odometry_log(motor={**m.to_sidecar(), "zero_power": "coast"})
+    save(rec, tmp_path / "run.npz")
+    assert load(tmp_path / "run.npz").motor == {**m.to_sidecar(), "zero_power": "coast"}
