@@ -375,6 +375,9 @@ def test_bad_bags_name_the_topic(tmp_path, sim):
     m["fields"]["current"] = {"topic": "/wheels/joint_states", "member": "velocity"}
     m["wheels"]["joints"] = ["fl", *JOINTS[1:]]
     check(m, r"topic '/wheels/joint_states', message 1: no joint 'fl' \(wheels\.joints\)")
+    m = json.loads(json.dumps(base))
+    m["time"] = {"column": "t"}
+    check(m, r"time\.column: only for CSV logs")
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
     check(base, r"junk\.mcap: cannot read as a ROS 2 bag", source=tmp_path / "junk.mcap")
 
@@ -390,6 +393,9 @@ def test_bad_csv_logs_name_the_column(tmp_path):
         import_log(tmp_path / "log.csv", mapping.parse(m))
     (tmp_path / "log.csv").write_text("t,a,x\n0,1,2\n0,1,2\n")
     with pytest.raises(ValueError, match=r"column 't' must be strictly increasing: row 2 \(line 3\)"):
+        import_log(tmp_path / "log.csv", mapping.parse(m))
+    m["time"] = {"stamp": "receive"}
+    with pytest.raises(ValueError, match=r"time\.stamp: only for ROS 2 bags; .*log\.csv is a CSV file"):
         import_log(tmp_path / "log.csv", mapping.parse(m))
     m["fields"]["tau"] = {"topic": "/x"}
     m["wheels"] = {"joints": JOINTS}

@@ -82,7 +82,8 @@ def run(args) -> int:
             rec, report = import_log(source, m)
         meta = dict(rec.meta)
         meta["command"] = "mecjax import"
-        meta["provenance"] = provenance.record(argv=getattr(args, "argv", None), inputs=inputs, started=started)
+        # The map is hashed here; the log (perhaps gigabytes) once, under meta.import.sha256.
+        meta["provenance"] = provenance.record(argv=getattr(args, "argv", None), inputs=[map_path], started=started)
         rec = rec.replace(meta=meta)
         with stages.stage("writing the recording"):
             recording.save(rec, outputs.path(out))

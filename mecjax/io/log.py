@@ -89,6 +89,12 @@ def import_log(source, mapping) -> tuple[recording.Recording, dict]:
         raise ValueError(f"{source}: not a ROS 2 bag (a folder with metadata.yaml, a .db3 or .mcap file) or a .csv file")
     if not is_bag and True in kinds:
         raise ValueError(f"{source} is a CSV file, but the map gives bag topics (fields.*.topic); give columns")
+    if is_bag:
+        csv_keys = [k for k in ("column", "unit") if k in (mapping.raw.get("time") or {})]
+        if csv_keys:
+            raise ValueError(f"time.{csv_keys[0]}: only for CSV logs; {source} is a ROS 2 bag (stamps in ns)")
+    elif mapping.stamp != "header" or "stamp" in (mapping.raw.get("time") or {}):
+        raise ValueError(f"time.stamp: only for ROS 2 bags; {source} is a CSV file (its times are time.column)")
     main_input = mapping.input_kind  # the field whose stamps are the time base ("duty", not "voltage")
     if is_bag:
         samples, info = bag.read(source, mapping)

@@ -147,9 +147,12 @@ def _read(path: Path) -> dict:
     suffix = path.suffix.lower()
     if not path.exists():
         raise FileNotFoundError(f"no such mapping file: {str(path)!r}")
-    text = path.read_bytes().decode("utf-8-sig", errors="strict") if path.is_file() else None
-    if text is None:
+    if not path.is_file():
         raise ValueError(f"{path}: is not a file")
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     if suffix == ".toml":
         try:
             import tomllib
