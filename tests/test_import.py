@@ -411,3 +411,15 @@ def test_the_parser_registers_import():
     importer.add_parser(sub)
     args = parser.parse_args(["import", "bag/", "--map", "m.toml", "--out", "r.npz"])
     assert args.func is importer.run and args.source == "bag/" and not args.overwrite
+
+
+def test_a_topic_without_messages_is_named(tmp_path, sim):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    with Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        w.add_connection("/wheels/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
+        w.add_connection("/mocap/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
+    with pytest.raises(ValueError, match=r"topic '/wheels/joint_states' has no messages"):
+        import_log(tmp_path / "b", mapping.parse(bag_map(sim)))
