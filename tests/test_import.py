@@ -299,6 +299,17 @@ def test_stale_rows_are_reported_and_kept(tmp_path, monkeypatch, capsys, sim):
     assert back.n == rec.n  # kept, not removed
     assert back.meta["import"]["stale_rows"] == [41, 42, 121]
     assert "irregular" in out
+    # Resampled to a grid, the stale rows are still counted in the file, before resampling.
+    text = (tmp_path / "m.toml").read_text()
+    (tmp_path / "rate.toml").write_text(text.replace('input = "duty"', 'input = "duty"\n\n[time]\nbase = "rate"\nrate = 40.0'))
+    grid, report = import_log(tmp_path / "log.csv", tmp_path / "rate.toml")
+    assert grid.is_uniform() and report["stale_rows"] == [41, 42, 121]
+    assert "before resampling" in report["stale_rows_of"]
+    # read_recording: a recording file, or a log with its map.
+    from mecjax.io import read_recording
+
+    np.testing.assert_array_equal(read_recording(tmp_path / "rec.csv").pose, back.pose)
+    np.testing.assert_array_equal(read_recording(tmp_path / "log.csv", tmp_path / "rate.toml").t, grid.t)
 
 
 # ----------------------------------------------------------------------

@@ -90,8 +90,9 @@ def run(args) -> int:
     if report["stale"].size:
         warn(
             args,
-            f"{source}: {recording.describe_rows(report['stale'])} (motion repeated while the inputs changed: "
-            "the logger repeated a sample); they are kept, listed under meta.import.stale_rows",
+            f"{source}: {recording.describe_rows(report['stale'])} of {report['stale_rows_of']} (motion repeated "
+            "while the inputs changed: the logger repeated a sample); they are kept, listed under "
+            "meta.import.stale_rows",
         )
     dropped = report["dropped_samples"]
     print(

@@ -13,6 +13,6 @@ Example::
     rec, report = import_log("run_2026_12_16/", "robot.toml")
 """
 
-from .log import import_log
+from .log import import_log, read_recording
 
-__all__ = ["import_log"]
+__all__ = ["import_log", "read_recording"]

@@ -17,7 +17,7 @@ import numpy as np
 from .. import recording
 from . import bag, mapping as mapping_mod, table, timebase
 
-__all__ = ["import_log", "source_sha256"]
+__all__ = ["import_log", "read_recording", "source_sha256"]
 
 
 
@@ -67,9 +67,12 @@ def import_log(source, mapping) -> tuple[recording.Recording, dict]:
     Returns:
         ``(rec, report)``: the :class:`~mecjax.recording.Recording` (its
         ``meta["import"]`` holds ``source``, ``format``, ``sha256``,
-        ``files``, ``map``, ``time_base``, ``t0``, ``dropped_samples`` and
-        ``stale_rows``, 1-based), and ``report``, the same dict plus
-        ``stale`` (the 0-based stale row indices) for messages.
+        ``files``, ``map``, ``time_base``, ``t0``, ``dropped_samples``,
+        ``stale_rows`` (1-based) and ``stale_rows_of`` (which rows those
+        are: a CSV file resampled to a rate grid has them counted in the
+        file, before resampling; otherwise in the recording), and
+        ``report``, the same dict plus ``stale`` (the 0-based stale row
+        indices) for messages.
 
     Raises:
         FileNotFoundError: no such source or mapping file.
@@ -152,7 +155,35 @@ def import_log(source, mapping) -> tuple[recording.Recording, dict]:
                                   meta=meta, source=str(source))
     except ValueError as exc:
         raise ValueError(f"{exc} (after applying the map's units and signs)") from None
-    stale = recording.stale_rows(rec)
+    if not is_bag and mapping.time_base == "rate":
+        # A logger's repeated rows are rows of its file: look for them before resampling smears them.
+        raw = {name: (v[:, 0] if name in ("voltage", "yaw_rate") else v) for name, (_, v) in series.items()}
+        t_raw = series[main_input][0]
+        stale = recording.stale_rows(recording.Recording(t=t_raw - t_raw[0], **raw, source=str(source)))
+        report["stale_rows_of"] = "the CSV file's data rows (row k is line k + 1), before resampling"
+    else:
+        stale = recording.stale_rows(rec)
+        report["stale_rows_of"] = "the recording's rows" + (" (row k is line k + 1 of the CSV file)" if not is_bag else "")
     report["stale_rows"] = [int(k) + 1 for k in stale]
     rec = rec.replace(meta={**rec.meta, "import": report})
     return rec, {**report, "stale": stale}
+
+
+def read_recording(source, map=None) -> recording.Recording:  # noqa: A002 - the CLI's --map
+    """A recording from a recording file, or from a log with its mapping file.
+
+    For commands that take either (``mecjax identify REC.npz`` or
+    ``mecjax identify run/ --map robot.toml``).
+
+    Args:
+        source: a recording (``.npz``/``.csv`` with its sidecar) when ``map`` is
+            ``None``; else a log that :func:`import_log` reads.
+        map: the mapping file, or ``None``.
+
+    Returns:
+        The :class:`~mecjax.recording.Recording` (stale rows, if any, are
+        listed under ``meta["import"]["stale_rows"]``).
+    """
+    if map is None:
+        return recording.load(source)
+    return import_log(source, map)[0]
