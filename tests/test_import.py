@@ -434,3 +434,27 @@ def test_a_topic_without_messages_is_named(tmp_path, sim):
         w.add_connection("/mocap/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
     with pytest.raises(ValueError, match=r"topic '/wheels/joint_states' has no messages"):
         import_log(tmp_path / "b", mapping.parse(bag_map(sim)))
+
+
+@pytest.mark.parametrize(
+    "unit, dimension, cpr, si",
+    [
+        ("in", "length", None, 0.0254),
+        ("mm", "length", None, 1e-3),
+        ("deg", "angle", None, math.pi / 180),
+        ("ticks", "angle", 537.7, 2 * math.pi / 537.7),
+        ("rpm", "angular rate", None, 2 * math.pi / 60),
+        ("ticks/s", "angular rate", 2048, 2 * math.pi / 2048),
+        ("deg/ms", "angular rate", None, math.pi / 180 * 1000),
+        ("in/s", "speed", None, 0.0254),
+        ("us", "time", None, 1e-6),
+        ("ns", "time", None, 1e-9),
+        ("percent", "duty", None, 0.01),
+        ("mV", "voltage", None, 1e-3),
+        ("N mm", "torque", None, 1e-3),
+    ],
+)
+def test_unit_factors_by_hand(unit, dimension, cpr, si):
+    from mecjax.io import units
+
+    assert units.factor(unit, dimension, counts_per_rev=cpr) == pytest.approx(si, rel=1e-15)

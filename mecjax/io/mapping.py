@@ -62,7 +62,7 @@ from . import units
 
 __all__ = ["Mapping", "FieldMap", "load", "parse", "FIELDS", "PER_WHEEL"]
 
-# Recording field -> its column names (from mecjax.recording.CSV_COLUMNS); the fields a map may feed.
+# The recording fields a map may feed (their columns: mecjax.recording.CSV_COLUMNS).
 FIELDS = ("tau", "current", "duty", "voltage", "phi", "phi_dot", "pose", "twist", "yaw_rate")
 PER_WHEEL = ("tau", "current", "duty", "phi", "phi_dot")
 _TOP_KEYS = ("input", "time", "wheels", "fields", "geometry", "motor", "meta")
@@ -256,9 +256,8 @@ def _field(name, spec, wheel_signs, where) -> FieldMap:
     elif topic is not None and name in PER_WHEEL:
         member = _DEFAULT_MEMBER[name]
     unit = spec.get("unit")
-    dims = [units.DIMENSIONS[c] if c in units.DIMENSIONS else units.DIMENSIONS[name] for c in cols]
-    if name in PER_WHEEL or name in ("voltage",):
-        dims = [units.DIMENSIONS[name]] * width
+    # Each column's dimension: pose and twist by column (x, y, beta; v_x, v_y, beta_dot), others by field.
+    dims = [units.DIMENSIONS[c] for c in cols] if name in ("pose", "twist") else [units.DIMENSIONS[name]] * width
     if unit is None:
         unit_list = [units.SI[d] for d in dims]
     elif isinstance(unit, str):

@@ -41,7 +41,6 @@ DIMENSIONS = {
     "v_y": "speed",
     "beta_dot": "angular rate",
     "yaw_rate": "angular rate",
-    "geometry": "length",
 }
 SI = {"time": "s", "torque": "N m", "current": "A", "voltage": "V", "duty": "fraction", "angle": "rad",
       "length": "m", "angular rate": "rad/s", "speed": "m/s"}
