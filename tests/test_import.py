@@ -22,7 +22,6 @@ from mecjax.io import import_log, mapping
 from mecjax.io.bag_writer import DEFAULT_JOINTS, write_bag
 from mecjax.simulation import simulate_excitation
 
-jax.config.update("jax_enable_x64", True)
 
 JOINTS = list(DEFAULT_JOINTS)
 
@@ -458,3 +457,15 @@ def test_unit_factors_by_hand(unit, dimension, cpr, si):
     from mecjax.io import units
 
     assert units.factor(unit, dimension, counts_per_rev=cpr) == pytest.approx(si, rel=1e-15)
+
+
+def test_list_shows_topics_types_and_joint_names(tmp_path, monkeypatch, capsys, sim):
+    write_bag(sim.slice(0, 7), tmp_path / "b", storage="sqlite3", mocap=True)
+    status, out, err = run_cli(monkeypatch, capsys, tmp_path / "b", "--list")
+    assert status == 0, err
+    assert out.splitlines() == [
+        "/mocap/pose  geometry_msgs/msg/PoseStamped  7 messages",
+        "/wheels/joint_states  sensor_msgs/msg/JointState  7 messages  joints " + ", ".join(JOINTS),
+    ]
+    status, out, err = run_cli(monkeypatch, capsys, tmp_path / "b", "--out", tmp_path / "r.npz")
+    assert status == 2 and "--map required (or --list" in err

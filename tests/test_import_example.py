@@ -4,7 +4,6 @@ importing to the simulated recording that docs/examples/data/make_example_bag.py
 import importlib.util
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 
@@ -12,7 +11,6 @@ pytest.importorskip("rosbags", reason="the example bag needs the rosbags library
 
 from mecjax.io import import_log, mapping
 
-jax.config.update("jax_enable_x64", True)
 
 DATA = Path(__file__).resolve().parents[1] / "docs" / "examples" / "data"
 

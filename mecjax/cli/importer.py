@@ -5,6 +5,7 @@ Examples::
     mecjax import run_2026_12_16/ --map robot.toml --out run.npz
     mecjax import run.mcap --map robot.yaml --out run.csv --overwrite
     mecjax import log.csv --map csv_map.toml --out run.npz
+    mecjax import run_2026_12_16/ --list          # the bag's topics, types and joint names
 
 The mapping file is explained field by field in ``docs/your-robot.md``.
 """
@@ -36,9 +37,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("source", metavar="SOURCE", help="the log: a rosbag2 folder, a .db3 / .mcap file, or a .csv file")
-    p.add_argument("--map", required=True, metavar="MAP", help="the mapping file (.toml, .yaml or .yml)")
-    p.add_argument("--out", required=True, metavar="REC", help="output recording, ending in .npz or .csv")
+    p.add_argument("--map", metavar="MAP", help="the mapping file (.toml, .yaml or .yml); required unless --list")
+    p.add_argument("--out", metavar="REC", help="output recording, ending in .npz or .csv; required unless --list")
     p.add_argument("--overwrite", action="store_true", help="replace an existing REC and its sidecar")
+    p.add_argument("--list", action="store_true",
+                   help="only list the bag's topics (type, message count, JointState names), to write the map")
     p.set_defaults(func=run)
     return p
 
@@ -48,7 +51,7 @@ def run(args) -> int:
 
     Args:
         args: the parsed ``argparse.Namespace`` (``source``, ``map``,
-            ``out``, ``overwrite``, optionally ``quiet``).
+            ``out``, ``overwrite``, ``list``, optionally ``quiet``).
 
     Returns:
         0 on success. A bad map or log raises ``ValueError`` (one line
@@ -64,6 +67,13 @@ def run(args) -> int:
     from .messages import warn
     from .progress import Stages
 
+    if getattr(args, "list", False):
+        return _list(args.source)
+    missing = [flag for flag, value in (("--map", args.map), ("--out", args.out)) if not value]
+    if missing:
+        from ..outputs import UsageError
+
+        raise UsageError(f"{' and '.join(missing)} required (or --list to see what the bag holds)")
     out = Path(args.out)
     if out.suffix.lower() not in (".npz", ".csv"):
         raise ValueError(f"--out must end in .npz or .csv, got {args.out!r}")
@@ -100,4 +110,14 @@ def run(args) -> int:
         f"{'' if rec.is_uniform() else ', irregular'}), input {rec.input_kind}, groups {', '.join(rec.groups)}, "
         f"from {report['format']}" + (f"; {dropped} input sample(s) outside the motion's span dropped" if dropped else "")
     )
+    return 0
+
+
+def _list(source) -> int:
+    """Print each topic of the bag ``source``: name, type, messages, JointState names."""
+    from ..io import bag
+
+    for entry in bag.describe(source):
+        names = f"  joints {', '.join(entry['names'])}" if "names" in entry else ""
+        print(f"{entry['topic']}  {entry['type']}  {entry['messages']} messages{names}")
     return 0

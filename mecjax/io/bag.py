@@ -206,3 +206,44 @@ def _read_open(reader, path, mapping):
 
 def _files(path: Path) -> list:
     return sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+
+
+def describe(path) -> list[dict]:
+    """What a bag holds, to write its map: per topic its ``topic``, ``type``,
+    ``messages`` and, for a ``sensor_msgs/msg/JointState`` topic, the joint
+    ``names`` of its first message.
+
+    Args:
+        path: a rosbag2 folder, or a ``.db3`` / ``.mcap`` file.
+
+    Returns:
+        One dict per topic, in name order.
+
+    Raises:
+        ValueError: an unreadable bag (naming it).
+    """
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ModuleNotFoundError:
+        raise ValueError("reading ROS 2 bags needs the rosbags library: pip install 'mecjax[ros]'") from None
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such bag: {str(path)!r}")
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:
+        raise ValueError(f"{path}: cannot read as a ROS 2 bag ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    try:
+        out = {}
+        for c in reader.connections:
+            entry = out.setdefault(c.topic, {"topic": c.topic, "type": c.msgtype, "messages": 0})
+            entry["messages"] += c.msgcount
+            if c.msgtype == JOINT_STATE and "names" not in entry:
+                for conn, _, raw in reader.messages(connections=[c]):
+                    entry["names"] = list(reader.deserialize(raw, conn.msgtype).name)
+                    break
+        return [out[t] for t in sorted(out)]
+    finally:
+        reader.close()
