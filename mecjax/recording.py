@@ -302,7 +302,14 @@ class Recording:
 
     @property
     def groups(self) -> tuple[str, ...]:
-        """The motion groups present, in the order ``phi, phi_dot, pose, twist, yaw_rate``."""
+        """The encoder and motion-capture groups present, in the order ``phi, phi_dot, pose``
+        (:data:`MOTION_GROUPS`: what the estimators read today; :attr:`motion_groups`
+        adds ``twist`` and ``yaw_rate``)."""
+        return tuple(g for g in MOTION_GROUPS if getattr(self, g) is not None)
+
+    @property
+    def motion_groups(self) -> tuple[str, ...]:
+        """All motion groups present, in the order ``phi, phi_dot, pose, twist, yaw_rate``."""
         return tuple(g for g in ALL_MOTION_GROUPS if getattr(self, g) is not None)
 
     @property
@@ -346,7 +353,7 @@ class Recording:
         if not any(getattr(self, g) is not None for g in groups):
             raise ValueError(
                 f"{prefix}{what} reads the motion group(s) {', '.join(groups)}; this recording has only "
-                f"{', '.join(self.groups)}"
+                f"{', '.join(self.motion_groups)}"
             )
 
     @property
@@ -394,7 +401,7 @@ class Recording:
         return {name: getattr(self, name) for name in ARRAYS if getattr(self, name) is not None}
 
     def __repr__(self) -> str:
-        groups = ", ".join(self.groups)
+        groups = ", ".join(self.motion_groups)
         return (f"Recording(n={self.n}, duration={self.duration:g} s, input={self.input_kind}, groups=({groups}), "
                 f"geometry={self.geometry})")
 
@@ -767,7 +774,7 @@ def stale_rows(rec: Recording) -> np.ndarray:
         The stale rows' 0-based sample indices (K,) int, increasing
         (``describe_rows`` names them 1-based for people).
     """
-    motion = np.column_stack([getattr(rec, g).reshape(rec.n, -1) for g in rec.groups])
+    motion = np.column_stack([getattr(rec, g).reshape(rec.n, -1) for g in rec.motion_groups])
     inputs = rec.inputs
     same = np.all(motion[1:] == motion[:-1], axis=1)  # row k+1 repeats row k
     velocity = [getattr(rec, g).reshape(rec.n, -1) for g in _VELOCITY_GROUPS if getattr(rec, g) is not None]

@@ -147,7 +147,7 @@ def test_odometry_imu_battery_bag_with_jittered_times(tmp_path, sim):
     np.testing.assert_array_equal(back.yaw_rate, rec.yaw_rate)
     assert back.geometry["R"] == 0.05 and back.geometry["r"] == 0.0
     assert back.motor == {"gear_ratio": 19.2, "zero_power": "brake"}
-    assert back.input_kind == "duty" and back.groups == ("pose", "twist", "yaw_rate")
+    assert back.input_kind == "duty" and back.motion_groups == ("pose", "twist", "yaw_rate")
     assert report["topics"]["/odom"] == {"type": "nav_msgs/msg/Odometry", "messages": sim.n}
 
 

@@ -37,7 +37,8 @@ def odometry_log(n=40, seed=0, **changes):
 def test_duty_odometry_recording_properties():
     rec = odometry_log()
     assert rec.input_kind == "duty"
-    assert rec.groups == ("pose", "twist", "yaw_rate")
+    assert rec.motion_groups == ("pose", "twist", "yaw_rate")
+    assert rec.groups == ("pose",)  # what the estimators read today
     assert rec.inputs.shape == (40, 5)
     assert rec.tau is None
     assert not rec.is_uniform()  # irregular times are accepted as they are
@@ -204,3 +205,17 @@ def test_competition_preset_and_its_motor_in_the_sidecar(tmp_path):
     rec = odometry_log(motor={**m.to_sidecar(), "zero_power": "coast"})
     save(rec, tmp_path / "run.npz")
     assert load(tmp_path / "run.npz").motor == {**m.to_sidecar(), "zero_power": "coast"}
+
+
+def test_estimators_refuse_an_odometry_twist_only_recording_by_name():
+    """``groups`` stays the groups the estimators read (phi, phi_dot, pose), so a torque
+    recording with only the new twist group is refused as having no motion, not fitted on nothing."""
+    from identification import fit_least_squares
+    from identification.output_error import fit_output_error
+
+    rec = odometry_log(duty=None, voltage=None, tau=np.ones((40, 4)), pose=None, t=np.arange(40) * 0.02)
+    assert rec.groups == () and rec.motion_groups == ("twist", "yaw_rate")
+    with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
+        fit_least_squares([rec])
+    with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
+        fit_output_error([rec])

@@ -107,7 +107,7 @@ def run(args) -> int:
     dropped = report["dropped_samples"]
     print(
         f"wrote {out} and {side}: {rec.n} samples over {rec.duration:g} s (mean {rec.sample_rate:.4g} Hz"
-        f"{'' if rec.is_uniform() else ', irregular'}), input {rec.input_kind}, groups {', '.join(rec.groups)}, "
+        f"{'' if rec.is_uniform() else ', irregular'}), input {rec.input_kind}, groups {', '.join(rec.motion_groups)}, "
         f"from {report['format']}" + (f"; {dropped} input sample(s) outside the motion's span dropped" if dropped else "")
     )
     return 0
