@@ -347,12 +347,12 @@ class Recording:
             names = {"tau": "tau (wheel torques)", "current": "current (motor currents)",
                      "duty": "duty with voltage (duty cycles and supply voltage)"}
             raise ValueError(
-                f"{prefix}{what} supports the input kind(s) {', '.join(names[k] for k in inputs)}; this recording's "
+                f"{prefix}{what}: supported input kind(s) {', '.join(names[k] for k in inputs)}; this recording's "
                 f"input is {names[self.input_kind]}"
             )
         if not any(getattr(self, g) is not None for g in groups):
             raise ValueError(
-                f"{prefix}{what} reads the motion group(s) {', '.join(groups)}; this recording has only "
+                f"{prefix}{what}: motion group(s) read {', '.join(groups)}; this recording has only "
                 f"{', '.join(self.motion_groups)}"
             )
 
@@ -364,7 +364,18 @@ class Recording:
         ``None`` there means a torque function, whose samples are best read as
         ``"linear"``); a log without it is taken as zero-order hold, which is
         what a motor controller applies and what logs record.
+
+        Only a torque recording has it: for a ``current`` or ``duty``
+        recording this raises ``ValueError`` naming its input kind, which is
+        how the estimators (which ask for it first) refuse such recordings
+        until they model an actuator.
         """
+        if self.tau is None:
+            try:
+                self.require("mecjax's estimators (least squares, output error) and the replay of recorded inputs")
+            except ValueError as exc:
+                raise ValueError(f"{exc}; current and duty inputs need an actuator model, which mecjax does not "
+                                 "have yet") from None
         hold = (self.meta or {}).get("hold", "zoh") if isinstance(self.meta, dict) else "zoh"
         return "linear" if hold is None else str(hold)
 

@@ -168,11 +168,11 @@ def test_stale_rows_hand_cases():
 
 def test_require_refuses_unsupported_kinds_by_name():
     rec = odometry_log()
-    with pytest.raises(ValueError, match=r"least squares supports the input kind\(s\) tau \(wheel torques\); "
+    with pytest.raises(ValueError, match=r"least squares: supported input kind\(s\) tau \(wheel torques\); "
                                          r"this recording's input is duty with voltage"):
         rec.require("least squares")
     tau_rec = odometry_log(duty=None, voltage=None, tau=np.zeros((40, 4)), pose=None)
-    with pytest.raises(ValueError, match=r"reads the motion group\(s\) phi, phi_dot, pose; this recording has only twist"):
+    with pytest.raises(ValueError, match=r"output error: motion group\(s\) read phi, phi_dot, pose; this recording has only twist"):
         tau_rec.require("output error")
     odometry_log(duty=None, voltage=None, tau=np.zeros((40, 4))).require("least squares")  # pose: accepted
 
@@ -218,4 +218,20 @@ def test_estimators_refuse_an_odometry_twist_only_recording_by_name():
     with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
         fit_least_squares([rec])
     with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
+        fit_output_error([rec])
+
+
+def test_estimators_refuse_a_duty_recording_by_its_input_kind():
+    """Both estimators ask the recording for its torque hold first; a duty recording has none."""
+    from identification import fit_least_squares
+    from identification.output_error import fit_output_error
+
+    rec = odometry_log(t=np.arange(40) * 0.02, phi=np.zeros((40, 4)))
+    pattern = (r"estimators \(least squares, output error\) .*: supported input kind\(s\) tau \(wheel torques\); "
+               r"this recording's input is duty with voltage .*need an actuator model")
+    with pytest.raises(ValueError, match=pattern):
+        rec.torque_hold
+    with pytest.raises(ValueError, match=pattern):
+        fit_least_squares([rec])
+    with pytest.raises(ValueError, match=pattern):
         fit_output_error([rec])
