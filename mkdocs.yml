@@ -32,6 +32,7 @@ nav:
   - Identification:
       - Overview: identification.md
       - Recording data on a real robot: recording-data.md
+      - Your robot (bags and CSV logs): your-robot.md
       - The identification study: identification_study.md
   - Examples:
       - Batch simulation: examples/batch_simulation.ipynb

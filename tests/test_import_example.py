@@ -54,3 +54,20 @@ def test_the_guides_maps_parse(tmp_path):
         (tmp_path / f"m{k}.toml").write_text(block)
         mapping.load(tmp_path / f"m{k}.toml")
     mapping.load(DATA / "example_map.toml")
+
+
+def test_identify_reads_the_bag_with_the_map(tmp_path):
+    """``mecjax identify BAG --map MAP`` fits the same recording as ``import`` then ``identify``."""
+    import json
+
+    from mecjax.cli import main
+
+    bag, map_file = DATA / "example_bag", DATA / "example_map.toml"
+    assert main(["import", str(bag), "--map", str(map_file), "--out", str(tmp_path / "run.npz")]) == 0
+    assert main(["identify", str(tmp_path / "run.npz"), "--out", str(tmp_path / "a"), "--no-figures"]) == 0
+    assert main(["identify", str(bag), "--map", str(map_file), "--out", str(tmp_path / "b"), "--no-figures"]) == 0
+    a, b = (json.loads((tmp_path / d / "result.json").read_text()) for d in "ab")
+    for name in ("m_pc", "I_pc", "I_k", "f"):
+        assert b["parameters"][name]["value"] == pytest.approx(a["parameters"][name]["value"], rel=1e-12)
+    hashed = {Path(i["path"]).name for i in b["provenance"]["inputs"]}
+    assert {"example_bag", "example_map.toml"} <= hashed

@@ -35,7 +35,7 @@ from .messages import warn
 from ..outputs import OutputExistsError, UsageError
 
 # Module names in this package, one per command, in the order of --help.
-COMMANDS = ("demo", "reproduce", "simulate", "identify", "bench")
+COMMANDS = ("demo", "reproduce", "simulate", "importer", "identify", "bench")
 
 __all__ = ["COMMANDS", "OutputExistsError", "UsageError", "build_parser", "main"]
 

@@ -49,7 +49,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "one or more recordings (NAME.npz or NAME.csv with the sidecar NAME.json holding the geometry)."
         ),
     )
-    p.add_argument("recordings", nargs="+", metavar="RECORDING", help="recording files of one robot")
+    p.add_argument("recordings", nargs="+", metavar="RECORDING",
+                   help="recording files of one robot (or logs: ROS 2 bags, CSV files, with --map)")
+    p.add_argument("--map", metavar="MAP", default=None,
+                   help="a mapping file (.toml/.yaml, see docs/your-robot.md): read each RECORDING (and HELDOUT) "
+                        "as a log, as `mecjax import` does")
     p.add_argument("--model", choices=("rigid", "paper"), default="rigid", help="model to fit (default: rigid)")
     p.add_argument("--method", choices=METHODS, default="ls",
                    help="ls: inverse-dynamics least squares; output-error: simulation-error fit (default: ls)")
@@ -90,12 +94,12 @@ def figure_names(n_fit: int, n_validate: int, *, trace: bool = True) -> list[str
     return names(n_fit, n_validate, trace=trace)
 
 
-def _load(paths, overrides):
-    from mecjax import recording
+def _load(paths, overrides, map_file=None):
+    from mecjax.io.log import read_recording
 
     recs = []
     for path in paths:
-        rec = recording.load(path)
+        rec = read_recording(path, map_file)
         if overrides:
             rec = rec.replace(geometry={**rec.geometry, **overrides})
         missing = [k for k in ("R", "r", "s_x", "s_y") if k not in rec.geometry]
@@ -108,7 +112,7 @@ def _load(paths, overrides):
 
 
 def input_files(paths) -> list[Path]:
-    """The files a command reads for recordings ``paths``: each data file and its sidecar."""
+    """The files a command reads for recordings ``paths``: each data file (or log) and its sidecar."""
     from mecjax import recording
 
     files = []
@@ -267,12 +271,12 @@ def run(args) -> int:
     out = Path(args.out)
     names = ["result.json"] + ([] if args.no_figures else figure_names(len(args.recordings), len(args.validate)))
     targets = _outputs.in_folder(out, names)
-    inputs = input_files([*args.recordings, *args.validate])
+    inputs = input_files([*args.recordings, *args.validate]) + ([Path(args.map)] if args.map else [])
     with stages, _outputs.Outputs(targets, overwrite=args.overwrite, inputs=inputs) as outs:
         overrides = {k: getattr(args, f"geom_{k}") for k in ("R", "r", "s_x", "s_y", "g") if getattr(args, f"geom_{k}") is not None}
         with stages.stage("loading recordings"):
-            recs = _load(args.recordings, overrides)
-            heldout = _load(args.validate, overrides) if args.validate else []
+            recs = _load(args.recordings, overrides, args.map)
+            heldout = _load(args.validate, overrides, args.map) if args.validate else []
         with stages.stage(f"fitting ({'least squares' if args.method == 'ls' else 'output error'}, {args.model} model)"):
             est = fit(recs, args)
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)

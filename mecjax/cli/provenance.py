@@ -16,11 +16,16 @@ from pathlib import Path
 
 
 def sha256(path) -> str:
-    """The SHA-256 of a file's bytes (hex)."""
+    """The SHA-256 (hex) of a file's bytes; of a folder (a ROS 2 bag), over its files' relative paths and bytes, in sorted order."""
     h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
+    path = Path(path)
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        if path.is_dir():
+            h.update(str(f.relative_to(path)).encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
     return h.hexdigest()
 
 
@@ -69,7 +74,8 @@ def record(*, argv=None, inputs=(), started: str, stages: dict | None = None, wa
     files = []
     for p in inputs:
         p = Path(p)
-        files.append({"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)})
+        size = sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) if p.is_dir() else p.stat().st_size
+        files.append({"path": str(p), "bytes": size, "sha256": sha256(p)})
     return {
         "mecjax_version": __version__,
         "jax_version": jax.__version__,
