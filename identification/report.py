@@ -183,6 +183,11 @@ def _strip_series(v: dict) -> dict:
     return {k: val for k, val in v.items() if k != "series"}
 
 
+# Points drawn per line of a figure at most (every k-th sample, k = n // FIGURE_POINTS):
+# the figures are for looking at, result.json holds the numbers.
+FIGURE_POINTS = 2500
+
+
 def figure_names(n_fit: int, n_validate: int = 0, *, trace: bool = True) -> list[str]:
     """Every file :func:`figures` may write for ``n_fit`` fitted and ``n_validate`` held-out recordings.
 
@@ -228,11 +233,16 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series=None
     out_dir = Path(out_dir)
     written = []
 
+    def line(ax, t, y, **style):
+        # at most about FIGURE_POINTS points per line: a 30 s log at 1 kHz draws in a fraction of the time
+        step = max(1, len(t) // FIGURE_POINTS)
+        ax.plot(np.asarray(t)[::step], np.asarray(y)[::step], **style)
+
     def torque_fig(s, title, fname):
         fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
         for j, ax in enumerate(axes):
-            ax.plot(s["t_torque"], s["tau_measured"][:, j], lw=1.0, label="measured (filtered)")
-            ax.plot(s["t_torque"], s["tau_predicted"][:, j], lw=1.0, ls="--", label="predicted")
+            line(ax, s["t_torque"], s["tau_measured"][:, j], lw=1.0, label="measured (filtered)")
+            line(ax, s["t_torque"], s["tau_predicted"][:, j], lw=1.0, ls="--", label="predicted")
             ax.set_ylabel(f"tau{j + 1} [N m]")
         axes[0].legend(loc="upper right", fontsize=8)
         axes[0].set_title(title)
@@ -251,8 +261,8 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series=None
             t = s["t"][: len(rec)]
             names = ("x", "y", "beta") if g == "pose" else tuple(f"wheel {j + 1}" for j in range(4))
             for j in range(rec.shape[1]):
-                ax.plot(t, rec[:, j], lw=1.0, color=f"C{j}", label=names[j])
-                ax.plot(t, sim[:, j], lw=1.0, ls="--", color=f"C{j}")
+                line(ax, t, rec[:, j], lw=1.0, color=f"C{j}", label=names[j])
+                line(ax, t, sim[:, j], lw=1.0, ls="--", color=f"C{j}")
             name, unit = labels[g]
             ax.set_ylabel(f"{name} [{unit}]")
             ax.legend(fontsize=7, loc="best")
@@ -271,18 +281,18 @@ def figures(estimate: Estimate, out_dir, series: list, *, validation_series=None
         axes = axes[:, 0]
         for label, s in items:
             r = s["tau_measured"] - s["tau_predicted"]
-            axes[0].plot(s["t_torque"], np.sqrt(np.mean(r**2, axis=1)), lw=0.8, label=label)
+            line(axes[0], s["t_torque"], np.sqrt(np.mean(r**2, axis=1)), lw=0.8, label=label)
             k = 1
             if has_phi:
                 if "phi" in s["recorded"]:
                     rec = s["recorded"]["phi"]
                     e = s["simulated"]["phi"][: len(rec)] - rec
-                    axes[k].plot(s["t"][: len(rec)], np.sqrt(np.mean(e**2, axis=1)), lw=0.8, label=label)
+                    line(axes[k], s["t"][: len(rec)], np.sqrt(np.mean(e**2, axis=1)), lw=0.8, label=label)
                 k += 1
             if has_pose and "pose" in s["recorded"]:
                 rec = s["recorded"]["pose"]
                 e = s["simulated"]["pose"][: len(rec), :2] - rec[:, :2]
-                axes[k].plot(s["t"][: len(rec)], np.hypot(e[:, 0], e[:, 1]), lw=0.8, label=label)
+                line(axes[k], s["t"][: len(rec)], np.hypot(e[:, 0], e[:, 1]), lw=0.8, label=label)
         axes[0].set_ylabel("torque residual\nRMS over wheels [N m]")
         k = 1
         if has_phi:
