@@ -541,8 +541,9 @@ def physical_estimates(
     fixed: Mapping | None = None,
     dof: int | None = None,
     level: float = 0.95,
-    max_rel_stderr: float = 0.5,
+    max_rel_stderr: float | None = None,
     det_tol: float = 1e-6,
+    bound_active: Mapping[str, bool] | None = None,
 ):
     """Reported physical and base parameters from an estimate in free coordinates.
 
@@ -560,8 +561,15 @@ def physical_estimates(
         level: confidence level of the intervals.
         max_rel_stderr: a parameter the data determine only with a relative
             standard error above this is reported as not identifiable
-            ("poorly determined").
+            ("poorly determined"). ``None`` (default): the rule of the
+            relative precision, a parameter whose interval at ``level`` is
+            wider than its value (``2 q stderr > |value|``, i.e. a relative
+            standard error above ``1 / (2 q)`` = 0.255 at 95 %) is not identifiable.
         det_tol: tolerance of :func:`~identification.uncertainty.is_determined`.
+        bound_active: physical name (``m_pc``, ``I_pc``, ``I_k``, ``f``) -> whether the
+            estimate sits on its physical lower bound; such a parameter's
+            interval is cut at the bound (its lower end is the bound) and it is
+            marked ``bound_active``.
 
     Returns:
         ``(parameters, base)``: ``parameters`` maps each name of :data:`REPORTED`
@@ -569,6 +577,9 @@ def physical_estimates(
         (p,), ``cov`` (p, p), ``stderr``, ``ci95`` (p, 2) and ``identifiable`` (p,) bools.
     """
     fixed = resolve_fixed(fixed or {})
+    active = dict(bound_active or {})
+    q_level = uncertainty.quantile(level, dof)
+    rel_max = 1.0 / (2.0 * q_level) if max_rel_stderr is None else float(max_rel_stderr)
     z = jnp.asarray(np.asarray(z, dtype=np.float64))
     cov_z = np.asarray(cov_z, dtype=np.float64)
     q_hat = np.asarray(linear_fn(z))
@@ -584,7 +595,7 @@ def physical_estimates(
     lo, hi = uncertainty.confidence_interval(theta, se_theta, dof=dof, level=level)
     det_theta = np.array([uncertainty.is_determined(g, cond, det_tol) for g in g_theta])
     # determined, but statistically not: poorly determined
-    det_theta = det_theta & ~(se_theta > max_rel_stderr * np.abs(theta))
+    det_theta = det_theta & ~(se_theta > rel_max * np.abs(theta))
     base = {
         "names": structure.names,
         "expressions": structure.expressions,
@@ -646,13 +657,20 @@ def physical_estimates(
         ci = uncertainty.confidence_interval(values[name], se, dof=dof, level=level)
         ok, note = True, ""
         v = values[name]
-        if se > max_rel_stderr * abs(v):
+        at_bound = bool(active.get(name, False))
+        if se > rel_max * abs(v):
             ok = False
             note = (
                 f"poorly determined by this data: standard error {se:.3g} "
                 f"is {se / abs(v) if v else math.inf:.3g} of the estimate"
             )
-        params[name] = ParameterEstimate(v, se, ci, ok, note=note)
+        if name in ("m_pc", "I_pc", "I_k", "f", "m_p", "m_k", "I_pzp", "I_kzp"):
+            ci = (max(ci[0], 0.0), max(ci[1], 0.0))  # physical parameters are non-negative
+        if at_bound:
+            ci = (v, max(ci[1], v))
+            note = (note + "; " if note else "") + (
+                "at its physical bound: the data alone would put it below; the interval is one-sided")
+        params[name] = ParameterEstimate(v, se, ci, ok, note=note, bound_active=at_bound)
 
     # name the partners of poorly determined parameters: strongly correlated, also poorly determined
     poor = [n for n, pe in params.items() if n in grads and not pe.identifiable and pe.note.startswith("poorly")]

@@ -79,6 +79,9 @@ class RegressionData:
         noise_gain: ``sum g^2`` of the filter's impulse response.
         source: where the motion came from.
         name: a label for reports.
+        counter_spin_ss: ``sum (n . phi_ddot / 2)^2`` over the kept samples
+            (``n = [1, 1, -1, -1]``): the wheels' counter-spin [rad^2/s^4].
+        motion_ss: ``sum |phi_ddot|^2`` over the kept samples [rad^2/s^4].
     """
 
     t: np.ndarray
@@ -92,6 +95,8 @@ class RegressionData:
     noise_gain: float
     source: str
     name: str = ""
+    counter_spin_ss: float = 0.0
+    motion_ss: float = 0.0
 
 
 def _geometry_of(recording, geometry=None) -> dict:
@@ -209,7 +214,10 @@ def prepare_arrays(
     else:
         W, y, gain = W_raw, y_raw, 1.0
     keep = np.arange(trim, n - trim)
-    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name)
+    acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
+    spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
+    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
+                          spin, float(np.sum(acc**2)))
 
 
 def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
@@ -229,6 +237,118 @@ def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
     return differentiation.lowpass(full, fs, data.spec)
 
 
+# Below this fraction of counter-spin (the part of phi_ddot along n = [1, 1, -1, -1]) the paper
+# model's I_k is taken as not determined (see fit_least_squares).
+COUNTER_SPIN_MIN = 0.05
+# Lower bounds of the free coordinates, relative to a unit-mass robot's typical values
+# (_typical_scale): m_pc, I_pc positive (a floor of 1e-9 of 1 kg, resp. of L^2 kg m^2), the rest >= 0.
+LOWER_BOUND_REL = {"m_pc": 1e-9, "I_pc": 1e-9, "I_k": 0.0, "m_pc_f": 0.0}
+# Length of the time blocks of the cluster-robust covariance [s] (that of the output-error segments).
+DEFAULT_BLOCK_S = 1.0
+COVARIANCES = ("auto", "cluster", "white")
+
+
+def _check_excitation(d: RegressionData) -> None:
+    """A recording whose regressor is zero throughout (wheels at rest, no acceleration) determines nothing."""
+    if not np.any(np.abs(d.W_raw) > 0) or not np.any(np.abs(d.W) > 0):
+        raise ValueError(
+            f"the recording {d.name or 'given'!r} has no excitation: its wheel speeds and accelerations are zero "
+            "throughout (torques, angles, speeds and pose all zero?), so it determines no parameter"
+        )
+
+
+def bounded_solve(As, bs, cond: uncertainty.Conditioning, lower) -> tuple[np.ndarray, np.ndarray]:
+    """``min ||As z - bs||`` subject to ``z >= lower``, on the determined subspace.
+
+    Solved in the column-scaled coordinates of ``cond``: the truncated-SVD
+    solution (minimum norm in the undetermined directions) when it is
+    feasible; otherwise :func:`scipy.optimize.lsq_linear` (bounded-variable
+    least squares) on the SVD-compressed problem plus a small penalty on the
+    undetermined directions only (``1e-6 s_max`` times their scaled size),
+    which picks the feasible point nearest the minimum-norm one there and
+    leaves the determined directions to the data.
+
+    Args:
+        As: (n, k) weighted rows; bs: (n,) weighted targets.
+        cond: the :class:`~identification.uncertainty.Conditioning` of ``As``.
+        lower: (k,) lower bounds of ``z`` (SI).
+
+    Returns:
+        ``(z (k,), active (k,) bool)``: the estimate and which bounds are active.
+    """
+    from scipy.optimize import lsq_linear
+
+    d_ = cond.column_scale
+    k = As.shape[1]
+    a_s = As * d_[None, :]
+    a_s[:, list(cond.zero_columns)] = 0.0
+    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+    r = cond.rank
+    rhs = u[:, :r].T @ bs
+    z_s = vt[:r].T @ (rhs / s[:r])
+    lower = np.asarray(lower, dtype=np.float64)
+    if np.all(d_ * z_s >= lower):
+        return d_ * z_s, np.zeros(k, bool)
+    null = vt[r:]
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    C = np.vstack([s[:r, None] * vt[:r], 1e-6 * smax * null])
+    c = np.concatenate([rhs, np.zeros(null.shape[0])])
+    res = lsq_linear(C, c, bounds=(lower / d_, np.full(k, np.inf)), method="bvls", tol=1e-14, max_iter=1000)
+    z = d_ * res.x
+    active = (res.active_mask < 0) | (z <= lower + 1e-12 * np.maximum(np.abs(lower), d_ * 1e-6))
+    z = np.maximum(z, lower)
+    return z, active
+
+
+def _block_scores(a, r, t, block_s) -> list:
+    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds."""
+    n = r.shape[0]
+    if n == 0:
+        return []
+    dt = float(np.mean(np.diff(t))) if n > 1 else 1.0
+    per = max(1, int(round(block_s / dt)))
+    k = a.shape[-1]
+    out = []
+    for lo in range(0, n, per):
+        hi = min(n, lo + per)
+        if hi - lo < per // 2 and out:  # a short tail joins the last block
+            out[-1] = out[-1] + np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1))
+            continue
+        out.append(np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1)))
+    return out
+
+
+def _covariance_kind(covariance, n_blocks) -> str:
+    if covariance not in COVARIANCES:
+        raise ValueError(f"covariance must be one of {COVARIANCES}, got {covariance!r}")
+    if covariance == "auto":
+        return "cluster" if n_blocks >= uncertainty.MIN_CLUSTERS else "white"
+    if covariance == "cluster" and n_blocks < 2:
+        raise ValueError("covariance='cluster' needs at least two time blocks; use a shorter block_s")
+    return covariance
+
+
+def _decorrelation_step(d: RegressionData) -> int:
+    """Samples between (nearly) independent filtered residuals: ``1 / (2 f_c)``, 1 without a filter."""
+    if d.spec.method == "none" or d.t.shape[0] < 2:
+        return 1
+    fs = 1.0 / float(np.mean(np.diff(d.t)))
+    return max(1, int(round(fs / (2.0 * d.spec.cutoff_hz))))
+
+
+def _lag1(r, step=1) -> float:
+    """Lag-1 autocorrelation of residual channels (n, c) subsampled every ``step`` samples (mean over channels)."""
+    x = np.asarray(r, dtype=np.float64)[::step]
+    x = x.reshape(x.shape[0], -1)
+    if x.shape[0] < 3:
+        return math.nan
+    x = x - x.mean(axis=0)
+    num = np.sum(x[1:] * x[:-1], axis=0)
+    den = np.sum(x * x, axis=0)
+    ok = den > 0
+    return float(np.mean(num[ok] / den[ok])) if np.any(ok) else math.nan
+
+
 def fit_least_squares(
     recordings,
     *,
@@ -244,9 +364,11 @@ def fit_least_squares(
     level: float = 0.95,
     rtol: float = uncertainty.DEFAULT_RTOL,
     cond_warn: float = uncertainty.DEFAULT_COND_WARN,
-    max_rel_stderr: float = 0.5,
+    max_rel_stderr: float | None = None,
     data: Sequence[RegressionData] | None = None,
     hold: str = "auto",
+    covariance: str = "auto",
+    block_s: float = DEFAULT_BLOCK_S,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -272,6 +394,13 @@ def fit_least_squares(
             ``geometry`` is required.
         hold: how the torques were held between samples, see :func:`prepare`
             (``"auto"``: each recording's own ``torque_hold``).
+        covariance: ``"cluster"`` (the cluster-robust sandwich over time
+            blocks of ``block_s`` seconds, robust to residuals correlated in
+            time: model error), ``"white"`` (the sandwich for white torque
+            noise through the filter), or ``"auto"`` (default): cluster-robust
+            when there are at least :data:`~identification.uncertainty.MIN_CLUSTERS`
+            blocks, else white.
+        block_s: the blocks' length [s] (default 1 s, the output-error segments').
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -309,40 +438,50 @@ def fit_least_squares(
         data = list(data)
     n_rec = len(data)
 
-    # free coordinates: theta itself, or z of the substitution q = S z + c
+    # free coordinates z of the substitution q = S z + c (nothing fixed: z = q = [m_pc, I_pc, I_k, m_pc f]),
+    # theta = T q: the physical bounds are bounds on z itself
     T = structure.transform(g)
-    if fixed:
-        sub = substitution(fixed)
-        M = T @ sub.S  # theta = M z + T c
-        offset = T @ sub.c
-        z_names = sub.free
-        linear_fn = sub.linear
-    else:
-        M = np.eye(structure.size)
-        offset = np.zeros(structure.size)
-        z_names = structure.names
-        linear_fn = lambda z: structure.linear_from_base(z, g)  # noqa: E731
+    sub = substitution(fixed)
+    M = T @ sub.S  # theta = M z + T c
+    offset = T @ sub.c
+    z_names = sub.free
+    linear_fn = sub.linear
     k = M.shape[1]
     if k == 0:
         raise ValueError("every parameter is fixed: nothing to identify")
-    A = [d.W @ M for d in data]  # (n, 4, k)
-    b = [d.y - d.W @ offset for d in data]  # (n, 4)
+    for d in data:
+        _check_excitation(d)
+    W_used = [d.W for d in data]
+    structural = []
+    if model == "paper" and "I_k" in z_names:
+        spin = float(np.sqrt(np.sum([d.counter_spin_ss for d in data]) / max(np.sum([d.motion_ss for d in data]), 1e-300)))
+        if spin < COUNTER_SPIN_MIN:
+            # I_k enters the paper model on its own only through counter-spinning wheels, which no-slip
+            # motion lacks: its column is structure, not data, and is left out (m_pc, I_pc, I_k then
+            # enter only through m_e and I_e)
+            j = structure.names.index("I_k")
+            W_used = [w.copy() for w in W_used]
+            for w_ in W_used:
+                w_[..., j] = 0.0
+            structural.append(
+                f"paper model: the wheels do not counter-spin in this data (n^T phi_ddot is {spin:.2%} of phi_ddot, "
+                f"below {COUNTER_SPIN_MIN:.0%}), so m_pc, I_pc and I_k are determined only through "
+                "m_e = m_pc + 4 I_k/rho^2 and I_e = I_pc + 4 I_k L^2/rho^2 (and f only through m_pc f); fix one of them "
+                "to separate the others")
+    A = [w_ @ M for w_ in W_used]  # (n, 4, k)
+    b = [d.y - w_ @ offset for d, w_ in zip(data, W_used)]  # (n, 4)
     rows_info = regressor.ROWS_OF_INFORMATION[model]
     n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
     scale = _typical_scale(structure, z_names, g)
+    lower = np.array([LOWER_BOUND_REL[n] * s for n, s in zip(z_names, scale)])
 
     def solve(w):
         As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
         bs = np.concatenate([math.sqrt(wi) * bi.reshape(-1) for wi, bi in zip(w, b)])
         cond = uncertainty.conditioning(As, names=z_names, rtol=rtol, scale=scale, zero_tol=1e-10,
                                         cond_warn=cond_warn)
-        d_ = cond.column_scale
-        a_s = As * d_[None, :]
-        a_s[:, list(cond.zero_columns)] = 0.0
-        u, s, vt = np.linalg.svd(a_s, full_matrices=False)
-        r = cond.rank
-        z_s = vt[:r].T @ ((u[:, :r].T @ bs) / s[:r])
-        return d_ * z_s, cond
+        z, active = bounded_solve(As, bs, cond, lower)
+        return z, cond, active
 
     if isinstance(weighting, str):
         if weighting not in WEIGHTINGS:
@@ -352,7 +491,7 @@ def fit_least_squares(
         w = np.asarray(weighting, dtype=np.float64).reshape(-1)
         if w.shape[0] != n_rec or np.any(~np.isfinite(w)) or np.any(w <= 0):
             raise ValueError(f"weighting must be {n_rec} positive finite weights, one per recording, got {weighting!r}")
-    z, cond = solve(w)
+    z, cond, active = solve(w)
     residuals = [bi - a @ z for a, bi in zip(A, b)]
     ss = np.array([float(np.sum(r * r)) for r in residuals])
     dof_share = n_eff / n_eff.sum() * cond.rank
@@ -362,11 +501,11 @@ def fit_least_squares(
     if isinstance(weighting, str) and weighting == "per_recording" and n_rec > 1:
         w = 1.0 / np.maximum(sigma2_i, 1e-300)
         w = w / w.max()
-        z, cond = solve(w)
+        z, cond, active = solve(w)
         residuals = [bi - a @ z for a, bi in zip(A, b)]
         ss = np.array([float(np.sum(r * r)) for r in residuals])
         sigma2_i = ss / (n_eff - dof_share)
-    # pooled variance of a row of unit weight, and the sandwich covariance
+    # pooled variance of a row of unit weight, and the white-noise sandwich covariance
     dof_total = float(n_eff.sum() - cond.rank)
     sigma2 = float(np.sum(w * ss) / dof_total)
     P, _ = uncertainty.information_pinv(
@@ -376,15 +515,36 @@ def fit_least_squares(
     for wi, a, di in zip(w, A, data):
         fa = _filter_transpose(a, di).reshape(-1, k)
         meat += wi * (fa.T @ fa)
-    cov_z = sigma2 * (P @ meat @ P)
-    dof = int(dof_total) if dof_total >= 1 else None
+    cov_white = sigma2 * (P @ meat @ P)
+    # cluster-robust sandwich over time blocks (the residuals' correlation within a block is kept)
+    scores = []
+    for wi, a, r, d in zip(w, A, residuals, data):
+        scores.extend(_block_scores(wi * a, r, d.t, block_s))
+    n_blocks = len(scores)
+    cov_cluster = uncertainty.cluster_robust(P, np.array(scores)) if n_blocks > 1 else None
+    kind = _covariance_kind(covariance, n_blocks)
+    if kind == "cluster":
+        cov_z = uncertainty.at_least(cov_cluster, cov_white, cond)
+        dof = n_blocks - 1
+    else:
+        cov_z = cov_white
+        dof = int(dof_total) if dof_total >= 1 else None
+    design_effect = uncertainty.design_effect(cov_cluster, cov_white, cond) if cov_cluster is not None else math.nan
 
+    active_named = {n: bool(a) for n, a in zip(z_names, active)}
+    bound_active = {"m_pc": active_named.get("m_pc", False), "I_pc": active_named.get("I_pc", False),
+                    "I_k": active_named.get("I_k", False), "f": active_named.get("m_pc_f", False)}
     parameters, base = physical_estimates(
-        structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr
+        structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr,
+        bound_active=bound_active,
     )
-    warn = []
+    warn = list(structural)
     if cond.warning:
         warn.append(cond.warning)
+    for name in bound_active:
+        if parameters[name].bound_active and name not in fixed:  # (only determined parameters are marked)
+            warn.append(f"{name} is at its physical bound ({parameters[name].value:.3g}): the data alone would put it "
+                        "lower, a sign of model error or poor excitation")
     for name, pe in parameters.items():
         if not pe.identifiable and pe.note.startswith("poorly"):
             warn.append(f"{name}: {pe.note}")
@@ -414,8 +574,33 @@ def fit_least_squares(
     all_r = np.concatenate([r.reshape(-1) for r in residuals])
     all_y = np.concatenate([bi.reshape(-1) for bi in b])
     fit["residual_rms"] = float(np.sqrt(np.mean(all_r**2)))
-    fit["residual_relative"] = fit["residual_rms"] / float(np.sqrt(np.mean(all_y**2)))
+    y_rms = float(np.sqrt(np.mean(all_y**2)))
+    fit["residual_relative"] = fit["residual_rms"] / y_rms if y_rms > 0 else math.nan
     fit["noise_sd_estimate"] = math.sqrt(sigma2)
+    if noise_sd is not None:
+        sds_ = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
+        vf = float(np.sum(n_eff * sigma2_i) / np.sum(n_eff * sds_**2))
+        vf_kind = "residual variance / the given torque noise variance"
+    else:
+        vf = design_effect
+        vf_kind = ("design effect: cluster-robust / white-noise variance of the estimates (1 when the residuals "
+                   "are white noise through the filter)")
+    lag = [_lag1(r, _decorrelation_step(d)) for r, d in zip(residuals, data)]
+    fit["variance_factor"] = vf
+    fit["variance_factor_meaning"] = vf_kind
+    fit["groups"] = {
+        "tau": {
+            "rms": fit["residual_rms"],
+            "relative_rms": fit["residual_relative"],
+            "variance_factor": vf,
+            "lag1_autocorrelation": float(np.nanmean(lag)) if lag else math.nan,
+        }
+    }
+    fit["covariance"] = (f"cluster-robust sandwich over {n_blocks} blocks of {block_s:g} s" if kind == "cluster"
+                         else "sandwich for white torque noise through the filter")
+    fit["blocks"] = n_blocks
+    if np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
+        warn.append(uncertainty.model_error_warning(vf, "least squares"))
     fit["filter"] = spec.describe() if data and data[0].spec is spec else data[0].spec.describe()
     fit["target"] = "P tau (range part of the torques)" if model == "rigid" else "tau"
 

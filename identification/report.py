@@ -98,6 +98,8 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
         pe = estimate.parameters[name]
         ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
         flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
+        if getattr(pe, "bound_active", False):
+            flag += " (at bound)"
         row = f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}"
         if truth:
             tv = truth.get(name)

@@ -24,6 +24,11 @@ class ParameterEstimate:
             ``m_pc = m_p + 4 m_k``); ``True`` for a value the user fixed.
         fixed: whether the user fixed it to a known value.
         note: a short explanation (the combination it enters, or why not).
+        bound_active: whether the estimate sits on its physical bound (``m_pc``,
+            ``I_pc`` at a tiny positive floor; ``I_k``, ``f`` and the friction
+            family at 0): the data alone would have put it beyond. Its interval
+            is then the unconstrained one cut to the feasible side
+            (see :mod:`identification.least_squares`).
     """
 
     value: float
@@ -32,9 +37,10 @@ class ParameterEstimate:
     identifiable: bool
     fixed: bool = False
     note: str = ""
+    bound_active: bool = False
 
     def to_json(self) -> dict:
-        """A JSON-ready ``dict`` (``value, stderr, ci95, identifiable, fixed, note``); non-finite numbers become ``None``."""
+        """A JSON-ready ``dict`` (``value, stderr, ci95, identifiable, fixed, note, bound_active``); non-finite numbers become ``None``."""
         def num(x):
             x = float(x)
             return x if np.isfinite(x) else None
@@ -46,6 +52,7 @@ class ParameterEstimate:
             "identifiable": bool(self.identifiable),
             "fixed": bool(self.fixed),
             "note": self.note,
+            "bound_active": bool(self.bound_active),
         }
 
 

@@ -39,6 +39,102 @@ DEFAULT_RTOL = 1e-7
 # Condition number of the column-scaled matrix above which a fit is flagged
 # as ill-conditioned (standard errors of order kappa * noise / signal).
 DEFAULT_COND_WARN = 1e4
+# Fewest time blocks (clusters) for which the cluster-robust covariance is the default;
+# with fewer, its variance estimate is too noisy and the model-based one is used.
+MIN_CLUSTERS = 10
+# Variance factor above which a fit warns that the model does not explain the data to the
+# noise level: 4 = residuals twice the assumed noise (or, for least squares without a known
+# noise level, estimates' variances 4 times those white residuals would give).
+VARIANCE_FACTOR_WARN = 4.0
+
+
+def model_error_warning(variance_factor: float, method: str) -> str:
+    """The warning of a fit whose variance factor exceeds :data:`VARIANCE_FACTOR_WARN`."""
+    return (
+        f"{method}: variance factor {variance_factor:.3g} (> {VARIANCE_FACTOR_WARN:g}): the model does not explain "
+        "the data to the noise level; the estimates and their intervals then describe the best fit of this model, "
+        "not the truth"
+    )
+
+
+def cluster_robust(P, scores) -> np.ndarray:
+    """Cluster-robust sandwich ``G/(G-1) P (sum_b s_b s_b^T) P`` (k, k).
+
+    For an estimate ``z = z0 - P sum_b s_b`` (Gauss-Newton step with the
+    inverse information ``P``), the scores ``s_b = A_b^T r_b`` of ``G``
+    blocks whose residuals may be correlated within a block but not
+    between blocks. Exact in expectation whatever the correlation or the
+    scale of the residuals within a block (Liang & Zeger 1986).
+
+    Args:
+        P: (k, k) inverse information (pseudo-inverse on the determined subspace).
+        scores: (G, k) per-block scores.
+
+    Returns:
+        (k, k) covariance.
+    """
+    S = np.asarray(scores, dtype=np.float64)
+    G = S.shape[0]
+    if G < 2:
+        raise ValueError(f"the cluster-robust covariance needs at least 2 blocks, got {G}")
+    S = S - S.mean(axis=0)  # the scores sum to ~0 at an unconstrained optimum
+    meat = S.T @ S * (G / (G - 1.0))
+    c = P @ meat @ P
+    return 0.5 * (c + c.T)
+
+
+def at_least(cov_robust, cov_model, cond: "Conditioning") -> np.ndarray:
+    """The larger of two covariances in every direction of the determined subspace.
+
+    With ``C_m = L L^T`` and the eigen-decomposition ``L^-1 C_r L^-T = V diag(l) V^T``
+    (in the column-scaled coordinates of ``cond``, on its row space) the result
+    is ``L V diag(max(l, 1)) V^T L^T``: no linear combination gets a smaller
+    variance than under either covariance. Used so that the cluster-robust
+    covariance, noisy with a few dozen blocks, never claims more precision
+    than the model-based one, while it takes over where the residuals are
+    correlated (model error).
+
+    Args:
+        cov_robust, cov_model: (k, k) covariances of the same estimate.
+        cond: the :class:`Conditioning` of the estimate's Jacobian.
+
+    Returns:
+        (k, k) covariance.
+    """
+    if cond.rank == 0:
+        return np.asarray(cov_model, dtype=np.float64)
+    d = cond.column_scale
+    R = cond.row_space
+    cr = R.T @ (np.asarray(cov_robust) / d[:, None] / d[None, :]) @ R
+    cm = R.T @ (np.asarray(cov_model) / d[:, None] / d[None, :]) @ R
+    e, U = np.linalg.eigh(0.5 * (cm + cm.T))
+    e = np.maximum(e, 1e-300 * max(e.max(), 1e-300))
+    L = U * np.sqrt(e)[None, :]
+    Linv = (U / np.sqrt(e)[None, :]).T
+    l, V = np.linalg.eigh(Linv @ (0.5 * (cr + cr.T)) @ Linv.T)
+    out_r = (L @ V) * np.maximum(l, 1.0)[None, :] @ (L @ V).T
+    out = R @ out_r @ R.T
+    out = d[:, None] * out * d[None, :]
+    return 0.5 * (out + out.T)
+
+
+def design_effect(cov_robust, cov_model, cond: "Conditioning") -> float:
+    """Mean ratio of the robust to the model-based variances over the determined directions.
+
+    Args:
+        cov_robust, cov_model: (k, k) covariances.
+        cond: the :class:`Conditioning` (its row space, in scaled coordinates).
+
+    Returns:
+        ``tr(R^T D^-1 C_r D^-1 R) / tr(R^T D^-1 C_m D^-1 R)`` (``nan`` without determined directions).
+    """
+    if cond.rank == 0:
+        return math.nan
+    Dinv = 1.0 / cond.column_scale
+    R = cond.row_space
+    a = np.trace(R.T @ (Dinv[:, None] * cov_robust * Dinv[None, :]) @ R)
+    b = np.trace(R.T @ (Dinv[:, None] * cov_model * Dinv[None, :]) @ R)
+    return float(a / b) if b > 0 else math.nan
 
 
 @dataclasses.dataclass(frozen=True)

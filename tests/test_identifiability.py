@@ -84,7 +84,9 @@ def test_report_of_a_straight_line_recording():
     rec = simulation.simulate_recording(P, tau, 4e-3, noise=sensors.SensorNoise(torque_sd_rel=0.01), seed=1,
                                         record=("phi",))
     rep = identifiability.analyse(rec, model="rigid")
-    assert rep["rank"] == 2 and rep["n_base"] == 4 and rep["condition_number"] is None
+    # (least squares solves in the linear coordinates q = [m_pc, I_pc, I_k, m_pc f], where the physical bounds are
+    # simple; the dependent columns there leave round-off, not exact zeros)
+    assert rep["rank"] == 2 and rep["n_base"] == 4 and (rep["condition_number"] is None or rep["condition_number"] > 1e12)
     assert rep["base_parameters"]["m_e"]["identifiable"] and rep["base_parameters"]["m_pc_f"]["identifiable"]
     assert not rep["base_parameters"]["m_pc"]["identifiable"] and not rep["base_parameters"]["I_e"]["identifiable"]
     assert not identifiability.separable(rep, "m_pc", "I_k")
