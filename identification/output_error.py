@@ -552,6 +552,7 @@ class _Eval(NamedTuple):
     A: np.ndarray | None
     g: np.ndarray | None
     residuals: list  # per recording, the weighted residuals (K, Ls, 11)
+    scores: np.ndarray | None = None  # (segments, n_var) each segment's gradient J_k^T r_k (continuity included)
 
 
 def _static(opts):
@@ -570,6 +571,7 @@ def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Ev
     A = np.zeros((n, n)) if with_jacobian else None
     g = np.zeros(n) if with_jacobian else None
     cost, residuals = 0.0, []
+    scores = []
     th = jnp.asarray(theta_free)
     for r, S, idx in zip(recs, S_list, layout.index):
         args = (th, opts["lin"], jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts["slope"])
@@ -583,10 +585,14 @@ def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Ev
         fs = r.free_state
         cols = np.concatenate([np.arange(p), p + np.flatnonzero(fs)])  # block columns that are free
         K = S.shape[0]
+        first = len(scores)
         for k in range(K):
             vi = np.concatenate([np.arange(p), idx[k]])
             A[np.ix_(vi, vi)] += Ak[k][np.ix_(cols, cols)]
             g[vi] += gk[k][cols]
+            sc = np.zeros(n)
+            sc[vi] = gk[k][cols]
+            scores.append(sc)
         cost += float(np.sum(ck))
         # continuity between segment k (its theta and state) and the next state
         c = _continuity(end, S, r)
@@ -604,7 +610,9 @@ def _evaluate(theta_free, S_list, recs, layout, opts, with_jacobian=True) -> _Ev
             A[np.ix_(vj, vi)] += cross.T
             g[vi] += Jc_own.T @ ck_
             g[vj] += Jc_next.T @ ck_
-    return _Eval(cost, A, g, residuals)
+            scores[first + k][vi] += Jc_own.T @ ck_
+            scores[first + k][vj] += Jc_next.T @ ck_
+    return _Eval(cost, A, g, residuals, np.array(scores) if with_jacobian else None)
 
 
 def _torque_information(theta_free, S_list, recs, layout, opts) -> np.ndarray:
@@ -631,12 +639,22 @@ def _say(progress, msg):
         print(msg, file=sys.stderr, flush=True)
 
 
-def _levenberg_marquardt(x0, recs, layout, opts, S_ref):
+def _levenberg_marquardt(x0, recs, layout, opts, S_ref, ev0=None):
+    """Levenberg-Marquardt on the normal equations, restricted to the directions
+    ``opts["free_dirs"]`` (p, r) of the log-parameters (orthonormal; the others are
+    held at their start values) and all initial states."""
     p = layout.p
     x = np.array(x0)
     lam = 1e-3
     t0 = time.perf_counter()
-    ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts)
+    ev = _evaluate(*_unpack(x, recs, S_ref, p), recs, layout, opts) if ev0 is None else ev0
+    E_t = opts.get("free_dirs")
+    if E_t is None:
+        E_t = np.eye(p)
+    n_s = layout.n_var - p
+    E = np.zeros((layout.n_var, E_t.shape[1] + n_s))
+    E[:p, : E_t.shape[1]] = E_t
+    E[p:, E_t.shape[1]:] = np.eye(n_s)
     trace = [dict(iteration=0, cost=ev.cost, time=0.0, lam=lam)]
     _say(opts["progress"], f"[output-error lm] iter   0  cost {ev.cost:.6e}")
     converged, n_eval = False, 1
@@ -645,12 +663,12 @@ def _levenberg_marquardt(x0, recs, layout, opts, S_ref):
     # by their cost alone (a rejected step then costs one rollout, not a Jacobian).
     trial_jacobian = True
     for it in range(1, opts["max_iter"] + 1):
-        A, g = ev.A, ev.g
+        A, g = E.T @ ev.A @ E, E.T @ ev.g
         d = np.diag(A).copy()
         d = np.maximum(d, 1e-12 * max(d.max(), 1e-300))
         accepted = False
         for _ in range(30):
-            step = np.linalg.solve(A + lam * np.diag(d), -g)
+            step = E @ np.linalg.solve(A + lam * np.diag(d), -g)
             x_new = x + step
             trial = _evaluate(*_unpack(x_new, recs, S_ref, p), recs, layout, opts, with_jacobian=trial_jacobian)
             n_eval += 1
@@ -918,42 +936,162 @@ def fit_output_error(
     recs = [_prepare(r, i, model, segments, weights, ref, torque_sd, hold) for i, r in enumerate(recs_in)]
     opts = dict(model=model, integrator=integrator, sign=sign, slope=slope, p=len(coords), progress=progress, hold=hold,
                 max_iter=int(max_iter), ftol=ftol, xtol=xtol, optimizer=method, learning_rate=learning_rate,
-                lin=(jnp.asarray(M), jnp.asarray(c)))
+                lin=(jnp.asarray(M), jnp.asarray(c)), coords=coords)
     layout = _layout(recs, len(coords))
     S_ref = [r.S0 for r in recs]
     x0 = _pack(z0, S_ref, recs)
 
+    n_obs = sum(r.n_obs for r in recs) + sum(int(r.free_state.sum()) * (r.S0.shape[0] - 1) for r in recs)
+    dof = max(n_obs - layout.n_var, 1)
+    _check_motion(recs_in)
+
     t_start = time.perf_counter()
+    ev0 = _evaluate(*_unpack(x0, recs, S_ref, layout.p), recs, layout, opts)
+    # directions of the log-parameters that are held at their start: structural, then numerical / statistical
+    structural, notes = _structural_holds(model, recs_in, M, c, z0, geometry0)
+    s2_start = 2.0 * ev0.cost / dof if source.startswith("least squares") else 1.0
+    held = _weak_directions(ev0, layout.p, s2_start, structural)
+    opts["free_dirs"] = _complement(held, layout.p)
     if method == "lm":
-        x, ev, trace, converged, n_eval = _levenberg_marquardt(x0, recs, layout, opts, S_ref)
+        x, ev, trace, converged, n_eval = _levenberg_marquardt(x0, recs, layout, opts, S_ref, ev0)
+        # a direction the fit's final information does not determine (95 % interval wider than the value) is held
+        # at its start too, and the fit redone once from the start
+        cov_log = _covariance(ev, recs, layout, opts, x, S_ref, dof)[0]
+        extra_held = _imprecise_directions(cov_log, opts["free_dirs"])
+        if extra_held.shape[1]:
+            held = np.concatenate([held, extra_held], axis=1)
+            opts["free_dirs"] = _complement(held, layout.p)
+            notes.append(f"{extra_held.shape[1]} further parameter direction(s) poorly determined at the first optimum: "
+                         "held at the start values and refitted")
+            x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x0, recs, layout, opts, S_ref, ev0)
+            trace = trace + trace2[1:]
+            n_eval += n_eval2
     else:
         x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, S_ref)
     elapsed = time.perf_counter() - t_start
     if not converged:
         warn.append(f"the {method} optimiser stopped after {len(trace) - 1} iterations without meeting the tolerances")
+    if held.shape[1]:
+        warn.append(
+            f"output error: {held.shape[1]} combination(s) of the parameters are not determined by this data and were "
+            f"held at the start values ({source}); only the determined combinations are reported")
+    warn.extend(notes)
 
     z, S_fit = _unpack(x, recs, S_ref, layout.p)
     q = M @ np.exp(z) + c
     values = {"m_pc": q[0], "I_pc": q[1], "I_k": q[2], "f": q[3] / q[0]}
-    n_obs = sum(r.n_obs for r in recs) + sum(int(r.free_state.sum()) * (r.S0.shape[0] - 1) for r in recs)
+    # reported: the information at the optimum, without the structural and the numerically null directions
+    # there (the held directions, taken at the start, are those up to the curvature of the log map)
+    if ev.A is None:
+        ev = _evaluate(*_unpack(x, recs, S_ref, layout.p), recs, layout, opts)
+    structural_end, _ = _structural_holds(model, recs_in, M, c, z, geometry0)
+    report_held = _weak_directions(ev, layout.p, 0.0, structural_end)
+    opts["free_dirs"] = _complement(report_held, layout.p)
     return _make_estimate(
         model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
-             time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs]),
-        opts,
+             time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs],
+             held_directions=held, start_cost=ev0.cost),
+        opts, x, S_ref,
     )
+
+
+# Paper model: below this counter-spin fraction of the wheel speeds its I_k is held (see _structural_holds).
+COUNTER_SPIN_MIN = 0.05
+# A direction of the log-parameters whose standard deviation exceeds this is not determined: its 95 %
+# interval (+-1.96 sd, relative) is wider than the value itself (2 x 1.96 x sd > 1).
+REL_SD_MAX = 1.0 / (2.0 * 1.959964)
+# Numerical rank of the information of the log-parameters: eigenvalues below this times the largest.
+INFO_RTOL = 1e-14
+
+
+def _check_motion(recs_in):
+    for i, rec in enumerate(recs_in):
+        arrays = [a for a in (rec.phi, rec.phi_dot, rec.pose) if a is not None]
+        moving = any(np.any(np.abs(np.asarray(a) - np.asarray(a)[0]) > 0) for a in arrays)
+        if not moving and not np.any(np.asarray(rec.tau) != 0):
+            raise ValueError(
+                f"recording {i}: no excitation: the torques are zero and the motion constant throughout, "
+                "so it determines no parameter")
+
+
+def _counter_spin(rec) -> float:
+    """rms of the wheels' counter-spin ``n . phi_dot / 2`` relative to rms ``|phi_dot|`` (0 without wheel data)."""
+    w = rec.phi_dot
+    if w is None and rec.phi is not None:
+        w = np.diff(rec.phi, axis=0)
+    if w is None:
+        return 0.0
+    w = np.asarray(w, dtype=np.float64)
+    den = float(np.sum(w**2))
+    return math.sqrt(float(np.sum((w @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2)) / den) if den > 0 else 0.0
+
+
+def _structural_holds(model, recs_in, M, c, z0, geometry):
+    """(p, h) directions of the log-parameters the model's structure leaves undetermined, and notes.
+
+    The paper model's ``I_k`` enters on its own only through counter-spinning
+    wheels (``n^T phi_ddot``), which no-slip motion lacks: with a counter-spin
+    below :data:`COUNTER_SPIN_MIN` of the wheel speeds, the direction that
+    moves ``I_k`` at fixed ``m_e``, ``I_e`` and ``m_pc f`` is held.
+    """
+    from . import base_parameters as bp
+
+    p = z0.shape[0]
+    if model != "paper":
+        return np.zeros((p, 0)), []
+    spin = math.sqrt(np.mean([_counter_spin(r) ** 2 for r in recs_in]))
+    if spin >= COUNTER_SPIN_MIN:
+        return np.zeros((p, 0)), []
+    T = bp.PAPER.transform(geometry)
+    dq = np.linalg.solve(T, np.eye(4)[bp.PAPER.names.index("I_k")])  # q-direction of I_k at fixed m_e, I_e, m_pc f
+    # in the free coordinates q = M exp(z) + c: dq = M diag(exp z) dz
+    Jz = M * np.exp(z0)[None, :]
+    dz, *_ = np.linalg.lstsq(Jz, dq, rcond=None)
+    if np.linalg.norm(Jz @ dz - dq) > 1e-9 * np.linalg.norm(dq):  # a fixed value already separates them
+        return np.zeros((p, 0)), []
+    note = (f"paper model: the wheels do not counter-spin in this data ({spin:.2%} of the wheel speeds, below "
+            f"{COUNTER_SPIN_MIN:.0%}), so m_pc, I_pc and I_k are determined only through m_e = m_pc + 4 I_k/rho^2 and "
+            "I_e = I_pc + 4 I_k L^2/rho^2 (and f only through m_pc f); I_k is held at its start value")
+    return (dz / np.linalg.norm(dz))[:, None], [note]
+
+
+def _complement(held, p):
+    """Orthonormal (p, p - h) basis of the directions not in ``held`` (p, h)."""
+    if held.shape[1] == 0:
+        return np.eye(p)
+    u, sv, _ = np.linalg.svd(held, full_matrices=True)
+    r = int(np.sum(sv > 1e-10))
+    return u[:, r:]
+
+
+def _weak_directions(ev, p, s2, structural):
+    """Directions of the log-parameters (p, h) held at the start: ``structural`` and, of the rest, those
+    with (nearly) no information or a standard deviation above :data:`REL_SD_MAX` at the variance factor ``s2``."""
+    F = _marginal_information(ev.A, p)
+    E = _complement(structural, p)
+    Fr = E.T @ F @ E
+    e, V = np.linalg.eigh(0.5 * (Fr + Fr.T))
+    emax = max(float(e.max()) if e.size else 0.0, 1e-300)
+    weak = (e <= INFO_RTOL * emax) | (np.sqrt(max(s2, 1e-300) / np.maximum(e, 1e-300)) > REL_SD_MAX)
+    return np.concatenate([structural, E @ V[:, weak]], axis=1)
+
+
+def _imprecise_directions(cov_log, free_dirs):
+    """Directions within ``free_dirs`` along which ``cov_log`` has a standard deviation above :data:`REL_SD_MAX`."""
+    C = free_dirs.T @ cov_log @ free_dirs
+    e, V = np.linalg.eigh(0.5 * (C + C.T))
+    return free_dirs @ V[:, e > REL_SD_MAX**2]
 
 
 def _coordinates(model, fixed, start, geometry):
     """The fit's free coordinates ``z`` and the map ``q = M exp(z) + c`` to the
     linear coordinates ``q = [m_pc, I_pc, I_k, m_pc f]``.
 
-    With nothing fixed, ``z`` are the logarithms of the model's base parameters
-    (e.g. ``log [m_e, m_pc, I_e, m_pc f]`` for the rigid model): positive base
-    parameters keep both models' mass matrices positive definite and the
-    friction dissipative, and what the data determine poorly (``m_pc`` against
-    ``I_k`` without turning) is a coordinate direction of its own. With known
-    values, ``z`` are the logarithms of the remaining free linear coordinates.
+    ``z`` are the logarithms of the free linear coordinates (all four with
+    nothing fixed), so every iterate has ``m_pc, I_pc, I_k, f > 0``: the
+    physical parameters are feasible by construction (and the mass matrices
+    positive definite, the friction dissipative).
 
     Returns:
         ``(names, M (4, k), c (4,), z0 (k,))``.
@@ -962,10 +1100,6 @@ def _coordinates(model, fixed, start, geometry):
 
     q0 = np.array([start["m_pc"], start["I_pc"], start["I_k"], start["m_pc"] * start["f"]], dtype=np.float64)
     sub = bp.substitution(fixed)
-    if len(sub.free) == 4:
-        structure = bp.base_parameters(model)
-        T = structure.transform(geometry)
-        return tuple(f"log {n}" for n in structure.names), np.linalg.inv(T), np.zeros(4), np.log(T @ q0)
     z = sub.free_from_linear(q0)
     if np.any(z <= 0):
         raise ValueError(f"init: the free coordinates {sub.free} must be positive, got {z}")
@@ -991,70 +1125,131 @@ def _surrogate_jacobian(F):
     return np.sqrt(np.clip(e, 0.0, None))[:, None] * V.T
 
 
-def _fit_statistics(ev, recs):
-    """Unweighted RMS residual and relative RMS (residual / signal) per motion group,
-    from the weighted residuals of the evaluation ``ev`` (at the optimum)."""
-    sums = {k: [0.0, 0.0, 0] for k in _GROUPS}
-    for r, res in zip(recs, ev.residuals):
-        w, y = r.w, r.y
-        for k, sl in _GROUPS.items():
-            m = w[..., sl] > 0
-            if m.any():
-                e = res[..., sl][m] / w[..., sl][m]
-                sums[k][0] += float(np.sum(e**2))
-                sums[k][1] += float(np.sum(y[..., sl][m] ** 2))
-                sums[k][2] += int(m.sum())
+def _covariance(ev, recs, layout, opts, x, S_ref, dof):
+    """Covariance of the log-parameters at the optimum ``ev``.
+
+    The information of the log-parameters (initial states marginalised) is
+    projected on the free directions ``opts["free_dirs"]`` (held directions
+    carry none). The model-based covariance is the Cramer-Rao bound at the
+    given noise levels times the variance factor ``2 cost / dof`` (or, with
+    the torque noise known, the torque sandwich); with at least
+    :data:`~identification.uncertainty.MIN_CLUSTERS` segments the reported
+    covariance is the cluster-robust sandwich over the segments
+    ``A^+ (sum_k g_k g_k^T) A^+`` (``g_k`` the segment's gradient), taken
+    at least as large as the model-based one in every direction
+    (:func:`identification.uncertainty.at_least`).
+
+    Returns:
+        ``(cov_log, kind, crb, cond, sigma2, n_clusters)``.
+    """
+    from . import uncertainty as unc
+
+    p = layout.p
+    z, S_fit = _unpack(x, recs, S_ref, p)
+    E = opts.get("free_dirs")
+    Pi = np.eye(p) if E is None else E @ E.T
+    Er = np.eye(p) if E is None else E
+    # B (r, p) with B^T B the information on the free directions: exactly rank <= r
+    B = _surrogate_jacobian(Er.T @ _marginal_information(ev.A, p) @ Er) @ Er.T
+    sigma2 = 2.0 * ev.cost / dof
+    free_names = opts.get("coords") or tuple(f"z{j}" for j in range(p))
+    cond = unc.conditioning(B, names=free_names, scale=np.ones(p), rtol=math.sqrt(INFO_RTOL))
+    crb, _ = unc.information_pinv(B, cond=cond)
+    R = cond.row_space
+    Dn = cond.column_scale
+    proj = (Dn[:, None] * (R @ R.T)) / Dn[None, :]
+    # generalised inverse of the full normal matrix (Jacobi-scaled), for the sandwiches
+    Afull = ev.A.copy()
+    Efull = np.eye(layout.n_var)
+    Efull[:p, :p] = Pi
+    Afull = Efull @ Afull @ Efull
+    dA = np.sqrt(np.maximum(np.diag(Afull), np.finfo(float).tiny))
+    e, V = np.linalg.eigh(0.5 * (Afull + Afull.T) / dA[:, None] / dA[None, :])
+    keep = e > 1e-13 * e.max()
+    A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / dA[:, None] / dA[None, :]
+    torque_known = all(r.torque_var > 0 for r in recs)
+    if torque_known:
+        Bm = _torque_information(z, S_fit, recs, layout, opts)
+        full = A_pinv + A_pinv @ Bm @ A_pinv
+        cov_model = proj @ (0.5 * (full[:p, :p] + full[:p, :p].T)) @ proj.T
+        kind = "sandwich (sensor noise + torque noise as process noise)"
+    else:
+        cov_model = sigma2 * crb
+        kind = "Gauss-Newton, scaled by the a-posteriori variance factor"
+    G = 0 if ev.scores is None else ev.scores.shape[0]
+    if G >= unc.MIN_CLUSTERS:
+        Sc = ev.scores @ Efull.T
+        robust = unc.cluster_robust(A_pinv, Sc)[:p, :p]
+        robust = proj @ robust @ proj.T
+        cov = unc.at_least(robust, cov_model, cond)
+        kind = f"cluster-robust sandwich over {G} segments (at least the {kind.split(' (')[0].lower()})"
+    else:
+        cov = cov_model
+    return cov, kind, crb, cond, sigma2, G
+
+
+def _group_statistics(ev, recs, dof_share):
+    """Per motion group: unweighted RMS, relative RMS, variance factor (mean squared weighted residual,
+    per degree of freedom) and the lag-1 autocorrelation of the residuals."""
     out = {}
-    for k, (se, sy, n) in sums.items():
+    for name, sl in _GROUPS.items():
+        se = sy = sw = 0.0
+        n = 0
+        num = den = 0.0
+        for r, res in zip(recs, ev.residuals):
+            w = r.w[..., sl]
+            m = w > 0
+            if not m.any():
+                continue
+            e = np.where(m, res[..., sl] / np.where(m, w, 1.0), 0.0)
+            se += float(np.sum(e[m] ** 2))
+            sy += float(np.sum(r.y[..., sl][m] ** 2))
+            sw += float(np.sum(res[..., sl][m] ** 2))
+            n += int(m.sum())
+            # lag 1 within each segment (K, Ls, c)
+            ee = np.where(m, res[..., sl], np.nan)
+            ee = ee - np.nanmean(ee, axis=1, keepdims=True)
+            prod = ee[:, 1:] * ee[:, :-1]
+            num += float(np.nansum(prod))
+            den += float(np.nansum(ee**2))
         if n:
             rms = math.sqrt(se / n)
-            out[k] = {"rms": rms, "relative": rms / math.sqrt(sy / n) if sy > 0 else math.nan, "n": n}
+            out[name] = {
+                "rms": rms,
+                "relative_rms": rms / math.sqrt(sy / n) if sy > 0 else math.nan,
+                "relative": rms / math.sqrt(sy / n) if sy > 0 else math.nan,
+                "n": n,
+                "variance_factor": sw / max(n * (1.0 - dof_share), 1.0),
+                "lag1_autocorrelation": num / den if den > 0 else math.nan,
+            }
     return out
 
 
-def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts):
+def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts, x,
+                   S_ref):
     from . import base_parameters as bp
     from . import uncertainty as unc
 
     p = layout.p
     free_names = coords
-    F = _marginal_information(ev.A, p)  # information of the log-coordinates (states marginalised)
     dof = max(n_obs - layout.n_var, 1)
-    sigma2 = 2.0 * ev.cost / dof  # a-posteriori variance factor (about 1 when the noise levels are right)
     geometry = dict(zip(GEOMETRY, (float(g) for g in recs[0].geometry)))
-    B = _surrogate_jacobian(F)
-    # log-coordinates all have unit scale: a column below 1e-12 of the largest carries no information
-    cond = unc.conditioning(B, names=free_names, scale=np.ones(p))
-    P, _ = unc.information_pinv(B, cond=cond)  # Cramer-Rao bound at the given sensor noise (exact torques)
-    torque_known = all(r.torque_var > 0 for r in recs)
-    if torque_known:
-        # sandwich: the recorded torques' noise drives the simulation (process noise)
-        Bm = _torque_information(z, S_fit, recs, layout, opts)
-        d = np.sqrt(np.maximum(np.diag(ev.A), np.finfo(float).tiny))
-        e, V = np.linalg.eigh(0.5 * (ev.A + ev.A.T) / d[:, None] / d[None, :])  # Jacobi-scaled
-        keep = e > 1e-13 * e.max()
-        A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / d[:, None] / d[None, :]
-        full = A_pinv + A_pinv @ Bm @ A_pinv
-        cov_z = 0.5 * (full[:p, :p] + full[:p, :p].T)
-        # restrict to the determined subspace like the helpers do
-        R = cond.row_space
-        Dn = cond.column_scale
-        proj = (Dn[:, None] * (R @ R.T)) / Dn[None, :]
-        cov_z = proj @ cov_z @ proj.T
-        cov_kind = "sandwich (sensor noise + torque noise as process noise)"
-    else:
-        cov_z = sigma2 * P
-        cov_kind = "Gauss-Newton, scaled by the a-posteriori variance factor"
+    cov_z, cov_kind, P, cond, sigma2, n_clusters = _covariance(ev, recs, layout, opts, x, S_ref, dof)
+    t_dof = n_clusters - 1 if n_clusters >= unc.MIN_CLUSTERS else None
 
     def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
         return _linear_jit(zz, opts["lin"])
 
     structure = bp.base_parameters(model)
-    q = unc.quantile(0.95, None)  # thousands of residual degrees of freedom: normal quantile
-    parameters, base = bp.physical_estimates(structure, geometry, z, cov_z, cond, linear_fn, fixed=fixed_all)
+    # thousands of residual degrees of freedom: normal quantile; cluster-robust: Student's t with G - 1
+    q = unc.quantile(0.95, t_dof)
+    parameters, base = bp.physical_estimates(structure, geometry, z, cov_z, cond, linear_fn, fixed=fixed_all,
+                                             dof=t_dof)
     _, base_crb = bp.physical_estimates(structure, geometry, z, P, cond, linear_fn, fixed=fixed_all)
     if cond.warning:
         warn.append(cond.warning)
+    if sigma2 > unc.VARIANCE_FACTOR_WARN:
+        warn.append(unc.model_error_warning(sigma2, "output error"))
     for w in warn:
         warnings.warn(w, stacklevel=3)
     extra = dict(info)
@@ -1076,8 +1271,14 @@ def _make_estimate(model, z, coords, values, fixed_all, ev, layout, n_obs, recs,
         values=dict(values),
         quantile=q,
     )
-    fit = _fit_statistics(ev, recs)
+    fit = _group_statistics(ev, recs, layout.n_var / max(n_obs, 1))
+    groups = {k: {kk: v[kk] for kk in ("rms", "relative_rms", "variance_factor", "lag1_autocorrelation")}
+              for k, v in fit.items()}
+    fit["groups"] = groups
+    fit["variance_factor"] = sigma2
+    fit["covariance"] = cov_kind
     fit["cost"] = ev.cost
+    fit["start_cost"] = info.get("start_cost")
     return Estimate(
         model=model,
         method="output-error",
