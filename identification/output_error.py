@@ -956,7 +956,7 @@ def fit_output_error(
         x, ev, trace, converged, n_eval = _levenberg_marquardt(x0, recs, layout, opts, S_ref, ev0)
         # a direction the fit's final information does not determine (95 % interval wider than the value) is held
         # at its start too, and the fit redone once from the start
-        cov_log = _covariance(ev, recs, layout, opts, x, S_ref, dof)[0]
+        cov_log = _covariance(ev, recs, layout, opts, x, S_ref, dof, torque=False)[0]
         extra_held = _imprecise_directions(cov_log, opts["free_dirs"])
         if extra_held.shape[1]:
             held = np.concatenate([held, extra_held], axis=1)
@@ -991,7 +991,7 @@ def fit_output_error(
         model, z, coords, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
              time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs],
-             held_directions=held, start_cost=ev0.cost),
+             held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope)),
         opts, x, S_ref,
     )
 
@@ -1125,7 +1125,7 @@ def _surrogate_jacobian(F):
     return np.sqrt(np.clip(e, 0.0, None))[:, None] * V.T
 
 
-def _covariance(ev, recs, layout, opts, x, S_ref, dof):
+def _covariance(ev, recs, layout, opts, x, S_ref, dof, torque=True):
     """Covariance of the log-parameters at the optimum ``ev``.
 
     The information of the log-parameters (initial states marginalised) is
@@ -1167,7 +1167,7 @@ def _covariance(ev, recs, layout, opts, x, S_ref, dof):
     e, V = np.linalg.eigh(0.5 * (Afull + Afull.T) / dA[:, None] / dA[None, :])
     keep = e > 1e-13 * e.max()
     A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / dA[:, None] / dA[None, :]
-    torque_known = all(r.torque_var > 0 for r in recs)
+    torque_known = torque and all(r.torque_var > 0 for r in recs)
     if torque_known:
         Bm = _torque_information(z, S_fit, recs, layout, opts)
         full = A_pinv + A_pinv @ Bm @ A_pinv

@@ -1,0 +1,141 @@
+r"""Adequacy checks: signals that the model does not describe the data.
+
+Two estimators that rest on different residuals (least squares on torques,
+output error on motion) estimate the same parameters; with a model that
+describes the data, they agree within their uncertainty. So :func:`compare`
+flags
+
+* a parameter (``m_pc, I_pc, I_k, f``, or a base parameter where the
+  physical one is not determined) that both determine and whose two
+  estimates differ by more than ``q sqrt(se_ls^2 + se_oe^2)`` (``q`` the
+  normal quantile of ``level``; the two estimates' correlation is ignored,
+  which makes the test conservative where they are positively correlated);
+* an output-error fit that, on a held-out recording, predicts the motion
+  worse with its final parameters than with its start (least squares by
+  default): the fit then followed model error in the fitted data.
+
+Both are model-error signals, not proofs: they say the intervals of at
+least one estimator describe the best fit of its model, not the truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import uncertainty
+from .result import Estimate
+
+COMPARED = ("m_pc", "I_pc", "I_k", "f")
+
+
+def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95) -> list[dict]:
+    """The parameters on which two fits of one robot disagree beyond their combined intervals.
+
+    Args:
+        ls, oe: two :class:`~identification.result.Estimate` of the same model (any two methods).
+        level: confidence level of the combined interval.
+
+    Returns:
+        list of dicts ``name, a, b, difference, combined_stderr, z`` (``z`` =
+        difference / combined standard error), for each parameter both
+        determine with ``|z| > q``.
+    """
+    if ls.model != oe.model:
+        raise ValueError(f"compare fits of one model: got {ls.model!r} and {oe.model!r}")
+    q = uncertainty.quantile(level)
+    out = []
+    checked = set()
+    for name in COMPARED:
+        a, b = ls.parameters[name], oe.parameters[name]
+        if a.fixed or b.fixed or not (a.identifiable and b.identifiable):
+            continue
+        checked.add(name)
+        se = math.hypot(a.stderr, b.stderr)
+        d = b.value - a.value
+        if se > 0 and abs(d) > q * se:
+            out.append(dict(name=name, a=a.value, b=b.value, difference=d, combined_stderr=se, z=d / se))
+    # base parameters both determine, where the physical ones are not compared
+    ia = np.asarray(ls.extra.get("base_identifiable", np.ones(len(ls.base_names), bool)))
+    ib = np.asarray(oe.extra.get("base_identifiable", np.ones(len(oe.base_names), bool)))
+    sa, sb = ls.base_stderr(), oe.base_stderr()
+    if not checked:
+        for j, name in enumerate(ls.base_names):
+            if not (ia[j] and ib[j]):
+                continue
+            se = math.hypot(sa[j], sb[j])
+            d = float(oe.base_values[j] - ls.base_values[j])
+            if se > 0 and abs(d) > q * se:
+                out.append(dict(name=name, a=float(ls.base_values[j]), b=float(oe.base_values[j]), difference=d,
+                                combined_stderr=se, z=d / se))
+    return out
+
+
+def held_out_motion_error(params, recording, *, model: str, sign: str = "smooth", slope: float = 10.0) -> float:
+    """Mean over the recorded motion groups of the relative RMS simulation error of ``params`` on ``recording``.
+
+    Args:
+        params: :class:`mecjax.RobotParams`.
+        recording: a held-out :class:`mecjax.recording.Recording` (uniformly sampled).
+        model, sign, slope: as in :func:`identification.output_error.fit_output_error`.
+
+    Returns:
+        ``mean_g rms(sim_g - rec_g) / rms(rec_g - rec_g[0])`` (dimensionless).
+    """
+    from .output_error import simulate_outputs
+
+    sim = simulate_outputs(params, recording, model=model, sign=sign, slope=slope)
+    errs = []
+    for name, rec in (("phi", recording.phi), ("phi_dot", recording.phi_dot), ("pose", recording.unwrapped_pose())):
+        if rec is None:
+            continue
+        rec = np.asarray(rec)
+        scale = float(np.sqrt(np.mean((rec - rec[0]) ** 2)))
+        if scale > 0:
+            errs.append(float(np.sqrt(np.mean((sim[name] - rec) ** 2))) / scale)
+    return float(np.mean(errs)) if errs else math.nan
+
+
+def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, level: float = 0.95) -> list[str]:
+    """Model-error warnings from a least-squares and an output-error fit of the same data.
+
+    Args:
+        ls_estimate: :func:`~identification.least_squares.fit_least_squares`'s result.
+        oe_estimate: :func:`~identification.output_error.fit_output_error`'s result
+            (its ``extra["init"]`` is the start it was run from).
+        held_out: optional held-out :class:`~mecjax.recording.Recording` (or a
+            sequence) of the same robot: the output-error fit's final parameters
+            must predict its motion no worse than its start did.
+        level: confidence level of the combined intervals.
+
+    Returns:
+        list of ``str`` warnings (empty when no check fires).
+    """
+    from .base_parameters import params_from_physical
+
+    warn = []
+    for d in disagreements(ls_estimate, oe_estimate, level=level):
+        warn.append(
+            f"least squares and output error disagree on {d['name']}: {d['a']:.4g} vs {d['b']:.4g} "
+            f"({abs(d['z']):.1f} combined standard errors, beyond the {level:.0%} interval): a model-error signal; "
+            "the intervals describe each method's best fit of this model, not the truth")
+    if held_out is not None:
+        recs = held_out if isinstance(held_out, (list, tuple)) else [held_out]
+        init = oe_estimate.extra.get("init")
+        values = oe_estimate.extra.get("values")
+        if init is None or values is None:
+            raise ValueError("the output-error estimate lacks extra['init'] / extra['values'] (its start and end)")
+        sign = oe_estimate.extra.get("sign", "smooth")
+        slope = float(oe_estimate.extra.get("slope", 10.0))
+        for i, rec in enumerate(recs):
+            g = {k: float(rec.geometry[k]) for k in ("R", "r", "s_x", "s_y", "g") if k in rec.geometry}
+            start = params_from_physical(init, g)
+            end = params_from_physical(values, g)
+            e0 = held_out_motion_error(start, rec, model=oe_estimate.model, sign=sign, slope=slope)
+            e1 = held_out_motion_error(end, rec, model=oe_estimate.model, sign=sign, slope=slope)
+            if e1 > e0:
+                warn.append(
+                    f"output error ends worse than its start on held-out recording {i + 1}: relative motion error "
+                    f"{e1:.3g} against {e0:.3g} at the start: the fit followed model error in the fitted data")
+    return warn

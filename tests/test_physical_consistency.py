@@ -1,0 +1,182 @@
+"""Issue 12: estimates that are always physical, identifiability that holds for both
+estimators and both models, intervals that survive model error, adequacy checks.
+
+Data the models do not contain come from the project's MuJoCo roller model
+(tests/mismatch_data.py: 12 passive rollers per wheel, soft contacts); where the
+point is the estimator's logic, data of the rigid model itself are used.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import mecjax
+from identification import adequacy, least_squares as ls
+from identification import base_parameters as bp
+from identification.output_error import fit_output_error
+from identification.report import table
+from identification.result import Estimate, ParameterEstimate
+from mecjax import sensors, simulation
+from mecjax.recording import Recording
+
+P = mecjax.RobotParams.paper()
+PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
+
+
+def _straight(seconds=4.0, dt=4e-3, seed=1):
+    t = np.arange(int(seconds / dt)) * dt
+    tau = (0.05 * np.sin(2 * np.pi * 0.5 * t) + 0.02)[:, None] * np.ones(4)
+    return simulation.simulate_recording(P, tau, dt, noise=sensors.SensorNoise(torque_sd_rel=0.01), seed=seed,
+                                         record=("phi",))
+
+
+def _physical(est):
+    for name in PHYSICAL:
+        pe = est.parameters[name]
+        assert math.isnan(pe.value) or pe.value >= 0, (est.method, name, pe.value)
+        if name in ("m_pc", "I_pc") and not math.isnan(pe.value):
+            assert pe.value > 0
+        if not math.isnan(pe.value):
+            assert pe.ci95[0] >= 0, (name, pe.ci95)
+
+
+def test_weighed_mass_fixed_too_heavy_puts_I_k_on_its_bound():
+    """Straight line, m_pc fixed at twice the truth: the data determine m_e = m_pc + 4 I_k/rho^2, so the
+    unconstrained I_k = (m_e - m_pc) rho^2/4 is negative (checked here by numpy's lstsq on the same rows);
+    the bounded solve puts it at 0, says so, and cuts its interval there."""
+    rec = _straight()
+    fixed = {"m_pc": 2 * float(P.m_pc)}
+    est = ls.fit_least_squares(rec, model="rigid", fixed=fixed)
+    # the unconstrained solution of the same regression, independently
+    d = ls.prepare(rec, "rigid")
+    g = bp.check_geometry(rec.geometry)
+    sub = bp.substitution(fixed)
+    M = bp.RIGID.transform(g) @ sub.S
+    A = (d.W @ M).reshape(-1, M.shape[1])
+    b = (d.y - d.W @ (bp.RIGID.transform(g) @ sub.c)).reshape(-1)
+    z_free, *_ = np.linalg.lstsq(A, b, rcond=1e-10)
+    assert z_free[sub.free.index("I_k")] < 0
+    pe = est.parameters["I_k"]
+    assert pe.value == 0.0 and pe.bound_active and pe.ci95[0] == 0.0 and pe.ci95[1] > 0
+    assert pe.to_json()["bound_active"] is True
+    assert any("I_k is at its physical bound" in w for w in est.warnings)
+    assert "(at bound)" in table(est)
+    _physical(est)
+    # the true mass: nothing at a bound, I_k near the truth
+    good = ls.fit_least_squares(rec, model="rigid", fixed={"m_pc": float(P.m_pc)})
+    assert not any(pe.bound_active for pe in good.parameters.values())
+    assert good.parameters["I_k"].value == pytest.approx(float(P.I_k), rel=0.2)
+
+
+def test_all_zero_recording_is_a_clear_error():
+    t = np.arange(3000) * 1e-3
+    z = np.zeros((3000, 4))
+    rec = Recording(t, z, phi=z, phi_dot=z, pose=np.zeros((3000, 3)),
+                    geometry=dict(R=P.R, r=P.r, s_x=P.s_x, s_y=P.s_y, g=P.g))
+    with pytest.raises(ValueError, match="recording 0.*no excitation"):
+        ls.fit_least_squares(rec, model="rigid")
+    with pytest.raises(ValueError, match="recording 0.*no excitation"):
+        fit_output_error(rec, model="rigid")
+
+
+def test_straight_line_output_error_holds_what_it_cannot_determine():
+    """Straight line from a start 20-50 % off: m_pc, I_k and I_pc are not determined; output error holds
+    them (no wandering: every value stays within a factor 2 of the start) and recovers m_e and m_pc f."""
+    rec = _straight(2.0, 2e-2, seed=2)
+    start = {"m_pc": 1.5 * float(P.m_pc), "I_pc": 0.5 * float(P.I_pc), "I_k": 1.5 * float(P.I_k), "f": float(P.f)}
+    est = fit_output_error(rec, model="rigid", init=start)
+    for name in ("m_pc", "I_k", "I_pc"):
+        assert not est.parameters[name].identifiable
+    for name in PHYSICAL:
+        v = est.extra["values"][name]
+        assert 0.5 * start[name] < v < 2.0 * start[name], name
+    _physical(est)
+    truth = np.asarray(bp.RIGID.base_from_physical(P))
+    i = est.base_names.index("m_e")
+    assert est.extra["base_identifiable"][i]
+    assert est.base_values[i] == pytest.approx(truth[i], rel=0.02)
+
+
+@pytest.fixture(scope="module")
+def mj_rich():
+    pytest.importorskip("mujoco")
+    import mismatch_data
+
+    return mismatch_data.mujoco_log("multisine", 10.0)
+
+
+def test_paper_model_on_roller_data_never_separates_m_pc_from_I_k(mj_rich):
+    """MuJoCo's wheels do not counter-spin (no-slip rollers): both methods say m_pc, I_pc and I_k are
+    determined only through m_e, I_e, and print no impossible value."""
+    for est in (ls.fit_least_squares(mj_rich, model="paper"), fit_output_error(mj_rich, model="paper")):
+        for name in ("m_pc", "I_pc", "I_k", "f"):
+            assert not est.parameters[name].identifiable, (est.method, name)
+        assert any("do not counter-spin" in w for w in est.warnings), est.method
+        _physical(est)
+        i = est.base_names.index("m_e")
+        assert est.extra["base_identifiable"][i]
+        m_e = float(P.m_pc + 4 * P.I_k / P.rho**2)
+        if est.method == "ls":
+            assert est.base_values[i] == pytest.approx(m_e, rel=0.05)  # measured +3.6 %
+        else:  # the paper model has no Coriolis force: its motion fit is off (measured: m_e -13 %), and says so
+            assert any("not the truth" in w for w in est.warnings)
+
+
+def test_rigid_model_on_roller_data_warns_and_its_intervals_cover(mj_rich):
+    """Rigid model on MuJoCo roller data: physical values, the output-error variance factor far above the
+    noise level with the model-error warning, residual groups reported, and the (cluster-robust) 95 %
+    intervals cover the truth for at least 3 of the 4 parameters with each method."""
+    truth = {"m_pc": float(P.m_pc), "I_pc": float(P.I_pc), "I_k": float(P.I_k), "f": float(P.f)}
+    est_ls = ls.fit_least_squares(mj_rich, model="rigid")
+    est_oe = fit_output_error(mj_rich, model="rigid")
+    for est in (est_ls, est_oe):
+        _physical(est)
+        assert set(est.fit["groups"]) and all(
+            set(g) == {"rms", "relative_rms", "variance_factor", "lag1_autocorrelation"} for g in est.fit["groups"].values())
+        assert np.isfinite(est.fit["variance_factor"])
+        covered = sum(est.parameters[k].ci95[0] <= truth[k] <= est.parameters[k].ci95[1] for k in truth)
+        assert covered >= 3, (est.method, {k: est.parameters[k].ci95 for k in truth})
+    assert est_oe.fit["variance_factor"] > 4
+    assert any("not the truth" in w for w in est_oe.warnings)
+    # the residuals of a model error are correlated in time, unlike sensor noise
+    assert est_oe.fit["groups"]["phi"]["lag1_autocorrelation"] > 0.5
+
+
+def _estimate(values, stderrs, model="rigid", init=None):
+    params = {}
+    for name in ("m_pc", "I_pc", "I_k", "f", "m_p", "m_k", "I_pzp", "I_kzp"):
+        if name in values:
+            v, s = values[name], stderrs[name]
+            params[name] = ParameterEstimate(v, s, (v - 1.96 * s, v + 1.96 * s), True)
+        else:
+            params[name] = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False)
+    return Estimate(model, "x", ("m_e", "m_pc", "I_e", "m_pc_f"), np.zeros(4), np.zeros((4, 4)), params, 4, 1.0,
+                    extra={"init": init, "values": values, "base_identifiable": np.ones(4, bool)})
+
+
+def test_adequacy_flags_disagreement_beyond_the_combined_interval():
+    """Hand values: 3.6 +- 0.01 against 3.65 +- 0.01 differ by 3.5 combined standard errors (flagged);
+    I_pc 0.07 +- 0.01 against 0.08 +- 0.01 by 0.7 (not)."""
+    a = _estimate({"m_pc": 3.6, "I_pc": 0.07}, {"m_pc": 0.01, "I_pc": 0.01})
+    b = _estimate({"m_pc": 3.65, "I_pc": 0.08}, {"m_pc": 0.01, "I_pc": 0.01})
+    d = adequacy.disagreements(a, b)
+    assert [x["name"] for x in d] == ["m_pc"] and d[0]["z"] == pytest.approx(0.05 / math.hypot(0.01, 0.01))
+    warn = adequacy.compare(a, b)
+    assert len(warn) == 1 and "m_pc" in warn[0]
+
+
+def test_adequacy_flags_an_output_error_fit_worse_than_its_start_on_held_out_data():
+    """Held-out data simulated with the true parameters: a fit that moved from the truth (its start) to
+    wrong values predicts them worse, and compare says so; the reverse does not fire."""
+    truth = {"m_pc": float(P.m_pc), "I_pc": float(P.I_pc), "I_k": float(P.I_k), "f": float(P.f)}
+    wrong = {"m_pc": 1.3 * truth["m_pc"], "I_pc": 0.7 * truth["I_pc"], "I_k": truth["I_k"], "f": truth["f"]}
+    t = np.arange(100) * 0.02
+    rng = np.random.default_rng(0)
+    tau = 0.05 * np.sin(np.pi * t[:, None] * np.array([1, 2, 3, 1.5]) + rng.uniform(0, 6, 4))
+    held = simulation.simulate_recording(P, tau, 0.02, model="rigid", record=("phi", "pose"))
+    ls_like = _estimate(truth, {k: 1.0 for k in truth})
+    worse = adequacy.compare(ls_like, _estimate(wrong, {k: 1.0 for k in truth}, init=truth), held_out=held)
+    assert any("worse than its start" in w for w in worse)
+    better = adequacy.compare(ls_like, _estimate(truth, {k: 1.0 for k in truth}, init=wrong), held_out=held)
+    assert not any("worse than its start" in w for w in better)
