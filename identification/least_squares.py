@@ -43,6 +43,7 @@ import warnings
 from typing import Mapping, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mecjax.friction import DEFAULT_SLOPE
@@ -58,7 +59,7 @@ from .base_parameters import (
     substitution,
 )
 from .differentiation import FilterSpec
-from .result import Estimate
+from .result import Estimate, ParameterEstimate
 
 WEIGHTINGS = ("ols", "per_recording")
 
@@ -117,6 +118,8 @@ def prepare(
     trim: int | None = None,
     name: str = "",
     hold: str = "auto",
+    friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
 
@@ -150,7 +153,7 @@ def prepare(
     return prepare_arrays(
         motion.t, tau, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
-        source=motion.source, name=name,
+        source=motion.source, name=name, friction=friction, shared_friction=shared_friction,
     )
 
 
@@ -177,7 +180,8 @@ def centre_held_torques(tau) -> np.ndarray:
 
 def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
-    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "",
+    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
 
@@ -186,6 +190,9 @@ def prepare_arrays(
         model, geometry, sign, slope: as in :func:`prepare`.
         spec: filter applied in parallel to torques and regressor (default: none).
         trim: samples left out at each end.
+        friction, shared_friction: the friction family
+            (:func:`identification.regressor.friction_names`): its columns follow
+            the base parameters' in ``W``.
     """
     t = np.asarray(t, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -205,6 +212,9 @@ def prepare_arrays(
             "use a higher cut-off or a longer recording"
         )
     W_raw = regressor.base_regressor(model, g, phi_dot, phi_ddot, sign=sign, slope=slope)
+    if friction != "rolling":
+        W_raw = np.concatenate([W_raw, regressor.friction_columns(model, phi_dot, friction, shared=shared_friction,
+                                                                  sign=sign, slope=slope)], axis=2)
     y_raw = regressor.target(model, tau)
     if spec.method != "none":
         fs = 1.0 / float(np.mean(np.diff(t)))
@@ -224,7 +234,10 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     """Typical magnitudes of a unit-mass robot, to recognise empty columns (see uncertainty)."""
     rho, L = geometry["R"] + geometry["r"], geometry["s_x"] + geometry["s_y"]
     typ = {"m_e": 1.0, "m_pc": 1.0, "I_e": L**2, "I_pc": L**2, "I_k": rho**2 / 10.0, "m_pc_f": rho / 20.0}
-    return np.array([typ[n] for n in names])
+    g = geometry.get("g", 9.81)
+    # friction family (unit-mass robot): Coulomb moments like N f, viscous ones that at 10 rad/s
+    typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0}
+    return np.array([typ[n] if n in typ else typ_x[n.split("_")[0] if n.startswith("b") else "tau_c"] for n in names])
 
 
 def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
@@ -246,6 +259,32 @@ LOWER_BOUND_REL = {"m_pc": 1e-9, "I_pc": 1e-9, "I_k": 0.0, "m_pc_f": 0.0}
 # Length of the time blocks of the cluster-robust covariance [s] (that of the output-error segments).
 DEFAULT_BLOCK_S = 1.0
 COVARIANCES = ("auto", "cluster", "white")
+
+
+def _direct_estimates(names, z, cov_z, cond, active, first, dof, level, max_rel_stderr) -> dict:
+    """:class:`ParameterEstimate` of free coordinates that are parameters themselves (the friction family)."""
+    out = {}
+    q = uncertainty.quantile(level, dof)
+    rel_max = 1.0 / (2.0 * q) if max_rel_stderr is None else float(max_rel_stderr)
+    for j, name in enumerate(names, start=first):
+        grad = np.zeros(z.shape[0])
+        grad[j] = 1.0
+        if not uncertainty.is_determined(grad, cond):
+            out[name] = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False,
+                                          note="not determined by this data")
+            continue
+        v, se = float(z[j]), math.sqrt(max(float(cov_z[j, j]), 0.0))
+        lo, hi = v - q * se, v + q * se
+        at_bound = bool(active[j])
+        note = ""
+        ok = not se > rel_max * abs(v)
+        if not ok:
+            note = f"poorly determined by this data: standard error {se:.3g} against the estimate {v:.3g}"
+        if at_bound:
+            note = (note + "; " if note else "") + "at its physical bound 0: the interval is one-sided"
+            lo = v
+        out[name] = ParameterEstimate(v, se, (max(lo, 0.0), max(hi, 0.0)), ok, note=note, bound_active=at_bound)
+    return out
 
 
 def _check_excitation(d: RegressionData) -> None:
@@ -369,6 +408,8 @@ def fit_least_squares(
     hold: str = "auto",
     covariance: str = "auto",
     block_s: float = DEFAULT_BLOCK_S,
+    friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -401,6 +442,15 @@ def fit_least_squares(
             when there are at least :data:`~identification.uncertainty.MIN_CLUSTERS`
             blocks, else white.
         block_s: the blocks' length [s] (default 1 s, the output-error segments').
+        friction: the friction law, one of :data:`mecjax.friction.FRICTION_FAMILIES`:
+            ``"rolling"`` (the paper's ``N f sgn(phi_dot_i)``), ``"coulomb"``
+            (per-wheel ``tau_c,i sgn(phi_dot_i)`` instead; ``f`` is then reported as
+            the equivalent rolling coefficient ``mean(tau_c) / N``) or
+            ``"coulomb-viscous"`` (also per-wheel viscous ``b_i phi_dot_i``). The
+            coefficients are linear, bounded at 0 and reported in ``parameters``
+            (``tau_c_1..4`` [N m], ``b_1..4`` [N m s/rad]).
+        shared_friction: one Coulomb (and viscous) coefficient for all wheels
+            (``tau_c``, ``b``) instead of one per wheel.
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -428,7 +478,7 @@ def fit_least_squares(
                     )
         data = [
             prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
-                    name=f"recording {i}", hold=hold)
+                    name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction)
             for i, r in enumerate(recs)
         ]
     else:
@@ -442,16 +492,47 @@ def fit_least_squares(
     # theta = T q: the physical bounds are bounds on z itself
     T = structure.transform(g)
     sub = substitution(fixed)
-    M = T @ sub.S  # theta = M z + T c
-    offset = T @ sub.c
-    z_names = sub.free
-    linear_fn = sub.linear
+    extra_names = regressor.friction_names(friction, shared_friction)
+    n_x = len(extra_names)
+    coulomb = friction != "rolling"
+    base_free = sub.free
+    if coulomb:
+        if "f" in fixed:
+            raise ValueError(f"fixed f and friction={friction!r} contradict: the Coulomb moments replace N f")
+        base_free = tuple(n for n in sub.free if n != "m_pc_f")
+    keep_cols = [sub.free.index(n) for n in base_free]
+    n_c = (1 if shared_friction else 4) if coulomb else 0
+    j_mf = LINEAR.index("m_pc_f")
+
+    def linear_fn(zz):  # free coordinates -> q = [m_pc, I_pc, I_k, m_pc f]
+        zb = zz[: len(base_free)]
+        if not coulomb:
+            return sub.linear(zb)
+        S_b = jnp.asarray(sub.S[:, keep_cols], dtype=jnp.result_type(zz))
+        # m_pc f of the equivalent rolling law: N f = mean(tau_c), m_pc f = 4 N f / g
+        mf = jnp.sum(zz[len(base_free): len(base_free) + n_c]) * (4.0 / n_c) / g["g"]
+        return S_b @ zb + jnp.asarray(sub.c, dtype=jnp.result_type(zz)) + mf * jnp.eye(4, dtype=jnp.result_type(zz))[j_mf]
+
+    Mb = T @ sub.S[:, keep_cols]
+    M = np.zeros((structure.size + n_x, len(base_free) + n_x))  # [theta; extra] = M z + offset
+    M[: structure.size, : len(base_free)] = Mb
+    M[structure.size:, len(base_free):] = np.eye(n_x)
+    offset = np.concatenate([T @ sub.c, np.zeros(n_x)])
+    z_names = tuple(base_free) + extra_names
     k = M.shape[1]
     if k == 0:
         raise ValueError("every parameter is fixed: nothing to identify")
     for d in data:
         _check_excitation(d)
+        if d.W.shape[2] != structure.size + n_x:
+            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r} needs "
+                             f"{structure.size + n_x}: prepare them with the same friction")
     W_used = [d.W for d in data]
+    if coulomb:  # the per-wheel Coulomb columns replace the rolling one
+        jm = structure.names.index("m_pc_f")
+        W_used = [w_.copy() for w_ in W_used]
+        for w_ in W_used:
+            w_[..., jm] = 0.0
     structural = []
     if model == "paper" and "I_k" in z_names:
         spin = float(np.sqrt(np.sum([d.counter_spin_ss for d in data]) / max(np.sum([d.motion_ss for d in data]), 1e-300)))
@@ -473,7 +554,7 @@ def fit_least_squares(
     rows_info = regressor.ROWS_OF_INFORMATION[model]
     n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
     scale = _typical_scale(structure, z_names, g)
-    lower = np.array([LOWER_BOUND_REL[n] * s for n, s in zip(z_names, scale)])
+    lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
 
     def solve(w):
         As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
@@ -534,10 +615,18 @@ def fit_least_squares(
     active_named = {n: bool(a) for n, a in zip(z_names, active)}
     bound_active = {"m_pc": active_named.get("m_pc", False), "I_pc": active_named.get("I_pc", False),
                     "I_k": active_named.get("I_k", False), "f": active_named.get("m_pc_f", False)}
+    if coulomb:
+        bound_active["f"] = bool(np.all(active[len(base_free): len(base_free) + n_c]))
     parameters, base = physical_estimates(
         structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr,
         bound_active=bound_active,
     )
+    parameters.update(_direct_estimates(extra_names, z, cov_z, cond, active, len(base_free), dof, level,
+                                        max_rel_stderr))
+    if coulomb:
+        pe = parameters["f"]
+        parameters["f"] = dataclasses.replace(pe, note=(pe.note + "; " if pe.note else "")
+                                              + f"equivalent rolling coefficient mean(tau_c) / N of friction={friction!r}")
     warn = list(structural)
     if cond.warning:
         warn.append(cond.warning)
@@ -624,9 +713,13 @@ def fit_least_squares(
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
         if np.any(~np.isfinite(sds)) or np.any(sds <= 0):
             raise ValueError(f"noise_sd must be positive torque standard deviations [N m], got {noise_sd!r}")
-        a_raw = np.concatenate([(d.W_raw @ M).reshape(-1, k) / sd for sd, d in zip(sds, data)])
+        raw = [d.W_raw.copy() for d in data]
+        for w_, used in zip(raw, W_used):
+            w_[..., np.all(used == 0, axis=(0, 1))] = 0.0  # the columns left out of the fit
+        a_raw = np.concatenate([(w_ @ M).reshape(-1, k) / sd for sd, w_ in zip(sds, raw)])
         crb_z = uncertainty.cramer_rao_bound(a_raw, 1.0, rtol=rtol)
-        crb_theta = uncertainty.propagate(crb_z, M)
+        G = np.asarray(jax.jacfwd(lambda zz: structure.base_from_linear(linear_fn(zz), g))(jnp.asarray(z)))
+        crb_theta = uncertainty.propagate(crb_z, G)
         extra["crb_cov_z"] = crb_z
         extra["crb_base_cov"] = crb_theta
         extra["crb_base_stderr"] = uncertainty.standard_errors(crb_theta)

@@ -854,6 +854,7 @@ def fit_output_error(
     learning_rate: float = 1e-2,
     torque_sd=None,
     hold: str = "auto",
+    friction: str = "rolling",
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -899,6 +900,10 @@ def fit_output_error(
             ``A^-1 (A + sigma_tau^2 G G^T) A^-1`` (``A = J^T J``,
             ``G = J^T dr/dtau``); unknown, it is ``A^-1`` times the
             a-posteriori variance factor.
+        friction: the friction law; output error simulates the mecjax models,
+            whose friction is the paper's rolling law, so only ``"rolling"``
+            is accepted here (the per-wheel Coulomb and viscous families are
+            fitted by :func:`~identification.least_squares.fit_least_squares`).
 
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
@@ -908,6 +913,14 @@ def fit_output_error(
     check_model(model)
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    from mecjax.friction import FRICTION_FAMILIES
+
+    if friction not in FRICTION_FAMILIES:
+        raise ValueError(f"friction must be one of {FRICTION_FAMILIES}, got {friction!r}")
+    if friction != "rolling":
+        raise ValueError(
+            f"friction={friction!r}: output error simulates the mecjax models, whose friction is the rolling law "
+            "N f sgn(phi_dot); the Coulomb and viscous families are fitted by least squares (fit_least_squares)")
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
     recs_in = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)

@@ -137,3 +137,69 @@ def predict(model: str, geometry: Mapping, theta, phi_dot, phi_ddot, **kw) -> np
         (N, 4) model torques [N m] (NumPy), comparable with :func:`target`.
     """
     return base_regressor(model, geometry, phi_dot, phi_ddot, **kw) @ np.asarray(theta, dtype=np.float64)
+
+
+def friction_names(friction: str, shared: bool = False) -> tuple[str, ...]:
+    """Names of the friction family's coefficients beyond the rolling law.
+
+    Args:
+        friction: one of :data:`mecjax.friction.FRICTION_FAMILIES`.
+        shared: one coefficient of each kind for all wheels.
+
+    Returns:
+        ``()`` for ``"rolling"``; ``tau_c_1..4`` [N m] (or ``tau_c``) for
+        ``"coulomb"``; those and ``b_1..4`` [N m s/rad] (or ``b``) for ``"coulomb-viscous"``.
+    """
+    from mecjax.friction import FRICTION_FAMILIES
+
+    if friction not in FRICTION_FAMILIES:
+        raise ValueError(f"friction must be one of {FRICTION_FAMILIES}, got {friction!r}")
+    if friction == "rolling":
+        return ()
+    wheels = ("",) if shared else tuple(f"_{i}" for i in range(1, 5))
+    names = tuple(f"tau_c{w}" for w in wheels)
+    if friction == "coulomb-viscous":
+        names += tuple(f"b{w}" for w in wheels)
+    return names
+
+
+def friction_columns(model: str, phi_dot, friction: str, *, shared: bool = False, sign: str = "smooth",
+                     slope=DEFAULT_SLOPE) -> np.ndarray:
+    """Regressor columns (N, 4, e) of the friction family's coefficients (:func:`friction_names`).
+
+    The Jacobian of :func:`mecjax.friction.family_moments` with respect to the
+    coefficients (the moments are linear in them). For the rigid model the
+    wheel speeds are read through the body velocity (``P phi_dot``, as its
+    rolling-friction column) and the columns projected by ``P`` like its target.
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+        phi_dot: (N, 4) wheel speeds [rad/s].
+        friction, shared: the family, see :func:`friction_names`.
+        sign, slope: the friction sign.
+
+    Returns:
+        (N, 4, e) float64 columns (e = ``len(friction_names(friction, shared))``).
+    """
+    from mecjax.friction import family_moments
+
+    names = friction_names(friction, shared)
+    w = np.asarray(phi_dot, dtype=np.float64)
+    if not names:
+        return np.zeros(w.shape[:1] + (4, 0))
+    Pm = np.eye(4) - np.outer(kinematics.NULL_SPACE, kinematics.NULL_SPACE) / 4.0
+    if model == "rigid":
+        w = w @ Pm
+    nc = 1 if shared else 4
+    viscous = friction == "coulomb-viscous"
+
+    def moments(coef, wk):
+        c = coef[0] if shared else coef[:nc]
+        v = (coef[nc] if shared else coef[nc:]) if viscous else None
+        return family_moments(wk, c, v, sign, slope)
+
+    coef0 = jnp.ones(len(names), dtype=jnp.float64 if w.dtype == np.float64 else jnp.float32)
+    cols = np.asarray(jax.vmap(lambda wk: jax.jacfwd(moments)(coef0, wk))(jnp.asarray(w)))
+    if model == "rigid":
+        cols = np.einsum("ij,njk->nik", Pm, cols)
+    return cols

@@ -106,6 +106,16 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
             rel = 100.0 * (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
             row += f" {_fmt(tv)} {'-' if rel is None else f'{rel:+.3g} %':>10s}"
         lines.append(row + f"  [{UNITS[name]}]")
+    for name, pe in estimate.parameters.items():  # the friction family's coefficients
+        if name in REPORTED:
+            continue
+        ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
+        flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
+        if pe.bound_active:
+            flag += " (at bound)"
+        unit = "N m s/rad" if name.startswith("b") else "N m"
+        lines.append(f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}" + ("" if not truth else " " * 23)
+                     + f"  [{unit}]")
     lines.append("")
     lines.append("base parameters:")
     ident = (estimate.extra or {}).get("base_identifiable")
@@ -116,11 +126,11 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
         lines.append(f"  {name:7s} = {exprs[j]:26s} {_fmt(estimate.base_values[j])} +- {_fmt(se[j]).strip():9s} identifiable: {flag}")
     cond = estimate.condition_number
     lines.append(
-        f"rank {estimate.rank} of {len(estimate.base_names)}, condition number (column-scaled) "
+        f"rank {estimate.rank} of {len((estimate.extra or {}).get('free', estimate.base_names))}, "
+        "condition number (column-scaled) "
         f"{'inf' if not np.isfinite(cond) else f'{cond:.3g}'}"
     )
-    for name in REPORTED:
-        pe = estimate.parameters[name]
+    for name, pe in estimate.parameters.items():
         if not pe.identifiable and pe.note:
             lines.append(f"  {name}: {pe.note}")
     if show_warnings:

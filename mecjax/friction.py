@@ -72,3 +72,32 @@ def rolling_friction_moment(
 
 
 _sign = sign
+
+
+# The friction laws the estimators can fit (identification's ``friction=`` keyword):
+# "rolling": the paper's N f sgn(phi_dot_i), one f for all wheels (3.39);
+# "coulomb": per-wheel Coulomb moments tau_c,i sgn(phi_dot_i) (replacing N f);
+# "coulomb-viscous": those plus per-wheel viscous moments b_i phi_dot_i.
+FRICTION_FAMILIES = ("rolling", "coulomb", "coulomb-viscous")
+
+
+def family_moments(phi_dot: jax.Array, coulomb, viscous=None, sign: str = "smooth", slope=DEFAULT_SLOPE) -> jax.Array:
+    """Friction moments of the friction family, ``tau_c,i sgn(phi_dot_i) + b_i phi_dot_i`` (4,) [N m].
+
+    Linear in the coefficients, so an estimator's regressor columns are this
+    function's Jacobian with respect to them. The rolling law (3.20)-(3.23) is
+    the case ``tau_c,i = N f`` for all wheels, ``b = 0``.
+
+    Args:
+        phi_dot: (4,) wheel speeds [rad/s].
+        coulomb: Coulomb moments ``tau_c`` [N m]: (4,) per wheel, or a scalar shared by all.
+        viscous: viscous coefficients ``b`` [N m s/rad]: (4,), a scalar, or ``None`` (none).
+        sign, slope: the sign function, as :func:`sign`.
+
+    Returns:
+        (4,) moments [N m] opposing the wheels' rotation for non-negative coefficients.
+    """
+    out = jnp.asarray(coulomb) * _sign(phi_dot, sign, slope)
+    if viscous is not None:
+        out = out + jnp.asarray(viscous) * phi_dot
+    return out
