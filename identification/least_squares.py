@@ -9,10 +9,26 @@ where ``y_i`` are the measured torques (rigid model: their range part
 evaluated on the filtered wheel motion (:mod:`identification.differentiation`),
 ``F`` the zero-phase low-pass applied *in parallel* to torques and regressor
 columns, ``theta = T q`` the base parameters and ``q = S z + c`` the
-substitution of the user's fixed values (with nothing fixed, ``z = theta``
-directly). The stacked problem is solved by SVD in column-scaled
-coordinates, truncated at the numerical rank, so undetermined combinations
-are reported as such instead of being guessed.
+substitution of the user's fixed values in the linear coordinates
+``q = [m_pc, I_pc, I_k, m_pc f]`` (with nothing fixed, ``z = q``). The
+stacked problem is solved by SVD in column-scaled coordinates, truncated at
+the numerical rank, so undetermined combinations are reported as such
+instead of being guessed. The physical bounds ``m_pc, I_pc > 0`` (a floor
+of 1e-9 of a unit-mass robot's values, :data:`LOWER_BOUND_REL`),
+``I_k, m_pc f >= 0`` (and the friction family's coefficients ``>= 0``) are
+bounds on ``z`` itself: when the truncated solution violates one, the
+problem is solved by bounded-variable least squares
+(:func:`scipy.optimize.lsq_linear`, :func:`bounded_solve`), never clipped.
+A parameter on its bound is marked ``bound_active``; its interval is the
+one of the covariance below cut at the bound (one-sided), and every
+physical parameter's interval is cut at 0.
+
+Paper model. Its ``I_k`` enters on its own only through counter-spinning
+wheels (``n^T phi_ddot``, ``n = [1, 1, -1, -1]``), which no-slip motion does
+not have: when the counter-spin is below :data:`COUNTER_SPIN_MIN` (5 %) of
+the wheel accelerations, that column is left out (it is structure, not
+data) and ``m_pc, I_pc, I_k`` (and ``f``) are reported as determined only
+through ``m_e, I_e`` (and ``m_pc f``).
 
 Weights: ``weighting="ols"`` (all rows equal), ``"per_recording"`` (two
 stages: an ordinary fit, then each recording weighted by the inverse of its
@@ -33,6 +49,25 @@ padding) and ``sigma_i^2`` is estimated from the filtered residuals through
 Without filtering this is the textbook ``sigma^2 (A^T A)^-1``. The
 Cramer-Rao bound for a known torque noise sd uses the unfiltered regressor
 of all samples: ``sd^2 (sum_i M^T W_i^T W_i M)^-1``.
+
+Model error makes the residuals correlated in time, and the white-noise
+sandwich then far too narrow. The default covariance (``covariance="auto"``
+with at least :data:`~identification.uncertainty.MIN_CLUSTERS` = 10 blocks)
+is therefore the cluster-robust sandwich over time blocks of ``block_s`` =
+1 s (the output-error segments' length), ``H^+ (G/(G-1) sum_b s_b s_b^T) H^+``
+with the block scores ``s_b = sum_{rows in b} w A^T r``, taken at least as
+large as the white-noise one in every direction
+(:func:`~identification.uncertainty.at_least`: with a few dozen blocks the
+robust estimate alone is noisy, measured 0.5-1.8 times the Cramer-Rao bound
+on white-noise data), with Student's t of ``G - 1`` degrees of freedom.
+``fit["variance_factor"]`` is the residual variance over the given torque
+noise variance (``noise_sd``), else the design effect (the robust over the
+white-noise variances, 1 for white residuals); above
+:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4) a warning says
+the intervals describe the best fit of this model, not the truth.
+``fit["groups"]["tau"]`` has the residuals' RMS, relative RMS, that factor and
+their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
+independent spacing; ~0 for white noise).
 """
 
 from __future__ import annotations

@@ -10,13 +10,27 @@ the recording has), each channel divided by its noise standard deviation::
     cost(theta, s) = 1/2 sum_k |(y_k - y_model(t_k; theta, s)) / sigma|^2
                    + 1/2 sum_j |(x_end,j - s_j+1) / sigma_c|^2
 
-The free quantities are parameterised by their logarithms: with nothing
-fixed, the model's base parameters (``z = log [m_e, m_pc, I_e, m_pc f]`` for
-the rigid model, ``log [m_e, I_e, m_pc f, I_k]`` for the paper's, see
-:mod:`identification.base_parameters`), so the body-space inertias, the wheel
-inertia and the friction stay positive without clipping and the mass matrix
-stays positive definite; with known values fixed, the logarithms of the
-remaining linear coordinates ``m_pc, I_pc, I_k, m_pc f``. The dynamics of
+The free quantities are parameterised by the logarithms of the free linear
+coordinates ``m_pc, I_pc, I_k, m_pc f`` (all four with nothing fixed), so
+every iterate is physical by construction: ``m_pc, I_pc, I_k, f > 0``.
+
+Undetermined directions are held, not wandered along. At the start the
+information of the log-parameters (initial states marginalised) is
+eigen-decomposed; a direction is held at its start value (least squares by
+default) when it is structural (the paper model's ``I_k`` at fixed ``m_e, I_e,
+m_pc f`` without counter-spinning wheels, :data:`COUNTER_SPIN_MIN`), has
+(numerically) no information (eigenvalue below :data:`INFO_RTOL` of the
+largest), or a standard deviation above :data:`REL_SD_MAX` (its 95 % interval
+wider than the value) at the start's variance factor. If the optimum's
+covariance finds a further such direction, it is held too and the fit redone
+from the start. Levenberg-Marquardt moves only in the other directions; the
+report names what is determined.
+
+Covariance: with at least 10 segments (``identification.uncertainty.MIN_CLUSTERS``)
+the cluster-robust sandwich over the segments, at least as large as the
+model-based one (:func:`_covariance`); ``fit["variance_factor"]`` (``2 cost /
+dof``, about 1 when the model explains the data to the given noise levels)
+and ``fit["groups"]`` per motion group; above 4 a warning. The dynamics of
 both models depend on the masses and inertias only through
 ``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` (3.7)-(3.8), so those are
 what can be estimated.

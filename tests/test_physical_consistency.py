@@ -180,3 +180,30 @@ def test_adequacy_flags_an_output_error_fit_worse_than_its_start_on_held_out_dat
     assert any("worse than its start" in w for w in worse)
     better = adequacy.compare(ls_like, _estimate(truth, {k: 1.0 for k in truth}, init=wrong), held_out=held)
     assert not any("worse than its start" in w for w in better)
+
+
+def test_all_translation_log_determines_only_m_e_and_m_pc_f():
+    """Forces in varying directions, no yaw moment: the robot translates without turning, so there is no
+    Coriolis force (m_pc and I_k enter only through m_e) and no rotation (I_pc not at all). Neither method
+    calls those identifiable, both recover m_e, and no value is impossible."""
+    from mecjax.kinematics import J
+
+    dt = 1e-2
+    t = np.arange(400) * dt
+    fx = 0.6 * np.sin(2 * np.pi * 0.4 * t) + 0.3 * np.sin(2 * np.pi * 1.1 * t)
+    fy = 0.5 * np.sin(2 * np.pi * 0.7 * t + 1.0) + 0.2 * np.sin(2 * np.pi * 1.7 * t)
+    Jm = np.asarray(J(P))
+    tau = np.stack([fx, fy, np.zeros_like(t)], axis=1) @ Jm.T * float(P.rho) / 4
+    rec = simulation.simulate_recording(P, tau, dt, model="rigid", noise=sensors.SensorNoise(encoder_counts=4096),
+                                        seed=3, record=("phi", "pose"))
+    assert np.max(np.abs(rec.pose[:, 2])) < 1e-9 and np.ptp(rec.pose[:, 0]) > 0.05 and np.ptp(rec.pose[:, 1]) > 0.05
+    truth = np.asarray(bp.RIGID.base_from_physical(P))
+    i = bp.RIGID.names.index("m_e")
+    est_ls = ls.fit_least_squares(rec, model="rigid", spec=ls.FilterSpec(cutoff_hz=10.0))
+    est_oe = fit_output_error(rec, model="rigid")
+    for est in (est_ls, est_oe):
+        for name in ("m_pc", "I_k", "I_pc"):
+            assert not est.parameters[name].identifiable, (est.method, name)
+        _physical(est)
+        assert est.extra["base_identifiable"][i]
+        assert est.base_values[i] == pytest.approx(truth[i], rel=0.03), est.method
