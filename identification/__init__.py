@@ -1,6 +1,8 @@
 """identification: estimate a mecanum robot's masses, inertias and rolling friction
 from recorded wheel torques and motion, on top of the mecjax models.
 
+* :mod:`~identification.lumped`: the lumped parameters and the one mapping to/from ``RobotParams``.
+* :mod:`~identification.adequacy`: model-error checks (least squares against output error).
 * :mod:`~identification.base_parameters`: the combinations each model is linear in,
   fixing known values, the map back to physical parameters.
 * :mod:`~identification.differentiation`: wheel speeds/accelerations by zero-phase filtering.
@@ -17,16 +19,19 @@ compute in float64, so call ``jax.config.update("jax_enable_x64", True)``
 first (the ``mecjax identify`` command does).
 """
 
-from . import base_parameters, differentiation, identifiability, least_squares, regressor, uncertainty, validation
+from . import (adequacy, base_parameters, differentiation, identifiability, least_squares, lumped, regressor,
+               uncertainty, validation)
 from .base_parameters import PAPER, RIGID, BaseParameters, parse_fixed, resolve_fixed
 from .differentiation import FilterSpec
 from .least_squares import fit_least_squares
+from .lumped import LumpedParams
 from .result import REPORTED, Estimate, ParameterEstimate
 from .validation import validate
 
 __all__ = [
     "Estimate",
     "ParameterEstimate",
+    "LumpedParams",
     "REPORTED",
     "BaseParameters",
     "RIGID",
@@ -37,7 +42,9 @@ __all__ = [
     "validate",
     "parse_fixed",
     "resolve_fixed",
+    "adequacy",
     "base_parameters",
+    "lumped",
     "differentiation",
     "identifiability",
     "least_squares",

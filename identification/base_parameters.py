@@ -284,18 +284,17 @@ def params_from_physical(phys: Mapping, geometry: Mapping) -> RobotParams:
     Returns:
         :class:`~mecjax.RobotParams` (validated on construction).
     """
+    from .lumped import LumpedParams
+
     g = check_geometry(geometry)
-    m_pc, I_pc = float(phys["m_pc"]), float(phys["I_pc"])
-    m_p, m_k = phys.get("m_p", math.nan), phys.get("m_k", math.nan)
-    if not (np.isfinite(m_p) and np.isfinite(m_k)):
-        m_p, m_k = m_pc / 2.0, m_pc / 8.0
-    I_pzp, I_kzp = phys.get("I_pzp", math.nan), phys.get("I_kzp", math.nan)
-    if not (np.isfinite(I_pzp) and np.isfinite(I_kzp)):
-        I_pzp, I_kzp = I_pc / 2.0, I_pc / 8.0
-    return RobotParams(
-        R=g["R"], r=g["r"], s_x=g["s_x"], s_y=g["s_y"], g=g["g"],
-        m_p=m_p, m_k=m_k, I_k=float(phys["I_k"]), I_pzp=I_pzp, I_kzp=I_kzp, f=float(phys["f"]),
-    )
+    m_pc = float(phys["m_pc"])
+    parts = {}
+    for a, b in (("m_p", "m_k"), ("I_pzp", "I_kzp")):
+        va, vb = float(phys.get(a, math.nan)), float(phys.get(b, math.nan))
+        if np.isfinite(va) and np.isfinite(vb):
+            parts.update({a: va, b: vb})
+    q = [m_pc, float(phys["I_pc"]), float(phys["I_k"]), m_pc * float(phys["f"])]
+    return LumpedParams.from_linear(q, g, parts).to_robot()
 
 
 RIGID = BaseParameters(

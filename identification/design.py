@@ -39,6 +39,8 @@ import numpy as np
 from mecjax import excitation as _exc
 from mecjax.params import RobotParams, check_model
 
+from .lumped import GEOMETRY, LumpedParams
+
 from . import base_parameters as bp
 
 __all__ = ["fisher_information", "design_objective", "design_excitation", "DesignResult", "CRITERIA", "design_names"]
@@ -66,9 +68,7 @@ def _with_base(params: RobotParams, T_inv, theta):
     ``theta``, ``q = T^-1 theta`` (JAX-traceable; the split of ``m_pc`` and ``I_pc``
     is irrelevant to the models)."""
     q = jnp.asarray(T_inv, dtype=jnp.result_type(theta)) @ theta
-    m_pc, I_pc, I_k, mf = q[0], q[1], q[2], q[3]
-    return RobotParams(R=params.R, r=params.r, s_x=params.s_x, s_y=params.s_y, g=params.g,
-                       m_p=0.5 * m_pc, m_k=0.125 * m_pc, I_k=I_k, I_pzp=0.5 * I_pc, I_kzp=0.125 * I_pc, f=mf / m_pc)
+    return LumpedParams.from_linear(q, {k: getattr(params, k) for k in GEOMETRY}).to_robot()
 
 
 @functools.partial(jax.jit, static_argnames=("model", "sign"))

@@ -76,6 +76,7 @@ from mecjax import kinematics
 from mecjax.params import RobotParams, check_model
 from mecjax.rollout import HOLDS, rollout
 
+from .lumped import LumpedParams
 from .result import REPORTED, Estimate, ParameterEstimate
 
 __all__ = ["fit_output_error", "PHYSICAL", "METHODS", "simulate_outputs"]
@@ -103,14 +104,10 @@ CONTINUITY_REL = 1.0
 
 def _robot(geometry, q) -> RobotParams:
     """A :class:`RobotParams` with the given ``geometry`` (5,) ``[R, r, s_x, s_y, g]``
-    and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``. The split of
-    ``m_pc`` into ``m_p + 4 m_k`` (and of ``I_pc``) is arbitrary: neither model
-    depends on it."""
-    m_pc, I_pc, I_k = q[0], q[1], q[2]
-    f = q[3] / m_pc
-    R, r, s_x, s_y, g = (geometry[i] for i in range(5))
-    return RobotParams(R=R, r=r, s_x=s_x, s_y=s_y, m_p=0.5 * m_pc, m_k=0.125 * m_pc, I_k=I_k,
-                       I_pzp=0.5 * I_pc, I_kzp=0.125 * I_pc, f=f, g=g)
+    and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``
+    (:class:`identification.lumped.LumpedParams`, nominal split of ``m_pc``, ``I_pc``:
+    neither model depends on it)."""
+    return LumpedParams.from_linear(q, geometry).to_robot()
 
 
 def _n_state(model: str) -> int:
@@ -983,7 +980,7 @@ def fit_output_error(
         x, ev, trace, converged, n_eval = _levenberg_marquardt(x0, recs, layout, opts, S_ref, ev0)
         # a direction the fit's final information does not determine (95 % interval wider than the value) is held
         # at its start too, and the fit redone once from the start
-        cov_log = _covariance(ev, recs, layout, opts, x, S_ref, dof, torque=False)[0]
+        cov_log = _covariance(ev, recs, layout, opts, x, S_ref, dof)[0]
         extra_held = _imprecise_directions(cov_log, opts["free_dirs"])
         if extra_held.shape[1]:
             held = np.concatenate([held, extra_held], axis=1)

@@ -38,19 +38,14 @@ from mecjax.friction import DEFAULT_SLOPE, SIGNS
 from mecjax.params import RobotParams, check_model
 
 from .base_parameters import BaseParameters, base_parameters, check_geometry
+from .lumped import LumpedParams
 
 ROWS_OF_INFORMATION = {"rigid": 3, "paper": 4}
 
 
 def _params_from_theta(structure: BaseParameters, theta, geometry: Mapping) -> RobotParams:
     """Traceable RobotParams with base parameters ``theta`` (split of m_pc, I_pc arbitrary)."""
-    q = structure.linear_from_base(theta, geometry)
-    m_pc, I_pc, I_k, mf = q[0], q[1], q[2], q[3]
-    g = geometry
-    return RobotParams(
-        R=g["R"], r=g["r"], s_x=g["s_x"], s_y=g["s_y"], g=g["g"],
-        m_p=m_pc / 2.0, m_k=m_pc / 8.0, I_pzp=I_pc / 2.0, I_kzp=I_pc / 8.0, I_k=I_k, f=mf / m_pc,
-    )
+    return LumpedParams.from_linear(structure.linear_from_base(theta, geometry), geometry).to_robot()
 
 
 @functools.partial(jax.jit, static_argnames=("model", "sign", "geometry_items"))

@@ -116,3 +116,24 @@ def test_physical_estimates_full_rank_and_fixed():
     assert params["m_p"].identifiable and params["m_p"].value == pytest.approx(2.0)
     assert params["m_p"].stderr == pytest.approx(params["m_pc"].stderr)
     assert params["m_k"].fixed and params["m_k"].value == 0.4
+
+
+def test_lumped_params_round_trip_and_split(params):
+    """LumpedParams: m_pc = m_p + 4 m_k and I_pc = I_pzp + 4 I_kzp by hand; back to RobotParams with the
+    known parts kept, unknown pairs split nominally (m_p = m_pc/2, m_k = m_pc/8), traceable under jit."""
+    import jax
+
+    from identification.lumped import LumpedParams
+
+    lp = LumpedParams.from_robot(params)
+    assert float(lp.m_pc) == pytest.approx(float(params.m_p) + 4 * float(params.m_k), rel=1e-12)
+    assert float(lp.I_pc) == pytest.approx(float(params.I_pzp) + 4 * float(params.I_kzp), rel=1e-12)
+    back = lp.to_robot()
+    for k in ("m_p", "m_k", "I_pzp", "I_kzp", "I_k", "f", "R", "s_y"):
+        assert float(getattr(back, k)) == pytest.approx(float(getattr(params, k)), rel=1e-12), k
+    geom = {k: float(getattr(params, k)) for k in ("R", "r", "s_x", "s_y", "g")}
+    nominal = LumpedParams.from_linear([4.0, 0.08, 5e-4, 0.008], geom, {"m_p": 3.0}).to_robot()
+    assert float(nominal.m_k) == pytest.approx(0.25) and float(nominal.I_pzp) == pytest.approx(0.04)
+    assert float(nominal.I_kzp) == pytest.approx(0.01) and float(nominal.f) == pytest.approx(0.002)
+    m_pc = jax.jit(lambda q: LumpedParams.from_linear(q, geom).to_robot().m_pc)(jnp.array([4.0, 0.08, 5e-4, 0.008]))
+    assert float(m_pc) == pytest.approx(4.0)

@@ -82,15 +82,19 @@ def test_all_zero_recording_is_a_clear_error():
 
 def test_straight_line_output_error_holds_what_it_cannot_determine():
     """Straight line from a start 20-50 % off: m_pc, I_k and I_pc are not determined; output error holds
-    them (no wandering: every value stays within a factor 2 of the start) and recovers m_e and m_pc f."""
+    them: I_pc (nearly no information) stays near its start, m_pc and I_k move only as far as the
+    determined m_e = m_pc + 4 I_k/rho^2 requires (both positive, m_pc below m_e: no 1e7 kg), and m_e is
+    recovered."""
     rec = _straight(2.0, 2e-2, seed=2)
     start = {"m_pc": 1.5 * float(P.m_pc), "I_pc": 0.5 * float(P.I_pc), "I_k": 1.5 * float(P.I_k), "f": float(P.f)}
     est = fit_output_error(rec, model="rigid", init=start)
     for name in ("m_pc", "I_k", "I_pc"):
         assert not est.parameters[name].identifiable
-    for name in PHYSICAL:
-        v = est.extra["values"][name]
-        assert 0.5 * start[name] < v < 2.0 * start[name], name
+    v = est.extra["values"]
+    assert v["I_pc"] == pytest.approx(start["I_pc"], rel=0.15)  # (the yaw of torque noise: nearly nothing)
+    m_e = float(P.m_pc + 4 * P.I_k / P.rho**2)
+    assert 0 < v["m_pc"] < 1.02 * m_e and 0 < v["I_k"] < 1.02 * m_e * float(P.rho) ** 2 / 4
+    assert 0.5 * start["f"] < v["f"] < 2.0 * start["f"]
     _physical(est)
     truth = np.asarray(bp.RIGID.base_from_physical(P))
     i = est.base_names.index("m_e")
