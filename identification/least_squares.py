@@ -65,7 +65,7 @@ noise variance (``noise_sd``), else the design effect (the robust over the
 white-noise variances, 1 for white residuals); above
 :data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4) a warning says
 the intervals describe the best fit of this model, not the truth.
-``fit["groups"]["tau"]`` has the residuals' RMS, relative RMS, that factor and
+``fit["groups"]["torque"]`` has the residuals' RMS, relative RMS, that factor and
 their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
 independent spacing; ~0 for white noise).
 """
@@ -713,7 +713,7 @@ def fit_least_squares(
     fit["variance_factor"] = vf
     fit["variance_factor_meaning"] = vf_kind
     fit["groups"] = {
-        "tau": {
+        "torque": {
             "rms": fit["residual_rms"],
             "relative_rms": fit["residual_relative"],
             "variance_factor": vf,
