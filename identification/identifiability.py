@@ -11,6 +11,10 @@ information for its sensitivity matrix.
 
 Three levels, always in this order:
 
+0. *Structural, the paper model*: its ``I_k`` enters on its own only through
+   counter-spinning wheels, which no-slip motion lacks; below 5 % counter-spin
+   both estimators report ``m_pc, I_pc, I_k`` (and ``f``) as determined only
+   through ``m_e, I_e`` (and ``m_pc f``).
 1. *Structural, always*: ``m_p, m_k`` enter both models only through
    ``m_pc = m_p + 4 m_k`` and ``I_pzp, I_kzp`` only through
    ``I_pc = I_pzp + 4 I_kzp``; no data separate them unless one of a pair is fixed.
@@ -19,8 +23,9 @@ Three levels, always in this order:
    space touches is not determined (straight-line driving in the rigid model:
    no Coriolis excitation, so ``m_pc`` and ``I_k`` are not separable; no
    rotation, so ``I_e`` is not determined at all).
-3. *Statistically*: determined, but with a relative standard error above
-   ``max_rel_stderr``: reported as poorly determined (not identifiable),
+3. *Statistically*: determined, but with a 95 % interval wider than the
+   value (``2 q stderr > |value|``, a relative standard error above 0.255;
+   ``max_rel_stderr`` overrides it): reported as poorly determined (not identifiable),
    with the other poorly determined parameters it is correlated with
    (``|correlation| > 0.9``) named as practically not separable (a
    straight-line log whose yaw rate is only sensor noise: the Coriolis
