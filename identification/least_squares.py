@@ -9,10 +9,26 @@ where ``y_i`` are the measured torques (rigid model: their range part
 evaluated on the filtered wheel motion (:mod:`identification.differentiation`),
 ``F`` the zero-phase low-pass applied *in parallel* to torques and regressor
 columns, ``theta = T q`` the base parameters and ``q = S z + c`` the
-substitution of the user's fixed values (with nothing fixed, ``z = theta``
-directly). The stacked problem is solved by SVD in column-scaled
-coordinates, truncated at the numerical rank, so undetermined combinations
-are reported as such instead of being guessed.
+substitution of the user's fixed values in the linear coordinates
+``q = [m_pc, I_pc, I_k, m_pc f]`` (with nothing fixed, ``z = q``). The
+stacked problem is solved by SVD in column-scaled coordinates, truncated at
+the numerical rank, so undetermined combinations are reported as such
+instead of being guessed. The physical bounds ``m_pc, I_pc > 0`` (a floor
+of 1e-9 of a unit-mass robot's values, :data:`LOWER_BOUND_REL`),
+``I_k, m_pc f >= 0`` (and the friction family's coefficients ``>= 0``) are
+bounds on ``z`` itself: when the truncated solution violates one, the
+problem is solved by bounded-variable least squares
+(:func:`scipy.optimize.lsq_linear`, :func:`bounded_solve`), never clipped.
+A parameter on its bound is marked ``bound_active``; its interval is the
+one of the covariance below cut at the bound (one-sided), and every
+physical parameter's interval is cut at 0.
+
+Paper model. Its ``I_k`` enters on its own only through counter-spinning
+wheels (``n^T phi_ddot``, ``n = [1, 1, -1, -1]``), which no-slip motion does
+not have: when the counter-spin is below :data:`COUNTER_SPIN_MIN` (5 %) of
+the wheel accelerations, that column is left out (it is structure, not
+data) and ``m_pc, I_pc, I_k`` (and ``f``) are reported as determined only
+through ``m_e, I_e`` (and ``m_pc f``).
 
 Weights: ``weighting="ols"`` (all rows equal), ``"per_recording"`` (two
 stages: an ordinary fit, then each recording weighted by the inverse of its
@@ -33,6 +49,25 @@ padding) and ``sigma_i^2`` is estimated from the filtered residuals through
 Without filtering this is the textbook ``sigma^2 (A^T A)^-1``. The
 Cramer-Rao bound for a known torque noise sd uses the unfiltered regressor
 of all samples: ``sd^2 (sum_i M^T W_i^T W_i M)^-1``.
+
+Model error makes the residuals correlated in time, and the white-noise
+sandwich then far too narrow. The default covariance (``covariance="auto"``
+with at least :data:`~identification.uncertainty.MIN_CLUSTERS` = 10 blocks)
+is therefore the cluster-robust sandwich over time blocks of ``block_s`` =
+1 s (the output-error segments' length), ``H^+ (G/(G-1) sum_b s_b s_b^T) H^+``
+with the block scores ``s_b = sum_{rows in b} w A^T r``, taken at least as
+large as the white-noise one in every direction
+(:func:`~identification.uncertainty.at_least`: with a few dozen blocks the
+robust estimate alone is noisy, measured 0.5-1.8 times the Cramer-Rao bound
+on white-noise data), with Student's t of ``G - 1`` degrees of freedom.
+``fit["variance_factor"]`` is the residual variance over the given torque
+noise variance (``noise_sd``), else the design effect (the robust over the
+white-noise variances, 1 for white residuals); above
+:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4) a warning says
+the intervals describe the best fit of this model, not the truth.
+``fit["groups"]["torque"]`` has the residuals' RMS, relative RMS, that factor and
+their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
+independent spacing; ~0 for white noise).
 """
 
 from __future__ import annotations
@@ -43,6 +78,7 @@ import warnings
 from typing import Mapping, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mecjax.friction import DEFAULT_SLOPE
@@ -58,7 +94,7 @@ from .base_parameters import (
     substitution,
 )
 from .differentiation import FilterSpec
-from .result import Estimate
+from .result import Estimate, ParameterEstimate
 
 WEIGHTINGS = ("ols", "per_recording")
 
@@ -79,6 +115,9 @@ class RegressionData:
         noise_gain: ``sum g^2`` of the filter's impulse response.
         source: where the motion came from.
         name: a label for reports.
+        counter_spin_ss: ``sum (n . phi_ddot / 2)^2`` over the kept samples
+            (``n = [1, 1, -1, -1]``): the wheels' counter-spin [rad^2/s^4].
+        motion_ss: ``sum |phi_ddot|^2`` over the kept samples [rad^2/s^4].
     """
 
     t: np.ndarray
@@ -92,6 +131,8 @@ class RegressionData:
     noise_gain: float
     source: str
     name: str = ""
+    counter_spin_ss: float = 0.0
+    motion_ss: float = 0.0
 
 
 def _geometry_of(recording, geometry=None) -> dict:
@@ -112,6 +153,8 @@ def prepare(
     trim: int | None = None,
     name: str = "",
     hold: str = "auto",
+    friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
 
@@ -145,7 +188,7 @@ def prepare(
     return prepare_arrays(
         motion.t, tau, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
-        source=motion.source, name=name,
+        source=motion.source, name=name, friction=friction, shared_friction=shared_friction,
     )
 
 
@@ -172,7 +215,8 @@ def centre_held_torques(tau) -> np.ndarray:
 
 def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
-    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "",
+    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
 
@@ -181,6 +225,9 @@ def prepare_arrays(
         model, geometry, sign, slope: as in :func:`prepare`.
         spec: filter applied in parallel to torques and regressor (default: none).
         trim: samples left out at each end.
+        friction, shared_friction: the friction family
+            (:func:`identification.regressor.friction_names`): its columns follow
+            the base parameters' in ``W``.
     """
     t = np.asarray(t, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -200,6 +247,9 @@ def prepare_arrays(
             "use a higher cut-off or a longer recording"
         )
     W_raw = regressor.base_regressor(model, g, phi_dot, phi_ddot, sign=sign, slope=slope)
+    if friction != "rolling":
+        W_raw = np.concatenate([W_raw, regressor.friction_columns(model, phi_dot, friction, shared=shared_friction,
+                                                                  sign=sign, slope=slope)], axis=2)
     y_raw = regressor.target(model, tau)
     if spec.method != "none":
         fs = 1.0 / float(np.mean(np.diff(t)))
@@ -209,14 +259,20 @@ def prepare_arrays(
     else:
         W, y, gain = W_raw, y_raw, 1.0
     keep = np.arange(trim, n - trim)
-    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name)
+    acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
+    spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
+    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
+                          spin, float(np.sum(acc**2)))
 
 
 def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     """Typical magnitudes of a unit-mass robot, to recognise empty columns (see uncertainty)."""
     rho, L = geometry["R"] + geometry["r"], geometry["s_x"] + geometry["s_y"]
     typ = {"m_e": 1.0, "m_pc": 1.0, "I_e": L**2, "I_pc": L**2, "I_k": rho**2 / 10.0, "m_pc_f": rho / 20.0}
-    return np.array([typ[n] for n in names])
+    g = geometry.get("g", 9.81)
+    # friction family (unit-mass robot): Coulomb moments like N f, viscous ones that at 10 rad/s
+    typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0}
+    return np.array([typ[n] if n in typ else typ_x[n.split("_")[0] if n.startswith("b") else "tau_c"] for n in names])
 
 
 def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
@@ -227,6 +283,144 @@ def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
     full[data.keep] = A_trim
     fs = 1.0 / float(np.mean(np.diff(data.t))) if data.t.shape[0] > 1 else 1.0
     return differentiation.lowpass(full, fs, data.spec)
+
+
+# Below this fraction of counter-spin (the part of phi_ddot along n = [1, 1, -1, -1]) the paper
+# model's I_k is taken as not determined (see fit_least_squares).
+COUNTER_SPIN_MIN = 0.05
+# Lower bounds of the free coordinates, relative to a unit-mass robot's typical values
+# (_typical_scale): m_pc, I_pc positive (a floor of 1e-9 of 1 kg, resp. of L^2 kg m^2), the rest >= 0.
+LOWER_BOUND_REL = {"m_pc": 1e-9, "I_pc": 1e-9, "I_k": 0.0, "m_pc_f": 0.0}
+# Length of the time blocks of the cluster-robust covariance [s] (that of the output-error segments).
+DEFAULT_BLOCK_S = 1.0
+COVARIANCES = ("auto", "cluster", "white")
+
+
+def _direct_estimates(names, z, cov_z, cond, active, first, dof, level, max_rel_stderr) -> dict:
+    """:class:`ParameterEstimate` of free coordinates that are parameters themselves (the friction family)."""
+    out = {}
+    q = uncertainty.quantile(level, dof)
+    rel_max = 1.0 / (2.0 * q) if max_rel_stderr is None else float(max_rel_stderr)
+    for j, name in enumerate(names, start=first):
+        grad = np.zeros(z.shape[0])
+        grad[j] = 1.0
+        if not uncertainty.is_determined(grad, cond):
+            out[name] = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False,
+                                          note="not determined by this data")
+            continue
+        v, se = float(z[j]), math.sqrt(max(float(cov_z[j, j]), 0.0))
+        lo, hi = v - q * se, v + q * se
+        at_bound = bool(active[j])
+        note = ""
+        ok = not se > rel_max * abs(v)
+        if not ok:
+            note = f"poorly determined by this data: standard error {se:.3g} against the estimate {v:.3g}"
+        if at_bound:
+            note = (note + "; " if note else "") + "at its physical bound 0: the interval is one-sided"
+            lo = v
+        out[name] = ParameterEstimate(v, se, (max(lo, 0.0), max(hi, 0.0)), ok, note=note, bound_active=at_bound)
+    return out
+
+
+def _check_excitation(d: RegressionData) -> None:
+    """A recording whose regressor is zero throughout (wheels at rest, no acceleration) determines nothing."""
+    if not np.any(np.abs(d.W_raw) > 0) or not np.any(np.abs(d.W) > 0):
+        raise ValueError(
+            f"the recording {d.name or 'given'!r} has no excitation: its wheel speeds and accelerations are zero "
+            "throughout (torques, angles, speeds and pose all zero?), so it determines no parameter"
+        )
+
+
+def bounded_solve(As, bs, cond: uncertainty.Conditioning, lower) -> tuple[np.ndarray, np.ndarray]:
+    """``min ||As z - bs||`` subject to ``z >= lower``, on the determined subspace.
+
+    Solved in the column-scaled coordinates of ``cond``: the truncated-SVD
+    solution (minimum norm in the undetermined directions) when it is
+    feasible; otherwise :func:`scipy.optimize.lsq_linear` (bounded-variable
+    least squares) on the SVD-compressed problem plus a small penalty on the
+    undetermined directions only (``1e-6 s_max`` times their scaled size),
+    which picks the feasible point nearest the minimum-norm one there and
+    leaves the determined directions to the data.
+
+    Args:
+        As: (n, k) weighted rows; bs: (n,) weighted targets.
+        cond: the :class:`~identification.uncertainty.Conditioning` of ``As``.
+        lower: (k,) lower bounds of ``z`` (SI).
+
+    Returns:
+        ``(z (k,), active (k,) bool)``: the estimate and which bounds are active.
+    """
+    from scipy.optimize import lsq_linear
+
+    d_ = cond.column_scale
+    k = As.shape[1]
+    a_s = As * d_[None, :]
+    a_s[:, list(cond.zero_columns)] = 0.0
+    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+    r = cond.rank
+    rhs = u[:, :r].T @ bs
+    z_s = vt[:r].T @ (rhs / s[:r])
+    lower = np.asarray(lower, dtype=np.float64)
+    if np.all(d_ * z_s >= lower):
+        return d_ * z_s, np.zeros(k, bool)
+    null = vt[r:]
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    C = np.vstack([s[:r, None] * vt[:r], 1e-6 * smax * null])
+    c = np.concatenate([rhs, np.zeros(null.shape[0])])
+    res = lsq_linear(C, c, bounds=(lower / d_, np.full(k, np.inf)), method="bvls", tol=1e-14, max_iter=1000)
+    z = d_ * res.x
+    active = (res.active_mask < 0) | (z <= lower + 1e-12 * np.maximum(np.abs(lower), d_ * 1e-6))
+    z = np.maximum(z, lower)
+    return z, active
+
+
+def _block_scores(a, r, t, block_s) -> list:
+    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds."""
+    n = r.shape[0]
+    if n == 0:
+        return []
+    dt = float(np.mean(np.diff(t))) if n > 1 else 1.0
+    per = max(1, int(round(block_s / dt)))
+    k = a.shape[-1]
+    out = []
+    for lo in range(0, n, per):
+        hi = min(n, lo + per)
+        if hi - lo < per // 2 and out:  # a short tail joins the last block
+            out[-1] = out[-1] + np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1))
+            continue
+        out.append(np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1)))
+    return out
+
+
+def _covariance_kind(covariance, n_blocks) -> str:
+    if covariance not in COVARIANCES:
+        raise ValueError(f"covariance must be one of {COVARIANCES}, got {covariance!r}")
+    if covariance == "auto":
+        return "cluster" if n_blocks >= uncertainty.MIN_CLUSTERS else "white"
+    if covariance == "cluster" and n_blocks < 2:
+        raise ValueError("covariance='cluster' needs at least two time blocks; use a shorter block_s")
+    return covariance
+
+
+def _decorrelation_step(d: RegressionData) -> int:
+    """Samples between (nearly) independent filtered residuals: ``1 / (2 f_c)``, 1 without a filter."""
+    if d.spec.method == "none" or d.t.shape[0] < 2:
+        return 1
+    fs = 1.0 / float(np.mean(np.diff(d.t)))
+    return max(1, int(round(fs / (2.0 * d.spec.cutoff_hz))))
+
+
+def _lag1(r, step=1) -> float:
+    """Lag-1 autocorrelation of residual channels (n, c) subsampled every ``step`` samples (mean over channels)."""
+    x = np.asarray(r, dtype=np.float64)[::step]
+    x = x.reshape(x.shape[0], -1)
+    if x.shape[0] < 3:
+        return math.nan
+    x = x - x.mean(axis=0)
+    num = np.sum(x[1:] * x[:-1], axis=0)
+    den = np.sum(x * x, axis=0)
+    ok = den > 0
+    return float(np.mean(num[ok] / den[ok])) if np.any(ok) else math.nan
 
 
 def fit_least_squares(
@@ -244,9 +438,13 @@ def fit_least_squares(
     level: float = 0.95,
     rtol: float = uncertainty.DEFAULT_RTOL,
     cond_warn: float = uncertainty.DEFAULT_COND_WARN,
-    max_rel_stderr: float = 0.5,
+    max_rel_stderr: float | None = None,
     data: Sequence[RegressionData] | None = None,
     hold: str = "auto",
+    covariance: str = "auto",
+    block_s: float = DEFAULT_BLOCK_S,
+    friction: str = "rolling",
+    shared_friction: bool = False,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -272,6 +470,22 @@ def fit_least_squares(
             ``geometry`` is required.
         hold: how the torques were held between samples, see :func:`prepare`
             (``"auto"``: each recording's own ``torque_hold``).
+        covariance: ``"cluster"`` (the cluster-robust sandwich over time
+            blocks of ``block_s`` seconds, robust to residuals correlated in
+            time: model error), ``"white"`` (the sandwich for white torque
+            noise through the filter), or ``"auto"`` (default): cluster-robust
+            when there are at least :data:`~identification.uncertainty.MIN_CLUSTERS`
+            blocks, else white.
+        block_s: the blocks' length [s] (default 1 s, the output-error segments').
+        friction: the friction law, one of :data:`mecjax.friction.FRICTION_FAMILIES`:
+            ``"rolling"`` (the paper's ``N f sgn(phi_dot_i)``), ``"coulomb"``
+            (per-wheel ``tau_c,i sgn(phi_dot_i)`` instead; ``f`` is then reported as
+            the equivalent rolling coefficient ``mean(tau_c) / N``) or
+            ``"coulomb-viscous"`` (also per-wheel viscous ``b_i phi_dot_i``). The
+            coefficients are linear, bounded at 0 and reported in ``parameters``
+            (``tau_c_1..4`` [N m], ``b_1..4`` [N m s/rad]).
+        shared_friction: one Coulomb (and viscous) coefficient for all wheels
+            (``tau_c``, ``b``) instead of one per wheel.
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -299,7 +513,7 @@ def fit_least_squares(
                     )
         data = [
             prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
-                    name=f"recording {i}", hold=hold)
+                    name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction)
             for i, r in enumerate(recs)
         ]
     else:
@@ -309,40 +523,81 @@ def fit_least_squares(
         data = list(data)
     n_rec = len(data)
 
-    # free coordinates: theta itself, or z of the substitution q = S z + c
+    # free coordinates z of the substitution q = S z + c (nothing fixed: z = q = [m_pc, I_pc, I_k, m_pc f]),
+    # theta = T q: the physical bounds are bounds on z itself
     T = structure.transform(g)
-    if fixed:
-        sub = substitution(fixed)
-        M = T @ sub.S  # theta = M z + T c
-        offset = T @ sub.c
-        z_names = sub.free
-        linear_fn = sub.linear
-    else:
-        M = np.eye(structure.size)
-        offset = np.zeros(structure.size)
-        z_names = structure.names
-        linear_fn = lambda z: structure.linear_from_base(z, g)  # noqa: E731
+    sub = substitution(fixed)
+    extra_names = regressor.friction_names(friction, shared_friction)
+    n_x = len(extra_names)
+    coulomb = friction != "rolling"
+    base_free = sub.free
+    if coulomb:
+        if "f" in fixed:
+            raise ValueError(f"fixed f and friction={friction!r} contradict: the Coulomb moments replace N f")
+        base_free = tuple(n for n in sub.free if n != "m_pc_f")
+    keep_cols = [sub.free.index(n) for n in base_free]
+    n_c = (1 if shared_friction else 4) if coulomb else 0
+    j_mf = LINEAR.index("m_pc_f")
+
+    def linear_fn(zz):  # free coordinates -> q = [m_pc, I_pc, I_k, m_pc f]
+        zb = zz[: len(base_free)]
+        if not coulomb:
+            return sub.linear(zb)
+        S_b = jnp.asarray(sub.S[:, keep_cols], dtype=jnp.result_type(zz))
+        # m_pc f of the equivalent rolling law: N f = mean(tau_c), m_pc f = 4 N f / g
+        mf = jnp.sum(zz[len(base_free): len(base_free) + n_c]) * (4.0 / n_c) / g["g"]
+        return S_b @ zb + jnp.asarray(sub.c, dtype=jnp.result_type(zz)) + mf * jnp.eye(4, dtype=jnp.result_type(zz))[j_mf]
+
+    Mb = T @ sub.S[:, keep_cols]
+    M = np.zeros((structure.size + n_x, len(base_free) + n_x))  # [theta; extra] = M z + offset
+    M[: structure.size, : len(base_free)] = Mb
+    M[structure.size:, len(base_free):] = np.eye(n_x)
+    offset = np.concatenate([T @ sub.c, np.zeros(n_x)])
+    z_names = tuple(base_free) + extra_names
     k = M.shape[1]
     if k == 0:
         raise ValueError("every parameter is fixed: nothing to identify")
-    A = [d.W @ M for d in data]  # (n, 4, k)
-    b = [d.y - d.W @ offset for d in data]  # (n, 4)
+    for d in data:
+        _check_excitation(d)
+        if d.W.shape[2] != structure.size + n_x:
+            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r} needs "
+                             f"{structure.size + n_x}: prepare them with the same friction")
+    W_used = [d.W for d in data]
+    if coulomb:  # the per-wheel Coulomb columns replace the rolling one
+        jm = structure.names.index("m_pc_f")
+        W_used = [w_.copy() for w_ in W_used]
+        for w_ in W_used:
+            w_[..., jm] = 0.0
+    structural = []
+    if model == "paper" and "I_k" in z_names:
+        spin = float(np.sqrt(np.sum([d.counter_spin_ss for d in data]) / max(np.sum([d.motion_ss for d in data]), 1e-300)))
+        if spin < COUNTER_SPIN_MIN:
+            # I_k enters the paper model on its own only through counter-spinning wheels, which no-slip
+            # motion lacks: its column is structure, not data, and is left out (m_pc, I_pc, I_k then
+            # enter only through m_e and I_e)
+            j = structure.names.index("I_k")
+            W_used = [w.copy() for w in W_used]
+            for w_ in W_used:
+                w_[..., j] = 0.0
+            structural.append(
+                f"paper model: the wheels do not counter-spin in this data (n^T phi_ddot is {spin:.2%} of phi_ddot, "
+                f"below {COUNTER_SPIN_MIN:.0%}), so m_pc, I_pc and I_k are determined only through "
+                "m_e = m_pc + 4 I_k/rho^2 and I_e = I_pc + 4 I_k L^2/rho^2 (and f only through m_pc f); fix one of them "
+                "to separate the others")
+    A = [w_ @ M for w_ in W_used]  # (n, 4, k)
+    b = [d.y - w_ @ offset for d, w_ in zip(data, W_used)]  # (n, 4)
     rows_info = regressor.ROWS_OF_INFORMATION[model]
     n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
     scale = _typical_scale(structure, z_names, g)
+    lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
 
     def solve(w):
         As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
         bs = np.concatenate([math.sqrt(wi) * bi.reshape(-1) for wi, bi in zip(w, b)])
         cond = uncertainty.conditioning(As, names=z_names, rtol=rtol, scale=scale, zero_tol=1e-10,
                                         cond_warn=cond_warn)
-        d_ = cond.column_scale
-        a_s = As * d_[None, :]
-        a_s[:, list(cond.zero_columns)] = 0.0
-        u, s, vt = np.linalg.svd(a_s, full_matrices=False)
-        r = cond.rank
-        z_s = vt[:r].T @ ((u[:, :r].T @ bs) / s[:r])
-        return d_ * z_s, cond
+        z, active = bounded_solve(As, bs, cond, lower)
+        return z, cond, active
 
     if isinstance(weighting, str):
         if weighting not in WEIGHTINGS:
@@ -352,7 +607,7 @@ def fit_least_squares(
         w = np.asarray(weighting, dtype=np.float64).reshape(-1)
         if w.shape[0] != n_rec or np.any(~np.isfinite(w)) or np.any(w <= 0):
             raise ValueError(f"weighting must be {n_rec} positive finite weights, one per recording, got {weighting!r}")
-    z, cond = solve(w)
+    z, cond, active = solve(w)
     residuals = [bi - a @ z for a, bi in zip(A, b)]
     ss = np.array([float(np.sum(r * r)) for r in residuals])
     dof_share = n_eff / n_eff.sum() * cond.rank
@@ -362,11 +617,11 @@ def fit_least_squares(
     if isinstance(weighting, str) and weighting == "per_recording" and n_rec > 1:
         w = 1.0 / np.maximum(sigma2_i, 1e-300)
         w = w / w.max()
-        z, cond = solve(w)
+        z, cond, active = solve(w)
         residuals = [bi - a @ z for a, bi in zip(A, b)]
         ss = np.array([float(np.sum(r * r)) for r in residuals])
         sigma2_i = ss / (n_eff - dof_share)
-    # pooled variance of a row of unit weight, and the sandwich covariance
+    # pooled variance of a row of unit weight, and the white-noise sandwich covariance
     dof_total = float(n_eff.sum() - cond.rank)
     sigma2 = float(np.sum(w * ss) / dof_total)
     P, _ = uncertainty.information_pinv(
@@ -376,15 +631,44 @@ def fit_least_squares(
     for wi, a, di in zip(w, A, data):
         fa = _filter_transpose(a, di).reshape(-1, k)
         meat += wi * (fa.T @ fa)
-    cov_z = sigma2 * (P @ meat @ P)
-    dof = int(dof_total) if dof_total >= 1 else None
+    cov_white = sigma2 * (P @ meat @ P)
+    # cluster-robust sandwich over time blocks (the residuals' correlation within a block is kept)
+    scores = []
+    for wi, a, r, d in zip(w, A, residuals, data):
+        scores.extend(_block_scores(wi * a, r, d.t, block_s))
+    n_blocks = len(scores)
+    cov_cluster = uncertainty.cluster_robust(P, np.array(scores)) if n_blocks > 1 else None
+    kind = _covariance_kind(covariance, n_blocks)
+    if kind == "cluster":
+        cov_z = uncertainty.at_least(cov_cluster, cov_white, cond)
+        dof = n_blocks - 1
+    else:
+        cov_z = cov_white
+        dof = int(dof_total) if dof_total >= 1 else None
+    design_effect = uncertainty.design_effect(cov_cluster, cov_white, cond) if cov_cluster is not None else math.nan
 
+    active_named = {n: bool(a) for n, a in zip(z_names, active)}
+    bound_active = {"m_pc": active_named.get("m_pc", False), "I_pc": active_named.get("I_pc", False),
+                    "I_k": active_named.get("I_k", False), "f": active_named.get("m_pc_f", False)}
+    if coulomb:
+        bound_active["f"] = bool(np.all(active[len(base_free): len(base_free) + n_c]))
     parameters, base = physical_estimates(
-        structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr
+        structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr,
+        bound_active=bound_active,
     )
-    warn = []
+    parameters.update(_direct_estimates(extra_names, z, cov_z, cond, active, len(base_free), dof, level,
+                                        max_rel_stderr))
+    if coulomb:
+        pe = parameters["f"]
+        parameters["f"] = dataclasses.replace(pe, note=(pe.note + "; " if pe.note else "")
+                                              + f"equivalent rolling coefficient mean(tau_c) / N of friction={friction!r}")
+    warn = list(structural)
     if cond.warning:
         warn.append(cond.warning)
+    for name in bound_active:
+        if parameters[name].bound_active and name not in fixed:  # (only determined parameters are marked)
+            warn.append(f"{name} is at its physical bound ({parameters[name].value:.3g}): the data alone would put it "
+                        "lower, a sign of model error or poor excitation")
     for name, pe in parameters.items():
         if not pe.identifiable and pe.note.startswith("poorly"):
             warn.append(f"{name}: {pe.note}")
@@ -414,8 +698,33 @@ def fit_least_squares(
     all_r = np.concatenate([r.reshape(-1) for r in residuals])
     all_y = np.concatenate([bi.reshape(-1) for bi in b])
     fit["residual_rms"] = float(np.sqrt(np.mean(all_r**2)))
-    fit["residual_relative"] = fit["residual_rms"] / float(np.sqrt(np.mean(all_y**2)))
+    y_rms = float(np.sqrt(np.mean(all_y**2)))
+    fit["residual_relative"] = fit["residual_rms"] / y_rms if y_rms > 0 else math.nan
     fit["noise_sd_estimate"] = math.sqrt(sigma2)
+    if noise_sd is not None:
+        sds_ = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
+        vf = float(np.sum(n_eff * sigma2_i) / np.sum(n_eff * sds_**2))
+        vf_kind = "residual variance / the given torque noise variance"
+    else:
+        vf = design_effect
+        vf_kind = ("design effect: cluster-robust / white-noise variance of the estimates (1 when the residuals "
+                   "are white noise through the filter)")
+    lag = [_lag1(r, _decorrelation_step(d)) for r, d in zip(residuals, data)]
+    fit["variance_factor"] = vf
+    fit["variance_factor_meaning"] = vf_kind
+    fit["groups"] = {
+        "torque": {
+            "rms": fit["residual_rms"],
+            "relative_rms": fit["residual_relative"],
+            "variance_factor": vf,
+            "lag1_autocorrelation": float(np.nanmean(lag)) if lag else math.nan,
+        }
+    }
+    fit["covariance"] = (f"cluster-robust sandwich over {n_blocks} blocks of {block_s:g} s" if kind == "cluster"
+                         else "sandwich for white torque noise through the filter")
+    fit["blocks"] = n_blocks
+    if np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
+        warn.append(uncertainty.model_error_warning(vf, "least squares"))
     fit["filter"] = spec.describe() if data and data[0].spec is spec else data[0].spec.describe()
     fit["target"] = "P tau (range part of the torques)" if model == "rigid" else "tau"
 
@@ -439,9 +748,13 @@ def fit_least_squares(
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
         if np.any(~np.isfinite(sds)) or np.any(sds <= 0):
             raise ValueError(f"noise_sd must be positive torque standard deviations [N m], got {noise_sd!r}")
-        a_raw = np.concatenate([(d.W_raw @ M).reshape(-1, k) / sd for sd, d in zip(sds, data)])
+        raw = [d.W_raw.copy() for d in data]
+        for w_, used in zip(raw, W_used):
+            w_[..., np.all(used == 0, axis=(0, 1))] = 0.0  # the columns left out of the fit
+        a_raw = np.concatenate([(w_ @ M).reshape(-1, k) / sd for sd, w_ in zip(sds, raw)])
         crb_z = uncertainty.cramer_rao_bound(a_raw, 1.0, rtol=rtol)
-        crb_theta = uncertainty.propagate(crb_z, M)
+        G = np.asarray(jax.jacfwd(lambda zz: structure.base_from_linear(linear_fn(zz), g))(jnp.asarray(z)))
+        crb_theta = uncertainty.propagate(crb_z, G)
         extra["crb_cov_z"] = crb_z
         extra["crb_base_cov"] = crb_theta
         extra["crb_base_stderr"] = uncertainty.standard_errors(crb_theta)
