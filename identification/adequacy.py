@@ -30,17 +30,26 @@ from .result import Estimate
 COMPARED = ("m_pc", "I_pc", "I_k", "f")
 
 
-def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95) -> list[dict]:
+# Differences smaller than this fraction of the value are not reported as
+# disagreements, however small the intervals: on data a model explains to
+# rounding (a simulation of itself) two methods differ by their numerics alone.
+MIN_RELATIVE_DIFFERENCE = 1e-3
+
+
+def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95,
+                  min_relative: float = MIN_RELATIVE_DIFFERENCE) -> list[dict]:
     """The parameters on which two fits of one robot disagree beyond their combined intervals.
 
     Args:
         ls, oe: two :class:`~identification.result.Estimate` of the same model (any two methods).
         level: confidence level of the combined interval.
+        min_relative: a difference below this fraction of the larger value is
+            not a disagreement (see :data:`MIN_RELATIVE_DIFFERENCE`).
 
     Returns:
         list of dicts ``name, a, b, difference, combined_stderr, z`` (``z`` =
         difference / combined standard error), for each parameter both
-        determine with ``|z| > q``.
+        determine with ``|z| > q`` and a relative difference above ``min_relative``.
     """
     if ls.model != oe.model:
         raise ValueError(f"compare fits of one model: got {ls.model!r} and {oe.model!r}")
@@ -54,7 +63,7 @@ def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95) -> list[di
         checked.add(name)
         se = math.hypot(a.stderr, b.stderr)
         d = b.value - a.value
-        if se > 0 and abs(d) > q * se:
+        if se > 0 and abs(d) > q * se and abs(d) > min_relative * max(abs(a.value), abs(b.value)):
             out.append(dict(name=name, a=a.value, b=b.value, difference=d, combined_stderr=se, z=d / se))
     # base parameters both determine, where the physical ones are not compared
     ia = np.asarray(ls.extra.get("base_identifiable", np.ones(len(ls.base_names), bool)))
@@ -66,7 +75,8 @@ def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95) -> list[di
                 continue
             se = math.hypot(sa[j], sb[j])
             d = float(oe.base_values[j] - ls.base_values[j])
-            if se > 0 and abs(d) > q * se:
+            scale = max(abs(float(ls.base_values[j])), abs(float(oe.base_values[j])))
+            if se > 0 and abs(d) > q * se and abs(d) > min_relative * scale:
                 out.append(dict(name=name, a=float(ls.base_values[j]), b=float(oe.base_values[j]), difference=d,
                                 combined_stderr=se, z=d / se))
     return out

@@ -169,8 +169,11 @@ def test_identify_says_what_it_found(files, tmp_path, capsys):
     text, err = capsys.readouterr()
     lines = text.splitlines()
     res = _result(out)
-    rel = res["fit"]["residual_relative"]
-    assert f"relative residual RMS: torque {100 * rel:.3g} %" in lines
+    torque = res["fit"]["groups"]["torque"]
+    (rms_line,) = [ln for ln in lines if ln.startswith("relative residual RMS: ")]
+    assert rms_line.startswith(f"relative residual RMS: torque {100 * torque['relative_rms']:.3g} % "
+                               f"(lag-1 autocorrelation {torque['lag1_autocorrelation']:.2f})")
+    assert f"variance factor {res['fit']['variance_factor']:.3g}" in text
     # one validation line per --validate file, with the numbers of result.json
     for v in res["validation"]:
         name = Path(v["file"]).name
@@ -201,3 +204,30 @@ def test_a_flipped_wheel_is_not_reported_silently(files, tmp_path, capsys):
         v = res["parameters"][name]["value"]
         if v is not None and v < 0:
             assert any(w.startswith(f"{name} = ") and "physically impossible" in w for w in res["warnings"])
+
+
+@pytest.mark.slow
+def test_method_both_writes_each_fit_and_their_comparison(files, tmp_path, capsys):
+    out = tmp_path / "both"
+    assert main(["identify", str(files / "part.csv"), "--method", "both", "--out", str(out), "--no-figures",
+                 "--max-iter", "20"]) == 0
+    text = capsys.readouterr().out
+    ls, oe = (json.loads((out / m / "result.json").read_text()) for m in ("ls", "output-error"))
+    assert ls["method"] == "ls" and oe["method"] == "output-error"
+    comparison = json.loads((out / "comparison.json").read_text())
+    assert set(comparison["parameters"]["m_pc"]) == {"ls", "output-error"}
+    assert comparison["parameters"]["m_pc"]["ls"]["value"] == ls["parameters"]["m_pc"]["value"]
+    assert "== least squares against output error" in text
+    # rich data of the model itself, with noise: the two agree
+    assert comparison["warnings"] == [] and "they agree within their combined 95 % intervals" in text
+
+
+def test_friction_family_and_its_refusal_for_output_error(files, tmp_path, capsys):
+    out = tmp_path / "cv"
+    assert main(["identify", str(files / "rich.npz"), "--friction", "coulomb-viscous", "--shared-friction",
+                 "--out", str(out), "--no-figures"]) == 0
+    res = _result(out)
+    assert res["parameters"]["tau_c"]["value"] >= 0 and res["parameters"]["b"]["value"] >= 0
+    assert main(["identify", str(files / "rich.npz"), "--method", "output-error", "--friction", "coulomb",
+                 "--out", str(tmp_path / "no")]) == 2
+    assert "rolling friction only" in capsys.readouterr().err and not (tmp_path / "no").exists()

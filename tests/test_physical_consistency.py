@@ -168,6 +168,11 @@ def test_adequacy_flags_disagreement_beyond_the_combined_interval():
     assert [x["name"] for x in d] == ["m_pc"] and d[0]["z"] == pytest.approx(0.05 / math.hypot(0.01, 0.01))
     warn = adequacy.compare(a, b)
     assert len(warn) == 1 and "m_pc" in warn[0]
+    # 3.6 +- 1e-7 against 3.6000036: 25 combined standard errors apart, but 1e-6 of the value (numerics alone)
+    tiny_a = _estimate({"m_pc": 3.6}, {"m_pc": 1e-7})
+    tiny_b = _estimate({"m_pc": 3.6 * (1 + 1e-6)}, {"m_pc": 1e-7})
+    assert adequacy.disagreements(tiny_a, tiny_b) == []
+    assert len(adequacy.disagreements(tiny_a, tiny_b, min_relative=0.0)) == 1
 
 
 def test_adequacy_flags_an_output_error_fit_worse_than_its_start_on_held_out_data():

@@ -25,10 +25,12 @@ import math
 from pathlib import Path
 
 from .. import outputs as _outputs
+from ..outputs import UsageError
 from .messages import warn
 from .progress import Stages
 
-METHODS = ("ls", "output-error")
+METHODS = ("ls", "output-error", "both")
+FRICTION = ("rolling", "coulomb", "coulomb-viscous")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -56,7 +58,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "as a log, as `mecjax import` does")
     p.add_argument("--model", choices=("rigid", "paper"), default="rigid", help="model to fit (default: rigid)")
     p.add_argument("--method", choices=METHODS, default="ls",
-                   help="ls: inverse-dynamics least squares; output-error: simulation-error fit (default: ls)")
+                   help="ls: inverse-dynamics least squares; output-error: simulation-error fit; both: least "
+                        "squares, then output error started from it, and where they disagree (default: ls)")
+    p.add_argument("--friction", choices=FRICTION, default="rolling",
+                   help="least squares' wheel friction: rolling (the paper's N f sgn(phi_dot)), coulomb (per-wheel "
+                        "tau_c,i sgn(phi_dot_i)) or coulomb-viscous (plus b_i phi_dot_i); output error fits rolling "
+                        "only (default: rolling)")
+    p.add_argument("--shared-friction", action="store_true",
+                   help="one Coulomb (and viscous) coefficient for all four wheels instead of one per wheel")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
@@ -125,19 +134,35 @@ def input_files(paths) -> list[Path]:
     return files
 
 
-def fit(recs, args, *, progress: bool = False):
-    """Run the chosen estimator (shared with ``mecjax demo``)."""
+def fit(recs, args, *, method: str | None = None, init=None, progress: bool = False):
+    """Run one estimator (shared with ``mecjax demo``).
+
+    Args:
+        recs: the recordings.
+        args: the parsed arguments (``model``, ``fix``, ``filter``, ``cutoff``,
+            ``motion``, ``segments``, ``max_iter``, ``friction``, ``shared_friction``).
+        method: ``"ls"`` or ``"output-error"`` (default ``args.method``).
+        init: output error's start (an :class:`~identification.result.Estimate`).
+        progress: output error prints a line per iteration.
+    """
     from identification import least_squares
     from identification.base_parameters import parse_fixed
     from identification.differentiation import FilterSpec
 
+    method = method or args.method
     fixed = parse_fixed(args.fix)
-    if args.method == "ls":
+    friction = getattr(args, "friction", "rolling")
+    if method == "ls":
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
-        return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion)
+        return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion,
+                                               friction=friction,
+                                               shared_friction=getattr(args, "shared_friction", False))
     from identification.output_error import fit_output_error
 
-    return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments,
+    if friction != "rolling":
+        raise UsageError(f"--friction {friction}: output error fits the rolling friction only; "
+                         "use --method ls for the Coulomb and viscous families")
+    return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
                             max_iter=args.max_iter, progress=progress)
 
 
@@ -247,16 +272,18 @@ def run(args) -> int:
     """Run ``mecjax identify`` with parsed arguments; returns the exit status (0 on success).
 
     Args:
-        args: the parsed ``argparse.Namespace`` (``recordings``, ``model``,
-            ``method``, ``fix``, ``validate`` (a list), ``out``,
-            ``overwrite``, ``cutoff`` [Hz], ``filter``, ``motion``,
-            ``segments``, ``max_iter``, ``no_figures``, ``quiet`` and the
-            geometry overrides ``geom_R, geom_r, geom_s_x, geom_s_y`` [m],
-            ``geom_g`` [m/s^2]).
+        args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
+            ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
+            ``validate`` (a list), ``out``, ``overwrite``, ``cutoff`` [Hz],
+            ``filter``, ``motion``, ``segments``, ``max_iter``, ``no_figures``,
+            ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
+            geom_s_y`` [m], ``geom_g`` [m/s^2]).
 
     Returns:
         0 on success (errors raise; :func:`mecjax.cli.main` turns them into
-        exit status 1 for bad data, 2 for bad usage).
+        exit status 1 for bad data, 2 for bad usage). With ``--method both``
+        each estimator writes into ``DIR/ls`` and ``DIR/output-error`` and
+        their comparison goes to ``DIR/comparison.json``.
     """
     from identification import report
     from identification.base_parameters import parse_fixed
@@ -266,34 +293,75 @@ def run(args) -> int:
 
     started = provenance.utc_now()
     quiet = getattr(args, "quiet", False)
-    stages = Stages("identify", 4 + bool(args.validate) + (not args.no_figures), quiet=quiet)
+    methods = ("ls", "output-error") if args.method == "both" else (args.method,)
+    if args.method != "ls" and args.friction != "rolling":
+        raise UsageError(f"--friction {args.friction}: output error fits the rolling friction only; "
+                         "use --method ls for the Coulomb and viscous families")
+    per_method = 2 + bool(args.validate) + (not args.no_figures)
+    stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
     out = Path(args.out)
-    names = ["result.json"] + ([] if args.no_figures else figure_names(len(args.recordings), len(args.validate)))
+    figures = [] if args.no_figures else figure_names(len(args.recordings), len(args.validate))
+    prefix = {m: (f"{m}/" if len(methods) > 1 else "") for m in methods}
+    names = [prefix[m] + n for m in methods for n in ["result.json", *figures]]
+    names += ["comparison.json"] if len(methods) > 1 else []
     targets = _outputs.in_folder(out, names)
     inputs = input_files([*args.recordings, *args.validate]) + ([Path(args.map)] if args.map else [])
+    results, estimates = {}, {}
     with stages, _outputs.Outputs(targets, overwrite=args.overwrite, inputs=inputs) as outs:
         overrides = {k: getattr(args, f"geom_{k}") for k in ("R", "r", "s_x", "s_y", "g") if getattr(args, f"geom_{k}") is not None}
         with stages.stage("loading recordings"):
             recs = _load(args.recordings, overrides, args.map)
             heldout = _load(args.validate, overrides, args.map) if args.validate else []
-        with stages.stage(f"fitting ({'least squares' if args.method == 'ls' else 'output error'}, {args.model} model)"):
-            est = fit(recs, args)
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
         truth = report.truth_of((recs[0].meta or {}).get("truth"))
-        result = fit_and_report(est, recs, args.recordings, stages=stages, staging=outs.path(targets[0]).parent,
-                                validate=heldout, validate_paths=args.validate, figures=not args.no_figures,
-                                spec=spec, truth=truth)
+        for m in methods:
+            label = "least squares" if m == "ls" else "output error"
+            with stages.stage(f"fitting ({label}, {args.model} model)"):
+                estimates[m] = fit(recs, args, method=m, init=estimates.get("ls"))
+            target = out / (prefix[m] + "result.json")
+            results[m] = fit_and_report(estimates[m], recs, args.recordings, stages=stages,
+                                        staging=outs.path(target).parent, validate=heldout,
+                                        validate_paths=args.validate, figures=not args.no_figures,
+                                        spec=spec, truth=truth)
+        comparison = None
+        if len(methods) > 1:
+            from identification import adequacy
+
+            with stages.stage("comparing least squares and output error"):
+                comparison = {"warnings": adequacy.compare(estimates["ls"], estimates["output-error"],
+                                                           held_out=heldout or None),
+                              "parameters": {name: {m: results[m]["parameters"][name] for m in methods}
+                                             for name in ("m_pc", "I_pc", "I_k", "f")}}
         with stages.stage("writing result.json"):
-            result["provenance"] = provenance.record(argv=getattr(args, "argv", None),
-                                                     inputs=[p for p in inputs if p.exists()], started=started,
-                                                     stages=stages.times, wall_s=stages.elapsed())
-            outs.path(targets[0]).write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
-    print(report.table(est, truth=truth, show_warnings=False))
-    for line in findings(result):
-        print(line)
-    for w in result["warnings"]:
-        warn(args, w)
+            record = provenance.record(argv=getattr(args, "argv", None), inputs=[p for p in inputs if p.exists()],
+                                       started=started, stages=stages.times, wall_s=stages.elapsed())
+            for m in methods:
+                results[m]["provenance"] = record
+                text = json.dumps(results[m], indent=2, allow_nan=False) + "\n"
+                outs.path(out / (prefix[m] + "result.json")).write_text(text)
+            if comparison is not None:
+                comparison["provenance"] = record
+                outs.path(out / "comparison.json").write_text(json.dumps(report.jsonable(comparison), indent=2,
+                                                                         allow_nan=False) + "\n")
+    for m in methods:
+        if len(methods) > 1:
+            print(f"== {'least squares' if m == 'ls' else 'output error (started from least squares)'}")
+        print(report.table(estimates[m], truth=truth, show_warnings=False))
+        for line in findings(results[m]):
+            print(line)
+        for w in results[m]["warnings"]:
+            warn(args, w)
+    if comparison is not None:
+        print("== least squares against output error")
+        if comparison["warnings"]:
+            print(f"{len(comparison['warnings'])} model-error signal(s), on stderr and in comparison.json")
+            for w in comparison["warnings"]:
+                warn(args, w)
+        else:
+            print("they agree within their combined 95 % intervals, and output error predicts the held-out "
+                  "recordings no worse than its start" if heldout else
+                  "they agree within their combined 95 % intervals")
     times = ", ".join(f"{k} {v:.1f}" for k, v in stages.times.items())
     print(f"run time {stages.elapsed():.1f} s ({times})")
     print("wrote " + ", ".join(str(p) for p in outs.written))
