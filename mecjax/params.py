@@ -126,11 +126,15 @@ class RobotParams:
             f=0.002,
             g=9.81,
         )
+        return cls._preset(values, overrides)
+
+    @classmethod
+    def _preset(cls, values: dict, overrides: dict) -> "RobotParams":
+        """A preset's ``values`` with single fields replaced by ``overrides`` (unknown names refused)."""
         unknown = set(overrides) - set(values)
         if unknown:
             raise TypeError(f"unknown RobotParams field(s): {sorted(unknown)}")
-        values.update(overrides)
-        return cls(**values)
+        return cls(**{**values, **overrides})
 
     @classmethod
     def competition(cls, **overrides) -> "RobotParams":
@@ -166,11 +170,7 @@ class RobotParams:
             f=0.002,
             g=9.81,
         )
-        unknown = set(overrides) - set(values)
-        if unknown:
-            raise TypeError(f"unknown RobotParams field(s): {sorted(unknown)}")
-        values.update(overrides)
-        return cls(**values)
+        return cls._preset(values, overrides)
 
     def astype(self, dtype) -> "RobotParams":
         """The same parameters as JAX arrays of ``dtype`` (e.g. ``jnp.float32``)."""

@@ -47,6 +47,28 @@ F64, F32 = "std_msgs/msg/Float64", "std_msgs/msg/Float32"
 F64_ARRAY, F32_ARRAY = "std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray"
 
 
+
+def _open(path: Path):
+    """An opened ``rosbags`` reader of the bag at ``path`` (sqlite3 or MCAP, ROS 2 Humble message types).
+
+    Raises:
+        ValueError: rosbags is not installed, or the bag cannot be read (naming it).
+        FileNotFoundError: nothing at ``path``.
+    """
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ModuleNotFoundError:
+        raise ValueError("reading ROS 2 bags needs the rosbags library: pip install 'mecjax[ros]'") from None
+    if not path.exists():
+        raise FileNotFoundError(f"no such bag: {str(path)!r}")
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises its own errors, OSError, sqlite3, yaml ...
+        raise ValueError(f"{path}: cannot read as a ROS 2 bag ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    return reader
+
 def yaw_from_quaternion(x, y, z, w) -> float:
     """The yaw (rotation about z) [rad] in (-pi, pi] of a unit quaternion ``(x, y, z, w)``."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -125,19 +147,8 @@ def read(path, mapping) -> tuple[dict, dict]:
             a type the field cannot read, a missing joint, an empty
             JointState member or unset header stamps (naming the topic).
     """
-    try:
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-    except ModuleNotFoundError:
-        raise ValueError("reading ROS 2 bags needs the rosbags library: pip install 'mecjax[ros]'") from None
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such bag: {str(path)!r}")
-    try:
-        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        reader.open()
-    except Exception as exc:  # rosbags raises its own errors, OSError, sqlite3, yaml ...
-        raise ValueError(f"{path}: cannot read as a ROS 2 bag ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    reader = _open(path)
     try:
         return _read_open(reader, path, mapping)
     finally:
@@ -222,19 +233,8 @@ def describe(path) -> list[dict]:
     Raises:
         ValueError: an unreadable bag (naming it).
     """
-    try:
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-    except ModuleNotFoundError:
-        raise ValueError("reading ROS 2 bags needs the rosbags library: pip install 'mecjax[ros]'") from None
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such bag: {str(path)!r}")
-    try:
-        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        reader.open()
-    except Exception as exc:
-        raise ValueError(f"{path}: cannot read as a ROS 2 bag ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    reader = _open(path)
     try:
         out = {}
         for c in reader.connections:
