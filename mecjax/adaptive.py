@@ -27,6 +27,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import controls
 from .friction import DEFAULT_SLOPE, SIGNS
 from .models import MODULES
 from .params import RobotParams, check_for_model
@@ -116,7 +117,9 @@ def solve(
         params: robot parameters (one robot; ``jax.vmap`` for a batch).
         state0: initial :class:`~mecjax.State` (``pose`` (3,), ``phi`` (4,), ``phi_dot`` (4,)).
         torque: ``tau(t) -> (4,)`` [N m], evaluated at the stage times (it should be
-            smooth: a jump costs the controller many rejected steps).
+            smooth: a jump costs the controller many rejected steps): a function,
+            or a :class:`~mecjax.controls.AbstractTimeControl` (its data traced:
+            new values do not recompile).
         t1: final time [s], after ``t0``.
         model: ``"paper"`` or ``"rigid"``.
         t0: initial time [s].
@@ -151,12 +154,14 @@ def solve(
         raise ValueError(f"t1 must be after t0, got t0={t0!r}, t1={t1!r}")
     if int(max_steps) != max_steps or max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-    return _solve(params, state0, torque, t0, t1, rtol, atol, dt0, model=model, max_steps=int(max_steps),
+    data, key = controls.split(torque)
+    return _solve(params, state0, data, key, t0, t1, rtol, atol, dt0, model=model, max_steps=int(max_steps),
                   sign=sign, slope=slope)
 
 
-@functools.partial(jax.jit, static_argnames=("torque", "model", "max_steps", "sign"))
-def _solve(params, state0, torque, t0, t1, rtol, atol, dt0, model, max_steps, sign, slope):
+@functools.partial(jax.jit, static_argnames=("torque_key", "model", "max_steps", "sign"))
+def _solve(params, state0, torque_data, torque_key, t0, t1, rtol, atol, dt0, model, max_steps, sign, slope):
+    torque = controls.join(torque_data, torque_key)
     module = MODULES[model]
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     t0, t1, rtol, atol, dt0 = (jnp.asarray(x, dtype) for x in (t0, t1, rtol, atol, dt0))

@@ -37,15 +37,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import dynamics, kinematics
+from .controls import AbstractTimeControl
 from .friction import DEFAULT_SLOPE
 from .params import RobotParams
-from ._hashing import value_key
 from .state import State
 
 __all__ = [
@@ -255,9 +257,10 @@ class FourierExcitation:
         minimum-norm torques, or the paper's (3.28)) at ``phi_dot = J V(t)``,
         ``phi_ddot = J dV/dt``.
 
-        The returned callable compares equal (and hashes alike) to another
-        built from equal concrete values, so :func:`mecjax.rollout`, which
-        compiles per torque function, reuses its compilation.
+        The returned control is a pytree whose coefficients and parameters are
+        traced: :func:`mecjax.rollout` compiles once for every excitation and
+        robot of the same shapes (and the same model, sign, period, duration
+        and boundary).
 
         Args:
             params: robot parameters.
@@ -342,37 +345,27 @@ class FourierExcitation:
         )
 
 
-class ExcitationTorques:
-    """``tau(t)`` of :meth:`FourierExcitation.torques`: a callable with value equality.
+class ExcitationTorques(AbstractTimeControl):
+    """``tau(t)`` of :meth:`FourierExcitation.torques`: a pytree control (the excitation's
+    coefficients, the robot's parameters and the slope are traced data, the model and
+    sign are static), so a new excitation or robot of the same shapes reuses the
+    rollout's compilation.
 
     Attributes:
         excitation, params, model, sign, slope: as given.
     """
 
-    def __init__(self, excitation, params, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
-        self.excitation = excitation
-        self.params = params
-        self.model = model
-        self.sign = sign
-        self.slope = slope
-        key = value_key((excitation, params, slope))
-        self._key = None if key is None else (key, model, sign)
+    excitation: FourierExcitation
+    params: RobotParams
+    model: str = eqx.field(static=True, default="rigid")
+    sign: str = eqx.field(static=True, default="smooth")
+    slope: Any = DEFAULT_SLOPE
 
     def __call__(self, t):
         phi_dot, phi_ddot = self.excitation.wheel_motion(self.params, t)
         return dynamics.inverse_dynamics(
             self.params, phi_dot, phi_ddot, model=self.model, sign=self.sign, slope=self.slope
         )
-
-    def __hash__(self):
-        return hash(self._key) if self._key is not None else id(self)
-
-    def __eq__(self, other):
-        if not isinstance(other, ExcitationTorques):
-            return NotImplemented
-        if self._key is None or other._key is None:
-            return self is other
-        return self._key == other._key
 
 
 def _flatten(e: FourierExcitation):

@@ -22,14 +22,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import integrators, kinematics
+from . import controls, integrators, kinematics
 from ._components import unstack
 from .friction import DEFAULT_SLOPE, SIGNS
 from .models import MODULES
 from .params import FIELDS, RobotParams, check_for_model
 from .state import State, Trajectory
 
-HOLDS = ("zoh", "linear")
+HOLDS = controls.HOLDS
 
 
 class _System(NamedTuple):
@@ -43,6 +43,9 @@ class _System(NamedTuple):
     sign: str
     slope: object
     carry_rotation: bool
+    feedback: Callable | None = None
+    """``feedback(t, pose, phi, phi_dot) -> tau``, component-first, for a closed loop: then
+    ``vdot`` is called with ``tau=None`` at the stages where the policy is evaluated."""
 
     def qdot(self, q, v):
         v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v)
@@ -55,6 +58,8 @@ class _System(NamedTuple):
         return kinematics.rotate_to_world(c, s, v_body), jnp.stack([-s * beta_dot, c * beta_dot]), v
 
     def vdot(self, t, q, v, tau):
+        if tau is None:
+            tau = self.feedback(t, q[0], q[-1], v)
         return self.wheel_acceleration(self.coefficients, v, tau, self.sign, self.slope)
 
 
@@ -291,10 +296,23 @@ def rollout(
             fields of shape ``batch`` (any field may stay scalar).
         state0: initial :class:`~mecjax.State`: ``pose`` (3,), ``phi`` (4,),
             ``phi_dot`` (4,), or all three with the leading shape ``batch``.
-        torques: either torque samples [N m] taken at ``t0 + k dt``, ``(N, 4)``
-            (shared by the batch) or ``(*batch, N, 4)`` (one history per
-            robot); or a function ``tau(t) -> (4,)`` or ``(*batch, 4)``
-            evaluated at the integrator's stage times (then ``n_steps`` is required).
+        torques: the control (see :mod:`mecjax.controls`), one of:
+            torque samples [N m] taken at ``t0 + k dt``, ``(N, 4)`` (shared by
+            the batch) or ``(*batch, N, 4)`` (one history per robot), as an
+            array with ``hold=`` or as :class:`~mecjax.controls.Samples`;
+            a function of time ``tau(t) -> (4,)`` or ``(*batch, 4)`` evaluated
+            at the integrator's stage times (a plain function, or a pytree
+            control such as :class:`~mecjax.controls.TimeFunction`,
+            :class:`~mecjax.controls.CubicSpline` or a Fourier excitation's
+            torques); or a feedback policy
+            (:class:`~mecjax.controls.AbstractFeedback`, e.g.
+            :class:`~mecjax.controls.Feedback` of ``u(t, state, params)``),
+            evaluated for each robot at the integrator's stage times
+            (``at="stages"``: RK4 stays fourth order) or once per step and
+            held (``at="step"``: first order). For a function or a policy
+            ``n_steps`` is required. A control's arrays are traced: new values
+            of the same shapes never recompile; a new function or class
+            compiles once.
         dt: step [s].
         model: ``"paper"`` (eqs. 3.26-3.30) or ``"rigid"`` (rigid-body model).
         method: ``"rk4"`` (order 4), ``"semi_implicit_euler"`` or ``"euler"`` (order 1).
@@ -372,11 +390,38 @@ def rollout(
     if int(save_every) != save_every or save_every < 1:
         raise ValueError(f"save_every must be a positive integer, got {save_every!r}")
     save_every = int(save_every)
+    # Weakly typed numbers (Python floats) become arrays of the state's float dtype, so that
+    # robots, controls, dt and t0 given as floats or as arrays share one compilation.
+    dtype = _float_dtype(state0)
+    params, dt, t0, slope = _strong((params, dt, t0, slope), dtype)
+    if isinstance(torques, controls.Samples):
+        torques, hold = torques.values, torques.hold
+    if isinstance(torques, controls.AbstractFeedback):
+        if n_steps is None or int(n_steps) != n_steps or n_steps < 1:
+            raise ValueError("n_steps (a positive integer) is required for a feedback control")
+        _check_save_every(save_every, int(n_steps))
+        _check_feedback(torques, state0)
+        if getattr(torques, "at", "stages") not in controls.FEEDBACK_AT:
+            raise ValueError(f"the feedback control's 'at' must be one of {controls.FEEDBACK_AT}, got {torques.at!r}")
+        dynamic, static = controls.split(torques)
+        dynamic = _strong(dynamic, dtype)
+        return _rollout_feedback(
+            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator.name, sign, slope,
+            checkpoint_every, save_every, batch, _check_batch_tile(batch_tile),
+        )
     if callable(torques):
         if n_steps is None or int(n_steps) != n_steps or n_steps < 1:
             raise ValueError("n_steps (a positive integer) is required when torques is a function")
         _check_save_every(save_every, int(n_steps))
-        out = jax.eval_shape(torques, jnp.asarray(t0, jnp.result_type(state0.pose)))
+        try:
+            out = jax.eval_shape(torques, jnp.asarray(t0, jnp.result_type(state0.pose)))
+        except TypeError as e:
+            if "positional argument" not in str(e):
+                raise
+            raise TypeError(
+                f"the torque function must take the time alone, tau(t) ({e}); for feedback u(t, state, params) "
+                "pass mecjax.controls.Feedback(fn, params)"
+            ) from e
         shape = tuple(getattr(out, "shape", ()))
         if not shape or shape[-1] != 4 or (len(shape) > 1 and (not batch or shape[:-1] != batch)):
             expected = "(4,)" + (f" or {batch + (4,)}" if batch else "")
@@ -384,8 +429,10 @@ def rollout(
         per_robot = len(shape) > 1
         if per_robot:
             batch_tile = None  # per-robot torques from a function cannot be cut into tiles
+        dynamic, static = controls.split(torques)
+        dynamic = _strong(dynamic, dtype)
         return _rollout_function(
-            params, state0, dt, t0, torques, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
+            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
             save_every, batch, _check_batch_tile(batch_tile), per_robot,
         )
     if hold not in HOLDS:
@@ -396,6 +443,48 @@ def rollout(
         params, state0, jnp.asarray(torques), dt, t0, model, integrator.name, hold, sign, slope, checkpoint_every,
         save_every, batch, _check_batch_tile(batch_tile),
     )
+
+
+def _float_dtype(state0):
+    dtype = jnp.result_type(state0.pose, state0.phi_dot)
+    return dtype if jnp.issubdtype(dtype, jnp.floating) else jnp.result_type(float)
+
+
+def _strong(tree, dtype):
+    """``tree`` with its weakly typed leaves (Python numbers) as arrays of ``dtype``."""
+    def strong(x):
+        weak = isinstance(x, (int, float)) and not isinstance(x, bool) or getattr(x, "weak_type", False)
+        return jnp.asarray(x, dtype) if weak else x
+
+    return jax.tree_util.tree_map(strong, tree)
+
+
+def _check_feedback(policy, state0):
+    """The policy must return (4,) torques [N m] for one robot's state."""
+    dtype = jnp.result_type(state0.pose, state0.phi_dot)
+    one = State(jnp.zeros(3, dtype), jnp.zeros(4, dtype), jnp.zeros(4, dtype))
+    out = jax.eval_shape(policy, jnp.zeros((), dtype), one)
+    shape = tuple(getattr(out, "shape", ()))
+    if shape != (4,):
+        raise ValueError(
+            f"the feedback policy must return shape (4,) [N m] for one robot's state "
+            f"(a batched rollout maps it over the robots), got {shape}"
+        )
+
+
+def _component_first_policy(policy, batch):
+    """``policy(t, State) -> (4,)`` of one robot as ``f(t, pose, phi, phi_dot) -> (4, *batch)``
+    on component-first states (mapped over the trailing batch axes)."""
+    if not batch:
+        return lambda t, pose, phi, phi_dot: jnp.asarray(policy(t, State(pose, phi, phi_dot)), phi_dot.dtype)
+    size = math.prod(batch)
+
+    def f(t, pose, phi, phi_dot):
+        flat = [x.reshape(x.shape[:1] + (size,)) for x in (pose, phi, phi_dot)]
+        out = jax.vmap(lambda p, a, w: policy(t, State(p, a, w)), in_axes=-1, out_axes=-1)(*flat)
+        return jnp.asarray(out, phi_dot.dtype).reshape((4,) + batch)
+
+    return f
 
 
 def _check_batch_tile(batch_tile):
@@ -473,7 +562,7 @@ def _step_time(t0, dt, k):
 
 
 def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
-               batch, batch_tile, torque_fn=None, torque_fn_shared=False):
+               batch, batch_tile, torque_fn=None, torque_fn_shared=False, policy=None):
     module = MODULES[model]
     # Parameters shared by the batch are broadcast to it before the coefficients are formed:
     # with scalar coefficients XLA built a slower loop (rigid model, 30 robots: 8x the time).
@@ -501,8 +590,10 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     def run(robots, local_batch):
         """``pose, phi, phi_dot, v_body`` of ``robots``, batch-first: ``(*local_batch, n + 1, k)``."""
         coefficients, state, inputs = robots
+        feedback = None if policy is None else (_component_first_policy(policy, local_batch),
+                                               getattr(policy, "at", "stages"))
         pose, phi, phi_dot = _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method,
-                                  sign, slope, checkpoint_every, save_every, torque_fn)
+                                  sign, slope, checkpoint_every, save_every, torque_fn, feedback)
         v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0))
         return tuple(_batch_last_to_first(x, local_batch) for x in (pose, phi, phi_dot, jnp.moveaxis(v_body, 0, 1)))
 
@@ -514,7 +605,7 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
 
 
 def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, method, sign, slope,
-         checkpoint_every, save_every, torque_fn=None):
+         checkpoint_every, save_every, torque_fn=None, feedback=None):
     """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``.
 
     Inputs are either per-step samples ``inputs`` read by ``input_at(t, dt, u_k, c)``,
@@ -524,13 +615,16 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
     once, so XLA cannot fuse the function into the per-robot loops of the
     step (under ``jax.vmap`` it did, evaluating ``sin``/``cos`` of a shared
     torque history once per robot and stage, 5x the cost of the step).
+    Or ``feedback = (f, at)``, ``f(t, pose, phi, phi_dot)`` component-first,
+    evaluated at the stage times (``at="stages"``) or at each step's start.
     """
     integrator = integrators.get(method)
     # A one-stage method evaluates the rotation once a step anyway: it takes it from beta.
     # A multi-stage method (RK4) carries it as a state of its own instead of calling
     # sin/cos at every stage.
     carry_rotation = integrator.stages > 1
-    system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation)
+    policy, feedback_at = (None, None) if feedback is None else feedback
+    system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation, policy)
     pose0, phi0, phi_dot0 = state0
     nodes = integrator.nodes
 
@@ -543,7 +637,11 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
         (q, v), u_now = carry
         k, u_k = x
         t = _step_time(t0, dt, k)
-        if torque_fn is None:
+        if policy is not None:
+            held = policy(t, q[0], q[-1], v) if feedback_at == "step" else None
+            u = lambda c: held  # noqa: E731 (None: the system evaluates the policy at the stage)
+            u_next = u_now
+        elif torque_fn is None:
             u = functools.partial(input_at, t, dt, u_k)
             u_next = u_now
         else:
@@ -560,7 +658,7 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
         q0 = (pose0, jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])]), phi0)
     else:
         q0 = (pose0, phi0)
-    carry0 = ((q0, phi_dot0), () if torque_fn is None else torques_of_step(jnp.asarray(0)))
+    carry0 = ((q0, phi_dot0), () if torque_fn is None or policy is not None else torques_of_step(jnp.asarray(0)))
     xs = (jnp.arange(n), inputs)
     if save_every == 1:
         _, (poses, phis, vs) = _scan(step, carry0, xs, checkpoint_every)
@@ -656,13 +754,25 @@ at most this many values (``n_steps * nodes * 4``; 16 MiB in float64, about
 loop instead. Either way it is never evaluated past ``t0 + n dt``."""
 
 
-@functools.partial(jax.jit, static_argnames=_STATIC + ("fn", "n", "per_robot"))
-def _rollout_function(params, state0, dt, t0, fn, n, model, method, sign, slope, checkpoint_every, save_every, batch,
-                      batch_tile, per_robot):
+@functools.partial(jax.jit, static_argnames=_STATIC + ("fn_static", "n", "per_robot"))
+def _rollout_function(params, state0, dt, t0, fn_dynamic, fn_static, n, model, method, sign, slope, checkpoint_every,
+                      save_every, batch, batch_tile, per_robot):
+    fn = controls.join(fn_dynamic, fn_static)
+
     def torque_fn(t):
         return _component_first(fn(t), batch)
 
     return _integrate(
         params, state0, dt, t0, n, None, None, model, method, sign, slope, checkpoint_every, save_every, batch,
         batch_tile, torque_fn, torque_fn_shared=not per_robot,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC + ("policy_static", "n"))
+def _rollout_feedback(params, state0, dt, t0, policy_dynamic, policy_static, n, model, method, sign, slope,
+                      checkpoint_every, save_every, batch, batch_tile):
+    policy = controls.join(policy_dynamic, policy_static)
+    return _integrate(
+        params, state0, dt, t0, n, None, None, model, method, sign, slope, checkpoint_every, save_every, batch,
+        batch_tile, policy=policy,
     )

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import trajectories
+from . import controls, trajectories
 from .friction import DEFAULT_SLOPE
 from .params import FIELDS, RobotParams, check_for_model
 from .recording import MOTION_GROUPS, Recording
@@ -36,9 +36,8 @@ TORQUE_HOLDS = ("function", "zoh", "linear")
 __all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth"]
 
 
-@functools.partial(jax.jit, static_argnums=0)
 def _torques_at(fn, t):
-    return jax.vmap(fn)(t)
+    return controls.evaluate(fn, t)
 
 
 def params_truth(params: RobotParams) -> dict:

@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from typing import Any, Callable
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from . import dynamics, kinematics
+from .controls import AbstractTimeControl
 from .friction import DEFAULT_SLOPE
-from ._hashing import value_key
 from .params import RobotParams
 
 
@@ -145,39 +146,57 @@ def _function_key(fn):
     return fn
 
 
-class SetTorques:
+class _PoseFunction:
+    """A set trajectory's ``pose(t)``, compared by :func:`_function_key` (by the owner's value for a
+    bound method of a frozen dataclass): the static part of :class:`SetTorques`."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self._key = _function_key(fn)
+
+    def __call__(self, t):
+        return self.fn(t)
+
+    def __eq__(self, other):
+        return isinstance(other, _PoseFunction) and self._key == other._key
+
+    def __hash__(self):
+        return hash(self._key)
+
+
+class SetTorques(AbstractTimeControl):
     """The torque history ``tau(t) -> (4,)`` [N m] that drives a set trajectory
-    (see :func:`set_torques`); compares and hashes by value, so building the
-    same one twice reuses :func:`mecjax.rollout`'s compilation.
+    (see :func:`set_torques`): a pytree control whose robot parameters and slope
+    are traced data, so new parameter values reuse :func:`mecjax.rollout`'s
+    compilation (the set trajectory, model and sign are static).
 
     Attributes:
         params, pose_fn, model, sign, slope: as given to :func:`set_torques`.
     """
 
+    params: RobotParams
+    pose: _PoseFunction = eqx.field(static=True)
+    model: str = eqx.field(static=True, default="paper")
+    sign: str = eqx.field(static=True, default="smooth")
+    slope: Any = DEFAULT_SLOPE
+
     def __init__(self, params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
         self.params = params
-        self.pose_fn = pose_fn
+        self.pose = pose_fn if isinstance(pose_fn, _PoseFunction) else _PoseFunction(pose_fn)
         self.model = model
         self.sign = sign
         self.slope = slope
-        key = value_key((params, slope))
-        self._key = None if key is None else (key, _function_key(pose_fn), model, sign)
+
+    @property
+    def pose_fn(self) -> Callable:
+        """The set trajectory ``pose(t) -> (3,)`` [m, m, rad] as given."""
+        return self.pose.fn
 
     def __call__(self, t):
-        phi_dot, phi_ddot = wheel_motion(self.params, self.pose_fn, t)
+        phi_dot, phi_ddot = wheel_motion(self.params, self.pose.fn, t)
         return dynamics.inverse_dynamics(
             self.params, phi_dot, phi_ddot, model=self.model, sign=self.sign, slope=self.slope
         )
-
-    def __hash__(self):
-        return hash(self._key) if self._key is not None else id(self)
-
-    def __eq__(self, other):
-        if not isinstance(other, SetTorques):
-            return NotImplemented
-        if self._key is None or other._key is None:
-            return self is other
-        return self._key == other._key
 
 
 def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
@@ -194,7 +213,7 @@ def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smo
     Returns:
         A :class:`SetTorques`: a function of a scalar time [s] returning (4,)
         torques [N m]; pass it to :func:`mecjax.rollout` with ``n_steps``.
-        Equal parameters and trajectory give an equal function, so repeated
-        studies do not recompile.
+        The parameters are traced data: robots of the same shapes, on the same
+        set trajectory, share one compilation of the rollout.
     """
     return SetTorques(params, pose_fn, model, sign, slope)

@@ -136,13 +136,9 @@ def test_torques_produce_the_designed_acceleration(params, model, random_exc):
         got, phi_ddot, tau = check(t)
         np.testing.assert_allclose(got, phi_ddot, rtol=1e-10, atol=1e-12)
         assert np.abs(tau).max() > 1e-3
-    # The torque function compares by value (rollout reuses its compilation).
-    assert random_exc.torques(params, model) == tau_fn
-    assert hash(random_exc.torques(params, model)) == hash(tau_fn)
-    assert random_exc.torques(params.replace(m_p=2.5), model) != tau_fn
     samples = random_exc.torque_samples(params, jnp.array([1.3, 6.1]), model)
     np.testing.assert_allclose(samples[1], tau, rtol=1e-12)
-    assert excitation.excitation_torques(params, random_exc, model) == tau_fn
+    np.testing.assert_allclose(excitation.excitation_torques(params, random_exc, model)(6.1), tau, rtol=1e-12)
     np.testing.assert_array_equal(excitation.excitation_torques(params, random_exc, model, t=jnp.array([1.3, 6.1])), samples)
 
 

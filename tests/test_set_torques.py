@@ -1,28 +1,11 @@
-"""set_torques returns a value-comparable function: equal inputs share one
-compilation of the rollout, different inputs never do (a false match would
-replay another robot's baked-in constants)."""
+"""set_torques returns a pytree control: robots of the same shapes share one
+compilation of the rollout, and their parameters reach it as data (a false
+match would replay another robot's baked-in constants)."""
 
 import numpy as np
 
 import mecjax
 from mecjax.trajectories import StraightLine, set_torques
-
-
-def test_equal_inputs_give_equal_functions():
-    p = mecjax.RobotParams.paper()
-    a = set_torques(p, StraightLine().pose)
-    b = set_torques(mecjax.RobotParams.paper(), StraightLine().pose)
-    assert a == b and hash(a) == hash(b)
-
-
-def test_any_difference_gives_a_different_function():
-    p = mecjax.RobotParams.paper()
-    a = set_torques(p, StraightLine().pose)
-    assert a != set_torques(p.replace(m_p=2.1), StraightLine().pose)
-    assert a != set_torques(p, StraightLine(alpha=0.1).pose)
-    assert a != set_torques(p, StraightLine().pose, model="rigid")
-    assert a != set_torques(p, StraightLine().pose, sign="exact")
-    assert a != set_torques(p, StraightLine().pose, slope=20.0)
 
 
 def test_rollouts_of_different_robots_are_not_mixed_up():
@@ -38,6 +21,6 @@ def test_rollouts_of_different_robots_are_not_mixed_up():
     r1 = mecjax.rollout(p1, s0, tau1, 1e-2, n_steps=50)
     r2 = mecjax.rollout(p1, s0, tau2, 1e-2, n_steps=50)
     assert not np.allclose(r1.phi_dot, r2.phi_dot)
-    # and equal functions reproduce the same result
+    # and an equal function reproduces the same result
     r1b = mecjax.rollout(p1, s0, set_torques(mecjax.RobotParams.paper(), StraightLine().pose), 1e-2, n_steps=50)
     np.testing.assert_array_equal(r1.phi_dot, r1b.phi_dot)

@@ -64,14 +64,14 @@ def test_sampling_options_and_float32():
 
 
 def test_torque_function_records_tau_at_sample_times():
-    # The excitation's torque function compares by value, so this rollout
+    # The excitation's torque function is a pytree control: this rollout
     # shares its compilation with the next test's.
     p = mecjax.RobotParams.paper()
     exc = excitation.default_excitation(3.0)
     tau = exc.torques(p, "rigid")
     rec = simulate_recording(p, tau, DT, n_steps=300, state0=exc.initial_state(p), record=("phi_dot",))
     assert rec.n == 301 and rec.groups == ("phi_dot",)
-    np.testing.assert_allclose(rec.tau[77], jax.jit(tau)(77 * DT), rtol=1e-12)
+    np.testing.assert_allclose(rec.tau[77], jax.jit(lambda t: tau(t))(77 * DT), rtol=1e-12)
     np.testing.assert_allclose(rec.tau[[0, -1]], 0.0, atol=1e-3)  # from rest to rest (friction only)
     assert np.abs(rec.tau).max() > 0.01
 
