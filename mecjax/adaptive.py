@@ -11,12 +11,20 @@ Dormand-Prince 5(4) pair (Hairer, Norsett & Wanner, *Solving Ordinary
 Differential Equations I*, II.5, the method of SciPy's ``RK45``) inside a
 ``jax.lax.while_loop``, with the standard step-size controller (II.4).
 
-The state and the right-hand side are the rollout's own (the models'
-coefficient form, the heading's rotation carried as a state), so the two
-integrate the same equations. The loop is a ``while_loop``: ``jax.jit``,
+The right-hand side is :func:`mecjax.core.vector_field`, the models'
+coefficient form that the rollout integrates. The loop is a ``while_loop``: ``jax.jit``,
 ``jax.vmap`` (a batch runs until its slowest robot is done) and forward-mode
 derivatives (``jax.jvp``, ``jax.jacfwd``) go through it; reverse mode
 (``jax.grad``) does not, use :func:`mecjax.rollout` for that.
+
+diffrax (``Dopri5`` or ``Tsit5`` with a ``PIDController``) integrates the
+same :func:`~mecjax.core.vector_field` and adds reverse mode and dense
+output, but was measured slower on the benchmark's equal-accuracy case (10 s,
+one robot, float64, CPU, rtol 1e-6 to 1e-10, atol rtol/100; median ms,
+this solver / diffrax Dopri5 / Tsit5): paper model 21/15/16, 3.0/11.8/7.1,
+4.0/6.2/7.3; rigid model 22/29/33, 5.6/7.7/9.5, 2.0/6.7/4.7, at similar
+errors. So this solver stays; for gradients through an adaptive solve, call
+``diffrax.diffeqsolve(diffrax.ODETerm(mecjax.core.vector_field), ...)``.
 """
 
 from __future__ import annotations
@@ -29,9 +37,9 @@ import jax.numpy as jnp
 
 from . import controls
 from .friction import DEFAULT_SLOPE, SIGNS
-from .models import MODULES
 from .params import RobotParams, check_for_model
-from .rollout import _check_positive, _check_state, _System
+from .core import Args, vector_field
+from .rollout import _check_positive, _check_state
 from .state import State
 
 # Dormand-Prince 5(4): nodes c, stage weights a, fifth-order weights b (FSAL: the
@@ -162,17 +170,14 @@ def solve(
 @functools.partial(jax.jit, static_argnames=("torque_key", "model", "max_steps", "sign"))
 def _solve(params, state0, torque_data, torque_key, t0, t1, rtol, atol, dt0, model, max_steps, sign, slope):
     torque = controls.join(torque_data, torque_key)
-    module = MODULES[model]
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     t0, t1, rtol, atol, dt0 = (jnp.asarray(x, dtype) for x in (t0, t1, rtol, atol, dt0))
-    system = _System(module.coefficients(params), module.wheel_acceleration, sign, slope, True)
+    args = Args(params, torque, model=model, sign=sign, slope=slope)
 
     def f(t, y):
-        q, v = y
-        return system.qdot(q, v), system.vdot(t, q, v, jnp.asarray(torque(t), dtype))
+        return vector_field(t, y, args)
 
-    pose0, phi0, phi_dot0 = state0
-    y0 = ((pose0, jnp.stack([jnp.cos(pose0[2]), jnp.sin(pose0[2])]), phi0), phi_dot0)
+    y0 = State(*(jnp.asarray(x, dtype) for x in state0))
 
     def attempt(t, y, k1, h):
         ks = [k1]
@@ -199,5 +204,4 @@ def _solve(params, state0, torque_data, torque_key, t0, t1, rtol, atol, dt0, mod
 
     carry = (t0, y0, f(t0, y0), dt0, jnp.asarray(0), jnp.asarray(0))
     t, y, _, _, n, n_rej = jax.lax.while_loop(cond, body, carry)
-    (pose, _, phi), phi_dot = y
-    return Solution(State(pose, phi, phi_dot), t, n - n_rej, n_rej, t >= t1)
+    return Solution(y, t, n - n_rej, n_rej, t >= t1)

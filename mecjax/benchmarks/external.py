@@ -5,9 +5,9 @@ mecjax. SciPy integrates one trajectory at a time (its right-hand side is
 the NumPy implementation of :mod:`~mecjax.benchmarks.numpy_baseline` at
 batch 1, the fastest way to write it in NumPy); diffrax runs the classical
 RK4 tableau at a constant step (diffrax ships no RK4, so it is declared
-here from diffrax's own ``ButcherTableau``), jitted and vmapped, with the
-vector field built from mecjax's own kinematics and dynamics, so only the
-integration machinery differs from mecjax. Both are optional (the
+here from diffrax's own ``ButcherTableau``), jitted and vmapped, on
+:func:`mecjax.core.vector_field`, so only the integration machinery differs
+from mecjax. Both are optional (the
 ``bench`` extra): :func:`available` says which can be imported.
 """
 
@@ -19,7 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import dynamics, kinematics
+from .. import core
+from ..state import State
 from . import workload
 from .numpy_baseline import NumpyRobots
 
@@ -80,13 +81,7 @@ def diffrax_final_states(model: str = "paper", n_steps: int = workload.N_STEPS, 
 
     solver = _diffrax_rk4()
 
-    def vector_field(t, y, params):
-        pose, w = y[0:3], y[7:11]
-        pose_dot = kinematics.body_to_world(pose[2], kinematics.forward(params, w))
-        acc = dynamics.forward_dynamics(params, w, workload.torque(t).astype(y.dtype), model)
-        return jnp.concatenate([pose_dot, w, acc])
-
-    term = diffrax.ODETerm(vector_field)
+    term = diffrax.ODETerm(core.vector_field)
 
     def one(params, y0):
         sol = diffrax.diffeqsolve(
@@ -95,12 +90,12 @@ def diffrax_final_states(model: str = "paper", n_steps: int = workload.N_STEPS, 
             t0=0.0,
             t1=n_steps * dt,
             dt0=dt,
-            y0=y0,
-            args=params,
+            y0=State(y0[0:3], y0[3:7], y0[7:11]),
+            args=core.Args(params, workload.torque, model=model),
             stepsize_controller=diffrax.ConstantStepSize(),
             saveat=diffrax.SaveAt(t1=True),
             max_steps=n_steps + 1,
         )
-        return sol.ys[-1]
+        return jnp.concatenate([x[-1] for x in sol.ys])
 
     return jax.vmap(one)
