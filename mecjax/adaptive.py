@@ -20,7 +20,8 @@ derivatives (``jax.jvp``, ``jax.jacfwd``) go through it; reverse mode
 diffrax (``Dopri5`` or ``Tsit5`` with a ``PIDController``) integrates the
 same :func:`~mecjax.core.vector_field` and adds reverse mode and dense
 output, but was measured slower on the benchmark's equal-accuracy case (10 s,
-one robot, float64, CPU, rtol 1e-6 to 1e-10, atol rtol/100; median ms,
+one robot, float64, a shared 2-core CPU, so +-50 % noise; rtol 1e-10, 1e-8, 1e-6
+in turn, atol rtol/100; median ms,
 this solver / diffrax Dopri5 / Tsit5): paper model 21/15/16, 3.0/11.8/7.1,
 4.0/6.2/7.3; rigid model 22/29/33, 5.6/7.7/9.5, 2.0/6.7/4.7, at similar
 errors. So this solver stays; for gradients through an adaptive solve, call
