@@ -37,7 +37,9 @@ import jax
 import jax.numpy as jnp
 
 from . import controls
-from .friction import DEFAULT_SLOPE, SIGNS
+from .friction import DEFAULT_SLOPE
+from .friction import resolve as resolve_sign
+from .models import name_of
 from .params import RobotParams, check_for_model
 from .core import Args, vector_field
 from .rollout import _check_positive, _check_state
@@ -105,7 +107,7 @@ def solve(
     torque: Callable,
     t1,
     *,
-    model: str = "paper",
+    model: str = "rigid",
     t0=0.0,
     rtol=1e-8,
     atol=1e-10,
@@ -130,7 +132,7 @@ def solve(
             or a :class:`~mecjax.controls.AbstractTimeControl` (its data traced:
             new values do not recompile).
         t1: final time [s], after ``t0``.
-        model: ``"paper"`` or ``"rigid"``.
+        model: ``"rigid"`` (the default) or ``"paper"``, or ``models.Rigid()`` / ``models.Paper()``.
         t0: initial time [s].
         rtol, atol: relative and absolute tolerances (positive).
         dt0: first step tried [s]; the controller corrects it.
@@ -149,9 +151,9 @@ def solve(
         >>> bool(sol.success), float(sol.t)
         (True, 1.0)
     """
+    model = name_of(model)
     check_for_model(params, model)
-    if sign not in SIGNS:
-        raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+    sign, slope = resolve_sign(sign, slope)
     if not callable(torque):
         raise TypeError(f"torque must be a function tau(t) -> (4,), got {type(torque).__name__}")
     if _check_state(state0) != ():

@@ -30,8 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controls, integrators, kinematics
-from .friction import DEFAULT_SLOPE, SIGNS
-from .models import MODULES
+from .friction import DEFAULT_SLOPE
+from .friction import resolve as resolve_sign
+from .models import MODULES, name_of
 from .params import RobotParams, check_for_model
 from .rollout import _System, _check_state
 from .state import State
@@ -107,15 +108,15 @@ def vector_field(t, y: State, args) -> State:
     """
     if not isinstance(args, Args):
         args = Args(*args)
-    check_for_model(args.params, args.model)
-    if args.sign not in SIGNS:
-        raise ValueError(f"sign must be one of {SIGNS}, got {args.sign!r}")
+    model = name_of(args.model)
+    check_for_model(args.params, model)
+    sign, slope = resolve_sign(args.sign, args.slope)
     _one_robot(args.params, y, "vector_field")
-    module = MODULES[args.model]
+    module = MODULES[model]
     dtype = jnp.result_type(y.pose, y.phi_dot)
     tau = _torque(args.control, t, y, dtype)
     c = module.coefficients(args.params)
-    phi_ddot = module.wheel_acceleration(c, y.phi_dot, tau, args.sign, args.slope)
+    phi_ddot = module.wheel_acceleration(c, y.phi_dot, tau, sign, slope)
     v_body = kinematics.body_velocity(c.k, c.k_beta, y.phi_dot)
     pose_dot = kinematics.body_to_world(y.pose[2], v_body)
     return State(pose_dot.astype(dtype), jnp.asarray(y.phi_dot, dtype), phi_ddot.astype(dtype))
@@ -147,9 +148,9 @@ def step(params: RobotParams, state: State, control, t, dt, *, model: str = "rig
         :class:`~mecjax.State` at ``t + dt``.
     """
     integrator = integrators.get(method)
+    model = name_of(model)
     check_for_model(params, model)
-    if sign not in SIGNS:
-        raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+    sign, slope = resolve_sign(sign, slope)
     _one_robot(params, state, "step")
     module = MODULES[model]
     dtype = jnp.result_type(state.pose, state.phi_dot)

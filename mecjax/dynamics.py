@@ -2,7 +2,7 @@
 
 ``model="paper"`` is the paper's wheel-space model (3.26)-(3.30);
 ``model="rigid"`` is the rigid-body model with nonholonomic rolling
-constraints (see :mod:`mecjax.models.rigid`). Every function takes one
+constraints (see :mod:`mecjax.models.rigid`), the default. Every function takes one
 robot's arrays; batch with ``jax.vmap``. The friction sign is smooth (4.2)
 by default, exact with ``sign="exact"``.
 
@@ -43,7 +43,7 @@ def _model(model: str):
     return MODULES[check_model(model)]
 
 
-def mass_matrix(params: RobotParams, model: str = "paper") -> jax.Array:
+def mass_matrix(params: RobotParams, model: str = "rigid") -> jax.Array:
     """The model's mass matrix.
 
     ``model="paper"``: the wheel-space ``M`` (4, 4) [kg m^2] of eq. (3.27).
@@ -51,7 +51,7 @@ def mass_matrix(params: RobotParams, model: str = "paper") -> jax.Array:
 
     Args:
         params: robot parameters.
-        model: ``"paper"`` or ``"rigid"``.
+        model: ``"rigid"`` (the default) or ``"paper"``, or ``models.Rigid()`` / ``models.Paper()``.
 
     Returns:
         (4, 4) [kg m^2] for ``"paper"``; (3, 3) [kg, kg, kg m^2 on the diagonal] for ``"rigid"``.
@@ -63,7 +63,7 @@ def inverse_dynamics(
     params: RobotParams,
     phi_dot: jax.Array,
     phi_ddot: jax.Array,
-    model: str = "paper",
+    model: str = "rigid",
     sign: str = "smooth",
     slope=DEFAULT_SLOPE,
     null_space=0.0,
@@ -79,7 +79,7 @@ def inverse_dynamics(
         params: robot parameters.
         phi_dot: (4,) wheel speeds [rad/s].
         phi_ddot: (4,) wheel accelerations [rad/s^2].
-        model: ``"paper"`` or ``"rigid"``.
+        model: ``"rigid"`` (the default) or ``"paper"``, or ``models.Rigid()`` / ``models.Paper()``.
         sign: ``"smooth"`` (4.2, default) or ``"exact"``.
         slope: slope of the smooth sign [s/rad] (paper: 10).
         null_space: rigid model only: the coefficient of ``n`` to add [N m].
@@ -98,7 +98,7 @@ def forward_dynamics(
     params: RobotParams,
     phi_dot: jax.Array,
     tau: jax.Array,
-    model: str = "paper",
+    model: str = "rigid",
     sign: str = "smooth",
     slope=DEFAULT_SLOPE,
 ) -> jax.Array:
@@ -119,7 +119,7 @@ def forward_dynamics(
     return _model(model).forward_dynamics(params, phi_dot, tau, sign, slope)
 
 
-def body_acceleration(params, v_body, tau, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+def body_acceleration(params, v_body, tau, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
     """``d/dt [v_x, v_y, beta_dot]`` (3,) in the platform frame.
 
     ``model="paper"``: (3.40)-(3.42) read in the body frame (no Coriolis term);
@@ -137,7 +137,7 @@ def body_acceleration(params, v_body, tau, model="paper", sign="smooth", slope=D
     return _model(model).body_acceleration(params, v_body, tau, sign, slope)
 
 
-def platform_acceleration_world(params, beta, v_world, tau, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+def platform_acceleration_world(params, beta, v_world, tau, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
     """World-frame platform acceleration ``[x_ddot, y_ddot, beta_ddot]`` (3,).
 
     ``model="paper"``: eqs. (3.48)-(3.50) solved for the accelerations.
@@ -154,7 +154,7 @@ def platform_acceleration_world(params, beta, v_world, tau, model="paper", sign=
     return _model(model).platform_acceleration_world(params, beta, v_world, tau, sign, slope)
 
 
-def kinetic_energy(params, phi_dot, model="paper"):
+def kinetic_energy(params, phi_dot, model="rigid"):
     """Kinetic energy [J] of the robot at wheel speeds ``phi_dot`` (4,).
 
     ``model="paper"``: ``1/2 phi_dot^T M phi_dot`` (3.6)/(3.13);
@@ -164,7 +164,7 @@ def kinetic_energy(params, phi_dot, model="paper"):
     Args:
         params: robot parameters.
         phi_dot: (4,) wheel speeds [rad/s].
-        model: ``"paper"`` or ``"rigid"``.
+        model: ``"rigid"`` (the default) or ``"paper"``, or ``models.Rigid()`` / ``models.Paper()``.
 
     Returns:
         Scalar kinetic energy [J].

@@ -11,6 +11,10 @@ the paper's ``slope = 10`` s/rad), which is smooth with a finite gradient at
 
 from __future__ import annotations
 
+import abc
+from typing import Any
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -18,6 +22,53 @@ from .params import RobotParams
 
 SIGNS = ("smooth", "exact")
 DEFAULT_SLOPE = 10.0
+
+
+class AbstractSign(eqx.Module):
+    """A sign law of the rolling friction: subclass it with ``__call__(self, x)`` to add one.
+
+    ``sign=`` of :func:`mecjax.rollout`, the dynamics and the models takes an
+    instance or one of the aliases ``"smooth"`` / ``"exact"``. A law of your
+    own is a static choice of a jitted rollout (keep its fields static).
+    """
+
+    @abc.abstractmethod
+    def __call__(self, x):
+        """The sign of the wheel speeds ``x`` [rad/s], values in ``[-1, 1]``, the shape of ``x``."""
+
+
+class SmoothSign(AbstractSign):
+    """The paper's bipolar sigmoid (4.2) with ``slope`` [s/rad] (alias ``"smooth"``)."""
+
+    slope: Any = DEFAULT_SLOPE
+
+    def __call__(self, x):
+        """:func:`bipolar_sigmoid` of ``x``."""
+        return bipolar_sigmoid(x, self.slope)
+
+
+class ExactSign(AbstractSign):
+    """``jnp.sign`` (alias ``"exact"``): zero at zero, zero gradient everywhere."""
+
+    def __call__(self, x):
+        """``jnp.sign(x)``."""
+        return jnp.sign(x)
+
+
+def resolve(sign, slope=DEFAULT_SLOPE):
+    """``(sign, slope)`` with the built-in laws as their aliases: ``SmoothSign(s)`` -> ``("smooth", s)``,
+    ``ExactSign()`` -> ``("exact", slope)``; a law of your own and the strings pass unchanged.
+
+    Raises:
+        ValueError: for an unknown string or a value that is no sign law.
+    """
+    if isinstance(sign, SmoothSign):
+        return "smooth", sign.slope
+    if isinstance(sign, ExactSign):
+        return "exact", slope
+    if isinstance(sign, AbstractSign) or (isinstance(sign, str) and sign in SIGNS):
+        return sign, slope
+    raise ValueError(f"sign must be one of {SIGNS} or a friction.AbstractSign, got {sign!r}")
 
 
 def bipolar_sigmoid(x: jax.Array, slope=DEFAULT_SLOPE) -> jax.Array:
@@ -41,12 +92,15 @@ def sign(x: jax.Array, sign: str = "smooth", slope=DEFAULT_SLOPE) -> jax.Array:
 
     Args:
         x: wheel speed(s) [rad/s], any shape.
-        sign: ``"smooth"`` (the bipolar sigmoid (4.2)) or ``"exact"`` (``jnp.sign``).
+        sign: ``"smooth"`` (the bipolar sigmoid (4.2)) or ``"exact"`` (``jnp.sign``),
+            or an :class:`AbstractSign` (then ``slope`` is unused).
         slope: slope of the smooth sign [s/rad] (paper: 10); unused for ``"exact"``.
 
     Returns:
         Values in ``[-1, 1]``, the shape of ``x``.
     """
+    if isinstance(sign, AbstractSign):
+        return sign(x)
     if sign == "smooth":
         return bipolar_sigmoid(x, slope)
     if sign == "exact":

@@ -1,20 +1,25 @@
 """Fixed-step integrators over a second-order system ``q' = qdot(q, v)``, ``v' = a(t, q, v, u)``.
 
-Each integrator is a small object with a ``step`` and its ``order`` of
+Each integrator is a small object (an :class:`AbstractIntegrator`) with a ``step`` and its ``order`` of
 convergence (for smooth inputs); :func:`mecjax.rollout` runs its ``step``
 inside ``jax.lax.scan``. ``u(c)`` returns the input at the stage time
 ``t + c dt`` (``c`` in ``[0, 1]``), so the input hold is the caller's choice.
 
-* :data:`EULER`: explicit Euler, order 1.
-* :data:`SEMI_IMPLICIT_EULER`: symplectic Euler (velocity first, then the
-  positions with the new velocity), order 1.
-* :data:`RK4`: the classical Runge-Kutta method, order 4.
+* :class:`Euler` (``"euler"``): explicit Euler, order 1.
+* :class:`SemiImplicitEuler` (``"semi_implicit_euler"``): symplectic Euler
+  (velocity first, then the positions with the new velocity), order 1.
+* :class:`RK4` (``"rk4"``): the classical Runge-Kutta method, order 4.
+
+``method=`` takes an instance (``RK4()``) or its name; subclass
+:class:`AbstractIntegrator` to add a method.
 """
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+import abc
+from typing import ClassVar
 
+import equinox as eqx
 import jax
 
 
@@ -22,16 +27,31 @@ def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
-class Integrator(NamedTuple):
-    """A fixed-step method: its ``name``, ``order`` of convergence, ``stages``
-    (right-hand-side evaluations per step), ``step(system, t, q, v, dt, u)`` and
-    ``nodes``, the distinct stage times ``c`` (in ``t + c dt``) at which it asks for the input."""
+class AbstractIntegrator(eqx.Module):
+    """A fixed-step method (subclass it to add one; no edit of mecjax needed).
 
-    name: str
-    order: int
-    step: Callable
-    stages: int
-    nodes: tuple
+    Class attributes: ``name``, ``order`` of convergence (for smooth inputs),
+    ``stages`` (right-hand-side evaluations per step) and ``nodes``, the
+    distinct stage times ``c`` (in ``t + c dt``) at which it asks for the
+    input; and the method ``step(system, t, q, v, dt, u)`` returning the new
+    ``(q, v)``, where ``system.qdot(q, v)`` and ``system.vdot(t, q, v, u(c))``
+    give the derivatives and ``u(c)`` the input at ``t + c dt``. Instances
+    have no fields: they are hashable and compare equal, so a method is a
+    static choice of a jitted rollout.
+    """
+
+    name: ClassVar[str]
+    order: ClassVar[int]
+    stages: ClassVar[int]
+    nodes: ClassVar[tuple]
+
+    @abc.abstractmethod
+    def step(self, system, t, q, v, dt, u):
+        """One step from ``(q, v)`` at ``t`` to ``t + dt``."""
+
+
+Integrator = AbstractIntegrator
+"""The former name of :class:`AbstractIntegrator`."""
 
 
 def _euler_step(system, t, q, v, dt, u):
@@ -60,26 +80,69 @@ def _rk4_step(system, t, q, v, dt, u):
     return comb(q, k1q, k2q, k3q, k4q), comb(v, k1v, k2v, k3v, k4v)
 
 
-EULER = Integrator("euler", 1, _euler_step, 1, (0.0,))
-SEMI_IMPLICIT_EULER = Integrator("semi_implicit_euler", 1, _semi_implicit_euler_step, 1, (0.0,))
-RK4 = Integrator("rk4", 4, _rk4_step, 4, (0.0, 0.5, 1.0))
+class Euler(AbstractIntegrator):
+    """Explicit Euler, order 1."""
 
-INTEGRATORS = {i.name: i for i in (EULER, SEMI_IMPLICIT_EULER, RK4)}
+    name: ClassVar[str] = "euler"
+    order: ClassVar[int] = 1
+    stages: ClassVar[int] = 1
+    nodes: ClassVar[tuple] = (0.0,)
+
+    def step(self, system, t, q, v, dt, u):
+        """One explicit Euler step."""
+        return _euler_step(system, t, q, v, dt, u)
 
 
-def get(method: str) -> Integrator:
-    """The integrator named ``method``: ``"euler"``, ``"semi_implicit_euler"`` or ``"rk4"``.
+class SemiImplicitEuler(AbstractIntegrator):
+    """Symplectic Euler (velocity first, then the positions with the new velocity), order 1."""
+
+    name: ClassVar[str] = "semi_implicit_euler"
+    order: ClassVar[int] = 1
+    stages: ClassVar[int] = 1
+    nodes: ClassVar[tuple] = (0.0,)
+
+    def step(self, system, t, q, v, dt, u):
+        """One symplectic Euler step."""
+        return _semi_implicit_euler_step(system, t, q, v, dt, u)
+
+
+class RK4(AbstractIntegrator):
+    """The classical Runge-Kutta method, order 4."""
+
+    name: ClassVar[str] = "rk4"
+    order: ClassVar[int] = 4
+    stages: ClassVar[int] = 4
+    nodes: ClassVar[tuple] = (0.0, 0.5, 1.0)
+
+    def step(self, system, t, q, v, dt, u):
+        """One classical Runge-Kutta step."""
+        return _rk4_step(system, t, q, v, dt, u)
+
+
+EULER = Euler()
+SEMI_IMPLICIT_EULER = SemiImplicitEuler()
+
+INTEGRATORS = {i.name: i for i in (EULER, SEMI_IMPLICIT_EULER, RK4())}
+"""The string aliases of the built-in methods (the names are a contract)."""
+
+
+def get(method) -> AbstractIntegrator:
+    """The integrator ``method``: an :class:`AbstractIntegrator` instance (returned as it is),
+    or one of the names ``"euler"``, ``"semi_implicit_euler"``, ``"rk4"``.
 
     Args:
-        method: the integrator's name.
+        method: an integrator or its name.
 
     Returns:
-        The :class:`Integrator` (``name``, ``order``, ``step``, ``stages``, ``nodes``).
+        The :class:`AbstractIntegrator` (``name``, ``order``, ``step``, ``stages``, ``nodes``).
 
     Raises:
         ValueError: for an unknown name.
     """
+    if isinstance(method, AbstractIntegrator):
+        return method
     try:
         return INTEGRATORS[method]
     except KeyError:
-        raise ValueError(f"method must be one of {tuple(INTEGRATORS)}, got {method!r}") from None
+        raise ValueError(f"method must be one of {tuple(INTEGRATORS)} or an integrators.AbstractIntegrator, "
+                         f"got {method!r}") from None

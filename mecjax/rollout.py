@@ -24,8 +24,9 @@ import numpy as np
 
 from . import controls, integrators, kinematics
 from ._components import unstack
-from .friction import DEFAULT_SLOPE, SIGNS
-from .models import MODULES
+from .friction import DEFAULT_SLOPE
+from .friction import resolve as resolve_sign
+from .models import MODULES, name_of
 from .params import FIELDS, RobotParams, check_for_model
 from .state import State, Trajectory
 
@@ -271,7 +272,7 @@ def rollout(
     torques,
     dt,
     *,
-    model: str = "paper",
+    model: str = "rigid",
     method: str = "rk4",
     hold: str = "zoh",
     t0=0.0,
@@ -314,8 +315,10 @@ def rollout(
             of the same shapes never recompile; a new function or class
             compiles once.
         dt: step [s].
-        model: ``"paper"`` (eqs. 3.26-3.30) or ``"rigid"`` (rigid-body model).
-        method: ``"rk4"`` (order 4), ``"semi_implicit_euler"`` or ``"euler"`` (order 1).
+        model: ``"rigid"`` (rigid-body model, the default) or ``"paper"`` (eqs. 3.26-3.30),
+            or ``models.Rigid()`` / ``models.Paper()``.
+        method: ``"rk4"`` (order 4), ``"semi_implicit_euler"`` or ``"euler"`` (order 1), or an
+            integrator object (``integrators.RK4()``, or a subclass of ``integrators.AbstractIntegrator``).
         hold: how an array of samples is held between samples:
             ``"zoh"`` (zero-order hold: ``tau_k`` over ``[t_k, t_k+1)``, what a
             motor controller applies and what logs record; ``N`` samples give
@@ -325,7 +328,8 @@ def rollout(
             second; a function keeps RK4 at fourth order. Ignored for a function.
         t0: initial time [s].
         n_steps: number of steps, for a torque function.
-        sign: ``"smooth"`` (4.2) or ``"exact"`` sign in the rolling friction.
+        sign: ``"smooth"`` (4.2) or ``"exact"`` sign in the rolling friction, or a sign law
+            (``friction.SmoothSign(slope)``, ``friction.ExactSign()`` or a ``friction.AbstractSign``).
         slope: slope of the smooth sign [s/rad].
         checkpoint_every: what reverse mode keeps of the loop (``jax.checkpoint``):
             the state every ``checkpoint_every`` steps, recomputing the steps in
@@ -379,9 +383,9 @@ def rollout(
         (8, 1001, 3)
     """
     integrator = integrators.get(method)
+    model = name_of(model)
     check_for_model(params, model)
-    if sign not in SIGNS:
-        raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+    sign, slope = resolve_sign(sign, slope)
     batch = _join(_batch_of_params(params), _check_state(state0), "state0")
     _check_dt(dt)
     _warn_if_unstable(params, model, integrator.name, dt, sign, slope)
@@ -406,7 +410,7 @@ def rollout(
         dynamic, static = controls.split(torques)
         dynamic = _strong(dynamic, dtype)
         return _rollout_feedback(
-            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator.name, sign, slope,
+            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator, sign, slope,
             checkpoint_every, save_every, batch, _check_batch_tile(batch_tile),
         )
     if callable(torques):
@@ -432,7 +436,7 @@ def rollout(
         dynamic, static = controls.split(torques)
         dynamic = _strong(dynamic, dtype)
         return _rollout_function(
-            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator.name, sign, slope, checkpoint_every,
+            params, state0, dt, t0, dynamic, static, int(n_steps), model, integrator, sign, slope, checkpoint_every,
             save_every, batch, _check_batch_tile(batch_tile), per_robot,
         )
     if hold not in HOLDS:
@@ -440,7 +444,7 @@ def rollout(
     _check_array_input(torques, hold, batch)
     _check_save_every(save_every, np.shape(torques)[-2] - (1 if hold == "linear" else 0))
     return _rollout_samples(
-        params, state0, jnp.asarray(torques), dt, t0, model, integrator.name, hold, sign, slope, checkpoint_every,
+        params, state0, jnp.asarray(torques), dt, t0, model, integrator, hold, sign, slope, checkpoint_every,
         save_every, batch, _check_batch_tile(batch_tile),
     )
 

@@ -176,11 +176,11 @@ class SetTorques(AbstractTimeControl):
 
     params: RobotParams
     pose: _PoseFunction = eqx.field(static=True)
-    model: str = eqx.field(static=True, default="paper")
+    model: str = eqx.field(static=True, default="rigid")
     sign: str = eqx.field(static=True, default="smooth")
     slope: Any = DEFAULT_SLOPE
 
-    def __init__(self, params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+    def __init__(self, params: RobotParams, pose_fn: Callable, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
         self.params = params
         self.pose = pose_fn if isinstance(pose_fn, _PoseFunction) else _PoseFunction(pose_fn)
         self.model = model
@@ -199,7 +199,7 @@ class SetTorques(AbstractTimeControl):
         )
 
 
-def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smooth", slope=DEFAULT_SLOPE):
+def set_torques(params: RobotParams, pose_fn: Callable, model="rigid", sign="smooth", slope=DEFAULT_SLOPE):
     """The torque history ``tau(t) -> (4,)`` [N m] that drives the set trajectory:
     inverse kinematics then inverse dynamics (3.28) (or the rigid model's).
 
@@ -207,7 +207,7 @@ def set_torques(params: RobotParams, pose_fn: Callable, model="paper", sign="smo
         params: robot parameters.
         pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad] (a
             hashable callable, e.g. ``StraightLine().pose``).
-        model: ``"paper"`` or ``"rigid"`` (minimum-norm torques).
+        model: ``"rigid"`` (minimum-norm torques, the default) or ``"paper"``.
         sign, slope: the sign function of the rolling friction.
 
     Returns:

@@ -10,9 +10,25 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import functools
+
 import mecjax
-from mecjax import dynamics, kinematics
+from mecjax import dynamics as _dynamics
+from mecjax import kinematics
 from mecjax.models import paper
+
+
+class _PaperDynamics:
+    """mecjax.dynamics with the paper's model named in every call (the default is the rigid model)."""
+
+    def __getattr__(self, name):
+        f = getattr(_dynamics, name)
+        return functools.partial(f, model="paper") if name in _MODEL_FUNCTIONS else f
+
+
+_MODEL_FUNCTIONS = {"mass_matrix", "inverse_dynamics", "forward_dynamics", "body_acceleration",
+                    "platform_acceleration_world", "kinetic_energy"}
+dynamics = _PaperDynamics()
 
 SETTINGS = settings(max_examples=25, deadline=None)
 

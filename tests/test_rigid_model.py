@@ -343,7 +343,7 @@ def test_forward_dynamics_satisfies_no_slip():
         acc = dynamics.forward_dynamics(p, phi_dot, tau, model="rigid")
         assert abs(float(kinematics.slip_residual(acc))) < 1e-12
         # The paper's model, by contrast, accelerates along n.
-        assert abs(float(kinematics.slip_residual(dynamics.forward_dynamics(p, phi_dot, tau)))) > 1e-6
+        assert abs(float(kinematics.slip_residual(dynamics.forward_dynamics(p, phi_dot, tau, model="paper")))) > 1e-6
     s0 = mecjax.State.from_body(p, jnp.zeros(3), jnp.array([0.2, 0.3, -1.0]))
     traj = mecjax.rollout(p, s0, jnp.asarray(rng.normal(size=(50, 4)) * 0.1), 0.01, model="rigid")
     np.testing.assert_allclose(jax.vmap(kinematics.slip_residual)(traj.phi_dot), 0.0, atol=1e-13)
