@@ -93,13 +93,15 @@ def inverse(params: RobotParams, v_body: jax.Array) -> jax.Array:
     """Wheel speeds from the body velocity, eqs. (2.5)-(2.8) / (2.9).
 
     Args:
-        params: robot parameters.
-        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        params: robot parameters: one robot, or fields of shape ``batch``.
+        v_body: (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s], or ``(*batch, 3)``.
 
     Returns:
-        (4,) wheel speeds ``phi_dot`` [rad/s].
+        (4,) wheel speeds ``phi_dot`` [rad/s]; ``(*batch, 4)`` for a batch
+        (what ``jax.vmap`` of the one-robot call gives).
     """
-    return wheel_speeds(1.0 / params.rho, params.L, v_body)
+    v_body = jnp.asarray(v_body)
+    return jnp.moveaxis(wheel_speeds(1.0 / params.rho, params.L, jnp.moveaxis(v_body, -1, 0)), 0, -1)
 
 
 def wheel_speeds(inv_rho, L, v_body: jax.Array) -> jax.Array:
@@ -140,15 +142,17 @@ def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
     """Body velocity from wheel speeds, eqs. (2.16)-(2.18) / (2.15).
 
     Args:
-        params: robot parameters.
-        phi_dot: (4,) wheel speeds [rad/s].
+        params: robot parameters: one robot, or fields of shape ``batch``.
+        phi_dot: (4,) wheel speeds [rad/s], or ``(*batch, 4)``.
 
     Returns:
         (3,) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s]: the least-squares
         body velocity (exact when ``phi_dot`` satisfies the rolling
-        constraints, i.e. has no component along ``n = [1, 1, -1, -1]``).
+        constraints, i.e. has no component along ``n = [1, 1, -1, -1]``);
+        ``(*batch, 3)`` for a batch.
     """
-    return body_velocity(*forward_coefficients(params), phi_dot)
+    phi_dot = jnp.asarray(phi_dot)
+    return jnp.moveaxis(body_velocity(*forward_coefficients(params), jnp.moveaxis(phi_dot, -1, 0)), 0, -1)
 
 
 def body_velocity(k, k_beta, phi_dot: jax.Array) -> jax.Array:

@@ -34,19 +34,28 @@ class State(NamedTuple):
 
     @classmethod
     def from_body(cls, params: RobotParams, pose, v_body, phi=None) -> "State":
-        """A state from the pose and the body velocity ``[v_x, v_y, beta_dot]``
-        (wheel speeds from (2.5)-(2.8)); ``phi`` defaults to zeros."""
+        """A state from the pose (3,) and the body velocity ``[v_x, v_y, beta_dot]`` (3,)
+        (wheel speeds from (2.5)-(2.8)); ``phi`` (4,) defaults to zeros.
+
+        For a batch (``params`` fields of shape ``batch``, or arguments with
+        leading ``batch`` axes) every field gets the leading shape ``batch``,
+        as ``jax.vmap`` of the one-robot call gives.
+        """
         pose = jnp.asarray(pose)
         v_body = jnp.asarray(v_body, dtype=pose.dtype)
         phi = jnp.zeros(4, pose.dtype) if phi is None else jnp.asarray(phi, pose.dtype)
-        return cls(pose, phi, kinematics.inverse(params, v_body))
+        phi_dot = kinematics.inverse(params, v_body)
+        batch = jnp.broadcast_shapes(pose.shape[:-1], phi.shape[:-1], phi_dot.shape[:-1])
+        return cls(jnp.broadcast_to(pose, batch + (3,)), jnp.broadcast_to(phi, batch + (4,)),
+                   jnp.broadcast_to(phi_dot, batch + (4,)))
 
     @classmethod
     def from_world(cls, params: RobotParams, pose, v_world, phi=None) -> "State":
         """A state from the pose and the world velocity ``[x_dot, y_dot, beta_dot]``."""
         pose = jnp.asarray(pose)
         v_world = jnp.asarray(v_world, dtype=pose.dtype)
-        return cls.from_body(params, pose, kinematics.world_to_body(pose[2], v_world), phi)
+        v_body = jnp.moveaxis(kinematics.world_to_body(pose[..., 2], jnp.moveaxis(v_world, -1, 0)), 0, -1)
+        return cls.from_body(params, pose, v_body, phi)
 
 
 class Trajectory(NamedTuple):
