@@ -186,7 +186,7 @@ class StepSizeWarning(UserWarning):
     "Choosing the sign-function slope")."""
 
 
-def stable_dt(params: RobotParams, model: str = "paper", method: str = "rk4", slope=DEFAULT_SLOPE) -> float:
+def stable_dt(params: RobotParams, model: str = "rigid", method: str = "rk4", slope=DEFAULT_SLOPE) -> float:
     """The largest step [s] at which ``method`` is stable near zero wheel speed (smooth sign).
 
     Near ``phi_dot = 0`` the smooth sign makes the rolling friction a damper of
@@ -207,7 +207,7 @@ def stable_dt(params: RobotParams, model: str = "paper", method: str = "rk4", sl
     Args:
         params: concrete :class:`~mecjax.RobotParams`, one robot or a batch
             (then the smallest bound of the batch).
-        model: ``"paper"`` or ``"rigid"``.
+        model: ``"rigid"`` (the default) or ``"paper"``.
         method: ``"rk4"``, ``"semi_implicit_euler"`` or ``"euler"``.
         slope: slope of the smooth sign [s/rad] (paper: 10).
 
@@ -220,8 +220,11 @@ def stable_dt(params: RobotParams, model: str = "paper", method: str = "rk4", sl
         >>> round(stable_dt(mecjax.RobotParams.paper(), "paper", "rk4"), 4)
         0.0157
     """
+    model = name_of(model)
     check_for_model(params, model)
     name = integrators.get(method).name
+    if name not in STABILITY_LIMITS:
+        raise ValueError(f"stable_dt knows the stability limits of {tuple(STABILITY_LIMITS)}, not of {name!r}")
     lam = _friction_rate(params, model, slope)
     return math.inf if lam == 0 else STABILITY_LIMITS[name] / lam
 
@@ -252,8 +255,10 @@ def _warn_if_unstable(params, model, method, dt, sign, slope):
     if sign != "smooth" or np.ndim(slope) != 0 or any(
             isinstance(x, jax.core.Tracer) for x in (dt, slope, *(getattr(params, n) for n in FIELDS))):
         return
+    limit = STABILITY_LIMITS.get(method)
+    if limit is None:  # an integrator of the user's own: its stability region is not known here
+        return
     lam = _friction_rate(params, model, slope)
-    limit = STABILITY_LIMITS[method]
     if float(dt) * lam > limit:
         warnings.warn(
             f"dt = {float(dt):g} s is above the stability bound {limit / lam:.3g} s of method {method!r} for the "
