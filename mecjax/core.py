@@ -32,7 +32,7 @@ import numpy as np
 from . import controls, integrators, kinematics
 from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
-from .models import MODULES, name_of
+from .models import MODULES, name_of, rigid
 from .params import RobotParams, check_for_model
 from .rollout import _System, _check_state
 from .state import State
@@ -116,7 +116,8 @@ def vector_field(t, y: State, args) -> State:
     dtype = jnp.result_type(y.pose, y.phi_dot)
     tau = _torque(args.control, t, y, dtype)
     c = module.coefficients(args.params)
-    phi_ddot = module.wheel_acceleration(c, y.phi_dot, tau, sign, slope)
+    rolling = rigid.project(y.phi_dot) if model == "rigid" else y.phi_dot  # the rigid model reads V only
+    phi_ddot = module.wheel_acceleration(c, rolling, tau, sign, slope)
     v_body = kinematics.body_velocity(c.k, c.k_beta, y.phi_dot)
     pose_dot = kinematics.body_to_world(y.pose[2], v_body)
     return State(pose_dot.astype(dtype), jnp.asarray(y.phi_dot, dtype), phi_ddot.astype(dtype))
@@ -173,8 +174,9 @@ def step(params: RobotParams, state: State, control, t, dt, *, model: str = "rig
         u = lambda c: held  # noqa: E731
     system = _System(module.coefficients(params), module.wheel_acceleration, sign, slope, carry_rotation, feedback)
     pose, phi, phi_dot = (jnp.asarray(x, dtype) for x in state)
+    off = phi_dot - rigid.project(phi_dot) if model == "rigid" else jnp.zeros_like(phi_dot)  # as in rollout
     q = (pose, jnp.stack([jnp.cos(pose[2]), jnp.sin(pose[2])]), phi) if carry_rotation else (pose, phi)
-    q, v = integrator.step(system, t, q, phi_dot, dt, u)
-    return State(q[0], q[-1], v)
+    q, v = integrator.step(system, t, q, phi_dot - off, dt, u)
+    return State(q[0], q[-1] + off * dt, v + off)
 
 

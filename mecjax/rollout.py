@@ -581,6 +581,14 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
     nodes = integrators.get(method).nodes
+    off_range = None
+    if model == "rigid":
+        # The rigid model reads the wheel speeds through V = J_od phi_dot, and its accelerations
+        # lie in range(J): a component of phi_dot along n = [1, 1, -1, -1] stays as it starts.
+        # The loop integrates the projection; that component is added back to phi and phi_dot after it.
+        n_vec = jnp.asarray([1.0, 1.0, -1.0, -1.0], dtype)
+        off_range = (state0.phi_dot @ n_vec / 4.0)[..., None] * n_vec
+        state0 = State(state0.pose, state0.phi, state0.phi_dot - off_range)
     if torque_fn is not None and torque_fn_shared and n * len(nodes) * 4 <= PRECOMPUTED_TORQUES_MAX:
         # Evaluated at once at the times the loop forms (t0 + k dt, then + c dt): the loop
         # then reads samples, with nothing of the torque function inside it.
@@ -610,6 +618,10 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     tile = _tile_for(batch_tile, batch)
     pose, phi, phi_dot, v_body = run(robots, batch) if tile is None else _map_over_tiles(run, robots, batch, tile)
     t = t0 + jnp.arange(n // save_every + 1, dtype=dtype) * (save_every * dt)
+    if off_range is not None:
+        off = jnp.broadcast_to(off_range, batch + (4,))[..., None, :]
+        phi = phi + off * (t - t0)[:, None]
+        phi_dot = phi_dot + off
     return Trajectory(jnp.broadcast_to(t, batch + t.shape), pose, phi, phi_dot, v_body)
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import mecjax
+import mecjax.core
 from mecjax import dynamics, kinematics
 
 N_VEC = np.array([1.0, 1.0, -1.0, -1.0])
@@ -63,11 +64,17 @@ def test_rigid_inverse_inverts_forward_off_range(params, seed):
 
 
 def test_rigid_rollout_reads_the_state_through_v(params):
-    # A state off range(J) moves like its projection (the same V): the same pose trajectory.
+    # A state off range(J) moves like its projection (the same V): the same pose trajectory; its
+    # component along n stays in phi_dot and turns the wheels at that constant rate.
     s = mecjax.State.from_body(params, jnp.array([0.1, -0.2, 0.3]), jnp.array([0.3, 0.1, 0.4]))
     off = s._replace(phi_dot=s.phi_dot + 1.5 * N_VEC)
     tau = jnp.full((30, 4), 0.02)
     a = mecjax.rollout(params, s, tau, 1e-2, model="rigid")
     b = mecjax.rollout(params, off, tau, 1e-2, model="rigid")
     np.testing.assert_allclose(b.pose, a.pose, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(b.v_body, a.v_body, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.phi_dot - a.phi_dot, np.broadcast_to(1.5 * N_VEC, a.phi_dot.shape), atol=1e-12)
+    np.testing.assert_allclose(b.phi - a.phi, np.asarray(a.t)[:, None] * 1.5 * N_VEC, atol=1e-12)
+    # forward dynamics agrees with the rollout's first step (an RK4 step of the same accelerations)
+    step = mecjax.core.step(params, off, tau[0], 0.0, 1e-2)
+    np.testing.assert_allclose(step.pose, b.pose[1], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(step.phi_dot, b.phi_dot[1], rtol=1e-12, atol=1e-13)

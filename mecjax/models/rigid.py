@@ -150,10 +150,6 @@ def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
 def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """Wheel accelerations ``J dV/dt`` with ``V = J_od phi_dot``, from the coefficients.
 
-    Every term depends on ``phi_dot`` only through ``V`` (the friction sees
-    the wheel speeds ``J V``), so a state off the range of ``J`` moves like its
-    projection, and :func:`inverse_dynamics` inverts this for every state.
-
     Component-first: the wheel index is the leading axis, so ``phi_dot`` may
     be ``(4,)`` for one robot or ``(4, *batch)`` for a batch whose
     coefficients have shape ``batch``; this is the form a batched rollout
@@ -168,6 +164,11 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     Returns:
         (4, ...) wheel accelerations [rad/s^2] in the range of ``J``.
 
+    The friction acts on ``phi_dot`` as given: give wheel speeds in the
+    range of ``J`` (:func:`project`), as :func:`forward_dynamics` and the
+    rollout do (the latter carries a constant component along ``n`` of the
+    initial state outside its loop).
+
     ``J dV/dt`` with ``V = J_od phi_dot`` (2.5)-(2.8), (2.16)-(2.18) and the
     body accelerations of the module docstring, multiplied out: the wheel
     pairs (1, 4) and (2, 3) share a translational part and differ by the yaw
@@ -178,12 +179,8 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     yaw rate times ``4 L / rho``). Written this way the loop of a rollout has
     four coefficients instead of seven, and its gradient accumulates four.
     """
+    Q1, Q2, Q3, Q4 = unstack(friction_reduced_torques(c.friction, phi_dot, tau, sign, slope))
     p1, p2, p3, p4 = unstack(phi_dot)
-    # Friction acts on the wheel speeds of the motion, J V = phi_dot minus its component along
-    # n = [1, 1, -1, -1] (as in inverse_dynamics); the Coriolis terms below do not see that component.
-    m = 0.25 * ((p1 + p2) - (p3 + p4))
-    rolling = jnp.stack([p1 - m, p2 - m, p3 + m, p4 + m])
-    Q1, Q2, Q3, Q4 = unstack(friction_reduced_torques(c.friction, rolling, tau, sign, slope))
     w = (p2 - p1) + (p4 - p3)  # in pairs: exactly 0 for mirror-symmetric wheel speeds
     yaw = c.spin * ((Q2 - Q1) + (Q4 - Q3))
     along = c.pair * (Q1 + Q4) + c.coriolis_pair * w * (p2 + p3)
@@ -249,8 +246,20 @@ def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
 
     Returns:
         (4,) wheel accelerations [rad/s^2] in the range of ``J``.
+
+    Every term depends on ``phi_dot`` only through ``V`` (the friction acts on
+    the wheel speeds ``J V``, as in :func:`inverse_dynamics`), so the two
+    invert each other for every state, off the range of ``J`` too.
     """
-    return wheel_acceleration(coefficients(params), phi_dot, tau, sign, slope)
+    return wheel_acceleration(coefficients(params), project(phi_dot), tau, sign, slope)
+
+
+def project(phi_dot):
+    """``J J_od phi_dot``: wheel speeds ``(4, ...)`` (component-first) without their component along
+    ``n = [1, 1, -1, -1]`` (the orthogonal projection onto the range of ``J``) [rad/s]."""
+    p1, p2, p3, p4 = unstack(phi_dot)
+    m = 0.25 * ((p1 + p2) - (p3 + p4))
+    return jnp.stack([p1 - m, p2 - m, p3 + m, p4 + m])
 
 
 def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope=DEFAULT_SLOPE):
