@@ -232,12 +232,13 @@ def test_carried_rotation_tracks_the_heading_over_a_long_fast_spin():
 @pytest.mark.parametrize("module", [paper, rigid])
 def test_coefficient_form_batches_component_first(module):
     """wheel_acceleration on (4, batch) arrays with (batch,) coefficients equals the one-robot
-    forward dynamics robot by robot (the matrices: tests of the models)."""
+    forward dynamics robot by robot (the matrices: tests of the models); the rigid kernel takes
+    wheel speeds in range(J), which its forward dynamics projects onto."""
     params = _robots(6)
     rng = np.random.default_rng(3)
     w = jnp.asarray(rng.normal(size=(4, 6)))
     tau = jnp.asarray(rng.normal(size=(4, 6)) * 0.05)
-    batched = module.wheel_acceleration(module.coefficients(params), w, tau)
+    batched = module.wheel_acceleration(module.coefficients(params), rigid.project(w) if module is rigid else w, tau)
     one = jax.vmap(module.forward_dynamics)(params, w.T, tau.T)
     np.testing.assert_allclose(batched.T, one, rtol=1e-13)
     # and against the matrices directly (paper: M^-1 Q)
