@@ -23,7 +23,10 @@ from typing import TYPE_CHECKING as _TYPE_CHECKING
 __version__ = "0.1.0"
 
 _SUBMODULES = (
+    "actuators",
     "adaptive",
+    "controls",
+    "core",
     "dynamics",
     "excitation",
     "friction",
@@ -45,6 +48,8 @@ _NAMES = {
     "rollout": "rollout",
     "State": "state",
     "Trajectory": "state",
+    "step": "core",
+    "vector_field": "core",
 }
 """Each public name of the package and the submodule it comes from."""
 
@@ -55,12 +60,15 @@ __all__ = [
     "State",
     "Trajectory",
     "rollout",
+    "step",
+    "vector_field",
     *_SUBMODULES,
 ]
 
 if _TYPE_CHECKING:  # for type checkers and static documentation tools
-    from . import (adaptive, dynamics, excitation, friction, integrators, kinematics, models, params, recording,
-                   sensors, simulation, trajectories)
+    from . import (actuators, adaptive, controls, core, dynamics, excitation, friction, integrators, kinematics,
+                   models, params, recording, sensors, simulation, trajectories)
+    from .core import step, vector_field
     from .params import MODELS, RobotParams
     from .recording import Recording
     from .rollout import rollout
