@@ -105,6 +105,34 @@ def test_demo_into_the_recordings_folder(data):
     assert result["provenance"]["inputs"][0]["path"].endswith("run.npz")
 
 
+def test_import_beside_its_log_and_map(tmp_path):
+    pytest.importorskip("rosbags")
+    import shutil
+
+    examples = Path(__file__).resolve().parents[1] / "docs" / "examples" / "data"
+    d = tmp_path / "logs"
+    shutil.copytree(examples / "example_bag", d / "example_bag")
+    shutil.copy(examples / "example_map.toml", d / "map.toml")
+    (d / "notes.txt").write_text("keep me")
+    _twice(["import", str(d / "example_bag"), "--map", str(d / "map.toml"), "--out", str(d / "run.npz")], d,
+           ["run.npz", "run.json"])
+
+
+def test_a_panel_constant_up_to_rounding_is_drawn_flat():
+    """Fig 15's bottom panel (beta_dot = 0 up to 1e-16) was autoscaled into a block of rounding noise."""
+    import numpy as np
+
+    from mecjax import plotting
+
+    t = np.linspace(0.0, 1.0, 200)
+    noise = 1e-16 * np.random.default_rng(0).standard_normal(200)
+    fig = plotting.time_panels(t, [("v [m/s]", {"v": np.sin(t)}), ("w [rad/s]", {"w": noise})])
+    live, flat = fig.axes
+    assert flat.get_ylim() == pytest.approx((-1e-3, 1e-3), rel=1e-6, abs=1e-15)
+    assert any("rounding" in txt.get_text() for txt in flat.texts)
+    assert live.get_ylim()[1] - live.get_ylim()[0] > 0.5 and not live.texts
+
+
 def test_an_output_that_is_an_input_is_refused(data, capsys):
     # simulate onto its own --params-json file
     (data / "p.json").write_text("{}")
