@@ -59,6 +59,7 @@ from pathlib import Path
 
 from .. import recording
 from . import units
+from .table import utf8_text
 
 __all__ = ["Mapping", "FieldMap", "load", "parse", "FIELDS", "PER_WHEEL"]
 
@@ -145,14 +146,9 @@ class Mapping:
 
 def _read(path: Path) -> dict:
     suffix = path.suffix.lower()
-    if not path.exists():
-        raise FileNotFoundError(f"no such mapping file: {str(path)!r}")
-    if not path.is_file():
+    if path.exists() and not path.is_file():
         raise ValueError(f"{path}: is not a file")
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    text = utf8_text(path, "mapping file")
     if suffix == ".toml":
         try:
             import tomllib

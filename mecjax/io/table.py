@@ -11,6 +11,25 @@ import numpy as np
 __all__ = ["read_columns"]
 
 
+
+def utf8_text(path: Path, what: str) -> str:
+    """A text file's content, UTF-8 with or without a byte-order mark.
+
+    Args:
+        path: the file.
+        what: what it is, for the message of a missing file (``"CSV file"``).
+
+    Raises:
+        FileNotFoundError: no such file (naming it).
+        ValueError: the bytes are not UTF-8 (naming the file and the byte).
+    """
+    if not path.exists():
+        raise FileNotFoundError(f"no such {what}: {str(path)!r}")
+    try:
+        return path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
 def read_columns(path, names) -> dict:
     """The named columns of the CSV file ``path`` as float64 arrays.
 
@@ -30,12 +49,7 @@ def read_columns(path, names) -> dict:
             number, naming the file, the line and the column.
     """
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such CSV file: {str(path)!r}")
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    text = utf8_text(path, "CSV file")
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = [h.strip() for h in next(reader)]
