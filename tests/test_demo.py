@@ -41,9 +41,12 @@ def test_least_squares_on_the_bundled_recording(bundled):
 
 
 def test_make_demo_recording_reproduces_the_bundle(bundled, tmp_path):
+    """Regenerating the bundle gives it again: to rounding for the torques (a change in the order of the
+    model's floating-point operations moves them by an ulp), exactly for the times and the encoder counts."""
     rec = demo.make_demo_recording(tmp_path / "again.npz")
-    for name in ("t", "tau", "phi"):
-        np.testing.assert_array_equal(getattr(rec, name), getattr(bundled, name), err_msg=name)
+    np.testing.assert_array_equal(rec.t, bundled.t)
+    np.testing.assert_allclose(rec.tau, bundled.tau, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(rec.phi, bundled.phi)
 
 
 @pytest.mark.slow
