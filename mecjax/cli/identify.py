@@ -135,7 +135,7 @@ def input_files(paths) -> list[Path]:
 
 
 def fit(recs, args, *, method: str | None = None, init=None, progress: bool = False):
-    """Run one estimator (shared with ``mecjax demo``).
+    """Run one estimator (``run`` has refused ``--friction`` other than rolling for output error already).
 
     Args:
         recs: the recordings.
@@ -159,9 +159,6 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
                                                shared_friction=getattr(args, "shared_friction", False))
     from identification.output_error import fit_output_error
 
-    if friction != "rolling":
-        raise UsageError(f"--friction {friction}: output error fits the rolling friction only; "
-                         "use --method ls for the Coulomb and viscous families")
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
                             max_iter=args.max_iter, progress=progress)
 
