@@ -74,7 +74,7 @@ import numpy as np
 
 from mecjax import kinematics
 from mecjax.params import RobotParams, check_model
-from mecjax.rollout import HOLDS, rollout
+from mecjax.fixed_step import HOLDS, rollout
 
 from .lumped import LumpedParams
 from .result import REPORTED, Estimate, ParameterEstimate

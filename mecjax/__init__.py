@@ -10,14 +10,15 @@ JAX's configuration; for float64 call
 on first use of a name (``mecjax.rollout``, ``mecjax.RobotParams``,
 ``mecjax.sensors``...), so ``mecjax --help`` and tools that only need the
 version start fast. ``from mecjax import rollout`` and
-``import mecjax.sensors`` work as usual.
+``import mecjax.sensors`` work as usual. The function ``mecjax.rollout``
+is defined in :mod:`mecjax.fixed_step` (fixed-step integration over
+``jax.lax.scan``, with ``stable_dt`` and ``StepSizeWarning``), so no
+submodule shares a public name of the package.
 """
 
 from __future__ import annotations
 
 import importlib as _importlib
-import sys as _sys
-import types as _types
 from typing import TYPE_CHECKING as _TYPE_CHECKING
 
 __version__ = "0.1.0"
@@ -29,6 +30,7 @@ _SUBMODULES = (
     "core",
     "dynamics",
     "excitation",
+    "fixed_step",
     "friction",
     "integrators",
     "kinematics",
@@ -45,7 +47,7 @@ _NAMES = {
     "MODELS": "params",
     "RobotParams": "params",
     "Recording": "recording",
-    "rollout": "rollout",
+    "rollout": "fixed_step",
     "State": "state",
     "Trajectory": "state",
     "step": "core",
@@ -66,12 +68,12 @@ __all__ = [
 ]
 
 if _TYPE_CHECKING:  # for type checkers and static documentation tools
-    from . import (actuators, adaptive, controls, core, dynamics, excitation, friction, integrators, kinematics,
-                   models, params, recording, sensors, simulation, trajectories)
+    from . import (actuators, adaptive, controls, core, dynamics, excitation, fixed_step, friction, integrators,
+                   kinematics, models, params, recording, sensors, simulation, trajectories)
     from .core import step, vector_field
     from .params import MODELS, RobotParams
     from .recording import Recording
-    from .rollout import rollout
+    from .fixed_step import rollout
     from .state import State, Trajectory
 
 
@@ -92,26 +94,3 @@ def __getattr__(name: str):
 
 def __dir__():
     return sorted(set(globals()) | set(__all__))
-
-
-class _Package(_types.ModuleType):
-    """The package's module type: ``mecjax.rollout`` is always the function :func:`mecjax.rollout.rollout`.
-
-    The name is both a submodule and the function it defines. The import
-    system sets each submodule it loads as an attribute of its package
-    (``import mecjax.simulation`` loads ``mecjax.rollout``), which would
-    shadow a lazily imported function; this property keeps the function.
-    """
-
-    @property
-    def rollout(self):
-        """:func:`mecjax.rollout.rollout` (the submodule stays in ``sys.modules["mecjax.rollout"]``)."""
-        return _importlib.import_module(f"{__name__}.rollout").rollout
-
-    @rollout.setter
-    def rollout(self, value):
-        if not isinstance(value, _types.ModuleType):  # the import system setting the submodule: keep the function
-            raise AttributeError("mecjax.rollout cannot be reassigned (patch mecjax.rollout.rollout instead)")
-
-
-_sys.modules[__name__].__class__ = _Package

@@ -42,7 +42,7 @@ from .friction import resolve as resolve_sign
 from .models import name_of
 from .params import RobotParams, check_for_model
 from .core import Args, vector_field
-from .rollout import _check_positive, _check_state
+from .fixed_step import _check_positive, _check_state
 from .state import State
 
 # Dormand-Prince 5(4): nodes c, stage weights a, fifth-order weights b (FSAL: the

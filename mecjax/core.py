@@ -34,7 +34,7 @@ from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
 from .models import MODULES, name_of, rigid
 from .params import RobotParams, check_for_model
-from .rollout import _System, _check_state
+from .fixed_step import _System, _check_state
 from .state import State
 
 __all__ = ["Args", "step", "vector_field"]

@@ -56,7 +56,7 @@ import numpy as np
 from . import integrators, kinematics, trajectories
 from .friction import DEFAULT_SLOPE, SIGNS
 from .params import RobotParams, check_model
-from .rollout import rollout
+from .fixed_step import rollout
 from .state import State, Trajectory
 
 HOLDS = ("function", "linear", "zoh")

@@ -46,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .rollout import rollout
+from .fixed_step import rollout
 
 AXIS = "batch"
 """Name of the mesh axis the batch is split along."""

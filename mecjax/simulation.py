@@ -27,7 +27,7 @@ from . import controls, trajectories
 from .friction import DEFAULT_SLOPE
 from .params import FIELDS, RobotParams, check_for_model
 from .recording import MOTION_GROUPS, Recording
-from .rollout import rollout
+from .fixed_step import rollout
 from .sensors import SensorNoise, apply_noise
 from .state import State
 

@@ -2,7 +2,6 @@
 tiling, the carried rotation, the models' coefficient form, and batch-shape validation.
 Sizes are tiny (a few robots, tens of steps) to keep the suite fast."""
 
-import importlib
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +10,7 @@ import pytest
 
 import mecjax
 from core_helpers import standard_state, standard_torques
-from mecjax import kinematics
+from mecjax import fixed_step, kinematics
 from mecjax.benchmarks.ceiling import count_ops
 from mecjax.models import paper, rigid
 
@@ -19,7 +18,7 @@ DT = 0.02
 N = 20
 # DT is beyond the friction's stability bound (16 ms for the paper's robot, docs/faq.md): these tests
 # compare two evaluations of the same steps, which agree stable or not.
-pytestmark = pytest.mark.filterwarnings("ignore::mecjax.rollout.StepSizeWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::mecjax.fixed_step.StepSizeWarning")
 
 
 def _robots(n, seed=0):
@@ -303,7 +302,7 @@ def test_torque_function_is_never_evaluated_past_the_last_step(monkeypatch, prec
     amp * sqrt(t_end - t) is NaN after t_end, and so is its derivative in amp: evaluated there,
     even unused, it would turn the gradient into NaN."""
     if not precompute:
-        monkeypatch.setattr(importlib.import_module("mecjax.rollout"), "PRECOMPUTED_TORQUES_MAX", 0)
+        monkeypatch.setattr(fixed_step, "PRECOMPUTED_TORQUES_MAX", 0)
     p = mecjax.RobotParams.paper()
     s = standard_state()
     t_end = N * DT
@@ -329,5 +328,5 @@ def test_torque_function_before_the_loop_equals_one_step_ahead(monkeypatch, meth
         return mecjax.rollout(params, state0, fn, DT, n_steps=N, method=method)
 
     before = run()
-    monkeypatch.setattr(importlib.import_module("mecjax.rollout"), "PRECOMPUTED_TORQUES_MAX", 0)
+    monkeypatch.setattr(fixed_step, "PRECOMPUTED_TORQUES_MAX", 0)
     _assert_same(run(), before, rtol=1e-14)

@@ -2,8 +2,6 @@
 (convergence order against SciPy, gradients against central differences),
 and the spline against SciPy's."""
 
-import importlib
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -14,10 +12,8 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline as ScipySpline
 
 import mecjax
-from mecjax import controls, dynamics, excitation, kinematics
+from mecjax import controls, dynamics, excitation, fixed_step, kinematics
 from mecjax.trajectories import StraightLine, set_torques
-
-core = importlib.import_module("mecjax.rollout")  # the module (mecjax.rollout is the function)
 
 DT = 1e-2
 N = 20
@@ -42,20 +38,20 @@ def test_new_values_never_recompile(params):
 
     # feedback: new gains, new robots, new initial states
     mecjax.rollout(params, s0, controls.Feedback(speed_servo, GAINS), DT, n_steps=N)
-    before = core._rollout_feedback._cache_size()
+    before = fixed_step._rollout_feedback._cache_size()
     for i, p in enumerate(robots):
         gains = {"kp": jnp.asarray(0.01 + 0.005 * i), "kb": jnp.asarray(0.001 * i)}
         mecjax.rollout(p, moving_state(p), controls.Feedback(speed_servo, gains), DT, n_steps=N)
-    assert core._rollout_feedback._cache_size() == before
+    assert fixed_step._rollout_feedback._cache_size() == before
 
     # torque samples of the same shape
     rng = np.random.default_rng(0)
     mecjax.rollout(params, s0, jnp.asarray(rng.normal(size=(N, 4))), DT)
-    before = core._rollout_samples._cache_size()
+    before = fixed_step._rollout_samples._cache_size()
     for p in robots:
         mecjax.rollout(p, s0, jnp.asarray(rng.normal(size=(N, 4))), DT)
         mecjax.rollout(p, s0, controls.Samples(jnp.asarray(rng.normal(size=(N, 4)))), DT)
-    assert core._rollout_samples._cache_size() == before
+    assert fixed_step._rollout_samples._cache_size() == before
 
     # functions of time with their own parameters: Fourier excitations, set trajectories, splines
     exc = excitation.default_excitation(1.0)
@@ -63,14 +59,14 @@ def test_new_values_never_recompile(params):
     mecjax.rollout(params, s0, exc.torques(params, "rigid"), DT, n_steps=N)
     mecjax.rollout(params, s0, set_torques(params, line.pose), DT, n_steps=N)
     mecjax.rollout(params, s0, controls.CubicSpline(rng.normal(size=(5, 4)), 0.05), DT, n_steps=N)
-    before = core._rollout_function._cache_size()
+    before = fixed_step._rollout_function._cache_size()
     for p in robots:
         other = excitation.FourierExcitation(a=1.1 * exc.a, b=0.9 * exc.b, offset=exc.offset, pose0=exc.pose0,
                                              period=exc.period, duration=exc.duration, boundary=exc.boundary)
         mecjax.rollout(p, s0, other.torques(p, "rigid"), DT, n_steps=N)
         mecjax.rollout(p, s0, set_torques(p, StraightLine().pose), DT, n_steps=N)
         mecjax.rollout(p, s0, controls.CubicSpline(rng.normal(size=(5, 4)), 0.05), DT, n_steps=N)
-    assert core._rollout_function._cache_size() == before
+    assert fixed_step._rollout_function._cache_size() == before
 
 
 def test_a_new_policy_class_compiles_once(params):
@@ -81,9 +77,9 @@ def test_a_new_policy_class_compiles_once(params):
             return -self.c * state.phi_dot
 
     s0 = moving_state(params)
-    before = core._rollout_feedback._cache_size()
+    before = fixed_step._rollout_feedback._cache_size()
     finals = [mecjax.rollout(params, s0, Brake(jnp.asarray(c)), DT, n_steps=N).phi_dot[-1] for c in (0.005, 0.01, 0.02)]
-    assert core._rollout_feedback._cache_size() == before + 1
+    assert fixed_step._rollout_feedback._cache_size() == before + 1
     # stronger braking, slower wheels: the gain reached the compiled loop as data
     assert np.all(np.abs(finals[0]) > np.abs(finals[1])) and np.all(np.abs(finals[1]) > np.abs(finals[2]))
 

@@ -35,7 +35,7 @@ def test_site_has_the_pages(site):
 
 def test_api_reference_renders_docstrings(site):
     html = (site / "api" / "rollout" / "index.html").read_text()
-    assert "mecjax.rollout.rollout" in html
+    assert "mecjax.fixed_step.rollout" in html
     assert "Simulate one robot" in html  # the first line of rollout's docstring
 
 

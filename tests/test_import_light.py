@@ -41,11 +41,13 @@ def test_public_names_and_submodules_resolve_on_use(tmp_path):
     out = _run(f"""
         import json, sys, types
         import mecjax
-        import mecjax.simulation  # imports the submodule mecjax.rollout: mecjax.rollout stays the function
+        import mecjax.simulation  # imports the submodule mecjax.fixed_step, which defines mecjax.rollout
         from mecjax import rollout, RobotParams, State
-        import mecjax.params, mecjax.rollout as r, mecjax.state
+        import mecjax.params, mecjax.fixed_step as fs, mecjax.state
         ok = dict(
-            rollout=mecjax.rollout is sys.modules["mecjax.rollout"].rollout is rollout is r,
+            rollout=mecjax.rollout is sys.modules["mecjax.fixed_step"].rollout is rollout is fs.rollout,
+            rollout_is_function=callable(mecjax.rollout) and not isinstance(mecjax.rollout, types.ModuleType),
+            no_clash=not any(n in mecjax._SUBMODULES for n in mecjax._NAMES),
             names=all(getattr(mecjax, n) is getattr(sys.modules["mecjax." + m], n) for n, m in mecjax._NAMES.items()),
             modules=all(getattr(mecjax, m) is sys.modules["mecjax." + m] for m in mecjax._SUBMODULES),
             all_listed=set(mecjax.__all__) <= set(dir(mecjax)),
@@ -58,7 +60,7 @@ def test_public_names_and_submodules_resolve_on_use(tmp_path):
             ok["missing"] = str(exc)
         print(json.dumps(dict(ok=ok, loaded={_LOADED})))
     """, tmp_path)
-    assert out["ok"] == dict(rollout=True, names=True, modules=True, all_listed=True, other_submodule=True,
+    assert out["ok"] == dict(rollout=True, rollout_is_function=True, no_clash=True, names=True, modules=True, all_listed=True, other_submodule=True,
                              params=True, missing="module 'mecjax' has no attribute 'no_such_name'")
     assert out["loaded"] == ["jax"]
 

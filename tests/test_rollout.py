@@ -21,7 +21,7 @@ _state = standard_state
 _torques = standard_torques
 # dt beyond the friction's stability bound (a few large steps keep the test fast): the test compares
 # two evaluations of the same steps, which agree stable or not.
-_LARGE_STEPS = pytest.mark.filterwarnings("ignore::mecjax.rollout.StepSizeWarning")
+_LARGE_STEPS = pytest.mark.filterwarnings("ignore::mecjax.fixed_step.StepSizeWarning")
 
 
 # ---------------------------------------------------------------------------
@@ -306,7 +306,7 @@ FAQ_BOUNDS = {("paper", "euler"): 0.011, ("paper", "rk4"): 0.016, ("rigid", "eul
 def test_stable_dt_is_where_the_step_becomes_unstable(model, method):
     import warnings
 
-    from mecjax.rollout import StepSizeWarning, stable_dt
+    from mecjax.fixed_step import StepSizeWarning, stable_dt
 
     bound = stable_dt(mecjax.RobotParams.paper(), model, method)
     assert bound == pytest.approx(FAQ_BOUNDS[model, method], rel=0.05)  # the FAQ's table, to its 2 digits
@@ -320,7 +320,7 @@ def test_stable_dt_is_where_the_step_becomes_unstable(model, method):
 def test_stable_dt_scales_with_the_slope_and_ignores_the_exact_sign():
     import warnings
 
-    from mecjax.rollout import stable_dt
+    from mecjax.fixed_step import stable_dt
 
     p = mecjax.RobotParams.paper()
     assert stable_dt(p, "paper", "euler", slope=100.0) == pytest.approx(stable_dt(p, "paper", "euler") / 10)

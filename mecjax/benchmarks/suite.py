@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..params import FIELDS
-from ..rollout import rollout
+from ..fixed_step import rollout
 from . import ceiling as ceiling_mod
 from . import SECTIONS  # defined in the package, so that ``mecjax bench --help`` needs no JAX
 from . import external, numpy_baseline, workload

@@ -1,4 +1,4 @@
-"""Time integration of either model over ``jax.lax.scan``.
+"""Fixed-step time integration of either model over ``jax.lax.scan``: :func:`rollout` (``mecjax.rollout``).
 
 One robot or a batch: ``params`` and ``state0`` may carry leading batch axes
 (a batched pytree), and the result is what ``jax.vmap`` of the one-robot
@@ -216,7 +216,7 @@ def stable_dt(params: RobotParams, model: str = "rigid", method: str = "rk4", sl
 
     Examples:
         >>> import mecjax
-        >>> from mecjax.rollout import stable_dt
+        >>> from mecjax.fixed_step import stable_dt
         >>> round(stable_dt(mecjax.RobotParams.paper(), "paper", "rk4"), 4)
         0.0157
     """
