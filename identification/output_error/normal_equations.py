@@ -1,0 +1,132 @@
+"""The normal equations over all recordings and segments.
+
+The variables are ``[z (p), free initial states of every segment]``
+(:class:`_Layout`, :func:`_pack`, :func:`_unpack`); :func:`_evaluate` sums the
+per-segment blocks of :mod:`.jacobian` and the continuity penalties between
+consecutive segments into ``A = J^T J``, ``g = J^T r`` and the cost, and keeps
+each segment's gradient (its score, for the cluster-robust covariance).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from .jacobian import _blocks, _residuals, _torque_blocks
+
+class _Layout(NamedTuple):
+    p: int  # free physical parameters
+    offsets: tuple  # per recording, index of its first state variable
+    index: tuple  # per recording, (K, n_free_state) variable indices of its free states
+    n_var: int
+
+
+def _layout(recs, p) -> _Layout:
+    offsets, index, k = [], [], p
+    for r in recs:
+        nf = int(r.free_state.sum())
+        K = r.S0.shape[0]
+        offsets.append(k)
+        index.append(k + np.arange(K * nf).reshape(K, nf))
+        k += K * nf
+    return _Layout(p, tuple(offsets), tuple(index), k)
+
+
+def _pack(theta_free, S_list, recs) -> np.ndarray:
+    parts = [np.asarray(theta_free)]
+    for S, r in zip(S_list, recs):
+        parts.append(np.asarray(S)[:, r.free_state].reshape(-1))
+    return np.concatenate(parts)
+
+
+def _unpack(x, recs, S_ref, p):
+    theta = np.asarray(x[:p])
+    S_list, k = [], p
+    for S, r in zip(S_ref, recs):
+        K, nf = S.shape[0], int(r.free_state.sum())
+        S = np.array(S)
+        S[:, r.free_state] = x[k : k + K * nf].reshape(K, nf)
+        S_list.append(S)
+        k += K * nf
+    return theta, S_list
+
+
+class _Eval(NamedTuple):
+    cost: float
+    A: np.ndarray | None
+    g: np.ndarray | None
+    residuals: list  # per recording, the weighted residuals (K, Ls, 11)
+    scores: np.ndarray | None = None  # (segments, n_var) each segment's gradient J_k^T r_k (continuity included)
+
+
+def _continuity(end, S, r):
+    """Continuity residuals (K-1, ns): ``wc * (end_j - s_j+1)``."""
+    return r.wc * (end[:-1] - S[1:])
+
+
+def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True) -> _Eval:
+    """The cost at ``(theta_free, S_list)``, with the normal equations ``A``, ``g``
+    of all recordings and segments unless ``with_jacobian`` is false."""
+    p, n = layout.p, layout.n_var
+    A = np.zeros((n, n)) if with_jacobian else None
+    g = np.zeros(n) if with_jacobian else None
+    cost, residuals = 0.0, []
+    scores = []
+    th = jnp.asarray(theta_free)
+    for r, S, idx in zip(recs, S_list, layout.index):
+        args = (th, coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope)
+        if not with_jacobian:
+            res, end, ck = (np.asarray(a) for a in _residuals(*args, **opts.static()))
+            residuals.append(res)
+            cost += float(np.sum(ck)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
+            continue
+        Ak, gk, ck, end, Je, res = (np.asarray(a) for a in _blocks(*args, **opts.static()))
+        residuals.append(res)
+        fs = r.free_state
+        cols = np.concatenate([np.arange(p), p + np.flatnonzero(fs)])  # block columns that are free
+        K = S.shape[0]
+        first = len(scores)
+        for k in range(K):
+            vi = np.concatenate([np.arange(p), idx[k]])
+            A[np.ix_(vi, vi)] += Ak[k][np.ix_(cols, cols)]
+            g[vi] += gk[k][cols]
+            sc = np.zeros(n)
+            sc[vi] = gk[k][cols]
+            scores.append(sc)
+        cost += float(np.sum(ck))
+        # continuity between segment k (its theta and state) and the next state
+        c = _continuity(end, S, r)
+        cost += 0.5 * float(np.sum(c**2))
+        for k in range(K - 1):
+            Jc_own = (r.wc[:, None] * Je[k])[fs][:, cols]  # (nf, p + nf)
+            Jc_next = -np.diag(r.wc)[fs][:, fs]  # (nf, nf)
+            ck_ = c[k][fs]
+            vi = np.concatenate([np.arange(p), idx[k]])
+            vj = idx[k + 1]
+            A[np.ix_(vi, vi)] += Jc_own.T @ Jc_own
+            A[np.ix_(vj, vj)] += Jc_next.T @ Jc_next
+            cross = Jc_own.T @ Jc_next
+            A[np.ix_(vi, vj)] += cross
+            A[np.ix_(vj, vi)] += cross.T
+            g[vi] += Jc_own.T @ ck_
+            g[vj] += Jc_next.T @ ck_
+            scores[first + k][vi] += Jc_own.T @ ck_
+            scores[first + k][vj] += Jc_next.T @ ck_
+    return _Eval(cost, A, g, residuals, np.array(scores) if with_jacobian else None)
+
+
+def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.ndarray:
+    """``sum_k G_k G_k^T`` over all segments, in the global variable layout
+    (the continuity residuals' dependence on the torques is neglected)."""
+    p, n = layout.p, layout.n_var
+    Bm = np.zeros((n, n))
+    for r, S, idx in zip(recs, S_list, layout.index):
+        blocks = np.asarray(_torque_blocks(jnp.asarray(theta_free), coords.lin, jnp.asarray(S), r.tau, r.y, r.w,
+                                           r.geometry, r.dt, opts.slope, **opts.static()))
+        cols = np.concatenate([np.arange(p), p + np.flatnonzero(r.free_state)])
+        for k in range(S.shape[0]):
+            vi = np.concatenate([np.arange(p), idx[k]])
+            Bm[np.ix_(vi, vi)] += blocks[k][np.ix_(cols, cols)] * r.torque_var
+    return Bm
