@@ -34,6 +34,7 @@ _SUBMODULES = (
     "friction",
     "integrators",
     "kinematics",
+    "losses",
     "models",
     "params",
     "recording",
@@ -44,6 +45,7 @@ _SUBMODULES = (
 """The public submodules (``__all__``); any other submodule is also reachable as an attribute."""
 
 _NAMES = {
+    "Losses": "losses",
     "MODELS": "params",
     "RobotParams": "params",
     "Recording": "recording",
@@ -56,6 +58,7 @@ _NAMES = {
 """Each public name of the package and the submodule it comes from."""
 
 __all__ = [
+    "Losses",
     "MODELS",
     "RobotParams",
     "Recording",
@@ -69,8 +72,9 @@ __all__ = [
 
 if _TYPE_CHECKING:  # for type checkers and static documentation tools
     from . import (actuators, adaptive, controls, core, dynamics, excitation, fixed_step, friction, integrators,
-                   kinematics, models, params, recording, sensors, simulation, trajectories)
+                   kinematics, losses, models, params, recording, sensors, simulation, trajectories)
     from .core import step, vector_field
+    from .losses import Losses
     from .params import MODELS, RobotParams
     from .recording import Recording
     from .fixed_step import rollout

@@ -33,8 +33,8 @@ from . import controls, integrators, kinematics
 from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
 from .models import MODULES, name_of, rigid
-from .params import RobotParams, check_for_model
 from .fixed_step import _System, _check_state
+from .params import RobotParams, check_for_model, with_losses
 from .state import State
 
 __all__ = ["Args", "step", "vector_field"]
@@ -79,7 +79,9 @@ def _torque(control, t, state, dtype):
 def _one_robot(params, state, what):
     if not isinstance(params, RobotParams):
         raise TypeError(f"{what}: params must be a mecjax.RobotParams, got {type(params).__name__}")
-    shapes = {np.shape(x) for x in jax.tree_util.tree_leaves(params)}
+    shapes = {np.shape(x) for x in jax.tree_util.tree_leaves(with_losses(params, None))}
+    if params.losses is not None:
+        shapes |= {np.shape(x)[:-1] for x in jax.tree_util.tree_leaves(params.losses)}
     if shapes != {()}:
         raise ValueError(f"{what} is for one robot: every RobotParams field must be a scalar (use jax.vmap for a "
                          f"batch), got field shapes {sorted(shapes)}")

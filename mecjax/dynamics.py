@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from .friction import DEFAULT_SLOPE, rolling_friction_moment
 from .kinematics import null_space_direction
+from .losses import loss_moments
 from .models import MODULES
 from .models.paper import mass_matrix_inverse
 from .params import RobotParams, check_model
@@ -174,7 +175,8 @@ def kinetic_energy(params, phi_dot, model="rigid"):
 
 def power(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """``(driving power, friction power)`` [W]: ``tau . phi_dot`` and
-    ``N f sgn(phi_dot) . phi_dot`` (the latter >= 0, dissipated).
+    ``(N f sgn(phi_dot) + tau_loss) . phi_dot`` (the latter >= 0, dissipated; ``tau_loss``
+    the losses of ``params.losses``, :func:`mecjax.losses.loss_moments`, none when ``None``).
 
     Args:
         params: robot parameters.
@@ -185,7 +187,10 @@ def power(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     Returns:
         A pair of scalars [W].
     """
-    return tau @ phi_dot, rolling_friction_moment(params, phi_dot, sign, slope) @ phi_dot
+    moments = rolling_friction_moment(params, phi_dot, sign, slope)
+    if params.losses is not None:
+        moments = moments + loss_moments(params, phi_dot, sign, slope)
+    return tau @ phi_dot, moments @ phi_dot
 
 
 def null_space_component(tau: jax.Array) -> jax.Array:

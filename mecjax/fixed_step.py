@@ -27,7 +27,8 @@ from ._components import unstack
 from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
 from .models import MODULES, name_of
-from .params import FIELDS, RobotParams, check_for_model
+from .losses import LOSS_FIELDS
+from .params import FIELDS, RobotParams, check_for_model, with_losses
 from .state import State, Trajectory
 
 HOLDS = controls.HOLDS
@@ -65,10 +66,13 @@ class _System(NamedTuple):
 
 
 def _batch_of_params(params):
-    """The batch shape of ``params``: every field has shape ``()`` or one common shape."""
+    """The batch shape of ``params``: every field has shape ``()`` or one common shape
+    (the losses' fields: ``(k,)`` or that shape then ``k``)."""
     batch = ()
-    for name in FIELDS:
-        shape = tuple(np.shape(getattr(params, name)))
+    shapes = [(name, tuple(np.shape(getattr(params, name)))) for name in FIELDS]
+    if params.losses is not None:
+        shapes += [(f"losses.{name}", tuple(np.shape(getattr(params.losses, name)))[:-1]) for name in LOSS_FIELDS]
+    for name, shape in shapes:
         if shape and batch and shape != batch:
             raise ValueError(
                 f"RobotParams fields must all have one batch shape (or be scalars): {name} has shape {shape}, "
@@ -76,6 +80,15 @@ def _batch_of_params(params):
             )
         batch = batch or shape
     return batch
+
+
+def _broadcast_params(params, batch):
+    """``params`` with every field broadcast to ``batch`` (the losses' to ``(*batch, k)``)."""
+    out = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch), with_losses(params, None))
+    if params.losses is None:
+        return out
+    losses = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch + jnp.shape(x)[-1:]), params.losses)
+    return with_losses(out, losses)
 
 
 def _join(batch, other, what):
@@ -200,6 +213,10 @@ def stable_dt(params: RobotParams, model: str = "rigid", method: str = "rk4", sl
 
     and an explicit method is stable while ``dt |lambda|`` stays below
     :data:`STABILITY_LIMITS` (2 for Euler and semi-implicit Euler, 2.78 for RK4).
+    With losses (``params.losses``, :mod:`mecjax.losses`) the damper is the
+    matrix ``K = diag((N f + tau_c) slope / 2 + b) + J_od^T D J_od`` of the wheel
+    speeds and ``|lambda|`` the largest eigenvalue of ``M^-1 K`` (paper) or of
+    ``M_V^-1 J^T K J`` (rigid), which reduces to the formulas above.
     :func:`rollout` warns (:class:`StepSizeWarning`) above this bound. Stay
     well inside it (a factor of 5) for accuracy. Without friction (``f = 0``)
     or with ``slope = 0`` the bound is infinite.
@@ -231,6 +248,8 @@ def stable_dt(params: RobotParams, model: str = "rigid", method: str = "rk4", sl
 
 def _friction_rate(params, model, slope) -> float:
     """The largest ``|lambda|`` [1/s] of the friction damper at zero wheel speed (see :func:`stable_dt`)."""
+    if params.losses is not None:
+        return _loss_rate(params, model, slope)
     raw = [getattr(params, name) for name in FIELDS]
     if all(getattr(x, "ndim", 0) == 0 for x in raw):  # one robot: plain floats (numpy scalars cost 100 us here)
         R, r, s_x, s_y, m_p, m_k, I_k, I_pzp, I_kzp, f, g = map(float, raw)
@@ -250,10 +269,33 @@ def _friction_rate(params, model, slope) -> float:
     return float(np.max(lam)) if maximum is np.maximum else lam
 
 
+def _loss_rate(params, model, slope) -> float:
+    """:func:`_friction_rate` with the losses (:mod:`mecjax.losses`): the largest eigenvalue of
+    ``M^-1 K`` with the damping ``K = diag((N f + tau_c) slope / 2 + b) + J_od^T D J_od`` of the
+    wheel speeds (paper), or of ``M_V^-1 J^T K J`` in the body velocity (rigid)."""
+    from . import models
+
+    batch = _batch_of_params(params)
+    flat = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64).reshape((-1,) + np.shape(x)[len(batch):]),
+                                  _broadcast_params(params, batch))
+    worst = 0.0
+    for i in range(math.prod(batch)):
+        p = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), flat)
+        c = (float(p.N) * float(p.f) + np.asarray(p.losses.tau_c)) * abs(float(slope)) / 2.0 + np.asarray(p.losses.b)
+        J, J_od = np.asarray(kinematics.J(p)), np.asarray(kinematics.J_od(p))
+        K = np.diag(c) + J_od.T @ np.diag(np.asarray(p.losses.d)) @ J_od
+        if model == "paper":
+            M = np.asarray(models.paper.mass_matrix(p))
+        else:
+            M, K = np.asarray(models.rigid.mass_matrix(p)), J.T @ K @ J
+        worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, K))))))
+    return worst
+
+
 def _warn_if_unstable(params, model, method, dt, sign, slope):
     """Warn when a concrete ``dt`` exceeds :func:`stable_dt` (smooth sign, concrete parameters)."""
     if sign != "smooth" or np.ndim(slope) != 0 or any(
-            isinstance(x, jax.core.Tracer) for x in (dt, slope, *(getattr(params, n) for n in FIELDS))):
+            isinstance(x, jax.core.Tracer) for x in (dt, slope, *jax.tree_util.tree_leaves(params))):
         return
     limit = STABILITY_LIMITS.get(method)
     if limit is None:  # an integrator of the user's own: its stability region is not known here
@@ -575,7 +617,7 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
     module = MODULES[model]
     # Parameters shared by the batch are broadcast to it before the coefficients are formed:
     # with scalar coefficients XLA built a slower loop (rigid model, 30 robots: 8x the time).
-    params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch), params)
+    params = _broadcast_params(params, batch)
     coefficients = module.coefficients(params)
     dtype = jnp.result_type(state0.pose, state0.phi_dot)
     dt = jnp.asarray(dt, dtype)

@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .losses import check_losses
+
 FIELDS = ("R", "r", "s_x", "s_y", "m_p", "m_k", "I_k", "I_pzp", "I_kzp", "f", "g")
 
 # Fields that must be strictly positive for the physics to make sense; every
@@ -72,6 +74,12 @@ class RobotParams:
             parallel-axis term included [kg m^2] (see ERRATA for (3.4)).
         f: rolling-friction coefficient (lever arm) [m]; ``f = 0`` is valid.
         g: gravitational acceleration [m/s^2].
+        losses: ``None`` (the paper's robot: rolling resistance only) or a
+            :class:`mecjax.losses.Losses` of per-wheel Coulomb ``tau_c`` (4,)
+            [N m] and viscous ``b`` (4,) [N m s/rad] friction and the
+            body-frame damping ``d`` (3,) [N s/m, N s/m, N m s/rad], which
+            every model and rollout then includes. For a batch its fields
+            have the leading batch shape (``(*batch, 4)``, ``(*batch, 3)``).
 
     Constructing from concrete values validates them: a non-finite or
     negative value, or a zero where the physics needs a positive value
@@ -97,10 +105,12 @@ class RobotParams:
     I_kzp: Any
     f: Any
     g: Any = 9.81
+    losses: Any = None
 
     def __post_init__(self):
         for name in FIELDS:
             _validate_field(name, getattr(self, name))
+        check_losses(self.losses)
 
     # ------------------------------------------------------------------
     # Constructors
@@ -125,6 +135,7 @@ class RobotParams:
             I_kzp=0.0139,
             f=0.002,
             g=9.81,
+            losses=None,
         )
         return cls._preset(values, overrides)
 
@@ -169,6 +180,7 @@ class RobotParams:
             I_kzp=m_k * (s_x**2 + s_y**2) + m_k * (3 * rho**2 + 0.05**2) / 12.0,
             f=0.002,
             g=9.81,
+            losses=None,
         )
         return cls._preset(values, overrides)
 
@@ -181,7 +193,7 @@ class RobotParams:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """Field name -> value (as stored)."""
+        """Field name -> value (as stored) of the scalar fields :data:`FIELDS` (``losses`` is not among them)."""
         return {name: getattr(self, name) for name in FIELDS}
 
     # ------------------------------------------------------------------
@@ -234,19 +246,33 @@ class RobotParams:
 
 
 def _flatten(p: RobotParams):
-    return tuple(getattr(p, n) for n in FIELDS), None
+    return tuple(getattr(p, n) for n in FIELDS) + (p.losses,), None
 
 
 def _unflatten(_aux, children) -> RobotParams:
     # Bypass __init__/__post_init__: pytree transformations rebuild the
     # object with tracers, sentinels or axis specs as leaves.
     obj = object.__new__(RobotParams)
-    for name, value in zip(FIELDS, children):
+    for name, value in zip(FIELDS + ("losses",), children):
         object.__setattr__(obj, name, value)
     return obj
 
 
 jax.tree_util.register_pytree_node(RobotParams, _flatten, _unflatten)
+
+
+def with_losses(params: RobotParams, losses) -> RobotParams:
+    """``params`` with its ``losses`` replaced, not validated (for traced values inside transformations).
+
+    Args:
+        params: :class:`RobotParams`.
+        losses: a :class:`mecjax.losses.Losses` or ``None``.
+
+    Returns:
+        A new :class:`RobotParams` sharing the other fields.
+    """
+    children, aux = _flatten(params)
+    return _unflatten(aux, children[:-1] + (losses,))
 
 
 def check_model(model: str) -> str:

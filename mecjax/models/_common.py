@@ -5,14 +5,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .. import losses as _losses
 from ..friction import DEFAULT_SLOPE
 from ..friction import sign as sign_function
 from ..params import RobotParams
 
 
 def wheel_forces(params: RobotParams, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:
-    """Generalised forces of the wheel coordinates ``Q_i = tau_i - N f sgn(phi_dot_i)``
-    (4,) [N m], eqs. (3.20)-(3.23) with (3.39) and (3.47).
+    """Generalised forces of the wheel coordinates ``Q_i = tau_i - N f sgn(phi_dot_i) - tau_loss,i``
+    (4,) [N m], eqs. (3.20)-(3.23) with (3.39) and (3.47), and the losses of
+    ``params.losses`` (:func:`mecjax.losses.loss_moments`: ``tau_loss = tau_c
+    sgn(phi_dot) + b phi_dot + J_od^T D J_od phi_dot``; none when ``None``).
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
@@ -23,7 +26,29 @@ def wheel_forces(params: RobotParams, phi_dot, tau, sign="smooth", slope=DEFAULT
     Returns:
         (4,) ``Q`` [N m].
     """
-    return friction_reduced_torques(params.N * params.f, phi_dot, tau, sign, slope)
+    Q = friction_reduced_torques(params.N * params.f, phi_dot, tau, sign, slope)
+    if params.losses is None:
+        return Q
+    return Q - _losses.loss_moments(params, phi_dot, sign, slope)
+
+
+def reduced_torques(c, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:
+    """``Q = tau - N f sgn(phi_dot) - tau_loss`` (4, ...) [N m] from a model's coefficients, component-first.
+
+    Args:
+        c: a model's ``Coefficients`` (fields ``friction``, ``k``, ``k_beta``, ``tau_c``, ``b``, ``d``).
+        phi_dot: (4, ...) wheel speeds [rad/s].
+        tau: (4, ...) driving torques [N m].
+        sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
+
+    Returns:
+        (4, ...) ``Q`` [N m]; the losses' terms only where ``c`` has them (not ``None``).
+    """
+    Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
+    if c.tau_c is None and c.b is None and c.d is None:
+        return Q
+    return Q - _losses.loss_torques(c.tau_c, c.b, c.d, c.k, c.k_beta, phi_dot,
+                                    lambda x: sign_function(x, sign, slope))
 
 
 def friction_reduced_torques(friction, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:

@@ -16,11 +16,12 @@ import jax
 import jax.numpy as jnp
 
 from .. import kinematics
+from .. import losses as _losses
 from .._components import unstack
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..friction import sign as sign_function
 from ..params import RobotParams
-from ._common import body_mass_diagonal, friction_reduced_torques, matvec, wheel_forces
+from ._common import body_mass_diagonal, reduced_torques, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -89,6 +90,8 @@ class Coefficients(NamedTuple):
         p, q, s: the entries of ``M^-1`` (3.30) [1/(kg m^2)].
         friction: ``N f`` (3.47) [N m], the rolling-friction moment at full sign.
         k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+        tau_c, b, d: the losses (:mod:`mecjax.losses`) component-first, ``(4, ...)``,
+            ``(4, ...)``, ``(3, ...)``, or ``None`` (no losses: nothing of them in the loop).
     """
 
     p: jax.Array
@@ -97,6 +100,9 @@ class Coefficients(NamedTuple):
     friction: jax.Array
     k: jax.Array
     k_beta: jax.Array
+    tau_c: jax.Array | None = None
+    b: jax.Array | None = None
+    d: jax.Array | None = None
 
 
 def coefficients(params: RobotParams) -> Coefficients:
@@ -110,12 +116,12 @@ def coefficients(params: RobotParams) -> Coefficients:
     """
     p, q, s = _inverse_entries(params)
     k, k_beta = kinematics.forward_coefficients(params)
-    return Coefficients(p, q, s, params.N * params.f, k, k_beta)
+    return Coefficients(p, q, s, params.N * params.f, k, k_beta, *_losses.coefficients(params.losses))
 
 
 def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
-    """``phi_ddot = M^-1 Q`` (3.29)-(3.30) with ``Q = tau - N f sgn(phi_dot)`` (3.20)-(3.23),
-    written out over the structure of (3.30) (12 multiplications, no matrix).
+    """``phi_ddot = M^-1 Q`` (3.29)-(3.30) with ``Q = tau - N f sgn(phi_dot)`` (3.20)-(3.23)
+    (minus the losses' moments, :mod:`mecjax.losses`, when the robot has them), written out over the structure of (3.30) (12 multiplications, no matrix).
 
     Component-first: the wheel index is the leading axis, so ``phi_dot`` may
     be ``(4,)`` for one robot or ``(4, *batch)`` for a batch whose
@@ -131,7 +137,7 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     Returns:
         (4, ...) wheel accelerations [rad/s^2].
     """
-    Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
+    Q = reduced_torques(c, phi_dot, tau, sign, slope)
     Q1, Q2, Q3, Q4 = unstack(Q)
     d23, d14 = Q2 - Q3, Q1 - Q4
     return jnp.stack(
@@ -160,7 +166,10 @@ def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE)
 
 
 def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLOPE):
-    """Driving torques ``tau = M phi_ddot + N f sgn(phi_dot)`` (4,) [N m], eq. (3.28).
+    """Driving torques ``tau = M phi_ddot + N f sgn(phi_dot) + tau_loss`` (4,) [N m], eq. (3.28).
+
+    ``tau_loss = tau_c sgn(phi_dot) + b phi_dot + J_od^T D J_od phi_dot`` are the
+    losses of ``params.losses`` (:mod:`mecjax.losses`; none when ``None``).
 
     Args:
         params: robot parameters.
@@ -168,7 +177,10 @@ def inverse_dynamics(params, phi_dot, phi_ddot, sign="smooth", slope=DEFAULT_SLO
         phi_ddot: (4,) wheel accelerations [rad/s^2].
         sign, slope: the sign function of the rolling friction.
     """
-    return mass_matrix(params) @ phi_ddot + rolling_friction_moment(params, phi_dot, sign, slope)
+    tau = mass_matrix(params) @ phi_ddot + rolling_friction_moment(params, phi_dot, sign, slope)
+    if params.losses is None:
+        return tau
+    return tau + _losses.loss_moments(params, phi_dot, sign, slope)
 
 
 def forward_dynamics(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
@@ -217,6 +229,8 @@ def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope
     """
     x_dot, y_dot, beta_dot = v_world[0], v_world[1], v_world[2]
     phi_dot = kinematics.inverse(params, kinematics.world_to_body(beta, v_world))
+    if params.losses is not None:  # the losses' moments act like torques against the wheels
+        tau = tau - _losses.loss_moments(params, phi_dot, sign, slope)
     sg = params.f * sign_function(phi_dot, sign, slope)
     t1, t2, t3, t4 = tau[0], tau[1], tau[2], tau[3]
     s1, s2, s3, s4 = sg[0], sg[1], sg[2], sg[3]  # f sgn(phi_dot_i)

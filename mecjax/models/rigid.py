@@ -22,10 +22,11 @@ import jax
 import jax.numpy as jnp
 
 from .. import kinematics
+from .. import losses as _losses
 from .._components import unstack
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
 from ..params import RobotParams
-from ._common import body_mass_diagonal, friction_reduced_torques, matvec, wheel_forces
+from ._common import body_mass_diagonal, matvec, reduced_torques, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
@@ -104,6 +105,8 @@ class Coefficients(NamedTuple):
         pair, spin, coriolis_pair: the same model in wheel space, for :func:`wheel_acceleration`:
             ``2 / (rho^2 m_e)`` [1/(kg m^2)], ``L^2 / (rho^2 I_e)`` [1/(kg m^2)] and
             ``m_pc rho / (8 L m_e)`` [-] (``J dV/dt`` written out; see there).
+        tau_c, b, d: the losses (:mod:`mecjax.losses`) component-first, ``(4, ...)``,
+            ``(4, ...)``, ``(3, ...)``, or ``None`` (no losses: nothing of them in the loop).
     """
 
     force: jax.Array
@@ -115,6 +118,9 @@ class Coefficients(NamedTuple):
     pair: jax.Array
     spin: jax.Array
     coriolis_pair: jax.Array
+    tau_c: jax.Array | None = None
+    b: jax.Array | None = None
+    d: jax.Array | None = None
 
 
 def coefficients(params: RobotParams) -> Coefficients:
@@ -130,12 +136,13 @@ def coefficients(params: RobotParams) -> Coefficients:
     rho, L = params.rho, params.L
     k, k_beta = kinematics.forward_coefficients(params)
     return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, k, k_beta,
-                        2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e))
+                        2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e),
+                        *_losses.coefficients(params.losses))
 
 
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
     """``dV/dt`` from the coefficients, component-first: the three equations of the module docstring."""
-    Q = friction_reduced_torques(c.friction, phi_dot, tau, sign, slope)
+    Q = reduced_torques(c, phi_dot, tau, sign, slope)
     Q1, Q2, Q3, Q4 = unstack(Q)
     v_x, v_y, beta_dot = unstack(v_body)
     return jnp.stack(
@@ -179,7 +186,7 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     yaw rate times ``4 L / rho``). Written this way the loop of a rollout has
     four coefficients instead of seven, and its gradient accumulates four.
     """
-    Q1, Q2, Q3, Q4 = unstack(friction_reduced_torques(c.friction, phi_dot, tau, sign, slope))
+    Q1, Q2, Q3, Q4 = unstack(reduced_torques(c, phi_dot, tau, sign, slope))
     p1, p2, p3, p4 = unstack(phi_dot)
     w = (p2 - p1) + (p4 - p3)  # in pairs: exactly 0 for mirror-symmetric wheel speeds
     yaw = c.spin * ((Q2 - Q1) + (Q4 - Q3))
@@ -208,6 +215,8 @@ def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAU
     phi_dot = kinematics.inverse(params, v_body)
     F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
     fr = rolling_friction_moment(params, phi_dot, sign, slope)
+    if params.losses is not None:  # tau_loss; its body damping part J_od^T D V lies in range(J)
+        fr = fr + _losses.loss_moments(params, phi_dot, sign, slope)
     n = kinematics.null_space_direction(dtype=jnp.result_type(fr))
     fr_range = fr - n * (n @ fr) / 4.0
     return kinematics.J_od(params).T @ F + fr_range + null_space * n
