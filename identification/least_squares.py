@@ -155,6 +155,7 @@ def prepare(
     hold: str = "auto",
     friction: str = "rolling",
     shared_friction: bool = False,
+    damping: str = "none",
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
 
@@ -188,7 +189,7 @@ def prepare(
     return prepare_arrays(
         motion.t, tau, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
-        source=motion.source, name=name, friction=friction, shared_friction=shared_friction,
+        source=motion.source, name=name, friction=friction, shared_friction=shared_friction, damping=damping,
     )
 
 
@@ -216,7 +217,7 @@ def centre_held_torques(tau) -> np.ndarray:
 def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
     slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
-    shared_friction: bool = False,
+    shared_friction: bool = False, damping: str = "none",
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
 
@@ -228,6 +229,9 @@ def prepare_arrays(
         friction, shared_friction: the friction family
             (:func:`identification.regressor.friction_names`): its columns follow
             the base parameters' in ``W``.
+        damping: ``"none"`` or ``"body"`` (:data:`identification.regressor.DAMPINGS`):
+            the body-frame damping's columns (:func:`identification.regressor.damping_columns`)
+            follow the friction family's.
     """
     t = np.asarray(t, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -250,6 +254,8 @@ def prepare_arrays(
     if friction != "rolling":
         W_raw = np.concatenate([W_raw, regressor.friction_columns(model, phi_dot, friction, shared=shared_friction,
                                                                   sign=sign, slope=slope)], axis=2)
+    if damping != "none":
+        W_raw = np.concatenate([W_raw, regressor.damping_columns(g, phi_dot, damping)], axis=2)
     y_raw = regressor.target(model, tau)
     if spec.method != "none":
         fs = 1.0 / float(np.mean(np.diff(t)))
@@ -271,8 +277,16 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     typ = {"m_e": 1.0, "m_pc": 1.0, "I_e": L**2, "I_pc": L**2, "I_k": rho**2 / 10.0, "m_pc_f": rho / 20.0}
     g = geometry.get("g", 9.81)
     # friction family (unit-mass robot): Coulomb moments like N f, viscous ones that at 10 rad/s
-    typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0}
-    return np.array([typ[n] if n in typ else typ_x[n.split("_")[0] if n.startswith("b") else "tau_c"] for n in names])
+    typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0,
+             # body damping: a time constant of 1 s for the unit mass (d_x, d_y [N s/m]) and inertia L^2 (d_beta)
+             "d_x": 1.0, "d_y": 1.0, "d_beta": L**2}
+
+    def typical(n):
+        if n in typ:
+            return typ[n]
+        return typ_x[n if n in typ_x else "b" if n.startswith("b") else "tau_c"]
+
+    return np.array([typical(n) for n in names])
 
 
 def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
@@ -445,6 +459,7 @@ def fit_least_squares(
     block_s: float = DEFAULT_BLOCK_S,
     friction: str = "rolling",
     shared_friction: bool = False,
+    damping: str = "none",
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -486,6 +501,11 @@ def fit_least_squares(
             (``tau_c_1..4`` [N m], ``b_1..4`` [N m s/rad]).
         shared_friction: one Coulomb (and viscous) coefficient for all wheels
             (``tau_c``, ``b``) instead of one per wheel.
+        damping: ``"none"`` (default) or ``"body"``: the platform's body-frame
+            viscous damping ``D = diag(d_x, d_y, d_beta)`` (:mod:`mecjax.losses`),
+            linear, bounded at 0 and reported in ``parameters`` (``d_x``, ``d_y``
+            [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
+            sideways sliding or turning it competes with the rolling friction.
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -513,7 +533,8 @@ def fit_least_squares(
                     )
         data = [
             prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
-                    name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction)
+                    name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
+                    damping=damping)
             for i, r in enumerate(recs)
         ]
     else:
@@ -527,7 +548,7 @@ def fit_least_squares(
     # theta = T q: the physical bounds are bounds on z itself
     T = structure.transform(g)
     sub = substitution(fixed)
-    extra_names = regressor.friction_names(friction, shared_friction)
+    extra_names = regressor.friction_names(friction, shared_friction) + regressor.damping_names(damping)
     n_x = len(extra_names)
     coulomb = friction != "rolling"
     base_free = sub.free
@@ -560,8 +581,9 @@ def fit_least_squares(
     for d in data:
         _check_excitation(d)
         if d.W.shape[2] != structure.size + n_x:
-            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r} needs "
-                             f"{structure.size + n_x}: prepare them with the same friction")
+            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r} and "
+                             f"damping={damping!r} need {structure.size + n_x}: prepare them with the same friction "
+                             "and damping")
     W_used = [d.W for d in data]
     if coulomb:  # the per-wheel Coulomb columns replace the rolling one
         jm = structure.names.index("m_pc_f")

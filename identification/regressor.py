@@ -198,3 +198,54 @@ def friction_columns(model: str, phi_dot, friction: str, *, shared: bool = False
     if model == "rigid":
         cols = np.einsum("ij,njk->nik", Pm, cols)
     return cols
+
+
+DAMPINGS = ("none", "body")
+"""The body-frame damping choices of the estimators (``damping=``; ``mecjax identify --damping``):
+``"none"`` (default) or ``"body"``, the platform's viscous damping ``D = diag(d_x, d_y, d_beta)``
+of :mod:`mecjax.losses`."""
+
+
+def damping_names(damping: str) -> tuple[str, ...]:
+    """Names of the body-frame damping coefficients: ``()`` for ``"none"``, ``(d_x, d_y, d_beta)`` for ``"body"``.
+
+    Args:
+        damping: one of :data:`DAMPINGS`.
+
+    Returns:
+        The names, in the columns' order ([N s/m, N s/m, N m s/rad]).
+    """
+    if damping not in DAMPINGS:
+        raise ValueError(f"damping must be one of {DAMPINGS}, got {damping!r}")
+    return () if damping == "none" else ("d_x", "d_y", "d_beta")
+
+
+def damping_columns(geometry: Mapping, phi_dot, damping: str) -> np.ndarray:
+    """Regressor columns (N, 4, e) of the body-frame damping ``D = diag(d_x, d_y, d_beta)``.
+
+    The damping force ``-D V`` on the platform (``V = J_od phi_dot``) has the
+    wheel-space generalised forces ``-J_od^T D V`` (virtual work, see
+    :mod:`mecjax.losses`), so the inverse dynamics gain ``J_od^T D J_od phi_dot``,
+    linear in ``d``: column ``j`` is ``J_od[j, :] V_j`` (the ``j``-th row of
+    ``J_od`` times the ``j``-th body velocity). Both models' columns are the
+    same: ``J_od^T`` lies in the range of ``J``, so the rigid model's projection
+    ``P`` leaves them unchanged, and ``V`` is the same for ``phi_dot`` and ``P phi_dot``.
+
+    Args:
+        geometry: known ``R, r, s_x, s_y`` [m].
+        phi_dot: (N, 4) wheel speeds [rad/s].
+        damping: one of :data:`DAMPINGS`.
+
+    Returns:
+        (N, 4, e) float64 columns [m/s times m, ...] (e = ``len(damping_names(damping))``).
+    """
+    names = damping_names(damping)
+    w = np.asarray(phi_dot, dtype=np.float64)
+    if not names:
+        return np.zeros(w.shape[:1] + (4, 0))
+    g = check_geometry(geometry)
+    rho, L = g["R"] + g["r"], g["s_x"] + g["s_y"]
+    J_od = rho / 4.0 * np.array([[1.0, 1.0, 1.0, 1.0], [-1.0, 1.0, 1.0, -1.0],
+                                 [-1.0 / L, 1.0 / L, -1.0 / L, 1.0 / L]])
+    V = w @ J_od.T  # (N, 3)
+    return J_od.T[None, :, :] * V[:, None, :]

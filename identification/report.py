@@ -106,14 +106,15 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
             rel = 100.0 * (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
             row += f" {_fmt(tv)} {'-' if rel is None else f'{rel:+.3g} %':>10s}"
         lines.append(row + f"  [{UNITS[name]}]")
-    for name, pe in estimate.parameters.items():  # the friction family's coefficients
+    for name, pe in estimate.parameters.items():  # the friction family's coefficients, the body damping
         if name in REPORTED:
             continue
         ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
         flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
         if pe.bound_active:
             flag += " (at bound)"
-        unit = "N m s/rad" if name.startswith("b") else "N m"
+        unit = {"d_x": "N s/m", "d_y": "N s/m", "d_beta": "N m s/rad"}.get(
+            name, "N m s/rad" if name.startswith("b") else "N m")
         lines.append(f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}" + ("" if not truth else " " * 23)
                      + f"  [{unit}]")
     lines.append("")

@@ -66,6 +66,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "only (default: rolling)")
     p.add_argument("--shared-friction", action="store_true",
                    help="one Coulomb (and viscous) coefficient for all four wheels instead of one per wheel")
+    p.add_argument("--damping", choices=("none", "body"), default="none",
+                   help="least squares' body-frame damping of the platform: none, or body (the rollers' viscous "
+                        "resistance -diag(d_x, d_y, d_beta) [v_x, v_y, beta_dot], identified >= 0; needs sideways "
+                        "or turning motion; default: none)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
@@ -156,7 +160,8 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
         return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion,
                                                friction=friction,
-                                               shared_friction=getattr(args, "shared_friction", False))
+                                               shared_friction=getattr(args, "shared_friction", False),
+                                               damping=getattr(args, "damping", "none"))
     from identification.output_error import fit_output_error
 
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
@@ -294,6 +299,8 @@ def run(args) -> int:
     if args.method != "ls" and args.friction != "rolling":
         raise UsageError(f"--friction {args.friction}: output error fits the rolling friction only; "
                          "use --method ls for the Coulomb and viscous families")
+    if args.method != "ls" and getattr(args, "damping", "none") != "none":
+        raise UsageError(f"--damping {args.damping}: output error fits no body damping; use --method ls")
     per_method = 2 + bool(args.validate) + (not args.no_figures)
     stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
