@@ -231,3 +231,14 @@ def test_friction_family_and_its_refusal_for_output_error(files, tmp_path, capsy
     assert main(["identify", str(files / "rich.npz"), "--method", "output-error", "--friction", "coulomb",
                  "--out", str(tmp_path / "no")]) == 2
     assert "rolling friction only" in capsys.readouterr().err and not (tmp_path / "no").exists()
+
+
+def test_body_damping_option_and_its_refusal_for_output_error(files, tmp_path, capsys):
+    out = tmp_path / "damped"
+    assert main(["identify", str(files / "rich.npz"), "--damping", "body", "--out", str(out), "--no-figures"]) == 0
+    res = _result(out)
+    for name in ("d_x", "d_y", "d_beta"):  # the rich log has no damping: each is >= 0 and its interval reaches 0
+        assert res["parameters"][name]["value"] >= 0 and res["parameters"][name]["ci95"][0] == 0.0
+    assert main(["identify", str(files / "rich.npz"), "--method", "output-error", "--damping", "body",
+                 "--out", str(tmp_path / "no")]) == 2
+    assert "--damping body" in capsys.readouterr().err and not (tmp_path / "no").exists()
