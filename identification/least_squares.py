@@ -591,6 +591,13 @@ def fit_least_squares(
         for w_ in W_used:
             w_[..., jm] = 0.0
     structural = []
+    if damping != "none" and friction == "coulomb-viscous" and model == "rigid":
+        # for no-slip motion a viscous moment b common to the wheels is the isotropic body damping
+        # d = 4 b / rho^2 (1, 1, L^2) (J^T b J = 4 b / rho^2 diag(1, 1, L^2)): one direction of (b, d) is structure
+        structural.append(
+            "rigid model: a viscous wheel friction b common to all wheels acts as the body damping "
+            "d_x = d_y = d_beta / L^2 = 4 b / rho^2, so b and d are determined only in combination; "
+            "fit one of --friction coulomb-viscous and --damping body, or fix one")
     if model == "paper" and "I_k" in z_names:
         spin = float(np.sqrt(np.sum([d.counter_spin_ss for d in data]) / max(np.sum([d.motion_ss for d in data]), 1e-300)))
         if spin < COUNTER_SPIN_MIN:

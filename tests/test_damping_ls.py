@@ -94,3 +94,26 @@ def test_undamped_log_gives_no_damping(recordings):
         assert 0.0 <= pe.value <= 3 * pe.stderr, name
         assert pe.ci95[0] <= 0.0 <= pe.ci95[1], name
     assert est.parameters["m_pc"].value == pytest.approx(3.6, rel=0.01)
+
+
+def test_common_viscous_friction_and_body_damping_are_one_direction():
+    """Rigid model: b common to the wheels equals d = 4 b / rho^2 (1, 1, L^2); with both fitted the
+    estimator says they are determined only together instead of splitting them at random."""
+    rng = np.random.default_rng(4)
+    n = 300
+    w = np.asarray(mecjax.models.rigid.project(jnp.asarray(rng.normal(0, 4, (4, n))))).T
+    rho, L = P.rho, P.L
+    b = 1e-3
+    Pb = mecjax.RobotParams.paper(losses=Losses(b=b))
+    Pd = mecjax.RobotParams.paper(losses=Losses(d=4 * b / rho**2 * np.array([1.0, 1.0, L**2])))
+    for k in range(3):  # the same torques for every no-slip motion
+        np.testing.assert_allclose(dynamics.inverse_dynamics(Pb, w[k], jnp.zeros(4)),
+                                   dynamics.inverse_dynamics(Pd, w[k], jnp.zeros(4)), rtol=1e-12)
+    tau = rng.normal(0, 0.3, (n, 4))
+    acc = np.asarray(jax.vmap(lambda a, t: dynamics.forward_dynamics(Pb, a, t))(w, tau))
+    kw = dict(friction="coulomb-viscous", shared_friction=True, damping="body")
+    data = ls.prepare_arrays(np.arange(n) * 1e-3, tau, w, acc, "rigid", GEOMETRY, **kw)
+    est = ls.fit_least_squares(None, model="rigid", data=[data], geometry=GEOMETRY, covariance="white", **kw)
+    assert any("determined only in combination" in m for m in est.warnings)
+    assert not est.parameters["b"].identifiable
+    assert est.parameters["m_pc"].value == pytest.approx(3.6, rel=1e-6)

@@ -17,7 +17,7 @@ import pytest
 import mecjax
 from mecjax import dynamics
 from mecjax.losses import Losses
-from mecjax.rollout import StepSizeWarning, stable_dt
+from mecjax.fixed_step import StepSizeWarning, stable_dt
 
 jax.config.update("jax_enable_x64", True)
 
