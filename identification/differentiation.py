@@ -47,6 +47,21 @@ second derivative even for a signal that ends mid-swing. (A cubic
 extrapolation instead would continue the curvature but amplify noise and
 ripple at the ends.) :func:`edge_samples` gives the
 number of samples the fit leaves out at each end (reported, never silent).
+
+Irregular time bases and stale rows. Real logs jitter (20-50 Hz, +-20 %) and
+repeat rows (:func:`mecjax.recording.stale_rows`: motion repeated while the
+inputs change). The stale rows are treated as missing: their motion is not
+used. The motion of the remaining (fresh) samples is interpolated by a cubic
+spline (``scipy.interpolate.CubicSpline``, not-a-knot ends; the heading
+unwrapped first) onto the uniform grid of as many points from ``t[0]`` to
+``t[-1]`` (the mean rate; the sample times themselves when they are uniform),
+and from there the scheme above runs unchanged (:func:`resample_motion`).
+The spline passes through every fresh sample, so it adds no lag and no
+smoothing of its own; its error is of fourth order in the sample interval
+(below 1e-4 of the signal at 20 Hz for motion below 1 Hz). Grid rows that fall
+inside a gap left by stale rows (between the fresh samples on either side)
+are marked ``missing`` (:attr:`WheelMotion.missing`): least squares leaves
+them out of the regression and reports how many.
 """
 
 from __future__ import annotations
@@ -133,6 +148,15 @@ def _check_uniform(t) -> float:
     return dt
 
 
+def _check_increasing(t) -> None:
+    if t.ndim != 1 or t.shape[0] < 3:
+        raise ValueError(f"t must be a 1-D array of at least 3 sample times, got shape {t.shape}")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        row = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise ValueError(f"t must be strictly increasing: row {row + 1} ({t[row]}) follows {t[row - 1]}")
+
+
 def lowpass(x, sample_rate: float, spec: FilterSpec = FilterSpec(), axis: int = 0) -> np.ndarray:
     """Zero-phase low-pass of ``x`` along ``axis`` (samples at ``sample_rate`` [Hz]).
 
@@ -176,6 +200,33 @@ def derivative(x, dt: float, axis: int = 0) -> np.ndarray:
     return np.gradient(np.asarray(x, dtype=np.float64), dt, axis=axis, edge_order=2)
 
 
+def derivative4(x, dt: float, axis: int = 0) -> np.ndarray:
+    """Fourth-order central difference ``(x_{k-2} - 8 x_{k-1} + 8 x_{k+1} - x_{k+2}) / (12 dt)``.
+
+    The Savitzky-Golay derivative of a 5-sample window and polynomial order 4
+    (``scipy.signal.savgol_filter(..., deriv=1)``, which that stencil is; at
+    the ends the window's polynomial). Its relative error at frequency ``f``
+    is ``(2 pi f dt)^4 / 30`` (1.3e-2 at 5 Hz and 40 Hz, where the
+    second-order difference's ``(2 pi f dt)^2 / 6`` is 0.10).
+
+    Args:
+        x: samples with the time axis ``axis`` (at least 5 samples).
+        dt: sample interval [s].
+        axis: the time axis.
+
+    Returns:
+        float64 array of the shape of ``x`` [unit of ``x`` / s].
+    """
+    from scipy import signal
+
+    return signal.savgol_filter(np.asarray(x, dtype=np.float64), 5, 4, deriv=1, delta=dt, axis=axis, mode="interp")
+
+
+# Below this ratio of the grid's sample rate to the filter's cut-off, wheel_motion differentiates with
+# the fourth-order difference (derivative4): the second-order one's error at the cut-off would exceed 7e-4.
+LOW_RATE_RATIO = 100.0
+
+
 def edge_samples(sample_rate: float, spec: FilterSpec = FilterSpec()) -> int:
     """Samples at each end where the filter's start-up transient is not negligible.
 
@@ -202,15 +253,20 @@ def edge_samples(sample_rate: float, spec: FilterSpec = FilterSpec()) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class WheelMotion:
-    """Wheel speeds and accelerations at the samples of a recording.
+    """Wheel speeds and accelerations on the (uniform) grid of a recording.
 
     Attributes:
-        t: (N,) [s].
-        phi_dot: (N, 4) [rad/s].
-        phi_ddot: (N, 4) [rad/s^2].
-        source: which recorded group they came from (``"phi"``, ``"phi_dot"``, ``"pose"``, ``"given"``).
+        t: (M,) grid times [s]: the sample times of a uniform recording
+            without stale rows, else the uniform grid of :func:`resample_motion`.
+        phi_dot: (M, 4) [rad/s].
+        phi_ddot: (M, 4) [rad/s^2].
+        source: which recorded group they came from (``"phi"``, ``"phi_dot"``, ``"pose"``,
+            ``"twist"``, ``"given"``).
         spec: the filter used.
         edge: samples at each end affected by the filter's start-up.
+        missing: (M,) bool, grid rows inside gaps left by stale rows (``None``: none).
+        stale: the recording's stale rows (0-based sample indices).
+        resampled: whether the motion was interpolated onto a new grid.
     """
 
     t: np.ndarray
@@ -219,9 +275,77 @@ class WheelMotion:
     source: str
     spec: FilterSpec
     edge: int
+    missing: np.ndarray | None = None
+    stale: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, int))
+    resampled: bool = False
 
 
-def _pose_to_wheel_speeds(pose, dt, geometry, spec, fs):
+MOTION_SOURCES = ("phi", "phi_dot", "pose", "twist")
+
+
+def time_grid(t, rtol: float = 1e-6) -> np.ndarray:
+    """The uniform grid the motion is differentiated on: ``t`` itself when uniform (to ``rtol``),
+    else ``N`` points evenly from ``t[0]`` to ``t[-1]`` (the mean rate).
+
+    Args:
+        t: (N,) strictly increasing sample times [s].
+
+    Returns:
+        (N,) float64 grid [s].
+    """
+    t = np.asarray(t, dtype=np.float64)
+    d = np.diff(t)
+    if np.all(np.abs(d - d.mean()) <= rtol * d.mean()):
+        return t
+    return np.linspace(t[0], t[-1], t.shape[0])
+
+
+def resample_motion(recording, t_grid, stale=()):
+    """The recording's motion groups on ``t_grid``, interpolated through the fresh samples.
+
+    A cubic spline (``scipy.interpolate.CubicSpline``, not-a-knot) through
+    the samples that are not ``stale``, per group and column (the heading
+    unwrapped first).
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording`.
+        t_grid: (M,) times [s] within the recording.
+        stale: 0-based indices of the rows to treat as missing.
+
+    Returns:
+        ``(groups, missing)``: name -> (M, k) array for each motion group
+        present (``phi, phi_dot, pose, twist``), and the (M,) bool mask of
+        grid rows strictly inside a gap left by stale rows.
+    """
+    from scipy.interpolate import CubicSpline
+
+    t = np.asarray(recording.t, dtype=np.float64)
+    tg = np.asarray(t_grid, dtype=np.float64)
+    fresh = np.ones(t.shape[0], bool)
+    fresh[np.asarray(stale, dtype=int)] = False
+    if fresh.sum() < 4:
+        raise ValueError(f"the recording has {int(fresh.sum())} fresh rows (not stale): too few to differentiate")
+    groups = {}
+    for name in MOTION_SOURCES:
+        v = getattr(recording, name, None)
+        if v is None:
+            continue
+        v = recording.unwrapped_pose() if name == "pose" else np.asarray(v, dtype=np.float64)
+        groups[name] = v if (not (~fresh).any() and tg is t) else CubicSpline(t[fresh], v[fresh], axis=0)(tg)
+    tf = t[fresh]
+    k = np.searchsorted(tf, tg, side="left")  # tf[k-1] < tg <= tf[k]
+    lo = tf[np.clip(k - 1, 0, tf.size - 1)]
+    hi = tf[np.clip(k, 0, tf.size - 1)]
+    # a gap is wider than the recorded interval there: some stale row lies between two fresh ones
+    n_between = np.searchsorted(t, hi, side="left") - np.searchsorted(t, lo, side="right")
+    missing = (n_between > 0) & (tg > lo) & (tg < hi)
+    after_last = tg > tf[-1]
+    before_first = tg < tf[0]
+    missing |= after_last | before_first
+    return groups, missing
+
+
+def _pose_to_wheel_speeds(pose, dt, geometry, spec, fs, diff=None):
     """Wheel speeds (N, 4) of the no-slip motion through the given poses."""
     import jax
     import jax.numpy as jnp
@@ -232,49 +356,87 @@ def _pose_to_wheel_speeds(pose, dt, geometry, spec, fs):
     pose = np.array(pose, dtype=np.float64)
     pose[:, 2] = np.unwrap(pose[:, 2])
     pf = lowpass(pose, fs, spec)
-    v_world = derivative(pf, dt)
+    v_world = (diff or derivative)(pf, dt)
     g = check_geometry(geometry)
     p = params_from_physical({"m_pc": 1.0, "I_pc": 1.0, "I_k": 1.0, "f": 0.0}, g)  # kinematics only
     v_body = jax.vmap(kinematics.world_to_body)(jnp.asarray(pf[:, 2]), jnp.asarray(v_world))
     return np.asarray(jax.vmap(lambda v: kinematics.inverse(p, v))(v_body))
 
 
-def wheel_motion(recording, spec: FilterSpec = FilterSpec(), source: str = "auto") -> WheelMotion:
+def _twist_to_wheel_speeds(twist, geometry):
+    """Wheel speeds (N, 4) of the no-slip motion with the body-frame twist ``[v_x, v_y, beta_dot]``."""
+    import jax
+    import jax.numpy as jnp
+
+    from mecjax import kinematics
+    from .base_parameters import check_geometry, params_from_physical
+
+    g = check_geometry(geometry)
+    p = params_from_physical({"m_pc": 1.0, "I_pc": 1.0, "I_k": 1.0, "f": 0.0}, g)  # kinematics only
+    return np.asarray(jax.vmap(lambda v: kinematics.inverse(p, v))(jnp.asarray(twist, dtype=jnp.float64)))
+
+
+def wheel_motion(recording, spec: FilterSpec = FilterSpec(), source: str = "auto", stale=None) -> WheelMotion:
     """Filtered wheel speeds and accelerations of a recording (see the module docstring).
 
     Args:
-        recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
+        recording: a :class:`mecjax.recording.Recording` (uniform or irregular sample times).
         spec: the zero-phase filter.
         source: ``"phi"`` (encoder angles, differentiated twice), ``"phi_dot"``
-            (speeds, filtered and differentiated once), ``"pose"``
-            (motion capture: the no-slip wheel speeds of the pose's body
-            velocity; the wheels' counter-spin is unobservable), or
-            ``"auto"``: the first present of ``phi``, ``phi_dot``, ``pose``.
+            (speeds, filtered and differentiated once), ``"twist"``
+            (odometry: the no-slip wheel speeds of the body-frame twist,
+            filtered and differentiated once), ``"pose"`` (motion capture or
+            odometry: the no-slip wheel speeds of the pose's body velocity; for
+            both the wheels' counter-spin is unobservable), or ``"auto"``: the
+            first present of ``phi``, ``phi_dot``, ``twist``, ``pose``.
+        stale: rows to treat as missing (0-based); default
+            :func:`mecjax.recording.stale_rows` of the recording.
 
     Returns:
-        :class:`WheelMotion`.
+        :class:`WheelMotion` on the grid :func:`time_grid` (the sample times
+        of a uniform recording), with the rows in stale gaps marked ``missing``.
     """
-    dt = _check_uniform(recording.t)
-    fs = 1.0 / dt
-    groups = [g for g in ("phi", "phi_dot", "pose") if getattr(recording, g, None) is not None]
+    from mecjax import recording as _recording
+
+    t = np.asarray(recording.t, dtype=np.float64)
+    _check_increasing(t)
+    groups = [g for g in ("phi", "phi_dot", "twist", "pose") if getattr(recording, g, None) is not None]
     if source == "auto":
         if not groups:
-            raise ValueError("the recording has no motion (phi, phi_dot or pose)")
+            raise ValueError("the recording has no motion (phi, phi_dot, twist or pose)")
         source = groups[0]
-    elif source not in ("phi", "phi_dot", "pose"):
-        raise ValueError(f"motion source must be 'auto', 'phi', 'phi_dot' or 'pose', got {source!r}")
+    elif source not in MOTION_SOURCES:
+        raise ValueError(f"motion source must be 'auto', 'phi', 'phi_dot', 'twist' or 'pose', got {source!r}")
     elif source not in groups:
         raise ValueError(f"the recording has no {source!r} to take the motion from (it has {groups})")
-    if source == "phi":
-        phi_f = lowpass(recording.phi, fs, spec)
-        phi_dot = derivative(phi_f, dt)
-    elif source == "phi_dot":
-        phi_dot = lowpass(recording.phi_dot, fs, spec)
+    if stale is None:
+        stale = _recording.stale_rows(recording) if hasattr(recording, "inputs") else np.zeros(0, int)
+    stale = np.asarray(stale, dtype=int)
+    tg = time_grid(t)
+    resampled = tg is not t or stale.size > 0
+    if resampled:
+        values, missing = resample_motion(recording, tg, stale)
+        values = values[source]
     else:
-        phi_dot = _pose_to_wheel_speeds(recording.pose, dt, recording.geometry, spec, fs)
-    phi_ddot = derivative(phi_dot, dt)
+        values = recording.unwrapped_pose() if source == "pose" else np.asarray(getattr(recording, source))
+        missing = None
+    dt = float(np.mean(np.diff(tg)))
+    fs = 1.0 / dt
+    cutoff = spec.cutoff_hz if spec.method != "none" else 0.5 * fs
+    diff = derivative4 if fs < LOW_RATE_RATIO * cutoff and tg.shape[0] >= 5 else derivative
+    if source == "phi":
+        phi_f = lowpass(values, fs, spec)
+        phi_dot = diff(phi_f, dt)
+    elif source == "phi_dot":
+        phi_dot = lowpass(values, fs, spec)
+    elif source == "twist":
+        phi_dot = lowpass(_twist_to_wheel_speeds(values, recording.geometry), fs, spec)
+    else:
+        phi_dot = _pose_to_wheel_speeds(values, dt, recording.geometry, spec, fs, diff)
+    phi_ddot = diff(phi_dot, dt)
     edge = edge_samples(fs, spec) + (1 if source == "phi" else 0)
-    return WheelMotion(np.asarray(recording.t, dtype=np.float64), phi_dot, phi_ddot, source, spec, edge)
+    return WheelMotion(tg, phi_dot, phi_ddot, source, spec, edge, missing if (missing is not None and missing.any())
+                       else None, stale, resampled)
 
 
 def ripple_frequency(phi_dot, n_rollers: int = DEFAULT_N_ROLLERS) -> np.ndarray:

@@ -118,6 +118,13 @@ class RegressionData:
         counter_spin_ss: ``sum (n . phi_ddot / 2)^2`` over the kept samples
             (``n = [1, 1, -1, -1]``): the wheels' counter-spin [rad^2/s^4].
         motion_ss: ``sum |phi_ddot|^2`` over the kept samples [rad^2/s^4].
+        U: (n, 4, m) filtered input columns: the measured torque is ``y + U p``
+            with ``p`` the free input parameters ``input_names``
+            (:mod:`identification.actuation`; ``None``: none).
+        U_raw: (n, 4, m) the same unfiltered.
+        input_names: the free input parameters (e.g. ``("k_v", "b_emf")``).
+        rows_dropped: regression rows left out as missing (inside gaps left by stale rows).
+        info: what :func:`prepare` did (input kind, zero power, delay, stale rows), for reports.
     """
 
     t: np.ndarray
@@ -133,6 +140,11 @@ class RegressionData:
     name: str = ""
     counter_spin_ss: float = 0.0
     motion_ss: float = 0.0
+    U: np.ndarray | None = None
+    U_raw: np.ndarray | None = None
+    input_names: tuple = ()
+    rows_dropped: int = 0
+    info: dict = dataclasses.field(default_factory=dict)
 
 
 def _geometry_of(recording, geometry=None) -> dict:
@@ -156,18 +168,30 @@ def prepare(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    delay: float = 0.0,
+    zero_power: str | None = None,
+    efficiency: float = 1.0,
+    motion: differentiation.WheelMotion | None = None,
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
 
-    Torque samples held constant between samples (zero-order hold, what logs
-    record) act on average half a sample later than their time stamp, while
-    the differentiated motion at ``t_k`` sees the torques on both sides of
-    ``t_k``. With ``hold="zoh"`` the torque at ``t_k`` is therefore taken as
-    ``(tau_k-1 + tau_k) / 2`` (:func:`centre_held_torques`); without it the
-    estimates are biased by one to three standard errors at 1 kHz.
+    The motion is differentiated on a uniform grid
+    (:func:`~identification.differentiation.wheel_motion`: the sample times
+    of a uniform recording; irregular ones and stale rows are interpolated
+    onto one, and rows inside stale gaps are left out). Input samples held
+    constant between samples (zero-order hold, what logs record) act on
+    average half a sample later than their time stamp, while the
+    differentiated motion at ``t_k`` sees the inputs on both sides of
+    ``t_k``: with ``hold="zoh"`` the input is therefore taken as its exact
+    average over each grid cell (:func:`identification.actuation.held_average`;
+    on a uniform grid ``(tau_k-1 + tau_k) / 2``, :func:`centre_held_torques`);
+    without it the estimates are biased by one to three standard errors at
+    1 kHz. A current or duty input becomes torques through the motor model
+    (:mod:`identification.actuation`): known constants give the torques,
+    unknown ones give the input columns ``U``.
 
     Args:
-        recording: a :class:`mecjax.recording.Recording` (uniformly sampled).
+        recording: a :class:`mecjax.recording.Recording` (uniform or irregular sample times).
         model: ``"rigid"`` or ``"paper"``.
         spec: the zero-phase filter (:class:`~identification.differentiation.FilterSpec`).
         source: motion source for :func:`~identification.differentiation.wheel_motion`.
@@ -176,21 +200,54 @@ def prepare(
         trim: samples left out at each end (default: the filter's start-up,
             :func:`~identification.differentiation.edge_samples`).
         name: label.
-        hold: ``"auto"`` (the recording's :attr:`~mecjax.recording.Recording.torque_hold`),
-            ``"zoh"`` or ``"linear"`` (torques used as sampled).
+        hold: ``"auto"`` (the recording's ``meta["hold"]``, zero-order hold when it gives none),
+            ``"zoh"`` or ``"linear"`` (inputs used as sampled, interpolated).
+        delay: input delay [s]: the input acting at ``t`` is the one logged at ``t - delay``.
+        zero_power: ``"brake"`` or ``"coast"`` for a duty input (default: the
+            recording's ``motor["zero_power"]``, else ``"brake"``).
+        efficiency: gearbox efficiency of a current input.
+        motion: the recording's :class:`~identification.differentiation.WheelMotion`
+            if already computed (with ``spec`` and ``source``).
     """
+    from . import actuation
+
     g = _geometry_of(recording, geometry)
     if hold == "auto":
-        hold = recording.torque_hold
+        if recording.input_kind == "tau":
+            hold = recording.torque_hold
+        else:
+            h = (recording.meta or {}).get("hold", "zoh")
+            hold = "linear" if h is None else str(h)
     if hold not in ("zoh", "linear"):
         raise ValueError(f"hold must be 'auto', 'zoh' or 'linear', got {hold!r}")
-    tau = centre_held_torques(recording.tau) if hold == "zoh" else recording.tau
-    motion = differentiation.wheel_motion(recording, spec, source)
-    return prepare_arrays(
-        motion.t, tau, motion.phi_dot, motion.phi_ddot, model, g,
+    delay = float(delay)
+    if not math.isfinite(delay):
+        raise ValueError(f"delay must be a finite number of seconds, got {delay!r}")
+    if zero_power is None:
+        zero_power = (recording.motor or {}).get("zero_power") or "brake"
+    if motion is None:
+        motion = differentiation.wheel_motion(recording, spec, source)
+    act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
+    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
+    if act.kind != "tau" and spec.method != "none":
+        # the motion (hence the back-EMF and the regressor) is filtered before the regression filters every
+        # column once more: filter the drive the same, or the two large, nearly cancelling terms of a DC motor
+        # (k_v u V and b_emf phi_dot) see different filters
+        fs = 1.0 / float(np.mean(np.diff(motion.t)))
+        terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}
+    known, cols = actuation.torque_columns(act, terms)
+    data = prepare_arrays(
+        motion.t, known, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
         source=motion.source, name=name, friction=friction, shared_friction=shared_friction, damping=damping,
+        input_columns=cols if act.names else None, input_names=act.names, missing=motion.missing,
     )
+    info = {"input": act.describe(), "hold": hold, "delay": delay,
+            "stale_rows": int(motion.stale.size), "resampled": bool(motion.resampled),
+            "rows_dropped": data.rows_dropped}
+    if act.kind == "duty":
+        info["zero_power"] = zero_power
+    return dataclasses.replace(data, info=info)
 
 
 def centre_held_torques(tau) -> np.ndarray:
@@ -217,7 +274,7 @@ def centre_held_torques(tau) -> np.ndarray:
 def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
     slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
-    shared_friction: bool = False, damping: str = "none",
+    shared_friction: bool = False, damping: str = "none", input_columns=None, input_names=(), missing=None,
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
 
@@ -232,6 +289,10 @@ def prepare_arrays(
         damping: ``"none"`` or ``"body"`` (:data:`identification.regressor.DAMPINGS`):
             the body-frame damping's columns (:func:`identification.regressor.damping_columns`)
             follow the friction family's.
+        input_columns: (N, 4, m) input columns (the torque is ``tau + input_columns @ p``
+            for the free input parameters ``p`` named ``input_names``), or ``None``.
+        input_names: their names.
+        missing: (N,) bool rows to leave out of the regression (inside stale gaps), or ``None``.
     """
     t = np.asarray(t, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -257,18 +318,32 @@ def prepare_arrays(
     if damping != "none":
         W_raw = np.concatenate([W_raw, regressor.damping_columns(g, phi_dot, damping)], axis=2)
     y_raw = regressor.target(model, tau)
+    U_raw = None
+    if input_columns is not None:
+        cols = np.asarray(input_columns, dtype=np.float64)
+        if cols.shape != (n, 4, len(input_names)):
+            raise ValueError(f"input_columns must have shape ({n}, 4, {len(input_names)}), got {cols.shape}")
+        U_raw = np.stack([regressor.target(model, cols[..., j]) for j in range(cols.shape[2])], axis=-1)
     if spec.method != "none":
         fs = 1.0 / float(np.mean(np.diff(t)))
         W = differentiation.lowpass(W_raw, fs, spec)
         y = differentiation.lowpass(y_raw, fs, spec)
+        U = None if U_raw is None else differentiation.lowpass(U_raw, fs, spec)
         gain = differentiation.noise_gain(spec, fs)
     else:
-        W, y, gain = W_raw, y_raw, 1.0
+        W, y, U, gain = W_raw, y_raw, U_raw, 1.0
     keep = np.arange(trim, n - trim)
+    dropped = 0
+    if missing is not None:
+        missing = np.asarray(missing, dtype=bool)
+        dropped = int(np.sum(missing[keep]))
+        keep = keep[~missing[keep]]
     acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
     spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
     return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
-                          spin, float(np.sum(acc**2)))
+                          spin, float(np.sum(acc**2)), None if U is None else U[keep],
+                          None if U_raw is None else U_raw[keep], tuple(input_names) if U is not None else (),
+                          dropped)
 
 
 def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
@@ -280,6 +355,8 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0,
              # body damping: a time constant of 1 s for the unit mass (d_x, d_y [N s/m]) and inertia L^2 (d_beta)
              "d_x": 1.0, "d_y": 1.0, "d_beta": L**2}
+    # input parameters (identification.actuation): a unit-mass robot's torques per amp, per volt, per rad/s
+    typ.update({"k_i": 0.05, "k_v": 0.01, "b_emf": 0.005, "delay": 0.01})
 
     def typical(n):
         if n in typ:
@@ -437,7 +514,7 @@ def _lag1(r, step=1) -> float:
     return float(np.mean(num[ok] / den[ok])) if np.any(ok) else math.nan
 
 
-def fit_least_squares(
+def _fit_core(
     recordings,
     *,
     model: str = "rigid",
@@ -615,10 +692,26 @@ def fit_least_squares(
                 "to separate the others")
     A = [w_ @ M for w_ in W_used]  # (n, 4, k)
     b = [d.y - w_ @ offset for d, w_ in zip(data, W_used)]  # (n, 4)
+    # free input parameters (identification.actuation): the torque y + U p moved to the regressor side
+    in_names = []
+    for d in data:
+        in_names += [n for n in d.input_names if n not in in_names]
+    n_base_x = k
+    if in_names:
+        for i, d in enumerate(data):
+            u = np.zeros(d.y.shape + (len(in_names),))
+            for j, n in enumerate(d.input_names):
+                u[..., in_names.index(n)] = d.U[..., j]
+            A[i] = np.concatenate([A[i], -u], axis=2)
+        z_names = z_names + tuple(in_names)
+        k = len(z_names)
+        if not any(np.any(bi != 0) for bi in b):
+            raise ValueError(_confounded_message(in_names))
     rows_info = regressor.ROWS_OF_INFORMATION[model]
     n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
     scale = _typical_scale(structure, z_names, g)
     lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
+    lower[[j for j, n in enumerate(z_names) if n == "delay"]] = -np.inf
 
     def solve(w):
         As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
@@ -687,6 +780,8 @@ def fit_least_squares(
     )
     parameters.update(_direct_estimates(extra_names, z, cov_z, cond, active, len(base_free), dof, level,
                                         max_rel_stderr))
+    motor_names = [n for n in in_names if n != "delay"]
+    parameters.update(_direct_estimates(motor_names, z, cov_z, cond, active, n_base_x, dof, level, max_rel_stderr))
     if coulomb:
         pe = parameters["f"]
         parameters["f"] = dataclasses.replace(pe, note=(pe.note + "; " if pe.note else "")
@@ -772,6 +867,8 @@ def fit_least_squares(
         "fitted": fitted,
         "sign": sign,
         "slope": float(slope),
+        "residual_ss": float(np.sum(w * ss)),
+        "dof": dof,
     }
     if noise_sd is not None:
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
@@ -780,7 +877,14 @@ def fit_least_squares(
         raw = [d.W_raw.copy() for d in data]
         for w_, used in zip(raw, W_used):
             w_[..., np.all(used == 0, axis=(0, 1))] = 0.0  # the columns left out of the fit
-        a_raw = np.concatenate([(w_ @ M).reshape(-1, k) / sd for sd, w_ in zip(sds, raw)])
+        a_raw = [w_ @ M for w_ in raw]
+        if in_names:
+            for i, d in enumerate(data):
+                u = np.zeros(d.y.shape + (len(in_names),))
+                for j, n in enumerate(d.input_names):
+                    u[..., in_names.index(n)] = d.U_raw[..., j]
+                a_raw[i] = np.concatenate([a_raw[i], -u], axis=2)
+        a_raw = np.concatenate([a_.reshape(-1, k) / sd for sd, a_ in zip(sds, a_raw)])
         crb_z = uncertainty.cramer_rao_bound(a_raw, 1.0, rtol=rtol)
         G = np.asarray(jax.jacfwd(lambda zz: structure.base_from_linear(linear_fn(zz), g))(jnp.asarray(z)))
         crb_theta = uncertainty.propagate(crb_z, G)
@@ -802,3 +906,424 @@ def fit_least_squares(
         warnings=warn,
         extra=extra,
     )
+
+
+def _confounded_message(names) -> str:
+    """Why a regression whose every torque is scaled by an unknown motor constant has no scale."""
+    ratio = {"k_i": "k_i = G k_t eta", "k_v": "k_v = G k_t / R_a", "b_emf": "b_emf = G^2 k_t k_e / R_a"}
+    return (
+        "the torque scale and the mass scale are confounded: every torque is an unknown motor constant "
+        f"({', '.join(ratio[n] for n in names if n in ratio)}) times the input, so any multiple of a solution fits "
+        "as well and the data determine only ratios (m_pc / "
+        f"{names[0]}, I_pc / {names[0]}, ...); weigh a mass (--fix m_pc=..., fixed={{'m_pc': ...}}) or give the "
+        "motor constants (sidecar 'motor': gear_ratio, k_t, resistance)"
+    )
+
+
+# Default search range of the input delay [s] (``delay="auto"``).
+DELAY_BOUNDS = (0.0, 0.2)
+
+
+def fit_least_squares(
+    recordings,
+    *,
+    model: str = "rigid",
+    fixed: Mapping | None = None,
+    spec: FilterSpec | None = None,
+    source: str = "auto",
+    sign: str = "smooth",
+    slope=DEFAULT_SLOPE,
+    weighting="ols",
+    geometry: Mapping | None = None,
+    noise_sd=None,
+    level: float = 0.95,
+    rtol: float = uncertainty.DEFAULT_RTOL,
+    cond_warn: float = uncertainty.DEFAULT_COND_WARN,
+    max_rel_stderr: float | None = None,
+    data: Sequence[RegressionData] | None = None,
+    hold: str = "auto",
+    covariance: str = "auto",
+    block_s: float = DEFAULT_BLOCK_S,
+    friction: str = "rolling",
+    shared_friction: bool = False,
+    damping: str = "none",
+    delay=0.0,
+    delay_bounds=DELAY_BOUNDS,
+    zero_power=None,
+    efficiency: float = 1.0,
+) -> Estimate:
+    """Identify the base parameters of one robot from one or more recordings by least squares.
+
+    Args:
+        recordings: a :class:`mecjax.recording.Recording` or a sequence of them
+            (one robot: the same geometry and motors). Sample times may be
+            irregular and rows stale (:mod:`identification.differentiation`:
+            the motion is interpolated onto a uniform grid through the fresh
+            rows; rows inside stale gaps are left out and counted in
+            ``fit["recordings"][i]["rows_dropped"]``). The input may be
+            ``tau``, ``current`` or ``duty`` with ``voltage``
+            (:mod:`identification.actuation`): unknown motor constants (``null``
+            in the sidecar's ``motor``) are identified as the input parameters
+            ``k_i = G k_t eta`` [N m/A] (current), ``k_v = G k_t / R_a``
+            [N m/V] and ``b_emf = G^2 k_t k_e / R_a`` [N m s/rad] (duty),
+            bounded at 0, with the motor constants they determine given the
+            known ones (``k_t``, ``k_e``, ...). The torque scale is then
+            confounded with the mass scale: fix a mass (``{"m_pc": ...}``) or
+            give a motor constant, else ``ValueError``.
+        model: ``"rigid"`` or ``"paper"``.
+        fixed: known physical values, e.g. ``{"m_pc": 3.6}`` (see
+            :func:`~identification.base_parameters.resolve_fixed`).
+        spec: the zero-phase filter (default Butterworth, 5 Hz, order 4).
+        source: the motion group to differentiate (``"auto"``: phi, else phi_dot, else twist, else pose).
+        sign, slope: the friction sign of the model.
+        weighting: ``"ols"``, ``"per_recording"``, or a sequence of one weight per recording.
+        geometry: overrides of the recordings' geometry.
+        noise_sd: known torque noise sd [N m] (one number, or one per recording)
+            for the Cramer-Rao bound in ``extra``; the covariance itself always
+            uses the estimated noise.
+        level: confidence level of the intervals.
+        rtol, cond_warn: rank tolerance and ill-conditioning threshold (column-scaled).
+        max_rel_stderr: see :func:`~identification.base_parameters.physical_estimates`.
+        data: prepared :class:`RegressionData` instead of recordings (e.g.
+            from :func:`prepare_arrays` with exact derivatives); then
+            ``geometry`` is required (and ``delay``, ``zero_power`` do not apply).
+        hold: how the inputs were held between samples, see :func:`prepare`
+            (``"auto"``: each recording's own ``meta["hold"]``, else zero-order hold).
+        covariance: ``"cluster"`` (the cluster-robust sandwich over time
+            blocks of ``block_s`` seconds, robust to residuals correlated in
+            time: model error), ``"white"`` (the sandwich for white torque
+            noise through the filter), or ``"auto"`` (default): cluster-robust
+            when there are at least :data:`~identification.uncertainty.MIN_CLUSTERS`
+            blocks, else white.
+        block_s: the blocks' length [s] (default 1 s, the output-error segments').
+        friction: the friction law, one of :data:`mecjax.friction.FRICTION_FAMILIES`:
+            ``"rolling"`` (the paper's ``N f sgn(phi_dot_i)``), ``"coulomb"``
+            (per-wheel ``tau_c,i sgn(phi_dot_i)`` instead; ``f`` is then reported as
+            the equivalent rolling coefficient ``mean(tau_c) / N``) or
+            ``"coulomb-viscous"`` (also per-wheel viscous ``b_i phi_dot_i``). The
+            coefficients are linear, bounded at 0 and reported in ``parameters``
+            (``tau_c_1..4`` [N m], ``b_1..4`` [N m s/rad]). With a duty input
+            and unknown motor constants, viscous friction and the back-EMF
+            damping ``b_emf`` act through the same wheel speeds: only their
+            sum is determined on braking motors (reported as such).
+        shared_friction: one Coulomb (and viscous) coefficient for all wheels
+            (``tau_c``, ``b``) instead of one per wheel.
+        damping: ``"none"`` (default) or ``"body"``: the platform's body-frame
+            viscous damping ``D = diag(d_x, d_y, d_beta)`` (:mod:`mecjax.losses`),
+            linear, bounded at 0 and reported in ``parameters`` (``d_x``, ``d_y``
+            [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
+            sideways sliding or turning it competes with the rolling friction.
+        delay: the input delay [s] (the input acting at ``t`` is the one logged
+            at ``t - delay``; default 0), or ``"auto"``: estimated by profiling
+            the residual over ``delay_bounds`` (a grid of half the sample
+            interval, at most 41 points, then ``scipy.optimize.minimize_scalar``,
+            bounded, around the best point), with its standard error and
+            interval from the linearised regression at the optimum (the
+            delay's sensitivity column added to the regressor, same
+            covariance as the other parameters). Reported in
+            ``extra["delay"]`` (and ``parameters["delay"]`` unless it is 0 and fixed).
+        delay_bounds: ``(low, high)`` [s], the range ``delay="auto"`` searches.
+        zero_power: what the motor drivers do at zero duty, ``"brake"`` or
+            ``"coast"`` (one for all, or a sequence with one per recording;
+            ``None`` (default): each recording's ``motor["zero_power"]``, and
+            where that is not given both are fitted and the smaller residual
+            chosen, both residuals reported in ``fit["recordings"][i]["zero_power"]``).
+        efficiency: gearbox efficiency of current inputs (``tau = G k_t eta i``).
+
+    Returns:
+        :class:`~identification.result.Estimate` with ``method="ls"``.
+    """
+    common = dict(model=model, fixed=fixed, spec=spec, sign=sign, slope=slope, weighting=weighting,
+                  noise_sd=noise_sd, level=level, rtol=rtol, cond_warn=cond_warn, max_rel_stderr=max_rel_stderr,
+                  covariance=covariance, block_s=block_s, friction=friction, shared_friction=shared_friction,
+                  damping=damping)
+    if data is not None:
+        if (isinstance(delay, str) or delay != 0.0) or zero_power is not None:
+            raise ValueError("delay and zero_power apply to recordings, not to prepared data")
+        est = _fit_core(None, data=data, geometry=geometry, source=source, hold=hold, **common)
+        return est
+    if recordings is None:
+        raise ValueError("give recordings or prepared data")
+    recs = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
+    if not recs:
+        raise ValueError("give at least one recording")
+    geoms = [_geometry_of(r, geometry) for r in recs]
+    g = geoms[0]
+    for i, gi in enumerate(geoms[1:], start=1):
+        for key in g:
+            if not math.isclose(g[key], gi[key], rel_tol=1e-9):
+                raise ValueError(
+                    f"recording {i} has geometry {key} = {gi[key]}, recording 0 has {g[key]}: "
+                    "recordings fitted together must be of one robot"
+                )
+    _check_same_motors(recs)
+    spec = FilterSpec() if spec is None else spec
+    common["spec"] = spec
+    auto = isinstance(delay, str)
+    if auto and delay != "auto":
+        raise ValueError(f"delay must be a number of seconds or 'auto', got {delay!r}")
+    if not auto and not math.isfinite(float(delay)):
+        raise ValueError(f"delay must be a finite number of seconds or 'auto', got {delay!r}")
+    lo_d, hi_d = (float(x) for x in delay_bounds)
+    if auto and not (math.isfinite(lo_d) and math.isfinite(hi_d) and lo_d < hi_d):
+        raise ValueError(f"delay_bounds must be (low, high) seconds with low < high, got {delay_bounds!r}")
+    motions = [differentiation.wheel_motion(r, spec, source) for r in recs]
+    zp = _zero_power_choices(recs, zero_power)
+
+    def prepared(d, zps, extra_cols=None):
+        out = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
+                       name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
+                       damping=damping, delay=d, zero_power=zps[i] or "brake", efficiency=efficiency, motion=m)
+               for i, (r, m) in enumerate(zip(recs, motions))]
+        return out
+
+    def ss_of(d, zps):
+        return _fit_core(None, data=prepared(d, zps), geometry=g, **common).extra["residual_ss"]
+
+    d0 = lo_d if auto and not (lo_d <= 0.0 <= hi_d) else (0.0 if auto else float(delay))
+    chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d0, zps))
+    profile = None
+    if auto:
+        d_hat, profile = _profile_delay(lambda d: ss_of(d, chosen), recs, lo_d, hi_d)
+        chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d_hat, zps))
+    else:
+        d_hat = float(delay)
+    data_f = prepared(d_hat, chosen)
+    if auto:
+        est0 = _fit_core(None, data=data_f, geometry=g, **common)
+        data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
+    est = _fit_core(None, data=data_f, geometry=g, **common)
+    return _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
+
+
+def _check_same_motors(recs) -> None:
+    """Recordings of one robot have one set of motor constants."""
+    from . import actuation
+
+    first = None
+    for i, r in enumerate(recs):
+        if r.input_kind == "tau":
+            continue
+        m = {k: (r.motor or {}).get(k) for k in actuation.MOTOR_CONSTANTS}
+        if first is None:
+            first = (i, m)
+        elif m != first[1]:
+            raise ValueError(f"recording {i} has the motor constants {m}, recording {first[0]} has {first[1]}: "
+                             "recordings fitted together must be of one robot")
+
+
+def _zero_power_choices(recs, zero_power) -> list:
+    """Per recording: ``"brake"``, ``"coast"``, or ``None`` (to be chosen from the data)."""
+    from . import actuation
+
+    if zero_power is None:
+        return [(r.motor or {}).get("zero_power") for r in recs]
+    zps = [zero_power] * len(recs) if isinstance(zero_power, str) else list(zero_power)
+    if len(zps) != len(recs):
+        raise ValueError(f"zero_power must be one value or one per recording ({len(recs)}), got {zero_power!r}")
+    for z in zps:
+        if z is not None and z not in actuation.ZERO_POWER:
+            raise ValueError(f"zero_power must be 'brake', 'coast' or None, got {z!r}")
+    return zps
+
+
+def _choose_zero_power(recs, zps, ss_of) -> tuple[list, list]:
+    """Choose brake or coast for each duty recording that does not say, by the smaller residual."""
+    from . import actuation
+
+    chosen = [z or "brake" for z in zps]
+    report = []
+    for i, r in enumerate(recs):
+        if r.input_kind != "duty":
+            report.append(None)
+            continue
+        if zps[i] is not None:
+            report.append({"value": zps[i], "given": True})
+            continue
+        if not actuation.has_zero_duty(r):
+            report.append({"value": "brake", "given": False,
+                           "note": "the duty is never exactly 0, where brake and coast differ: not determined"})
+            continue
+        ss = {}
+        for mode in actuation.ZERO_POWER:
+            trial = list(chosen)
+            trial[i] = mode
+            ss[mode] = ss_of(trial)
+        best = min(ss, key=ss.get)
+        chosen[i] = best
+        report.append({"value": best, "given": False, "residual_ss": ss,
+                       "note": "chosen by the smaller least-squares residual"})
+    return chosen, report
+
+
+def _profile_delay(ss_of, recs, lo, hi) -> tuple[float, dict]:
+    """The delay minimising the residual: a grid over ``[lo, hi]``, then a bounded scalar search."""
+    from scipy.optimize import minimize_scalar
+
+    h = min(float(np.mean(np.diff(r.t))) for r in recs)
+    step = max(0.5 * h, (hi - lo) / 40.0)
+    grid = np.arange(lo, hi + 0.5 * step, step)
+    grid = grid[grid <= hi + 1e-12]
+    ss = np.array([ss_of(float(d)) for d in grid])
+    j = int(np.argmin(ss))
+    a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    res = minimize_scalar(ss_of, bounds=(a, b), method="bounded", options={"xatol": min(1e-4, 0.02 * step)})
+    d_hat = float(res.x) if res.fun <= ss[j] else float(grid[j])
+    return d_hat, {"delays": grid.tolist(), "residual_ss": ss.tolist(), "step": step}
+
+
+def _with_delay_column(data, prepared, d_hat, chosen, est0, recs) -> list:
+    """Prepared data with the delay's sensitivity column (the torque's derivative in the delay) added to ``U``.
+
+    Central differences at ``d_hat +- h/2`` (``h`` the grid spacing): the
+    held inputs' cell averages are piecewise linear in the delay.
+    """
+    p = {n: float(v) for n, v in zip(est0.extra["free"], est0.extra["z"])}
+    h = min(float(np.mean(np.diff(d.t))) for d in data) if data else 1e-3
+    eps = 0.5 * h
+    plus, minus = prepared(d_hat + eps, chosen), prepared(d_hat - eps, chosen)
+    out = []
+    for d, dp, dm in zip(data, plus, minus):
+        col = dp.y - dm.y
+        col_raw = dp.y_raw - dm.y_raw
+        for j, n in enumerate(d.input_names):
+            col = col + p.get(n, 0.0) * (dp.U[..., j] - dm.U[..., j])
+            col_raw = col_raw + p.get(n, 0.0) * (dp.U_raw[..., j] - dm.U_raw[..., j])
+        col, col_raw = col / (2 * eps), col_raw / (2 * eps)
+        U = col[..., None] if d.U is None else np.concatenate([d.U, col[..., None]], axis=2)
+        U_raw = col_raw[..., None] if d.U_raw is None else np.concatenate([d.U_raw, col_raw[..., None]], axis=2)
+        out.append(dataclasses.replace(d, U=U, U_raw=U_raw, input_names=tuple(d.input_names) + ("delay",)))
+    return out
+
+
+def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, friction) -> Estimate:
+    """Attach the delay, zero power, input and stale-row reports and the derived motor constants."""
+    from . import actuation
+
+    free = list(est.extra["free"])
+    z, cov = np.asarray(est.extra["z"]), np.asarray(est.extra["cov_z"])
+    dof = est.extra.get("dof")
+    q = uncertainty.quantile(level, dof)
+    if auto and "delay" in free:
+        j = free.index("delay")
+        value = d_hat + float(z[j])
+        se = math.sqrt(max(float(cov[j, j]), 0.0))
+        delay = {"value": value, "stderr": se, "ci95": [value - q * se, value + q * se], "fixed": False,
+                 "method": "profile of the residual over the delay, refined by a bounded scalar search; interval "
+                           "from the linearised regression (delay sensitivity column)",
+                 "bounds": list(bounds), "profile": profile}
+        if not (bounds[0] < d_hat < bounds[1]) or abs(d_hat - bounds[0]) < 1e-9 or abs(d_hat - bounds[1]) < 1e-9:
+            est.warnings.append(f"the delay estimate {d_hat:.4g} s is at the end of the range searched {bounds}: "
+                                "widen delay_bounds")
+    else:
+        delay = {"value": d_hat, "stderr": 0.0, "ci95": [d_hat, d_hat], "fixed": True}
+    est.extra["delay"] = delay
+    if auto or d_hat != 0.0:
+        est.parameters["delay"] = ParameterEstimate(
+            delay["value"], delay["stderr"], tuple(delay["ci95"]), True, fixed=not auto,
+            note="input delay: the input acting at t is the one logged at t - delay")
+    # derived motor constants, by the delta method
+    acts = [actuation.actuation(r.input_kind, r.motor, d.info.get("input", {}).get("efficiency", 1.0))
+            for r, d in zip(recs, data)]
+    done = set()
+    for act in acts:
+        if not act.names or act.kind in done:
+            continue
+        done.add(act.kind)
+        idx = [free.index(n) for n in act.names]
+
+        def derived(zz, act=act, idx=idx):
+            return actuation.derived_constants(act, {n: zz[j] for n, j in zip(act.names, idx)})
+
+        zj = jnp.asarray(z)
+        vals = derived(zj)
+        for name, v in vals.items():
+            grad = np.asarray(jax.grad(lambda zz, name=name: derived(zz)[name])(zj))
+            v = float(v)
+            ok = all(est.parameters[n].identifiable for n in act.names if n in est.parameters)
+            se = math.sqrt(max(float(grad @ cov @ grad), 0.0))
+            est.parameters[name] = ParameterEstimate(
+                v if ok else math.nan, se if ok else math.nan,
+                (max(v - q * se, 0.0), v + q * se) if ok else (math.nan, math.nan), ok,
+                note=f"motor constant from {', '.join(act.names)} and the known constants")
+    if "b_emf" in free and friction == "coulomb-viscous":
+        est.warnings.append(
+            "viscous friction b and the back-EMF damping b_emf both act through the wheel speeds: on braking motors "
+            "only their sum is determined (give the motor constants, or fit friction='coulomb')")
+    # per-recording reports
+    for i, (d, rep) in enumerate(zip(data, est.fit["recordings"])):
+        rep.update({k: v for k, v in d.info.items() if k != "zero_power"})
+        rep["rows_dropped"] = int(d.rows_dropped)
+        if zp_report[i] is not None:
+            zr = dict(zp_report[i])
+            if "residual_ss" in zr:
+                n = max(sum(dd.y.size for dd in data), 1)  # the joint fit's rows
+                zr["residual_rms"] = {m: math.sqrt(v / n) for m, v in zr.pop("residual_ss").items()}
+            rep["zero_power"] = zr
+        if d.info.get("stale_rows"):
+            est.warnings.append(f"recording {i}: {d.info['stale_rows']} stale rows (motion repeated while the inputs "
+                                f"changed) treated as missing: {d.rows_dropped} regression rows left out")
+    est.fit["delay"] = {k: v for k, v in delay.items() if k != "profile"}
+    return est
+
+
+def as_torque_recording(recording, estimate: Estimate, *, spec: FilterSpec | None = None, source: str = "auto"):
+    """A current or duty recording as the torque recording the fitted motor model makes of it.
+
+    For the torque-input tools (``identification.validation``, the replay of
+    recorded inputs): the inputs, held and delayed by the estimate's delay,
+    through the motor model with the known and identified constants
+    (``k_i``, ``k_v``, ``b_emf``), the back-EMF from the differentiated wheel
+    speeds, on the uniform grid of
+    :func:`~identification.differentiation.wheel_motion` (motion groups
+    interpolated there through the fresh rows). Replaying these torques open
+    loop loses the motor's back-EMF feedback: a stand-in until the replay
+    takes the motor in the loop.
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording` with a ``current`` or ``duty`` input
+            (a ``tau`` one is returned as it is).
+        estimate: the least-squares :class:`~identification.result.Estimate`.
+        spec, source: the differentiation (default: the fit's filter).
+
+    Returns:
+        A :class:`mecjax.recording.Recording` with ``tau`` [N m] (zero-order hold) on the grid.
+    """
+    from mecjax.recording import Recording
+
+    from . import actuation
+
+    if recording.input_kind == "tau":
+        return recording
+    if spec is None:
+        f = (estimate.fit or {}).get("filter")
+        spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()
+    motion = differentiation.wheel_motion(recording, spec, source)
+    d = float(((estimate.extra or {}).get("delay") or {}).get("value", 0.0))
+    zp = (recording.motor or {}).get("zero_power") or "brake"
+    for rep in (estimate.fit or {}).get("recordings", []):
+        if rep.get("input", {}).get("kind") == "duty" and isinstance(rep.get("zero_power"), dict):
+            zp = rep["zero_power"]["value"]
+            break
+    act = actuation.actuation(recording.input_kind, recording.motor)
+    vals = {**act.known}
+    for n in act.names:
+        pe = estimate.parameters.get(n)
+        if pe is None or not math.isfinite(pe.value):
+            raise ValueError(f"the estimate has no value for {n}, which the recording's motor model needs")
+        vals[n] = pe.value
+    if act.ratio is not None:
+        vals["b_emf"] = act.ratio * vals["k_v"]
+    s = np.clip(np.searchsorted(recording.t, motion.t - d, side="right") - 1, 0, recording.n - 1)
+    if act.kind == "current":
+        tau = vals["k_i"] * np.asarray(recording.current)[s]
+    else:
+        u = np.asarray(recording.duty)[s]
+        tau = vals["k_v"] * u * np.asarray(recording.voltage)[s][:, None] - vals["b_emf"] * motion.phi_dot
+        if zp == "coast":
+            tau = np.where(u == 0, 0.0, tau)
+    groups, _ = differentiation.resample_motion(recording, motion.t, motion.stale) if motion.resampled else (
+        {g: getattr(recording, g) for g in ("phi", "phi_dot", "pose", "twist") if getattr(recording, g) is not None},
+        None)
+    return Recording(motion.t, tau=tau, **groups, geometry=recording.geometry,
+                     meta={**(recording.meta or {}), "hold": "zoh"}, source=recording.source)

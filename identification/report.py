@@ -113,7 +113,9 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
         flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
         if pe.bound_active:
             flag += " (at bound)"
-        unit = {"d_x": "N s/m", "d_y": "N s/m", "d_beta": "N m s/rad"}.get(
+        from .actuation import UNITS as _INPUT_UNITS
+
+        unit = {"d_x": "N s/m", "d_y": "N s/m", "d_beta": "N m s/rad", **_INPUT_UNITS}.get(
             name, "N m s/rad" if name.startswith("b") else "N m")
         lines.append(f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}" + ("" if not truth else " " * 23)
                      + f"  [{unit}]")
@@ -187,6 +189,8 @@ def result_dict(estimate: Estimate, *, validation: dict | None = None, recording
         "trace": estimate.trace,
         "warnings": list(estimate.warnings),
     }
+    if "delay" in (estimate.extra or {}):  # least squares: the input delay [s] (identification.least_squares)
+        out["delay"] = estimate.extra["delay"]
     if validation is not None:
         out["validation"] = validation
     return jsonable(out)

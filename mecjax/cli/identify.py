@@ -82,8 +82,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="zero-phase low-pass cut-off for least squares [Hz] (default: 5)")
     p.add_argument("--filter", choices=("butterworth", "savgol", "none"), default="butterworth",
                    help="zero-phase filter for least squares (default: butterworth)")
-    p.add_argument("--motion", choices=("auto", "phi", "phi_dot", "pose"), default="auto",
-                   help="motion group least squares differentiates (default: phi, else phi_dot, else pose)")
+    p.add_argument("--motion", choices=("auto", "phi", "phi_dot", "twist", "pose"), default="auto",
+                   help="motion group least squares differentiates (default: phi, else phi_dot, else twist, else pose)")
+    p.add_argument("--delay", default="0", metavar="SECONDS|auto",
+                   help="least squares: the input delay [s] (the input acting at t is the one logged at t - delay), "
+                        "or auto: estimated with its interval from 0 to 0.2 s (default: 0)")
     p.add_argument("--segments", type=int, default=None, metavar="N",
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
@@ -118,8 +121,6 @@ def _load(paths, overrides, map_file=None):
         missing = [k for k in ("R", "r", "s_x", "s_y") if k not in rec.geometry]
         if missing:
             raise ValueError(f"{path}: the geometry lacks {', '.join(missing)} (add it to the sidecar or pass the flags)")
-        if not rec.is_uniform():
-            raise ValueError(f"{path}: the samples are not uniformly spaced in t; resample the recording first")
         recs.append(rec)
     return recs
 
@@ -155,17 +156,38 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
 
     method = method or args.method
     fixed = parse_fixed(args.fix)
+    if method != "ls":
+        for r in recs:
+            if not r.is_uniform():
+                raise ValueError(f"{r.source or 'a recording'}: output error needs uniformly spaced samples; least "
+                                 "squares (--method ls) takes irregular ones")
     friction = getattr(args, "friction", "rolling")
     if method == "ls":
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
         return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion,
                                                friction=friction,
                                                shared_friction=getattr(args, "shared_friction", False),
-                                               damping=getattr(args, "damping", "none"))
+                                               damping=getattr(args, "damping", "none"),
+                                               delay=parse_delay(getattr(args, "delay", "0")))
     from identification.output_error import fit_output_error
 
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
                             max_iter=args.max_iter, progress=progress)
+
+
+def parse_delay(text) -> float | str:
+    """``--delay``: a number of seconds, or ``"auto"``; :class:`~mecjax.outputs.UsageError` otherwise."""
+    if isinstance(text, (int, float)):
+        return float(text)
+    if str(text).strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--delay {text}: expected a number of seconds (e.g. 0.02) or 'auto'") from None
+    if not math.isfinite(value):
+        raise UsageError(f"--delay {text}: expected a finite number of seconds (e.g. 0.02) or 'auto'")
+    return value
 
 
 def physical_warnings(est) -> list[str]:
@@ -199,6 +221,11 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
     """
     from identification import report, validation
 
+    if est.method == "ls":  # current and duty inputs: the torques of the fitted motor model
+        from identification.least_squares import as_torque_recording
+
+        recs = [as_torque_recording(r, est, spec=spec) for r in recs]
+        validate = [as_torque_recording(r, est, spec=spec) for r in validate]
     prediction, series = [], []
     with stages.stage("predicting the fitted recordings"):
         for path, rec in zip(paths, recs):
@@ -277,7 +304,7 @@ def run(args) -> int:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
             ``validate`` (a list), ``out``, ``overwrite``, ``cutoff`` [Hz],
-            ``filter``, ``motion``, ``segments``, ``max_iter``, ``no_figures``,
+            ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``no_figures``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
 
@@ -304,6 +331,8 @@ def run(args) -> int:
     per_method = 2 + bool(args.validate) + (not args.no_figures)
     stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
+    if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
+        raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
     out = Path(args.out)
     figures = [] if args.no_figures else figure_names(len(args.recordings), len(args.validate))
     prefix = {m: (f"{m}/" if len(methods) > 1 else "") for m in methods}
