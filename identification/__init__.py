@@ -19,8 +19,8 @@ compute in float64, so call ``jax.config.update("jax_enable_x64", True)``
 first (the ``mecjax identify`` command does).
 """
 
-from . import (adequacy, base_parameters, differentiation, identifiability, least_squares, lumped, regressor,
-               uncertainty, validation)
+from . import (actuation, adequacy, base_parameters, differentiation, identifiability, least_squares, lumped,
+               regressor, uncertainty, validation)
 from .base_parameters import PAPER, RIGID, BaseParameters, parse_fixed, resolve_fixed
 from .differentiation import FilterSpec
 from .least_squares import fit_least_squares
@@ -42,6 +42,7 @@ __all__ = [
     "validate",
     "parse_fixed",
     "resolve_fixed",
+    "actuation",
     "adequacy",
     "base_parameters",
     "lumped",

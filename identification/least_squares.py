@@ -250,6 +250,35 @@ def prepare(
     return dataclasses.replace(data, info=info)
 
 
+def _with_inputs(data: RegressionData, recording, motion, model, spec, delay, zero_power, efficiency) -> RegressionData:
+    """``data`` (from :func:`prepare` with ``motion``) with its input rows redone for another delay and zero power."""
+    from . import actuation
+
+    delay = float(delay)
+    hold = data.info["hold"]
+    act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
+    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
+    fs = 1.0 / float(np.mean(np.diff(motion.t)))
+    if act.kind != "tau" and spec.method != "none":  # as in prepare
+        terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}
+    known, cols = actuation.torque_columns(act, terms)
+    y_raw = regressor.target(model, known)
+    U_raw = (np.stack([regressor.target(model, cols[..., j]) for j in range(cols.shape[2])], axis=-1)
+             if act.names else None)
+    if spec.method != "none":
+        y = differentiation.lowpass(y_raw, fs, spec)
+        U = None if U_raw is None else differentiation.lowpass(U_raw, fs, spec)
+    else:
+        y, U = y_raw, U_raw
+    k = data.keep
+    info = {**data.info, "delay": delay}
+    if act.kind == "duty":
+        info["zero_power"] = zero_power
+    return dataclasses.replace(data, y=y[k], y_raw=y_raw[k], U=None if U is None else U[k],
+                               U_raw=None if U_raw is None else U_raw[k], input_names=act.names if U is not None else (),
+                               info=info)
+
+
 def centre_held_torques(tau) -> np.ndarray:
     """Zero-order-hold torque samples (N, 4) re-centred on the sample times [N m].
 
@@ -1070,12 +1099,14 @@ def fit_least_squares(
     motions = [differentiation.wheel_motion(r, spec, source) for r in recs]
     zp = _zero_power_choices(recs, zero_power)
 
-    def prepared(d, zps, extra_cols=None):
-        out = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
-                       name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
-                       damping=damping, delay=d, zero_power=zps[i] or "brake", efficiency=efficiency, motion=m)
-               for i, (r, m) in enumerate(zip(recs, motions))]
-        return out
+    base = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
+                    name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
+                    damping=damping, delay=0.0, efficiency=efficiency, motion=m)
+            for i, (r, m) in enumerate(zip(recs, motions))]
+
+    def prepared(d, zps):  # the motion's rows are the same at every delay and zero power: redo the inputs only
+        return [_with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency)
+                for i, (b_, r, m) in enumerate(zip(base, recs, motions))]
 
     def ss_of(d, zps):
         return _fit_core(None, data=prepared(d, zps), geometry=g, **common).extra["residual_ss"]
@@ -1260,7 +1291,7 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
                 n = max(sum(dd.y.size for dd in data), 1)  # the joint fit's rows
                 zr["residual_rms"] = {m: math.sqrt(v / n) for m, v in zr.pop("residual_ss").items()}
             rep["zero_power"] = zr
-        if d.info.get("stale_rows"):
+        if d.info.get("stale_rows") and d.rows_dropped:  # (stale rows in the trimmed ends change nothing)
             est.warnings.append(f"recording {i}: {d.info['stale_rows']} stale rows (motion repeated while the inputs "
                                 f"changed) treated as missing: {d.rows_dropped} regression rows left out")
     est.fit["delay"] = {k: v for k, v in delay.items() if k != "profile"}

@@ -208,22 +208,22 @@ def test_competition_preset_and_its_motor_in_the_sidecar(tmp_path):
 
 
 def test_estimators_refuse_an_odometry_twist_only_recording_by_name():
-    """``groups`` stays the groups the estimators read (phi, phi_dot, pose), so a torque
-    recording with only the new twist group is refused as having no motion, not fitted on nothing."""
-    from identification import fit_least_squares
+    """``groups`` stays the groups output error reads (phi, phi_dot, pose), so a torque
+    recording with only the new twist group is refused by it as having no motion, not fitted on nothing;
+    least squares differentiates the twist (tests/test_ls_actuators.py)."""
+    from identification import differentiation
     from identification.output_error import fit_output_error
 
     rec = odometry_log(duty=None, voltage=None, tau=np.ones((40, 4)), pose=None, t=np.arange(40) * 0.02)
     assert rec.groups == () and rec.motion_groups == ("twist", "yaw_rate")
-    with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
-        fit_least_squares([rec])
+    assert differentiation.wheel_motion(rec).source == "twist"
     with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
         fit_output_error([rec])
 
 
 def test_estimators_refuse_a_duty_recording_by_its_input_kind():
-    """Both estimators ask the recording for its torque hold first; a duty recording has none."""
-    from identification import fit_least_squares
+    """Output error asks the recording for its torque hold first; a duty recording has none (least squares
+    takes duty inputs through the motor model: tests/test_ls_actuators.py)."""
     from identification.output_error import fit_output_error
 
     rec = odometry_log(t=np.arange(40) * 0.02, phi=np.zeros((40, 4)))
@@ -231,7 +231,5 @@ def test_estimators_refuse_a_duty_recording_by_its_input_kind():
                r"this recording's input is duty with voltage .*need an actuator model")
     with pytest.raises(ValueError, match=pattern):
         rec.torque_hold
-    with pytest.raises(ValueError, match=pattern):
-        fit_least_squares([rec])
     with pytest.raises(ValueError, match=pattern):
         fit_output_error([rec])
