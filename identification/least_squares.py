@@ -1182,8 +1182,10 @@ def _choose_zero_power(recs, zps, ss_of) -> tuple[list, list]:
             ss[mode] = ss_of(trial)
         best = min(ss, key=ss.get)
         chosen[i] = best
+        close = abs(ss["brake"] - ss["coast"]) <= 0.01 * max(ss.values())
         report.append({"value": best, "given": False, "residual_ss": ss,
-                       "note": "chosen by the smaller least-squares residual"})
+                       "note": ("brake and coast fit the data equally well (residuals within 1 %): not determined"
+                                if close else "chosen by the smaller least-squares residual")})
     return chosen, report
 
 
@@ -1280,7 +1282,9 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
     if "b_emf" in free and friction == "coulomb-viscous":
         est.warnings.append(
             "viscous friction b and the back-EMF damping b_emf both act through the wheel speeds: on braking motors "
-            "only their sum is determined (give the motor constants, or fit friction='coulomb')")
+            "only their sum is determined, and braking is the same as coasting with the viscous friction b_emf added, "
+            "so zero_power is not determined either (give the motor constants or zero_power, or fit "
+            "friction='coulomb')")
     # per-recording reports
     for i, (d, rep) in enumerate(zip(data, est.fit["recordings"])):
         rep.update({k: v for k, v in d.info.items() if k != "zero_power"})

@@ -167,8 +167,12 @@ def test_viscous_friction_competes_with_back_emf():
     rec, truth = actuated_logs.log(1, duration=10.0, motor_known=False, rate=100.0, stale=0.0)
     est = fit_least_squares(rec, delay=0.02, fixed={"m_pc": truth["m_pc"]}, friction="coulomb-viscous",
                             shared_friction=True)
-    assert any("only their sum" in w for w in est.warnings)
+    assert any("only their sum" in w and "zero_power is not determined" in w for w in est.warnings)
+    # the truth brakes (b_emf = 0.071, no viscous friction); coasting with b = b_emf explains it as well
+    b, b_emf = est.parameters["b"].value, est.parameters["b_emf"].value
+    assert abs((b + b_emf) / truth["b_emf"] - 1.0) < 0.1
     assert not (est.parameters["b_emf"].identifiable and est.parameters["b"].identifiable)
+    assert "not determined" in est.fit["recordings"][0]["zero_power"]["note"]
 
 
 def test_cli_delay_auto_writes_the_delay(tmp_path, duty_log):
