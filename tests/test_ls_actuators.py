@@ -188,3 +188,27 @@ def test_cli_delay_auto_writes_the_delay(tmp_path, duty_log):
     assert abs(r["delay"]["value"] - 0.02) < 0.002 and not r["delay"]["fixed"]
     assert r["parameters"]["delay"]["ci95"][0] < 0.02 < r["parameters"]["delay"]["ci95"][1]
     assert main(["identify", str(tmp_path / "duty.npz"), "--delay", "soon", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_as_torque_recording_is_the_motor_model():
+    import jax
+    import jax.numpy as jnp
+
+    import mecjax
+    from mecjax import actuators
+    from mecjax.params import MotorParams
+
+    rec, truth = actuated_logs.log(9, duration=10.0, jitter=0.0, stale=0.0, delay=0.02)
+    est = fit_least_squares(rec, delay=0.02)
+    tr = least_squares.as_torque_recording(rec, est)
+    assert tr.input_kind == "tau" and tr.meta["hold"] == "zoh" and np.array_equal(tr.t, rec.t)
+    # the DC motor's torque at the true wheel speeds, with the duty logged 20 ms (= 0.5 sample) earlier
+    p = mecjax.RobotParams.competition()
+    m = MotorParams.gobilda_5203_312rpm()
+    motor = actuators.DCMotor(G=m.gear_ratio, k_t=m.k_t, k_e=m.k_e, R_a=m.resistance, V=12.0)
+    w = jax.vmap(lambda v: mecjax.kinematics.inverse(p, v))(jnp.asarray(rec.twist))
+    k = np.clip(np.searchsorted(rec.t, rec.t - 0.02, side="right") - 1, 0, rec.n - 1)
+    hand = np.asarray(jax.vmap(motor.torque)(jnp.asarray(rec.duty[k]), w))
+    inner = slice(40, -40)
+    err = np.sqrt(np.mean((tr.tau - hand)[inner] ** 2)) / np.sqrt(np.mean(hand[inner] ** 2))
+    assert err < 0.05  # the back-EMF from the filtered speeds
