@@ -566,8 +566,13 @@ def _fit_core(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    ss_only: bool = False,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
+
+    (The work of :func:`fit_least_squares` once the data are prepared; with
+    ``ss_only`` it returns only the weighted residual sum of squares, a float:
+    for the delay profile and the zero-power choice.)
 
     Args:
         recordings: a :class:`mecjax.recording.Recording` or a sequence of them
@@ -772,6 +777,8 @@ def _fit_core(
         residuals = [bi - a @ z for a, bi in zip(A, b)]
         ss = np.array([float(np.sum(r * r)) for r in residuals])
         sigma2_i = ss / (n_eff - dof_share)
+    if ss_only:
+        return float(np.sum(w * ss))
     # pooled variance of a row of unit weight, and the white-noise sandwich covariance
     dof_total = float(n_eff.sum() - cond.rank)
     sigma2 = float(np.sum(w * ss) / dof_total)
@@ -1109,7 +1116,7 @@ def fit_least_squares(
                 for i, (b_, r, m) in enumerate(zip(base, recs, motions))]
 
     def ss_of(d, zps):
-        return _fit_core(None, data=prepared(d, zps), geometry=g, **common).extra["residual_ss"]
+        return _fit_core(None, data=prepared(d, zps), geometry=g, ss_only=True, **common)
 
     d0 = lo_d if auto and not (lo_d <= 0.0 <= hi_d) else (0.0 if auto else float(delay))
     chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d0, zps))

@@ -65,7 +65,7 @@ def test_actuation_cases_and_derived_constants():
     assert math.isclose(actuation.derived_constants(cur, {"k_i": G * kt * 0.9})["k_t"], kt)
     assert actuation.actuation("current", {"gear_ratio": G, "k_t": kt}, 0.9).known == {"k_i": pytest.approx(G * kt * 0.9)}
     # coast: no back-EMF torque over the zero-duty part of a cell
-    rec, _ = actuated_logs.log(9, duration=2.0, stale=0.0, jitter=0.0, rate=50.0, delay=0.0)
+    rec, _ = actuated_logs.log(9, duration=10.0, stale=0.0, jitter=0.0, rate=50.0, delay=0.0)
     grid = rec.t
     w = np.ones((grid.size, 4))
     coast = actuation.input_terms(rec, grid, w, zero_power="coast")["emf"]
