@@ -38,6 +38,8 @@ nav:
       - Batch simulation: examples/batch_simulation.ipynb
       - Identification walkthrough: examples/identification.ipynb
       - Trajectory optimisation: examples/trajectory_optimisation.ipynb
+      - Model-predictive control: examples/mpc.ipynb
+      - Policy learning: examples/policy_learning.ipynb
       - The paper's study: examples/paper_study.ipynb
   - Performance: performance.md
   - FAQ: faq.md

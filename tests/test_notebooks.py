@@ -52,7 +52,8 @@ def _page_text(page_html: str) -> str:
 
 def test_there_are_notebooks():
     names = {p.name for p in NOTEBOOKS}
-    for name in ("batch_simulation.ipynb", "identification.ipynb", "trajectory_optimisation.ipynb", "paper_study.ipynb"):
+    for name in ("batch_simulation.ipynb", "identification.ipynb", "trajectory_optimisation.ipynb", "paper_study.ipynb",
+                 "mpc.ipynb", "policy_learning.ipynb"):
         assert name in names
 
 
