@@ -78,3 +78,14 @@ def test_sphinx_roles_are_rendered(site):
     assert not leftover, f"raw Sphinx roles in {leftover}"
     html = (site / "api" / "rollout" / "index.html").read_text()
     assert 'href="../parameters/#mecjax.params.RobotParams"' in html
+
+
+def test_relative_sphinx_roles_become_code():
+    """A relative role (``:mod:`.options```) is shown as code, without the dot and without a link."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sphinx_roles", ROOT / "docs" / "hooks" / "sphinx_roles.py")
+    hook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hook)
+    out = hook.on_page_content("see :mod:<code>.options</code> and :func:<code>~mecjax.rollout</code>", None, None, None)
+    assert out == 'see <code>options</code> and <autoref identifier="mecjax.rollout" optional><code>rollout</code></autoref>'
