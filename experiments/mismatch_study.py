@@ -5,8 +5,8 @@ Both estimators, at default settings and with the rigid model
 ``identification.fit_output_error(rec, model="rigid")``), are run on:
 
 1. **MuJoCo** logs of the project's roller model (``experiments/mujoco_validation.py``:
-   12 passive ellipsoidal rollers per wheel, soft contacts, sprung wheels, 0.5 ms
-   steps), 1 kHz, torques held over each sample, four excitations
+   12 passive ellipsoidal rollers per wheel, soft contacts, sprung wheels, damped
+   roller bearings, 0.5 ms steps), 1 kHz, torques held over each sample, four excitations
    (:data:`MUJOCO_EXCITATIONS`), each one 60 s log cut into windows of 30 s
    and 10 s;
 2. the **rigid model plus one unmodelled effect** (:data:`FAMILIES`), 30 s of the
@@ -65,7 +65,6 @@ MUJOCO_EXCITATIONS = ("multisine", "translate_turn", "straight", "feedback")
 FAMILIES = ("none", "viscous", "delay", "lateral_gain", "ripple", "friction_per_wheel", "com_offset",
             "correlated_noise")
 RATE = 1000.0  # log rate [Hz]
-MJ_STEPS_PER_SAMPLE = 2  # MuJoCo steps of 0.5 ms per log sample
 OUTPUTS = ("mismatch_study.json", "mismatch_study.md", "mismatch_errors.png", "mismatch_coverage.png")
 RECORDINGS = "recordings"
 
@@ -171,7 +170,7 @@ def mujoco_log(sim, name, duration):
     """Drive the MuJoCo robot with one excitation.
 
     Args:
-        sim: a ``mujoco_validation.Sim`` (0.5 ms steps: :data:`MJ_STEPS_PER_SAMPLE` per sample).
+        sim: a ``mujoco_validation.Sim`` whose step divides the sample interval 1 / :data:`RATE`.
         name: one of :data:`MUJOCO_EXCITATIONS`.
         duration: length [s].
 
@@ -189,6 +188,9 @@ def mujoco_log(sim, name, duration):
     from mecjax.recording import Recording
 
     p = sim.params
+    steps = int(round(1.0 / (RATE * sim.dt)))
+    if steps < 1 or abs(steps * sim.dt * RATE - 1.0) > 1e-9:
+        raise ValueError(f"MuJoCo step {sim.dt} s does not divide the sample interval {1 / RATE} s")
     exc = _excitation(name, duration)
     n = int(round(duration * RATE))
     t = np.arange(n) / RATE
@@ -209,7 +211,7 @@ def mujoco_log(sim, name, duration):
             integral += e / RATE
             tau[k] = FEEDBACK_KP * e + FEEDBACK_KI * integral
         d.ctrl[:] = tau[k]
-        mujoco.mj_step(sim.model, d, MJ_STEPS_PER_SAMPLE)
+        mujoco.mj_step(sim.model, d, steps)
     geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
     meta = {"source": "MuJoCo roller model (experiments/mujoco_validation.py)", "excitation_name": name,
             "hold": "zoh", "sample_rate_hz": RATE, "truth_identification": mujoco_truth(sim),

@@ -22,7 +22,11 @@ The MJCF model is generated from :class:`mecjax.RobotParams` (:func:`mjcf`):
   torque to roll) centred at radius ``R`` with their axes at 45 degrees (at the contact: along
   ``(1, -1)`` for wheels 1 and 4, ``(1, 1)`` for 2 and 3, which is what the
   constraints (2.1)-(2.4) imply), envelope radius ``R + r``; only rollers
-  touch the floor.
+  touch the floor. Each roller turns on a hinge with a little bearing damping
+  (:data:`ROLLER_DAMPING`: a roller off the floor stops, as real ones do).
+  Finite rollers make the robot move sideways per wheel turn
+  :func:`roller_tilt_gain` (0.9885 at ``N = 12``) times as far as the ideal
+  wheel: geometry the paper's and the rigid model lack.
 
 First issue 3's example, coasting at 0.5 m/s while turning at 1 rad/s
 without torque or friction. Then the same torque histories drive MuJoCo, the
@@ -58,6 +62,23 @@ CASES = (
 # plane, for wheels 1..4: no slip along it gives rho phi_dot = w_x -+ w_y.
 ROLLER_DIRECTIONS = ((1.0, -1.0), (1.0, 1.0), (1.0, 1.0), (1.0, -1.0))
 WHEEL_SIGNS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+# Viscous friction of each roller's bearing [N m s]. Real roller bearings stop a
+# roller that leaves the floor; a frictionless one keeps the spin it had for
+# seconds (the 48 rollers then hold about 0.13 % of the kinetic energy, 10 times
+# more than with this damping) and meets the floor again with an arbitrary spin.
+# With it a free roller (5.5e-8 kg m^2 with its armature) stops in I / c = 55 ms,
+# well within the time it is off the floor, while in contact it resists with
+# about 1.4e-5 N m (1e-3 N at the contact, 0.3 % of the wheel's rolling
+# resistance N f / rho). Without it the logs are chaotic: a 1e-9 N m change of
+# the torques moves least squares' estimates on a 30 s log by 0.5 % (m_pc) to
+# 2 % (I_k) standard deviation (docs/identification_study.md, "Where the MuJoCo
+# bias comes from").
+ROLLER_DAMPING = 1e-6
+# The roller-floor contacts' solref (time constant [s], damping ratio): a fixed
+# time constant (before: twice the step, the same at the default 0.5 ms step),
+# so that a smaller --timestep is a convergence check of the same contact
+# model, not a stiffer one.
+CONTACT_SOLREF = (1e-3, 1.0)
 
 
 def _fmt(v):
@@ -121,6 +142,38 @@ def roller_semi_axis(R, r, n_rollers):
     return float(cands[int(np.argmin(levers))])
 
 
+def roller_tilt_gain(n_rollers):
+    """The lateral kinematic gain of a wheel with ``n_rollers`` discrete 45-degree rollers.
+
+    A roller that touches the floor at the wheel angle ``theta`` from its own
+    lowest position (``|theta| <= pi / N``) has its axis turned by ``theta``
+    about the wheel axis: ``(cos theta, +-1, -sin theta) / sqrt(2)`` instead of
+    ``(1, +-1, 0) / sqrt(2)``. No slip along that axis at the contact gives
+    ``rho phi_dot = u_x +- u_y / cos theta`` (``u`` the platform velocity at
+    the wheel's contact, ``u_y = v_y + beta_dot x_i``) instead of the ideal
+    wheel's ``u_x +- u_y`` (2.1)-(2.4). Over a roller passage the wheel angle
+    is uniform, so per wheel turn the robot moves sideways (and turns through
+    the ``s_x`` share of its yaw lever) ``1 / mean(1 / cos theta)`` as far as
+    the ideal wheel says:
+
+        g_y = (pi / N) / ln tan(pi / 4 + pi / (2 N))
+
+    (0.98851 at N = 12, 0.99714 at N = 24; 1 as N -> infinity). The forward
+    motion (``u_x``) is unaffected. This is geometry of any wheel with finite
+    rollers, not a numerical effect; the rigid and paper models assume g_y = 1.
+
+    Args:
+        n_rollers: rollers per wheel (N >= 2).
+
+    Returns:
+        g_y [-].
+    """
+    if n_rollers < 2:
+        raise ValueError(f"n_rollers must be at least 2, got {n_rollers}")
+    h = math.pi / n_rollers
+    return h / math.log(math.tan(math.pi / 4 + h / 2))
+
+
 def mjcf(
     params,
     n_rollers=12,
@@ -128,9 +181,17 @@ def mjcf(
     roller_mass=5e-4,
     mu=1.0,
     noslip=0,
-    roller_damping=0.0,
+    roller_damping=ROLLER_DAMPING,
     roller_armature=1e-8,
     suspension_deflection=1e-3,
+    contact_solref=CONTACT_SOLREF,
+    contact_solimp=(0.99, 0.999, 0.001),
+    integrator="implicitfast",
+    cone="elliptic",
+    impratio=10.0,
+    iterations=100,
+    tolerance=1e-8,
+    friction_solref=None,
 ) -> str:
     """The MJCF text of the robot for ``params`` (see the module docstring).
 
@@ -141,8 +202,19 @@ def mjcf(
         roller_mass: mass of one roller [kg] (taken out of ``m_k``).
         mu: roller-floor friction coefficient.
         noslip: MuJoCo's ``noslip_iterations``.
-        roller_damping, roller_armature: of the roller joints [N m s, kg m^2].
+        roller_damping, roller_armature: of the roller joints [N m s, kg m^2]
+            (see :data:`ROLLER_DAMPING`).
         suspension_deflection: static deflection of each wheel's vertical spring [m].
+        contact_solref, contact_solimp: MuJoCo's ``solref`` ``(time constant [s],
+            damping ratio)`` and ``solimp`` of the roller-floor contacts (see
+            :data:`CONTACT_SOLREF`); the time constant must be at least twice ``timestep``.
+        integrator, cone, impratio, iterations, tolerance: MuJoCo's options of those names.
+        friction_solref: ``solreffriction`` of the joints (the wheels' ``frictionloss``;
+            ``None``: MuJoCo's default).
+
+    Raises:
+        ValueError: for fewer than 6 rollers, too heavy rollers, or a contact time
+            constant under ``2 timestep`` (MuJoCo's stability limit).
     """
     import numpy as np
 
@@ -152,6 +224,9 @@ def mjcf(
     if n_rollers < 6:
         raise ValueError(f"n_rollers must be at least 6 for a closed envelope, got {n_rollers}")
     rho = R + r
+    if not contact_solref[0] >= 2 * timestep:
+        raise ValueError(f"contact_solref time constant {contact_solref[0]} s is under 2 x timestep ({2 * timestep} s)")
+    joint_default = "" if friction_solref is None else f'<joint solreffriction="{_fmt(friction_solref)}"/>'
     N_load = (m_p + 4 * m_k) * g / 4  # (3.47)
     N_f = N_load * float(params.f)
     # A stiff vertical suspension per wheel (1 mm static deflection, about 20 Hz,
@@ -198,8 +273,8 @@ def mjcf(
         )
     motors = "".join(f'<motor name="tau{i}" joint="wheel{i}" gear="1"/>' for i in range(1, 5))
     return f"""<mujoco model="mecanum (mecjax)">
-  <option timestep="{timestep}" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="{noslip}" gravity="0 0 {-g}"/>
-  <default><geom solref="{2 * timestep} 1" solimp="0.99 0.999 0.001"/></default>
+  <option timestep="{timestep}" integrator="{integrator}" cone="{cone}" impratio="{impratio}" noslip_iterations="{noslip}" iterations="{iterations}" tolerance="{tolerance}" gravity="0 0 {-g}"/>
+  <default><geom solref="{_fmt(contact_solref)}" solimp="{_fmt(contact_solimp)}"/>{joint_default}</default>
   <worldbody>
     <geom name="floor" type="plane" size="20 20 0.1" contype="0" conaffinity="1" condim="3" friction="{mu} 0.005 0.0001"/>
     <body name="platform" pos="0 0 {rho}">

@@ -99,3 +99,22 @@ def test_cli_refuses_its_own_existing_files(mv, tmp_path, capsys):
     assert mv.main(["--out", str(tmp_path), "--duration", "0.1"]) == 2
     assert "summary.json' exists; pass --overwrite" in capsys.readouterr().err
     assert (tmp_path / "keep.txt").read_text() == "mine" and (tmp_path / "summary.json").read_text() == "old"
+
+
+def test_lateral_gain_is_the_roller_tilt(mv):
+    """Coasting sideways (no friction), the MuJoCo robot moves sideways per wheel turn
+    ``roller_tilt_gain(12)`` = 0.9885 times as far as the ideal wheel's kinematics say
+    (the tilt of the contacting roller's axis, derived by hand in its docstring), while
+    forward motion per wheel turn is that of the ideal wheel."""
+    p = mecjax.RobotParams.paper()
+    assert mv.roller_tilt_gain(12) == pytest.approx(0.988511, abs=1e-6)
+    assert mv.roller_tilt_gain(10_000) == pytest.approx(1.0, abs=1e-7)
+    sim = mv.Sim(p.replace(f=0.0))
+    n = int(1.0 / sim.dt)
+    for axis, v in ((1, (0.0, 0.3, 0.0)), (0, (0.3, 0.0, 0.0))):
+        poses, _ = sim.run(np.zeros((n, 4)), v_world0=v)
+        phi = sim.data.qpos[sim.q_wheel] - sim._rest_qpos[sim.q_wheel]
+        ideal = np.asarray(kinematics.forward(p, jnp.asarray(phi)))  # body displacement the wheel turns imply
+        gain = (poses[-1, axis] - poses[0, axis]) / ideal[axis]
+        expect = mv.roller_tilt_gain(12) if axis == 1 else 1.0
+        assert gain == pytest.approx(expect, abs=1.5e-3), (axis, gain)
