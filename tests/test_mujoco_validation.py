@@ -76,10 +76,10 @@ def test_kinematic_directions_and_magnitudes(mv, sim):
 
 def test_rigid_model_is_closer_to_mujoco_while_turning(mv, tmp_path):
     # (the full script also runs the paper's line and the circle from rest;
-    # measured at 1 s: 1.1 mm and 1.4 cm, the same for both models)
+    # measured at 1 s: 2.5 mm and 1.4 cm, the same for both models)
     cases = ("coasting turn, no torque, no friction", "turn in motion, rigid-model torques")
     summary, results = mv.compute(duration=1.0, cases=cases)
-    # Issue 3's example: measured at 1 s, rigid 1.4 mm, paper 20 cm from MuJoCo.
+    # Issue 3's example: measured at 1 s, rigid 1.5 mm, paper 20 cm from MuJoCo.
     d = summary[cases[0]]["distance_from_mujoco"]
     assert d["rigid"]["final_position_m"] < 0.01
     assert d["rigid"]["final_position_m"] < 0.05 * d["paper"]["final_position_m"]
