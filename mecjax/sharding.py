@@ -30,7 +30,8 @@ instead, evaluated under ``jax.shard_map``.
 The results equal the single-device run: each robot is computed by the
 same operations, only on another device (``tests/test_sharding.py``
 checks it on 4 forced host devices against ``jax.vmap`` and against one
-batched :func:`mecjax.rollout`).
+batched :func:`mecjax.rollout`; ``tests/test_distributed.py`` on two
+processes joined by :func:`initialize_distributed` on localhost).
 
 On CPU, test with several host devices by setting, before JAX is imported,
 ``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
@@ -334,9 +335,13 @@ def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None, *, batched: bool 
         batched: whether ``fn`` takes a local batch (see ``fn``).
 
     Returns:
-        A jitted function ``shared -> sum_{i<n} fn(shared, batch_i)`` (a pytree
-        like ``fn``'s output, without the batch axis); the padded elements are
-        weighted by 0.
+        A function ``shared -> sum_{i<n} fn(shared, batch_i)`` (a pytree like
+        ``fn``'s output, without the batch axis), compiled once; the padded
+        elements are weighted by 0. It passes the sharded batch to its compiled
+        function as arguments. With several processes, call it (or
+        ``jax.grad`` of it) outside any ``jax.jit`` of your own: a jitted
+        function cannot close over an array that spans other processes'
+        devices (JAX refuses it), and the batch would be one.
     """
     mesh = batch_mesh() if mesh is None else mesh
     sharded, n = shard_batch(batch, mesh)
@@ -349,10 +354,10 @@ def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None, *, batched: bool 
     if not batched:
 
         @jax.jit
-        def total(shared):
-            return weighted_sum(weights, jax.vmap(fn, in_axes=(None, 0))(shared, sharded))
+        def total(shared, items, weights):
+            return weighted_sum(weights, jax.vmap(fn, in_axes=(None, 0))(shared, items))
 
-        return total
+        return functools.partial(_with_batch, total, sharded, weights)
 
     axis = mesh.axis_names[0]
     local_size = size // mesh.size
@@ -372,31 +377,74 @@ def prepare_sum(fn: Callable, batch, mesh: Mesh | None = None, *, batched: bool 
     # varying-axes check would reject; the output is all-reduced by psum.
     summed = jax.shard_map(local_sum, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec(axis), PartitionSpec(axis)),
                            out_specs=PartitionSpec(), check_vma=False)
-    return jax.jit(lambda shared: summed(shared, sharded, weights))
+    return functools.partial(_with_batch, jax.jit(summed), sharded, weights)
+
+
+def _with_batch(total, items, weights, shared):
+    """``total(shared, items, weights)``: the sharded batch goes in as arguments, never closed over
+    (a jitted function may not close over an array that spans other processes' devices)."""
+    return total(shared, items, weights)
 
 
 def initialize_distributed(coordinator_address: str | None = None, num_processes: int | None = None,
-                           process_id: int | None = None, **kwargs) -> dict:
-    """Join a multi-host JAX cluster: :func:`jax.distributed.initialize`, then report where we are.
+                           process_id: int | None = None, *, cpu_collectives: str | None = "gloo",
+                           **kwargs) -> dict:
+    """Join a multi-process JAX cluster: :func:`jax.distributed.initialize`, then report where we are.
 
-    Call it once per process, before any other JAX call. On SLURM, Open MPI
-    and Cloud TPU the arguments are detected automatically (call it without
+    Call it once per process, before any other JAX computation. On SLURM, Open
+    MPI and Cloud TPU the arguments are detected automatically (call it without
     arguments); elsewhere give the coordinator's ``host:port``, the number of
-    processes and this process's index. Afterwards :func:`batch_mesh` spans
-    the devices of all hosts, and :func:`sharded_vmap` / :func:`rollout_batch`
-    / :func:`prepare_sum` run unchanged across them (each process passes the
-    whole batch; each device computes its slice).
+    processes and this process's index (or set ``JAX_COORDINATOR_ADDRESS``).
+    Afterwards :func:`batch_mesh` spans the devices of all processes, and
+    :func:`sharded_vmap` / :func:`rollout_batch` / :func:`prepare_sum` run
+    unchanged across them: every process passes the whole batch (made the same
+    way, e.g. from one seed) and gets the whole result back; each device
+    computes its slice. ``docs/performance.md`` ("More than one process") shows
+    a cluster run.
+
+    On CPU the processes exchange data through a CPU collectives library;
+    ``cpu_collectives`` chooses it where JAX has none configured (older JAX
+    versions had none by default, and collectives across processes then fail).
 
     Args:
-        coordinator_address: ``"host:port"`` of process 0.
+        coordinator_address: ``"host:port"`` of process 0, reachable by every
+            process (default: detected, or ``JAX_COORDINATOR_ADDRESS``).
         num_processes: total number of processes.
         process_id: this process's index in ``0 .. num_processes - 1``.
-        **kwargs: passed on (e.g. ``local_device_ids``, ``initialization_timeout``).
+        cpu_collectives: ``"gloo"`` (TCP, no install needed), ``"mpi"``, or
+            ``None`` to leave JAX's setting (``jax_cpu_collectives_implementation``)
+            alone; set only where that setting is unset.
+        **kwargs: passed on to :func:`jax.distributed.initialize` (e.g.
+            ``local_device_ids``, ``initialization_timeout`` [s],
+            ``heartbeat_timeout_seconds``).
 
     Returns:
         ``{"process_id", "process_count", "local_devices", "global_devices"}``.
+
+    Raises:
+        ValueError: ``coordinator_address`` is not ``"host:port"``, or
+            ``num_processes``/``process_id`` are not integers with
+            ``0 <= process_id < num_processes``.
+        RuntimeError: the runtime is already initialized, or JAX has already
+            computed something in this process (JAX's own message).
     """
-    jax.distributed.initialize(coordinator_address=coordinator_address, num_processes=num_processes,
-                               process_id=process_id, **kwargs)
+    if coordinator_address is not None:
+        host, _, port = str(coordinator_address).rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"coordinator_address must be 'host:port' with a port in 1..65535, "
+                             f"got {coordinator_address!r}")
+    for name, value in (("num_processes", num_processes), ("process_id", process_id)):
+        if value is not None and (isinstance(value, bool) or int(value) != value):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+    if num_processes is not None and num_processes < 1:
+        raise ValueError(f"num_processes must be at least 1, got {num_processes}")
+    if process_id is not None and num_processes is not None and not 0 <= process_id < num_processes:
+        raise ValueError(f"process_id must be in 0 .. {num_processes - 1} (num_processes={num_processes}), "
+                         f"got {process_id}")
+    if cpu_collectives is not None and jax.config.jax_cpu_collectives_implementation is None:
+        jax.config.update("jax_cpu_collectives_implementation", cpu_collectives)
+    jax.distributed.initialize(coordinator_address=coordinator_address,
+                               num_processes=None if num_processes is None else int(num_processes),
+                               process_id=None if process_id is None else int(process_id), **kwargs)
     return dict(process_id=jax.process_index(), process_count=jax.process_count(),
                 local_devices=jax.local_device_count(), global_devices=jax.device_count())
