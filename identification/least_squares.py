@@ -82,6 +82,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mecjax.friction import DEFAULT_SLOPE
+from mecjax.friction import resolve as resolve_sign
 
 from . import differentiation, regressor, uncertainty
 from .base_parameters import (
@@ -195,7 +196,8 @@ def prepare(
         model: ``"rigid"`` or ``"paper"``.
         spec: the zero-phase filter (:class:`~identification.differentiation.FilterSpec`).
         source: motion source for :func:`~identification.differentiation.wheel_motion`.
-        sign, slope: the model's friction sign.
+        sign, slope: the model's friction sign (a string or a sign law, as in
+            :func:`fit_least_squares`).
         geometry: overrides of the recording's geometry.
         trim: samples left out at each end (default: the filter's start-up,
             :func:`~identification.differentiation.edge_samples`).
@@ -212,6 +214,7 @@ def prepare(
     from . import actuation
 
     g = _geometry_of(recording, geometry)
+    sign, slope = resolve_sign(sign, slope)
     if hold == "auto":
         if recording.input_kind == "tau":
             hold = recording.torque_hold
@@ -582,7 +585,8 @@ def _fit_core(
             :func:`~identification.base_parameters.resolve_fixed`).
         spec: the zero-phase filter (default Butterworth, 5 Hz, order 4).
         source: the motion group to differentiate (``"auto"``: phi, else phi_dot, else pose).
-        sign, slope: the friction sign of the model.
+        sign, slope: the friction sign of the model: ``"smooth"`` or ``"exact"``, or a
+            sign law (``mecjax.friction.SmoothSign(slope)``, ``ExactSign()``, your own).
         weighting: ``"ols"``, ``"per_recording"``, or a sequence of one weight per recording.
         geometry: overrides of the recordings' geometry.
         noise_sd: known torque noise sd [N m] (one number, or one per recording)
@@ -625,6 +629,7 @@ def _fit_core(
         warnings.warn("identification computes in float64: call jax.config.update('jax_enable_x64', True) first",
                       stacklevel=2)
     structure = base_parameters(model)
+    sign, slope = resolve_sign(sign, slope)
     fixed = resolve_fixed(fixed or {})
     spec = FilterSpec() if spec is None else spec
     if data is None:

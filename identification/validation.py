@@ -27,6 +27,7 @@ import numpy as np
 
 import mecjax
 from mecjax.friction import DEFAULT_SLOPE
+from mecjax.friction import resolve as resolve_sign
 
 from . import differentiation, least_squares
 from .base_parameters import base_parameters, params_from_physical
@@ -102,7 +103,8 @@ def validate(
         recording: the held-out :class:`mecjax.recording.Recording`.
         spec: the filter (default: the fit's, else Butterworth 5 Hz).
         source: motion source to differentiate.
-        sign, slope: friction sign (default: the fit's, else smooth, 10 s/rad).
+        sign, slope: friction sign, a string or a sign law such as
+            ``mecjax.friction.SmoothSign(slope)`` (default: the fit's, else smooth, 10 s/rad).
         method: integrator of the simulation.
         hold: how the torque samples are held between samples: ``"zoh"``
             (what a motor controller applies), ``"linear"``; default: the
@@ -118,8 +120,8 @@ def validate(
         when the fit does not determine the parameters a simulation needs).
     """
     extra = estimate.extra or {}
-    sign = sign or extra.get("sign", "smooth")
-    slope = float(extra.get("slope", DEFAULT_SLOPE) if slope is None else slope)
+    sign, slope = resolve_sign(extra.get("sign", "smooth") if sign is None else sign,
+                               float(extra.get("slope", DEFAULT_SLOPE) if slope is None else slope))
     if spec is None:
         f = (estimate.fit or {}).get("filter")
         spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from .friction import DEFAULT_SLOPE, rolling_friction_moment
+from .friction import resolve as resolve_sign
 from .kinematics import null_space_direction
 from .losses import loss_moments
 from .models import MODULES
@@ -81,13 +82,16 @@ def inverse_dynamics(
         phi_dot: (4,) wheel speeds [rad/s].
         phi_ddot: (4,) wheel accelerations [rad/s^2].
         model: ``"rigid"`` (the default) or ``"paper"``, or ``models.Rigid()`` / ``models.Paper()``.
-        sign: ``"smooth"`` (4.2, default) or ``"exact"``.
-        slope: slope of the smooth sign [s/rad] (paper: 10).
+        sign: ``"smooth"`` (4.2, default) or ``"exact"``, or a sign law
+            (``friction.SmoothSign(slope)``, ``friction.ExactSign()``, or your
+            own :class:`~mecjax.friction.AbstractSign`).
+        slope: slope of the smooth sign [s/rad] (paper: 10); a ``SmoothSign``'s own slope replaces it.
         null_space: rigid model only: the coefficient of ``n`` to add [N m].
 
     Returns:
         (4,) driving torques ``tau`` [N m].
     """
+    sign, slope = resolve_sign(sign, slope)
     if model == "paper":
         if not (isinstance(null_space, (int, float)) and null_space == 0):
             raise ValueError("null_space is a choice of the rigid model only; the paper's (3.28) is unique")
@@ -117,6 +121,7 @@ def forward_dynamics(
     Returns:
         (4,) wheel accelerations ``phi_ddot`` [rad/s^2].
     """
+    sign, slope = resolve_sign(sign, slope)
     return _model(model).forward_dynamics(params, phi_dot, tau, sign, slope)
 
 
@@ -135,6 +140,7 @@ def body_acceleration(params, v_body, tau, model="rigid", sign="smooth", slope=D
     Returns:
         (3,) ``[dv_x/dt, dv_y/dt, beta_ddot]`` [m/s^2, m/s^2, rad/s^2].
     """
+    sign, slope = resolve_sign(sign, slope)
     return _model(model).body_acceleration(params, v_body, tau, sign, slope)
 
 
@@ -152,6 +158,7 @@ def platform_acceleration_world(params, beta, v_world, tau, model="rigid", sign=
     Returns:
         (3,) ``[x_ddot, y_ddot, beta_ddot]`` [m/s^2, m/s^2, rad/s^2].
     """
+    sign, slope = resolve_sign(sign, slope)
     return _model(model).platform_acceleration_world(params, beta, v_world, tau, sign, slope)
 
 
@@ -187,6 +194,7 @@ def power(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
     Returns:
         A pair of scalars [W].
     """
+    sign, slope = resolve_sign(sign, slope)
     moments = rolling_friction_moment(params, phi_dot, sign, slope)
     if params.losses is not None:
         moments = moments + loss_moments(params, phi_dot, sign, slope)

@@ -47,6 +47,7 @@ import numpy as np
 from . import dynamics, kinematics
 from .controls import AbstractTimeControl
 from .friction import DEFAULT_SLOPE
+from .friction import resolve as resolve_sign
 from .params import RobotParams
 from .state import State
 
@@ -265,8 +266,10 @@ class FourierExcitation:
         Args:
             params: robot parameters.
             model: ``"rigid"`` or ``"paper"``.
-            sign: friction sign function, ``"smooth"`` or ``"exact"``.
-            slope: slope of the smooth sign [s/rad].
+            sign: friction sign function, ``"smooth"`` or ``"exact"``, or a sign law
+                (``friction.SmoothSign(slope)``, ``friction.ExactSign()``, your own
+                :class:`~mecjax.friction.AbstractSign`).
+            slope: slope of the smooth sign [s/rad] (a ``SmoothSign``'s own slope replaces it).
 
         Returns:
             :class:`ExcitationTorques`, ``tau(t) -> (4,)`` [N m] for a scalar ``t`` [s].
@@ -280,12 +283,14 @@ class FourierExcitation:
             params: robot parameters.
             t: (M,) times [s].
             model: ``"rigid"`` or ``"paper"`` (the paper's eq. (3.28)).
-            sign, slope: friction sign function and its slope [s/rad].
+            sign, slope: friction sign function (a string or a sign law, as in
+                :meth:`torques`) and its slope [s/rad].
 
         Returns:
             (M, 4) wheel torques [N m], wheels 1..4 = front-left, front-right,
             rear-left, rear-right.
         """
+        sign, slope = resolve_sign(sign, slope)
         return _torque_samples(self, params, jnp.asarray(t), model, sign, slope)
 
     # ------------------------------------------------------------------
@@ -360,6 +365,14 @@ class ExcitationTorques(AbstractTimeControl):
     model: str = eqx.field(static=True, default="rigid")
     sign: str = eqx.field(static=True, default="smooth")
     slope: Any = DEFAULT_SLOPE
+
+    def __init__(self, excitation: FourierExcitation, params: RobotParams, model="rigid", sign="smooth",
+                 slope=DEFAULT_SLOPE):
+        self.excitation = excitation
+        self.params = params
+        self.model = model
+        # a sign law's own slope becomes traced data, the law its static alias
+        self.sign, self.slope = resolve_sign(sign, slope)
 
     def __call__(self, t):
         phi_dot, phi_ddot = self.excitation.wheel_motion(self.params, t)
@@ -747,7 +760,8 @@ def excitation_torques(
         exc: the excitation.
         model: ``"rigid"`` or ``"paper"``.
         t: sample times (M,) [s], or ``None``.
-        sign, slope: friction sign and slope [s/rad].
+        sign, slope: friction sign (a string or a sign law, as in
+            :meth:`FourierExcitation.torques`) and slope [s/rad].
 
     Returns:
         With ``t``: torque samples (M, 4) [N m]; without: the function

@@ -71,6 +71,17 @@ def resolve(sign, slope=DEFAULT_SLOPE):
     raise ValueError(f"sign must be one of {SIGNS} or a friction.AbstractSign, got {sign!r}")
 
 
+def name_of(sign) -> str:
+    """A sign law's name for metadata and reports: its alias (``"smooth"``, ``"exact"``), or
+    ``repr`` of a law of your own (e.g. ``"Logistic()"``).
+
+    Raises:
+        ValueError: as :func:`resolve`.
+    """
+    sign, _ = resolve(sign)
+    return sign if isinstance(sign, str) else repr(sign)
+
+
 def bipolar_sigmoid(x: jax.Array, slope=DEFAULT_SLOPE) -> jax.Array:
     """Bipolar sigmoid (4.2): ``2 / (1 + exp(-slope x)) - 1``.
 
@@ -116,7 +127,8 @@ def rolling_friction_moment(
     Args:
         params: robot parameters (``N = m_pc g / 4``, ``f``).
         phi_dot: (4,) wheel speeds [rad/s].
-        sign: ``"smooth"`` (4.2) or ``"exact"``.
+        sign: ``"smooth"`` (4.2) or ``"exact"``, or an :class:`AbstractSign`
+            (:class:`SmoothSign`, :class:`ExactSign` or your own; then ``slope`` is unused).
         slope: slope of the smooth sign [s/rad].
 
     Returns:

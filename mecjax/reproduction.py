@@ -54,9 +54,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import integrators, kinematics, trajectories
-from .friction import DEFAULT_SLOPE, SIGNS
-from .params import RobotParams, check_model
 from .fixed_step import rollout
+from .friction import DEFAULT_SLOPE
+from .friction import name_of as sign_name
+from .friction import resolve as resolve_sign
+from .params import RobotParams, check_model
 from .state import State, Trajectory
 
 HOLDS = ("function", "linear", "zoh")
@@ -171,7 +173,8 @@ def compute(
             ``"zoh"`` (samples ``tau(k dt)`` with that hold).
         dt: step [s]; ``scenario.T`` must be a whole multiple of it.
         sign, slope: friction sign, ``"smooth"`` (4.2) with ``slope`` [s/rad],
-            or ``"exact"``.
+            or ``"exact"``, or a sign law (``friction.SmoothSign(slope)``,
+            ``friction.ExactSign()``, your own :class:`~mecjax.friction.AbstractSign`).
         dtype: float dtype of the computation (default: JAX's default float,
             float64 when x64 is enabled).
 
@@ -184,8 +187,7 @@ def compute(
     integrators.get(method)
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    if sign not in SIGNS:
-        raise ValueError(f"sign must be one of {SIGNS}, got {sign!r}")
+    sign, slope = resolve_sign(sign, slope)
     n = n_steps_for(scenario.T, dt)
     dtype = jnp.zeros(()).dtype if dtype is None else jnp.dtype(dtype)
     params = params.astype(dtype)
@@ -203,7 +205,7 @@ def compute(
         samples = tau if hold == "linear" else tau[:-1]
         sim = rollout(params, state0, samples, dt_, model=model, method=method, hold=hold, sign=sign, slope=slope)
     settings = dict(
-        model=model, method=method, hold=hold, dt=float(dt), n_steps=n, sign=sign, slope=float(slope),
+        model=model, method=method, hold=hold, dt=float(dt), n_steps=n, sign=sign_name(sign), slope=float(slope),
         dtype=str(jnp.dtype(dtype)),
     )
     return Study(

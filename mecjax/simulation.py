@@ -24,10 +24,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controls, trajectories
+from .fixed_step import rollout
 from .friction import DEFAULT_SLOPE
+from .friction import name_of as sign_name
+from .friction import resolve as resolve_sign
 from .params import FIELDS, RobotParams, check_for_model
 from .recording import MOTION_GROUPS, Recording
-from .fixed_step import rollout
 from .sensors import SensorNoise, apply_noise
 from .state import State
 
@@ -126,7 +128,9 @@ def simulate_recording(
         method: integrator, ``"rk4"`` (default), ``"semi_implicit_euler"``, ``"euler"``.
         n_steps: number of steps for a torque function.
         t0: initial time [s].
-        sign, slope: friction sign (``"smooth"`` (4.2) or ``"exact"``) and slope [s/rad].
+        sign, slope: friction sign (``"smooth"`` (4.2) or ``"exact"``, or a sign law:
+            ``friction.SmoothSign(slope)``, ``friction.ExactSign()``, your own
+            :class:`~mecjax.friction.AbstractSign`) and slope [s/rad].
         meta: extra metadata to store.
 
     Returns:
@@ -145,6 +149,7 @@ def simulate_recording(
     """
     truth = params_truth(params)
     check_for_model(params, model)
+    sign, slope = resolve_sign(sign, slope)
     record = _check_record(record)
     if isinstance(sample_every, bool) or int(sample_every) != sample_every or sample_every < 1:
         raise ValueError(f"sample_every must be a positive integer, got {sample_every!r}")
@@ -181,7 +186,7 @@ def simulate_recording(
         "hold": None if callable(torques) else hold,
         "sample_every": sample_every,
         "sample_rate_hz": 1.0 / (float(dt) * sample_every),
-        "sign": sign,
+        "sign": sign_name(sign),
         "slope": float(slope),
         "units": {"t": "s", "tau": "N m", "phi": "rad", "phi_dot": "rad/s", "pose": "m, m, rad"},
         "noise": None,

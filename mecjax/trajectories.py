@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from . import dynamics, kinematics
 from .controls import AbstractTimeControl
 from .friction import DEFAULT_SLOPE
+from .friction import resolve as resolve_sign
 from .params import RobotParams
 
 
@@ -184,8 +185,8 @@ class SetTorques(AbstractTimeControl):
         self.params = params
         self.pose = pose_fn if isinstance(pose_fn, _PoseFunction) else _PoseFunction(pose_fn)
         self.model = model
-        self.sign = sign
-        self.slope = slope
+        # a sign law's own slope becomes traced data, the law its static alias
+        self.sign, self.slope = resolve_sign(sign, slope)
 
     @property
     def pose_fn(self) -> Callable:
@@ -208,7 +209,10 @@ def set_torques(params: RobotParams, pose_fn: Callable, model="rigid", sign="smo
         pose_fn: ``pose(t) -> (3,)`` set ``[x, y, beta]`` [m, m, rad] (a
             hashable callable, e.g. ``StraightLine().pose``).
         model: ``"rigid"`` (minimum-norm torques, the default) or ``"paper"``.
-        sign, slope: the sign function of the rolling friction.
+        sign, slope: the sign function of the rolling friction: ``"smooth"``
+            or ``"exact"``, or a sign law (``friction.SmoothSign(slope)``,
+            ``friction.ExactSign()``, your own :class:`~mecjax.friction.AbstractSign`),
+            and the smooth sign's slope [s/rad].
 
     Returns:
         A :class:`SetTorques`: a function of a scalar time [s] returning (4,)

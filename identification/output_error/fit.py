@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mecjax.friction import resolve as resolve_sign
 from mecjax.params import check_model
 
 from .covariance import _covariance, _group_statistics
@@ -70,7 +71,8 @@ def fit_output_error(
         max_iter: iteration limit.
         progress: print one line per iteration to stderr.
         integrator: the rollout's method (``"rk4"`` default, as the simulator).
-        sign, slope: the friction sign function (as :func:`mecjax.rollout`).
+        sign, slope: the friction sign function (as :func:`mecjax.rollout`: a string
+            or a sign law, ``mecjax.friction.SmoothSign(slope)``, ``ExactSign()``).
         ftol, xtol: stop when the relative cost decrease is below ``ftol`` and
             the largest log-parameter step below ``xtol``.
         learning_rate: Adam's step size (scaled variables).
@@ -100,6 +102,7 @@ def fit_output_error(
         optimiser's statistics and the estimated initial states.
     """
     check_model(model)
+    sign, slope = resolve_sign(sign, slope)  # a sign law (SmoothSign(slope), ExactSign()) or its alias
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     from mecjax.friction import FRICTION_FAMILIES
