@@ -222,23 +222,34 @@ def test_method_both_writes_each_fit_and_their_comparison(files, tmp_path, capsy
     assert comparison["warnings"] == [] and "they agree within their combined 95 % intervals" in text
 
 
-def test_friction_family_and_its_refusal_for_output_error(files, tmp_path, capsys):
+def test_friction_family_for_both_estimators(files, tmp_path, monkeypatch, capsys):
     out = tmp_path / "cv"
     assert main(["identify", str(files / "rich.npz"), "--friction", "coulomb-viscous", "--shared-friction",
                  "--out", str(out), "--no-figures"]) == 0
     res = _result(out)
     assert res["parameters"]["tau_c"]["value"] >= 0 and res["parameters"]["b"]["value"] >= 0
-    assert main(["identify", str(files / "rich.npz"), "--method", "output-error", "--friction", "coulomb",
-                 "--out", str(tmp_path / "no")]) == 2
-    assert "rolling friction only" in capsys.readouterr().err and not (tmp_path / "no").exists()
+    # output error gets the family and the damping (tests/test_output_error_losses.py checks its fits)
+    from identification import output_error
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def spy(recs, **kw):
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(output_error, "fit_output_error", spy)
+    rc = main(["identify", str(files / "part.csv"), "--method", "output-error", "--friction", "coulomb",
+               "--shared-friction", "--damping", "body", "--out", str(tmp_path / "oe"), "--no-figures"])
+    assert rc != 0 and "Stop" in capsys.readouterr().err  # the spy stopped it before any fit
+    assert (seen["friction"], seen["shared_friction"], seen["damping"]) == ("coulomb", True, "body")
 
 
-def test_body_damping_option_and_its_refusal_for_output_error(files, tmp_path, capsys):
+def test_body_damping_option(files, tmp_path):
     out = tmp_path / "damped"
     assert main(["identify", str(files / "rich.npz"), "--damping", "body", "--out", str(out), "--no-figures"]) == 0
     res = _result(out)
     for name in ("d_x", "d_y", "d_beta"):  # the rich log has no damping: each is >= 0 and its interval reaches 0
         assert res["parameters"][name]["value"] >= 0 and res["parameters"][name]["ci95"][0] == 0.0
-    assert main(["identify", str(files / "rich.npz"), "--method", "output-error", "--damping", "body",
-                 "--out", str(tmp_path / "no")]) == 2
-    assert "--damping body" in capsys.readouterr().err and not (tmp_path / "no").exists()

@@ -18,10 +18,10 @@ from .data import GEOMETRY, _check_motion, _geometry, _prepare, _resolve_hold
 from .normal_equations import _evaluate, _layout, _pack, _unpack
 from .optimiser import _levenberg_marquardt, _optax_fit
 from .options import METHODS, OutputErrorOptions
-from .parameterisation import (PHYSICAL, Coordinates, _complement, _coordinates, _default_init,
-                               _imprecise_directions, _linear_jit, _physical_values, _robot, _structural_holds,
-                               _weak_directions)
-from ..result import Estimate
+from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _coordinates, _default_init,
+                               _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
+                               _structural_holds, _weak_directions, _with_losses, loss_names)
+from ..result import Estimate, ParameterEstimate
 
 __all__ = ["fit_output_error"]
 
@@ -45,6 +45,8 @@ def fit_output_error(
     torque_sd=None,
     hold: str = "auto",
     friction: str = "rolling",
+    shared_friction: bool = False,
+    damping: str = "none",
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -91,10 +93,18 @@ def fit_output_error(
             ``A^-1 (A + sigma_tau^2 G G^T) A^-1`` (``A = J^T J``,
             ``G = J^T dr/dtau``); unknown, it is ``A^-1`` times the
             a-posteriori variance factor.
-        friction: the friction law; output error simulates the mecjax models,
-            whose friction is the paper's rolling law, so only ``"rolling"``
-            is accepted here (the per-wheel Coulomb and viscous families are
-            fitted by :func:`~identification.least_squares.fit_least_squares`).
+        friction: the friction law, as least squares' (``"rolling"``, ``"coulomb"``,
+            ``"coulomb-viscous"``): the Coulomb moments ``tau_c,i`` [N m] replace ``N f``
+            in the simulated robot (``f`` is then reported as the equivalent
+            ``mean(tau_c) / N``) and the viscous ``b_i`` [N m s/rad] are added, as the
+            :class:`mecjax.losses.Losses` of the simulated robot. Each coefficient is
+            fitted as its logarithm, so it stays positive; one the data do not determine
+            is held at its start (least squares of the same family, else 1 % of a typical
+            size) and reported as not identifiable.
+        shared_friction: one Coulomb (and viscous) coefficient for all wheels.
+        damping: ``"none"`` (default) or ``"body"``: the body-frame damping
+            ``d_x, d_y`` [N s/m], ``d_beta`` [N m s/rad] of :mod:`mecjax.losses`, fitted
+            like the friction family.
 
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
@@ -109,10 +119,8 @@ def fit_output_error(
 
     if friction not in FRICTION_FAMILIES:
         raise ValueError(f"friction must be one of {FRICTION_FAMILIES}, got {friction!r}")
-    if friction != "rolling":
-        raise ValueError(
-            f"friction={friction!r}: output error simulates the mecjax models, whose friction is the rolling law "
-            "N f sgn(phi_dot); the Coulomb and viscous families are fitted by least squares (fit_least_squares)")
+    extra_names = loss_names(friction, bool(shared_friction), damping)
+    coulomb = friction != "rolling"
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
     recs_in = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
@@ -125,15 +133,27 @@ def fit_output_error(
     from ..base_parameters import resolve_fixed
 
     fixed_all = resolve_fixed(fixed or {})
+    if coulomb and "f" in fixed_all:
+        raise ValueError(f"fixed f and friction={friction!r} contradict: the Coulomb moments replace N f")
     fixed_v = {k: fixed_all[k] for k in PHYSICAL if k in fixed_all}
     init_v = {k: v for k, v in _physical_values(init, "init").items() if k not in fixed_v}
     source = "user"
-    if any(k not in init_v and k not in fixed_v for k in PHYSICAL):
-        default, source = _default_init(recs_in, model, fixed_all)
+    losses_init = init
+    need_extras = extra_names and not (isinstance(init, (Estimate, dict)) and all(
+        n in (init.parameters if isinstance(init, Estimate) else init) for n in extra_names))
+    if any(k not in init_v and k not in fixed_v for k in PHYSICAL) or need_extras:
+        family = dict(friction=friction, shared_friction=bool(shared_friction), damping=damping)
+        default, source, ls_est = _default_init(recs_in, model, fixed_all, family)
         init_v = {**default, **init_v}
+        if need_extras and ls_est is not None:
+            losses_init = ls_est
     start = {k: fixed_v.get(k, init_v.get(k)) for k in PHYSICAL}
     geometry0 = dict(zip(GEOMETRY, _geometry(recs_in[0], 0)))
     names, M, c, z0 = _coordinates(model, fixed_all, start, geometry0)
+    report, extras = None, ()
+    if extra_names:
+        names, M, c, z0, report, extras = _with_losses(
+            names, M, c, z0, _extra_start(losses_init, extra_names, start, geometry0), coulomb, geometry0["g"])
     if not names:
         raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
     ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
@@ -142,7 +162,8 @@ def fit_output_error(
     opts = OutputErrorOptions(model=model, optimizer=method, integrator=integrator, sign=sign, slope=slope, hold=hold,
                               max_iter=int(max_iter), ftol=ftol, xtol=xtol, learning_rate=learning_rate,
                               progress=progress)
-    coords = Coordinates(names, M, c)
+    coords = Coordinates(names, M, c, report=report, extras=extras)
+    M_r, c_r = (M, c) if report is None else report
     layout = _layout(recs, coords.p)
     S_ref = [r.S0 for r in recs]
     x0 = _pack(z0, S_ref, recs)
@@ -154,7 +175,7 @@ def fit_output_error(
     t_start = time.perf_counter()
     ev0 = _evaluate(*_unpack(x0, recs, S_ref, layout.p), recs, layout, opts, coords)
     # directions of the log-parameters that are held at their start: structural, then numerical / statistical
-    structural, notes = _structural_holds(model, recs_in, M, c, z0, geometry0)
+    structural, notes = _structural_holds(model, recs_in, M_r, c_r, z0, geometry0)
     s2_start = 2.0 * ev0.cost / dof if source.startswith("least squares") else 1.0
     held = _weak_directions(ev0, layout.p, s2_start, structural)
     coords = dataclasses.replace(coords, free_dirs=_complement(held, layout.p))
@@ -169,7 +190,17 @@ def fit_output_error(
             coords = dataclasses.replace(coords, free_dirs=_complement(held, layout.p))
             notes.append(f"{extra_held.shape[1]} further parameter direction(s) poorly determined at the first optimum: "
                          "held at the start values and refitted")
-            x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x0, recs, layout, opts, coords, S_ref, ev0)
+            # a loss coefficient held now is held at the first optimum's value, not at its start: one the data
+            # drive towards 0 (a log coordinate towards -inf) would otherwise keep its start and bias the rest
+            x_re, ev_re = x0, ev0
+            for _, j in coords.extras:
+                e_j = np.eye(layout.p)[j]
+                if np.linalg.norm(extra_held.T @ e_j) > 0.5:
+                    x_re = x_re.copy()
+                    x_re[j] = x[j]
+            if x_re is not x0:
+                ev_re = _evaluate(*_unpack(x_re, recs, S_ref, layout.p), recs, layout, opts, coords)
+            x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x_re, recs, layout, opts, coords, S_ref, ev_re)
             trace = trace + trace2[1:]
             n_eval += n_eval2
     else:
@@ -184,15 +215,16 @@ def fit_output_error(
     warn.extend(notes)
 
     z, S_fit = _unpack(x, recs, S_ref, layout.p)
-    q = M @ np.exp(z) + c
+    q = M_r @ np.exp(z) + c_r
     values = {"m_pc": q[0], "I_pc": q[1], "I_k": q[2], "f": q[3] / q[0]}
+    values.update({name: float(np.exp(z[j])) for name, j in extras})
     # reported: the information at the optimum, without the structural and the numerically null directions
     # there (the held directions, taken at the start, are those up to the curvature of the log map)
     if ev.A is None:
         ev = _evaluate(*_unpack(x, recs, S_ref, layout.p), recs, layout, opts, coords)
-    structural_end, _ = _structural_holds(model, recs_in, M, c, z, geometry0)
-    report_held = _weak_directions(ev, layout.p, 0.0, structural_end)
-    coords = dataclasses.replace(coords, free_dirs=_complement(report_held, layout.p))
+    structural_end, _ = _structural_holds(model, recs_in, M_r, c_r, z, geometry0)
+    report_held = _snap_losses(_weak_directions(ev, layout.p, 0.0, structural_end), coords)
+    coords = dataclasses.replace(coords, free_dirs=_free_without(report_held, coords))
     return _make_estimate(
         model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
@@ -216,7 +248,7 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     t_dof = n_clusters - 1 if n_clusters >= unc.MIN_CLUSTERS else None
 
     def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
-        return _linear_jit(zz, coords.lin)
+        return _linear_jit(zz, coords.report_lin)
 
     structure = bp.base_parameters(model)
     # thousands of residual degrees of freedom: normal quantile; cluster-robust: Student's t with G - 1
@@ -224,6 +256,11 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     parameters, base = bp.physical_estimates(structure, geometry, z, cov_z, cond, linear_fn, fixed=fixed_all,
                                              dof=t_dof)
     _, base_crb = bp.physical_estimates(structure, geometry, z, P, cond, linear_fn, fixed=fixed_all)
+    parameters.update(_loss_estimates(coords, z, cov_z, q, info.get("held_directions")))
+    if any(name.startswith("tau_c") for name, _ in coords.extras):
+        pe = parameters["f"]
+        parameters["f"] = dataclasses.replace(pe, note=(pe.note + "; " if pe.note else "")
+                                              + "equivalent rolling coefficient mean(tau_c) / N")
     if cond.warning:
         warn.append(cond.warning)
     if sigma2 > unc.VARIANCE_FACTOR_WARN:
@@ -271,3 +308,59 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
         warnings=warn,
         extra=extra,
     )
+
+
+def _loss_estimates(coords, z, cov_z, q, held=None) -> dict:
+    """:class:`~identification.result.ParameterEstimate` of the loss coefficients ``exp(z_j)``.
+
+    Standard error by the delta method (``v sd(z_j)``), interval ``v exp(+-q sd(z_j))``
+    (positive, like the coefficient). A coefficient whose coordinate lies (partly) in a
+    direction the fit held (``held`` (p, h), or not in ``coords.free_dirs``) is reported at
+    its value with no interval and as not identifiable.
+    """
+    import math
+
+    out = {}
+    E = coords.free_dirs
+    H = None
+    if held is not None and np.shape(held)[1]:
+        H, _ = np.linalg.qr(np.asarray(held, dtype=np.float64))
+    for name, j in coords.extras:
+        v = float(np.exp(z[j]))
+        e = np.zeros(z.shape[0])
+        e[j] = 1.0
+        if (E is not None and np.linalg.norm(E @ (E.T @ e) - e) > 1e-6) or (
+                H is not None and np.linalg.norm(H.T @ e) > 1e-6):
+            out[name] = ParameterEstimate(v, math.nan, (math.nan, math.nan), False,
+                                          note="not determined by this data: held (at its start, or at the first optimum)")
+            continue
+        sd = math.sqrt(max(float(cov_z[j, j]), 0.0))
+        ok = sd <= REL_SD_MAX
+        note = "" if ok else f"poorly determined by this data: relative standard error {sd:.3g}"
+        out[name] = ParameterEstimate(v, v * sd, (v * math.exp(-q * sd), v * math.exp(q * sd)), ok, note=note)
+    return out
+
+
+def _snap_losses(held, coords):
+    """``held`` (p, h) with each direction that is (nearly, 0.999) one loss coefficient's coordinate ``e_j``
+    replaced by exactly ``e_j``: a coefficient the data drive to 0 leaves a column of rounding noise in the
+    information, which the column scaling of the report would otherwise blow up."""
+    held = np.array(held, dtype=np.float64)
+    for col in range(held.shape[1]):
+        h = held[:, col] / max(np.linalg.norm(held[:, col]), 1e-300)
+        for _, j in coords.extras:
+            if abs(h[j]) > 0.999:
+                held[:, col] = np.eye(held.shape[0])[j]
+    return held
+
+
+def _free_without(held, coords):
+    """:func:`_complement` of ``held`` with exact zeros at the loss coordinates held exactly (see :func:`_snap_losses`)."""
+    E = _complement(held, held.shape[0])
+    exact = [j for _, j in coords.extras if any(np.array_equal(held[:, c], np.eye(held.shape[0])[j])
+                                                for c in range(held.shape[1]))]
+    if exact and E.shape[1]:
+        E = E.copy()
+        E[exact] = 0.0
+        E, _ = np.linalg.qr(E)
+    return E

@@ -21,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mecjax.params import RobotParams
+from mecjax.losses import Losses
+from mecjax.params import RobotParams, with_losses
 
 from ..lumped import LumpedParams
 from ..result import Estimate
@@ -55,15 +56,23 @@ class Coordinates:
         names: the free coordinates' names, e.g. ``("log m_pc", "log I_pc", "log I_k", "log m_pc f")``.
         M: (4, p) and
         c: (4,) the map ``q = M exp(z) + c`` to the linear coordinates ``q = [m_pc, I_pc, I_k, m_pc f]``
-            [kg, kg m^2, kg m^2, kg].
+            [kg, kg m^2, kg m^2, kg]; with the friction family or the body damping (15, p) and (15,):
+            ``q`` then continues with the losses ``tau_c`` (4,), ``b`` (4,), ``d`` (3,) of the simulated
+            robot (:mod:`mecjax.losses`), and its ``m_pc f`` is 0 when the Coulomb moments replace ``N f``.
         free_dirs: (p, r) orthonormal directions of ``z`` the optimiser moves in (the others are held
             at their start values); ``None``: all.
+        report: ``(M_r (4, p), c_r (4,))``, the map to the reported ``[m_pc, I_pc, I_k, m_pc f]`` when it
+            differs from ``(M, c)`` (with losses); ``None``: ``(M, c)``.
+        extras: ``(name, column)`` of the free coordinates that are the log of a loss coefficient
+            (``tau_c_1``, ``b``, ``d_y``...).
     """
 
     names: tuple
     M: np.ndarray
     c: np.ndarray
     free_dirs: np.ndarray | None = None
+    report: tuple | None = None
+    extras: tuple = ()
 
     @property
     def p(self) -> int:
@@ -75,12 +84,25 @@ class Coordinates:
         """``(M, c)`` as JAX arrays, the compiled functions' argument."""
         return jnp.asarray(self.M), jnp.asarray(self.c)
 
+    @functools.cached_property
+    def report_lin(self) -> tuple:
+        """``(M_r, c_r)`` (4, p), (4,): the map to ``q = [m_pc, I_pc, I_k, m_pc f]`` for the report
+        (with the friction family ``m_pc f`` of the equivalent rolling law ``N f = mean(tau_c)``);
+        ``lin`` itself without the losses."""
+        if self.report is None:
+            return self.lin
+        return jnp.asarray(self.report[0]), jnp.asarray(self.report[1])
+
 def _robot(geometry, q) -> RobotParams:
     """A :class:`RobotParams` with the given ``geometry`` (5,) ``[R, r, s_x, s_y, g]``
     and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``
     (:class:`identification.lumped.LumpedParams`, nominal split of ``m_pc``, ``I_pc``:
-    neither model depends on it)."""
-    return LumpedParams.from_linear(q, geometry).to_robot()
+    neither model depends on it); a (15,) ``q`` continues with the losses
+    ``tau_c`` (4,), ``b`` (4,), ``d`` (3,) (:class:`mecjax.losses.Losses`)."""
+    params = LumpedParams.from_linear(q[:4], geometry).to_robot()
+    if q.shape[0] == 4:
+        return params
+    return with_losses(params, Losses(tau_c=q[4:8], b=q[8:12], d=q[12:15]))
 
 
 def _linear(z, lin):
@@ -114,6 +136,84 @@ def _coordinates(model, fixed, start, geometry):
     return tuple(f"log {n}" for n in sub.free), np.asarray(sub.S, float), np.asarray(sub.c, float), np.log(z)
 
 
+# Rows of the losses in the simulated robot's q (15,): tau_c (4), b (4), d (3) after [m_pc, I_pc, I_k, m_pc f].
+_LOSS_ROWS = {"tau_c": 4, "b": 8, "d": 12}
+
+
+def loss_names(friction: str, shared: bool, damping: str) -> tuple:
+    """Names of the loss coefficients fitted with ``friction``, ``shared`` and ``damping`` (as least squares')."""
+    from .. import regressor
+
+    return regressor.friction_names(friction, shared) + regressor.damping_names(damping)
+
+
+def _loss_rows(name: str) -> list:
+    """Rows of the 15-vector that the coefficient ``name`` sets (``tau_c`` shared: all four wheels')."""
+    if name.startswith("d_"):
+        return [_LOSS_ROWS["d"] + ("d_x", "d_y", "d_beta").index(name)]
+    kind, _, wheel = name.rpartition("_") if name[-1].isdigit() else (name, "", "")
+    base = _LOSS_ROWS[kind]
+    return [base + int(wheel) - 1] if wheel else list(range(base, base + 4))
+
+
+def _with_losses(names, M, c, z0, extras_start: dict, coulomb: bool, g: float):
+    """The coordinates of :func:`_coordinates` extended by the logs of the loss coefficients.
+
+    Returns:
+        ``(names, M (15, p), c (15,), z0 (p,), (M_r (4, p), c_r (4,)), extras)``: with ``coulomb``
+        the rolling coordinate ``log m_pc f`` is dropped (the simulated robot's ``f`` is 0) and the
+        report's ``m_pc f`` is the equivalent ``4 mean(tau_c) / g = sum(tau_c) / g`` (the shared
+        ``tau_c`` counted for each wheel).
+    """
+    names, M, z0 = list(names), np.asarray(M, float), np.asarray(z0, float)
+    if coulomb and "log m_pc_f" in names:
+        j = names.index("log m_pc_f")
+        names.pop(j)
+        M = np.delete(M, j, axis=1)
+        z0 = np.delete(z0, j)
+    k, e = M.shape[1], len(extras_start)
+    M15 = np.zeros((15, k + e))
+    M15[:4, :k] = M
+    c15 = np.zeros(15)
+    c15[:4] = c
+    if coulomb:
+        M15[3] = 0.0
+        c15[3] = 0.0
+    extras = []
+    for i, (name, v) in enumerate(extras_start.items()):
+        M15[_loss_rows(name), k + i] = 1.0
+        extras.append((name, k + i))
+        names.append(f"log {name}")
+    R = np.zeros((4, 15))
+    R[:3, :3] = np.eye(3)
+    if coulomb:
+        R[3, 4:8] = 1.0 / g
+    else:
+        R[3, 3] = 1.0
+    z = np.concatenate([z0, np.log(np.asarray(list(extras_start.values()), float))])
+    return tuple(names), M15, c15, z, (R @ M15, R @ c15), tuple(extras)
+
+
+def _extra_start(init, names, start, geometry) -> dict:
+    """Start values of the loss coefficients ``names``: from ``init`` (an :class:`Estimate` or a dict)
+    where it gives a positive value, else a small floor (1 % of a typical size: ``N f`` for ``tau_c``,
+    ``N f / (10 rad/s)`` for ``b``, ``m_pc / 1 s`` and ``I_pc / 1 s`` for ``d``), which the fit moves
+    from or, where the data do not determine it, holds."""
+    Nf = start["m_pc"] * geometry["g"] / 4.0 * start["f"]
+    floor = {"tau_c": Nf, "b": Nf / 10.0, "d_x": start["m_pc"], "d_y": start["m_pc"], "d_beta": start["I_pc"]}
+    out = {}
+    for n in names:
+        v = None
+        if isinstance(init, Estimate) and n in init.parameters:
+            v = init.parameters[n].value
+        elif isinstance(init, dict):
+            v = init.get(n)
+        key = n if n.startswith("d_") else ("b" if n.startswith("b") else "tau_c")
+        small = 1e-2 * floor[key]
+        out[n] = float(v) if v is not None and np.isfinite(v) and v > small else small
+    return out
+
+
 def _physical_values(init, what) -> dict:
     if init is None:
         return {}
@@ -131,6 +231,8 @@ def _physical_values(init, what) -> dict:
         out["I_pc"] = out["I_pzp"] + 4 * out["I_kzp"]
     for k in ("m_p", "m_k", "I_pzp", "I_kzp"):
         out.pop(k, None)
+    for k in [k for k in out if k.startswith(("tau_c", "b", "d_"))]:  # loss coefficients: see _extra_start
+        out.pop(k)
     unknown = set(out) - set(PHYSICAL)
     if unknown:
         raise ValueError(f"{what}: unknown parameter(s) {sorted(unknown)}; expected some of {PHYSICAL}")
@@ -140,16 +242,24 @@ def _physical_values(init, what) -> dict:
     return {k: float(v) for k, v in out.items()}
 
 
-def _default_init(recordings, model, fixed):
+def _default_init(recordings, model, fixed, losses=None):
     """Start values: least squares (fast, and close for any reasonable excitation)
-    where it determines a positive value, else the paper's robot."""
+    where it determines a positive value, else the paper's robot.
+
+    ``losses``: ``dict(friction=..., shared_friction=..., damping=...)`` to fit least squares with
+    (then its estimate is returned too, for the loss coefficients' start), or ``None``.
+
+    Returns:
+        ``(start, source)``, or ``(start, source, estimate or None)`` with ``losses``.
+    """
     start, source = dict(_GENERIC), "generic (paper's robot)"
+    est = None
     try:
         from ..least_squares import fit_least_squares
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            est = fit_least_squares(recordings, model=model, fixed=fixed or None)
+            est = fit_least_squares(recordings, model=model, fixed=fixed or None, **(losses or {}))
         used = []
         for k in PHYSICAL:
             v = est.parameters[k].value
@@ -159,8 +269,8 @@ def _default_init(recordings, model, fixed):
         if used:
             source = f"least squares ({', '.join(used)})"
     except (ImportError, ValueError, np.linalg.LinAlgError):  # LS needs e.g. enough samples to filter
-        pass
-    return start, source
+        est = None
+    return (start, source) if losses is None else (start, source, est)
 
 
 def _counter_spin(rec) -> float:

@@ -61,13 +61,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="ls: inverse-dynamics least squares; output-error: simulation-error fit; both: least "
                         "squares, then output error started from it, and where they disagree (default: ls)")
     p.add_argument("--friction", choices=FRICTION, default="rolling",
-                   help="least squares' wheel friction: rolling (the paper's N f sgn(phi_dot)), coulomb (per-wheel "
-                        "tau_c,i sgn(phi_dot_i)) or coulomb-viscous (plus b_i phi_dot_i); output error fits rolling "
-                        "only (default: rolling)")
+                   help="wheel friction: rolling (the paper's N f sgn(phi_dot)), coulomb (per-wheel "
+                        "tau_c,i sgn(phi_dot_i)) or coulomb-viscous (plus b_i phi_dot_i), for both estimators "
+                        "(default: rolling)")
     p.add_argument("--shared-friction", action="store_true",
                    help="one Coulomb (and viscous) coefficient for all four wheels instead of one per wheel")
     p.add_argument("--damping", choices=("none", "body"), default="none",
-                   help="least squares' body-frame damping of the platform: none, or body (the rollers' viscous "
+                   help="body-frame damping of the platform, for both estimators: none, or body (the rollers' viscous "
                         "resistance -diag(d_x, d_y, d_beta) [v_x, v_y, beta_dot], identified >= 0; needs sideways "
                         "or turning motion; default: none)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
@@ -140,7 +140,7 @@ def input_files(paths) -> list[Path]:
 
 
 def fit(recs, args, *, method: str | None = None, init=None, progress: bool = False):
-    """Run one estimator (``run`` has refused ``--friction`` other than rolling for output error already).
+    """Run one estimator, with the friction family and damping of ``args`` (both estimators fit them).
 
     Args:
         recs: the recordings.
@@ -172,7 +172,9 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
     from identification.output_error import fit_output_error
 
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
-                            max_iter=args.max_iter, progress=progress)
+                            max_iter=args.max_iter, progress=progress, friction=friction,
+                            shared_friction=getattr(args, "shared_friction", False),
+                            damping=getattr(args, "damping", "none"))
 
 
 def parse_delay(text) -> float | str:
@@ -323,11 +325,6 @@ def run(args) -> int:
     started = provenance.utc_now()
     quiet = getattr(args, "quiet", False)
     methods = ("ls", "output-error") if args.method == "both" else (args.method,)
-    if args.method != "ls" and args.friction != "rolling":
-        raise UsageError(f"--friction {args.friction}: output error fits the rolling friction only; "
-                         "use --method ls for the Coulomb and viscous families")
-    if args.method != "ls" and getattr(args, "damping", "none") != "none":
-        raise UsageError(f"--damping {args.damping}: output error fits no body damping; use --method ls")
     per_method = 2 + bool(args.validate) + (not args.no_figures)
     stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
