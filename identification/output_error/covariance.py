@@ -62,8 +62,15 @@ def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
     Efull = np.eye(layout.n_var)
     Efull[:p, :p] = Pi
     Afull = Efull @ Afull @ Efull
-    dA = np.sqrt(np.maximum(np.diag(Afull), np.finfo(float).tiny))
-    e, V = np.linalg.eigh(0.5 * (Afull + Afull.T) / dA[:, None] / dA[None, :])
+    diag = np.diag(Afull)
+    # a variable with (next to) no information, e.g. a held loss coefficient driven to 0, is left out of
+    # the scaling (its row of rounding noise would otherwise be scaled to infinity)
+    empty = diag <= 1e-25 * max(float(diag.max()), np.finfo(float).tiny)
+    dA = np.where(empty, 1.0, np.sqrt(np.maximum(diag, np.finfo(float).tiny)))
+    As = 0.5 * (Afull + Afull.T) / dA[:, None] / dA[None, :]
+    As[empty, :] = 0.0
+    As[:, empty] = 0.0
+    e, V = np.linalg.eigh(As)
     keep = e > 1e-13 * e.max()
     A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / dA[:, None] / dA[None, :]
     torque_known = torque and all(r.torque_var > 0 for r in recs)
