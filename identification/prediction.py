@@ -41,12 +41,15 @@ velocity, constant in the world frame: ``[x, y, beta](t_k + H) = [x, y,
 beta]_k + H [x_dot, y_dot, beta_dot]_k`` (the same start state the model
 gets, so the two differ only by the model).
 
-The simulation steps at ``h = (t_j - t_k) / n``, a whole fraction of the
-sample interval on a uniform time base (steps aligned with the input
+The simulation steps at ``h``, a whole fraction of the median sample
+interval (on a uniform time base the steps are aligned with the input
 samples: a zero-order-held torque is integrated exactly, up to RK4's
 error), no longer than a fifth of the fastest damping time (the smooth
-friction near rest and the motor's back-EMF) and 5 ms. All starts of one
-horizon are one ``jax.vmap``-ed rollout, compiled once.
+friction near rest and the motor's back-EMF), 5 ms (held inputs) or 1 ms (a
+DC motor in the loop, :data:`MAX_STEP_MOTOR`). Every start is simulated
+once over the longest horizon, and all starts are one ``jax.vmap``-ed
+rollout, compiled once; the pose at ``t_j - t_k`` is read off it (linear
+interpolation between steps on an irregular time base).
 
 The pose compared with is the recorded ``pose``; a recording without one
 but with encoder angles is compared with their no-slip odometry
@@ -331,17 +334,23 @@ def _errors(pred, target):
 class _Window(eqx.Module):
     """Input samples ``u`` (W, 4) held from their times ``t`` (W,) [s] (relative to the start), delayed by
     ``delay`` [s]: the value at ``t`` is the last sample at or before ``t - delay`` (a stage exactly on a
-    sample time takes the new sample; ``nudge`` [s], a small fraction of a step, keeps a rounding error in
+    sample time takes the new sample; with ``linear``, interpolated between the samples instead; ``nudge`` [s], a small fraction of a step, keeps a rounding error in
     the stage times from reading the sample before)."""
 
     t: jax.Array
     u: jax.Array
     delay: jax.Array
     nudge: jax.Array = 0.0
+    linear: bool = eqx.field(static=True, default=False)
 
     def __call__(self, t):
-        i = jnp.searchsorted(self.t, t - self.delay + self.nudge, side="right") - 1
-        return self.u[jnp.clip(i, 0, self.t.shape[0] - 1)]
+        s = t - self.delay + self.nudge
+        i = jnp.clip(jnp.searchsorted(self.t, s, side="right") - 1, 0, self.t.shape[0] - 1)
+        if not self.linear:
+            return self.u[i]
+        i = jnp.minimum(i, self.t.shape[0] - 2)
+        w = jnp.clip((s - self.nudge - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0, 1.0)
+        return self.u[i] + w * (self.u[i + 1] - self.u[i])
 
 
 def _window_arrays(t, u, k, j, delay, margin: int):
@@ -360,20 +369,20 @@ def _window_arrays(t, u, k, j, delay, margin: int):
     return tt, u[clipped]
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "model", "method", "sign", "feedback"))
+@functools.partial(jax.jit, static_argnames=("n_steps", "model", "method", "sign", "feedback", "linear"))
 def _trajectories(params, act, pose0, phi0, phi_dot0, h, tw, uw, delay, slope, *, n_steps, model, method, sign,
-                  feedback):
+                  feedback, linear):
     """Poses (S, n_steps + 1, 3) at the steps ``i h`` from each start: one vmapped rollout, compiled once."""
     nodes = jnp.arange(n_steps, dtype=h.dtype)
 
     def one(p0, a0, w0, tws, uws):
-        window = _Window(tws, uws, delay, 1e-3 * h)
+        window = _Window(tws, uws, delay, 1e-3 * h, linear)
         state0 = mecjax.State(p0, a0, w0)
         if feedback:  # the actuator depends on the simulated wheel speeds: evaluated at the stages
             control = actuators.drive(act, window)
             traj = mecjax.rollout(params, state0, control, h, model=model, method=method, n_steps=n_steps,
                                   sign=sign, slope=slope)
-        else:  # held inputs at the steps' midpoints (steps aligned with the samples: exact zero-order hold)
+        else:  # inputs at the steps' midpoints, held (steps aligned with the samples: exact zero-order hold)
             u = jax.vmap(window)((nodes + 0.5) * h)
             tau = jax.vmap(lambda x: act.torque(x, jnp.zeros(4, x.dtype)))(u)
             traj = mecjax.rollout(params, state0, tau, h, model=model, method=method, hold="zoh", sign=sign,
@@ -398,6 +407,7 @@ class Setup:
     """What a prediction used (reported under ``prediction_setup``)."""
 
     inputs: str
+    hold: str
     state_from: str
     pose_from: str
     delay_s: float
@@ -419,6 +429,7 @@ def predict(
     slope=DEFAULT_SLOPE,
     delay: float = 0.0,
     motor=None,
+    hold: str | None = None,
     spec: FilterSpec = FilterSpec(),
     max_starts: int = MAX_STARTS,
     return_series: bool = False,
@@ -436,6 +447,11 @@ def predict(
         delay: input delay [s] (the input recorded at ``t - delay`` acts at ``t``).
         motor: motor constants overriding the sidecar's (``gear_ratio``, ``k_t``, ``k_e``,
             ``resistance``, ``zero_power``).
+        hold: how the input samples act between samples: ``"zoh"`` (held: what a motor driver
+            does and logs record) or ``"linear"`` (interpolated); default: the recording's
+            ``meta["hold"]`` when it names one, ``"linear"`` for a simulated recording driven by a
+            smooth torque function (``meta["hold"] = None``), else ``"zoh"`` (as
+            :func:`identification.validation.validate`).
         spec: the filter for differentiated start velocities.
         max_starts: start samples per horizon, at most.
         return_series: also return, per horizon, the start times and the
@@ -459,6 +475,13 @@ def predict(
         raise ValueError(pose_from)
     phi_dot, state_from, edge = start_velocities(recording, params, spec)
     kind, act, u, inputs = actuator_of(recording, motor)
+    if hold is None:
+        meta = recording.meta or {}
+        hold = (meta["hold"] if meta["hold"] in ("zoh", "linear") else "linear") if "hold" in meta else "zoh"
+    if hold not in ("zoh", "linear"):
+        raise ValueError(f"hold must be 'zoh' or 'linear', got {hold!r}")
+    if hold == "linear":
+        inputs = inputs.replace("held", "interpolated")
     t = np.asarray(recording.t, dtype=np.float64)
     n = len(t)
     usable = np.ones(n, dtype=bool)
@@ -490,7 +513,7 @@ def predict(
             params, act, jnp.asarray(target[pad], dtype), jnp.asarray(phi[pad], dtype),
             jnp.asarray(phi_dot[pad], dtype), jnp.asarray(h, dtype), jnp.asarray(tw, dtype), jnp.asarray(uw, dtype),
             jnp.asarray(float(delay), dtype), jnp.asarray(float(slope), dtype), n_steps=n_steps, model=name,
-            method=method, sign=sign, feedback=kind == "duty")
+            method=method, sign=sign, feedback=kind == "duty", linear=hold == "linear")
         poses = np.asarray(poses, dtype=np.float64)[: k.size]
     for H, (j, ok) in zip(horizons, ends):
         key = horizon_key(H)
@@ -511,7 +534,7 @@ def predict(
         if return_series:
             series[key] = {"t_start": t[ks], "t_end": t[js], "predicted": sim, "baseline": cv, "recorded": target[js]}
     out = {"prediction": prediction, "baseline": baseline,
-           "prediction_setup": Setup(inputs, state_from, pose_from, float(delay), method).to_json()}
+           "prediction_setup": Setup(inputs, hold, state_from, pose_from, float(delay), method).to_json()}
     if return_series:
         out["series"] = series
     return out

@@ -179,6 +179,13 @@ def test_identify_says_what_it_found(files, tmp_path, capsys):
         name = Path(v["file"]).name
         (line,) = [ln for ln in lines if ln.startswith(f"validation {name}:")]
         assert f"torque {100 * v['torque']['relative']:.3g} %" in line and "phi" in line
+        # k-step-ahead prediction at the default horizons, beside the constant-velocity baseline
+        assert list(v["prediction"]) == list(v["baseline"]) == ["0.25", "0.5", "1.0"]
+        assert v["prediction_setup"]["pose_from"] == "phi (odometry)"  # no pose recorded: encoder odometry
+        s, b = v["prediction"]["0.25"], v["baseline"]["0.25"]
+        assert s["n_starts"] == b["n_starts"] > 10 and s["position_rms_m"] < b["position_rms_m"]
+        i = lines.index(f"prediction {name}: RMS error at the horizon, model (constant velocity)")
+        assert lines[i + 2].split()[:4] == ["0.25", "s", f"{s['position_rms_m']:.3g}", f"({b['position_rms_m']:.3g})"]
     assert [v["file"] for v in res["validation"]] == [str(files / "part.csv"), str(files / "straight.npz")]
     (run_line,) = [ln for ln in lines if ln.startswith("run time ")]
     assert "fitting (least squares, rigid model)" in run_line
@@ -189,6 +196,17 @@ def test_identify_says_what_it_found(files, tmp_path, capsys):
     assert main([*argv, "--overwrite", "--quiet"]) == 0
     text, err = capsys.readouterr()
     assert err == "" and "relative residual RMS" in text
+
+
+def test_horizons(files, tmp_path, capsys):
+    out = tmp_path / "h"
+    assert main(["identify", str(files / "part.csv"), "--validate", str(files / "part.csv"), "--horizons", "0.1,0.3",
+                 "--out", str(out), "--no-figures"]) == 0
+    (v,) = _result(out)["validation"]
+    assert list(v["prediction"]) == ["0.1", "0.3"] and v["prediction"]["0.1"]["n_starts"] > 0
+    capsys.readouterr()
+    assert main(["identify", str(files / "part.csv"), "--horizons", "0.5,-1", "--out", str(tmp_path / "x")]) == 2
+    assert "item 2 ('-1') must be a positive number of seconds" in capsys.readouterr().err
 
 
 def test_a_flipped_wheel_is_not_reported_silently(files, tmp_path, capsys):

@@ -74,6 +74,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
                    help="held-out recordings to predict (one or more)")
+    p.add_argument("--horizons", type=_horizons, default=(0.25, 0.5, 1.0), metavar="H1,H2,...",
+                   help="k-step-ahead prediction horizons [s] on each HELDOUT: from many start points, the state "
+                        "taken from the measurements, the recorded inputs simulated for H seconds (default: 0.25,0.5,1)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder for result.json and the figures (created if missing; other files in it are kept)")
     p.add_argument("--overwrite", action="store_true",
@@ -96,6 +99,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        metavar="VALUE", help=f"override the sidecar's {key} [{unit}]")
     p.set_defaults(func=run)
     return p
+
+
+def _horizons(text: str) -> tuple[float, ...]:
+    """``--horizons``: comma-separated seconds, each positive."""
+    from identification.prediction import parse_horizons
+
+    try:
+        return parse_horizons(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--horizons: ")) from None
 
 
 def figure_names(n_fit: int, n_validate: int, *, trace: bool = True) -> list[str]:
@@ -206,7 +219,7 @@ def physical_warnings(est) -> list[str]:
 
 
 def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_paths=(), figures=True,
-                   spec=None, truth=None) -> dict:
+                   spec=None, truth=None, horizons=(0.25, 0.5, 1.0)) -> dict:
     """Validate, then write the figures into ``staging``; returns the content of ``result.json``.
 
     Args:
@@ -218,7 +231,10 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
         figures: draw the figures.
         spec: least squares' filter (validation differentiates with it).
         truth: the true parameters when the recordings know them.
+        horizons: k-step-ahead prediction horizons [s] on the held-out recordings
+            (:func:`identification.prediction.predict_estimate`).
     """
+    from identification import prediction as _prediction
     from identification import report, validation
 
     if est.method == "ls":  # current and duty inputs: the torques of the fitted motor model
@@ -238,6 +254,7 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
             for path, rec in zip(validate_paths, validate):
                 v = validation.validate(est, rec, spec=spec, return_series=figures)
                 held_series.append(v.pop("series", None))
+                v.update(report.jsonable(_prediction.predict_estimate(est, rec, horizons, spec=spec)))
                 held.append({"file": str(path), "recording": str(path), **v})
     result = report.result_dict(est, validation=held or None, recordings=paths, prediction=prediction)
     warnings = list(result.get("warnings") or [])
@@ -294,6 +311,34 @@ def findings(result: dict) -> list[str]:
         if err:
             parts.append(f"motion not simulated ({err})")
         lines.append(f"validation {Path(v['file']).name}: relative residual RMS " + (", ".join(parts) or "-"))
+        lines += prediction_table(v)
+    return lines
+
+
+def _num(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.3g}"
+
+
+def prediction_table(entry: dict) -> list[str]:
+    """The k-step-ahead prediction lines of one ``result.json`` ``validation`` entry (none without one).
+
+    Args:
+        entry: one item of ``result["validation"]`` (``file``, ``prediction``, ``baseline``,
+            ``prediction_skipped``).
+    """
+    name = Path(entry["file"]).name
+    if entry.get("prediction_skipped"):
+        return [f"prediction {name}: not predicted ({entry['prediction_skipped']})"]
+    pred, base = entry.get("prediction"), entry.get("baseline") or {}
+    if not pred:
+        return []
+    lines = [f"prediction {name}: RMS error at the horizon, model (constant velocity)",
+             f"  {'horizon':>9}  {'position [m]':>18}  {'heading [rad]':>18}  starts"]
+    for key, s in pred.items():
+        b = base.get(key) or {}
+        pos = f"{_num(s.get('position_rms_m'))} ({_num(b.get('position_rms_m'))})"
+        head = f"{_num(s.get('heading_rms_rad'))} ({_num(b.get('heading_rms_rad'))})"
+        lines.append(f"  {key + ' s':>9}  {pos:>18}  {head:>18}  {s.get('n_starts', 0)}")
     return lines
 
 
@@ -303,7 +348,7 @@ def run(args) -> int:
     Args:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
-            ``validate`` (a list), ``out``, ``overwrite``, ``cutoff`` [Hz],
+            ``validate`` (a list), ``horizons`` [s], ``out``, ``overwrite``, ``cutoff`` [Hz],
             ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``no_figures``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
@@ -356,7 +401,8 @@ def run(args) -> int:
             results[m] = fit_and_report(estimates[m], recs, args.recordings, stages=stages,
                                         staging=outs.path(target).parent, validate=heldout,
                                         validate_paths=args.validate, figures=not args.no_figures,
-                                        spec=spec, truth=truth)
+                                        spec=spec, truth=truth,
+                                        horizons=getattr(args, "horizons", (0.25, 0.5, 1.0)))
         comparison = None
         if len(methods) > 1:
             from identification import adequacy
