@@ -94,6 +94,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
+    p.add_argument("--force", action="store_true",
+                   help="fit even when a recording's wheel conventions look wrong (a flipped wheel sign or a swapped "
+                        "wheel order, see docs/your-robot.md); the finding is then a warning in result.json")
     for key, unit in (("R", "m"), ("r", "m"), ("s_x", "m"), ("s_y", "m"), ("g", "m/s^2")):
         p.add_argument(f"--{key.replace('_', '-')}", dest=f"geom_{key}", type=float, default=None,
                        metavar="VALUE", help=f"override the sidecar's {key} [{unit}]")
@@ -136,6 +139,35 @@ def _load(paths, overrides, map_file=None):
             raise ValueError(f"{path}: the geometry lacks {', '.join(missing)} (add it to the sidecar or pass the flags)")
         recs.append(rec)
     return recs
+
+
+def check_conventions(paths, recs, *, model="rigid", spec=None, force=False) -> list[str]:
+    """Look for a flipped wheel sign or a swapped wheel order in each recording before a fit.
+
+    Args:
+        paths, recs: the recordings' paths and the recordings.
+        model: the model the fit uses.
+        spec: least squares' filter (a :class:`~identification.differentiation.FilterSpec`).
+        force: report what is found as warnings instead of refusing.
+
+    Returns:
+        The warnings (``path: finding``): notes, and with ``force`` the convention errors.
+
+    Raises:
+        ValueError: a convention error (without ``force``), one line naming the file, the wheel(s) and
+            the field(s); :func:`mecjax.cli.main` makes it exit status 1.
+    """
+    from identification import conventions
+    from identification.differentiation import FilterSpec
+
+    out = []
+    for path, rec in zip(paths, recs):
+        found = conventions.check(rec, model=model, spec=spec or FilterSpec())
+        if found.problems and not force:
+            raise ValueError(f"{path}: {'; '.join(found.problems)}. Fix the wheel order or signs in the recording "
+                             "(or in the map's wheels), or pass --force to fit anyway")
+        out += [f"{path}: {w}" for w in (*found.problems, *found.notes)]
+    return out
 
 
 def input_files(paths) -> list[Path]:
@@ -350,6 +382,7 @@ def run(args) -> int:
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
             ``validate`` (a list), ``horizons`` [s], ``out``, ``overwrite``, ``cutoff`` [Hz],
             ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``no_figures``,
+            ``force``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
 
@@ -374,7 +407,7 @@ def run(args) -> int:
     if args.method != "ls" and getattr(args, "damping", "none") != "none":
         raise UsageError(f"--damping {args.damping}: output error fits no body damping; use --method ls")
     per_method = 2 + bool(args.validate) + (not args.no_figures)
-    stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
+    stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
     if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
         raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
@@ -392,6 +425,9 @@ def run(args) -> int:
             recs = _load(args.recordings, overrides, args.map)
             heldout = _load(args.validate, overrides, args.map) if args.validate else []
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
+        with stages.stage("checking wheel conventions"):
+            convention_warnings = check_conventions([*args.recordings, *args.validate], [*recs, *heldout],
+                                                    model=args.model, spec=spec, force=args.force)
         truth = report.truth_of((recs[0].meta or {}).get("truth"))
         for m in methods:
             label = "least squares" if m == "ls" else "output error"
@@ -403,6 +439,7 @@ def run(args) -> int:
                                         validate_paths=args.validate, figures=not args.no_figures,
                                         spec=spec, truth=truth,
                                         horizons=getattr(args, "horizons", (0.25, 0.5, 1.0)))
+            results[m]["warnings"] = [*convention_warnings, *results[m]["warnings"]]
         comparison = None
         if len(methods) > 1:
             from identification import adequacy
