@@ -209,14 +209,21 @@ def test_horizons(files, tmp_path, capsys):
     assert "item 2 ('-1') must be a positive number of seconds" in capsys.readouterr().err
 
 
-def test_a_flipped_wheel_is_not_reported_silently(files, tmp_path, capsys):
+def test_a_flipped_wheel_is_refused_and_named_unless_forced(files, tmp_path, capsys):
     rec = recording.load(files / "rich.npz")
     tau = np.array(rec.tau)
     tau[:, 1] *= -1.0  # wheel 2 wired the wrong way round
     recording.save(rec.replace(tau=tau), tmp_path / "flipped.npz")
-    assert main(["identify", str(tmp_path / "flipped.npz"), "--out", str(tmp_path / "f"), "--no-figures"]) == 0
+    argv = ["identify", str(tmp_path / "flipped.npz"), "--out", str(tmp_path / "f"), "--no-figures"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("mecjax identify: error: ")]
+    assert f"{tmp_path / 'flipped.npz'}: wheel 2's sign is flipped in tau" in line and "--force" in line
+    assert not (tmp_path / "f").exists()  # nothing written
+    assert main([*argv, "--force"]) == 0
     err = capsys.readouterr().err
     res = _result(tmp_path / "f")
+    assert any("wheel 2's sign is flipped in tau" in w for w in res["warnings"])
     assert res["warnings"] and all(f"warning: {' '.join(w.split())}" in err for w in res["warnings"])
     for name in ("m_pc", "I_pc", "I_k", "f"):
         v = res["parameters"][name]["value"]
