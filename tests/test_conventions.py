@@ -94,3 +94,23 @@ def test_no_false_alarm_on_a_mujoco_roller_log():
     # and the same log with wheel 3 flipped is caught
     bad = _corrupt(rec, CASES[2], ("phi", "phi_dot", "tau"))
     assert C.check(bad).problems[0].startswith("wheel 3's sign is flipped in phi/phi_dot:")
+
+
+def test_import_warns_of_a_flipped_wheel(tmp_path, monkeypatch, capsys):
+    """``mecjax import`` of a bag whose wheel 2 counts backwards (encoder and motor): written, with a warning
+    naming the wheel."""
+    pytest.importorskip("rosbags")
+    from test_import import bag_map, run_cli, toml
+
+    from mecjax.io.bag_writer import write_bag
+
+    sim = simulation.simulate_excitation(P, excitation.default_excitation(2.0), 0.01, torque_hold="zoh")
+    flip = CASES[1]
+    bad = sim.replace(**{f: np.ascontiguousarray(flip.apply(getattr(sim, f))) for f in ("tau", "phi", "phi_dot")})
+    bag = write_bag(bad, tmp_path / "run", storage="mcap", mocap=True)
+    (tmp_path / "robot.toml").write_text(toml(bag_map(sim)))
+    status, _, err = run_cli(monkeypatch, capsys, bag, "--map", tmp_path / "robot.toml", "--out",
+                             tmp_path / "rec.npz", "--quiet")
+    assert status == 0 and (tmp_path / "rec.npz").exists()
+    (line,) = [ln for ln in err.splitlines() if "wheel 2's sign is flipped in phi/phi_dot" in ln]
+    assert line.startswith("mecjax import: warning: ") and "--force" in line

@@ -104,6 +104,8 @@ def run(args) -> int:
             "while the inputs changed: the logger repeated a sample); they are kept, listed under "
             "meta.import.stale_rows",
         )
+    for finding in _conventions(rec):
+        warn(args, f"{source}: {finding}")
     dropped = report["dropped_samples"]
     print(
         f"wrote {out} and {side}: {rec.n} samples over {rec.duration:g} s (mean {rec.sample_rate:.4g} Hz"
@@ -111,6 +113,20 @@ def run(args) -> int:
         f"from {report['format']}" + (f"; {dropped} input sample(s) outside the motion's span dropped" if dropped else "")
     )
     return 0
+
+
+def _conventions(rec) -> list[str]:
+    """What :func:`identification.conventions.check` finds in the imported recording (a flipped wheel sign,
+    a swapped wheel order: warnings here, ``mecjax identify`` refuses them); nothing when the recording
+    lacks what the check needs (its geometry, a uniform time base)."""
+    try:
+        from identification import conventions
+
+        found = conventions.check(rec)
+    except (ValueError, ImportError):
+        return []
+    return [f"{p} (check the map's wheels and signs; mecjax identify refuses this recording without --force)"
+            for p in found.problems] + list(found.notes)
 
 
 def _list(source) -> int:
