@@ -247,7 +247,7 @@ def damping_rate(params, model: str, act, slope=DEFAULT_SLOPE) -> float:
 
     Per-wheel damping ``c = N f slope / 2 + G^2 k_t k_e / R_a`` [N m s/rad] (``N = m_pc g / 4``);
     rigid model ``max(4 c / (rho^2 m_e), 4 c L^2 / (rho^2 I_e))``, paper model ``c / I_k``
-    (as :func:`mecjax.rollout.stable_dt`).
+    (as :func:`mecjax.fixed_step.stable_dt`).
     """
     m_pc = float(params.m_p) + 4.0 * float(params.m_k)
     c = m_pc * float(params.g) / 4.0 * float(params.f) * abs(float(slope)) / 2.0 + _motor_damping(act)
