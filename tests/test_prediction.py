@@ -163,3 +163,31 @@ def test_what_cannot_be_predicted_is_named(params):
     assert short["prediction"]["5.0"] == {"position_rms_m": math.nan, "heading_rms_rad": math.nan, "n_starts": 0} \
         or short["prediction"]["5.0"]["n_starts"] == 0
     assert short["prediction"]["0.25"]["n_starts"] == 4
+
+
+def test_true_model_predicts_a_log_with_jittered_time_stamps(params):
+    """Sample times jittered by +-20 % (inputs held from each stamp): the prediction steps on a grid that
+    no longer meets the stamps, so the error is first order in the step, still far below the baseline's,
+    and far below the error of a delay left out."""
+    rng = np.random.default_rng(2)
+    fine, n = 5e-4, 81
+    idx = np.r_[0, np.cumsum(rng.integers(32, 49, n - 1))]  # 16-24 ms apart
+    ts = idx * fine
+    duty = np.clip(np.cumsum(rng.normal(0, 0.15, (n, 4)), axis=0), -0.8, 0.8)
+    V = np.full(n, 12.0)
+    u, t_s, delay = jnp.asarray(duty * V[:, None]), jnp.asarray(ts), 0.03
+
+    def applied(t):
+        return u[jnp.clip(jnp.searchsorted(t_s, t - delay + 1e-9, side="right") - 1, 0, n - 1)]
+
+    motor = actuators.DCMotor(MOTOR["gear_ratio"], MOTOR["k_t"], MOTOR["k_e"], MOTOR["resistance"], V=1.0)
+    tr = mecjax.rollout(params, mecjax.State.zeros(), actuators.drive(motor, applied), fine, n_steps=int(idx[-1]))
+    rec = Recording(t=ts, duty=duty, voltage=V, pose=np.asarray(tr.pose)[idx], phi_dot=np.asarray(tr.phi_dot)[idx],
+                    geometry=_geometry(params), motor={**MOTOR, "zero_power": "brake"})
+    assert not rec.is_uniform()
+    good = P.predict(params, rec, (0.25, 1.0), delay=delay, max_starts=20)
+    late = P.predict(params, rec, (0.25, 1.0), delay=0.0, max_starts=20)
+    for key in ("0.25", "1.0"):
+        err = good["prediction"][key]["position_rms_m"]
+        assert err < 0.01 * good["baseline"][key]["position_rms_m"], (key, err, good["baseline"][key])
+        assert late["prediction"][key]["position_rms_m"] > 10 * err
