@@ -230,10 +230,7 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
                                                 trim=motion.edge)
             A = data.W.reshape(-1, data.W.shape[-1])
             y = data.y.reshape(-1)
-            scale = np.linalg.norm(A, axis=0)
-            scale[scale == 0] = 1.0
-            theta = scipy.optimize.nnls(A / scale, y)[0] / scale  # the base parameters are masses, inertias, friction
-            cache[key] = float(np.linalg.norm(y - A @ theta) / np.linalg.norm(y)) if np.any(y) else float("nan")
+            cache[key] = _nonnegative_residual(A, y)
         return cache[key]
 
     identity = Correction()
@@ -244,6 +241,38 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
             u_fix = c if what in ("inputs", "wheel") else identity
             out[(what, c)] = score(m_fix, u_fix)
     return out
+
+
+def _nonnegative_residual(A, y) -> float:
+    """``min ||A theta - y|| / ||y||`` over ``theta >= 0`` (the base parameters are masses, inertias and
+    friction), solved on the normal equations' Cholesky factor (``A`` may have many rows)."""
+    yy = float(y @ y)
+    if yy == 0.0:
+        return float("nan")
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    As = A / scale
+    G, b = As.T @ As, As.T @ y
+    G += np.eye(len(b)) * 1e-12 * np.trace(G)
+    R = np.linalg.cholesky(G).T  # G = R^T R
+    theta = scipy.optimize.nnls(R, np.linalg.solve(R.T, b))[0]
+    return float(np.sqrt(max(yy - 2.0 * b @ theta + theta @ G @ theta, 0.0) / yy))
+
+
+MAX_SAMPLES = 2500
+"""Longer recordings are checked on every ``q``-th sample (a few thousand are plenty for the check)."""
+
+_FIELDS = ("tau", "current", "duty", "voltage", "phi", "phi_dot", "pose", "twist", "yaw_rate")
+
+
+def _decimated(recording):
+    """Every ``q``-th sample of a recording longer than :data:`MAX_SAMPLES` (uniform time bases only)."""
+    n = recording.n
+    q = int(np.ceil(n / MAX_SAMPLES))
+    if q <= 1 or not recording.is_uniform():
+        return recording
+    arrays = {f: np.asarray(getattr(recording, f))[::q] for f in _FIELDS if getattr(recording, f) is not None}
+    return recording.replace(t=np.asarray(recording.t)[::q], **arrays)
 
 
 def _names(recording):
@@ -264,6 +293,7 @@ def check(recording, *, model: str = "rigid", spec: FilterSpec = FilterSpec()) -
         :class:`ConventionCheck`; its ``problems`` name the wheels (1-based) and the fields.
     """
     motion_name, input_name = _names(recording)
+    recording = _decimated(recording)
     problems, notes = [], []
     kinematic = dynamic = None
     motion_fix = Correction()
