@@ -243,22 +243,30 @@ def _motor_damping(act) -> float:
 
 
 def damping_rate(params, model: str, act, slope=DEFAULT_SLOPE) -> float:
-    """The fastest decay rate ``|lambda|`` [1/s] near rest: smooth friction plus the motor's back-EMF.
+    """The fastest decay rate ``|lambda|`` [1/s] near rest: smooth friction, the motor's back-EMF, losses.
 
-    Per-wheel damping ``c = N f slope / 2 + G^2 k_t k_e / R_a`` [N m s/rad] (``N = m_pc g / 4``);
-    rigid model ``max(4 c / (rho^2 m_e), 4 c L^2 / (rho^2 I_e))``, paper model ``c / I_k``
-    (as :func:`mecjax.fixed_step.stable_dt`).
+    Per-wheel damping ``c = N f slope / 2 + G^2 k_t k_e / R_a + max b + max tau_c slope / 2``
+    [N m s/rad] (``N = m_pc g / 4``; ``b``, ``tau_c`` the losses' viscous and Coulomb wheel friction);
+    rigid model ``max(4 c / (rho^2 m_e) + d_xy / m_e, 4 c L^2 / (rho^2 I_e) + d_beta / I_e)``
+    (``d`` the losses' body damping), paper model ``c / I_k`` plus the same body terms (as
+    :func:`mecjax.fixed_step.stable_dt` for the friction alone).
     """
     m_pc = float(params.m_p) + 4.0 * float(params.m_k)
-    c = m_pc * float(params.g) / 4.0 * float(params.f) * abs(float(slope)) / 2.0 + _motor_damping(act)
-    if c == 0.0:
-        return 0.0
+    s = abs(float(slope))
+    c = m_pc * float(params.g) / 4.0 * float(params.f) * s / 2.0 + _motor_damping(act)
+    losses = getattr(params, "losses", None)
+    d_xy = d_beta = 0.0
+    if losses is not None:
+        c += float(np.max(np.asarray(losses.b, dtype=float))) + float(np.max(np.asarray(losses.tau_c, dtype=float))) * s / 2
+        d = np.broadcast_to(np.asarray(losses.d, dtype=float), (3,))
+        d_xy, d_beta = float(max(d[0], d[1])), float(d[2])
     rho, L, I_k = float(params.rho), float(params.L), float(params.I_k)
-    if model == "paper":
-        return c / I_k
     m_e = m_pc + 4.0 * I_k / rho**2
     I_e = float(params.I_pzp) + 4.0 * float(params.I_kzp) + 4.0 * I_k * L**2 / rho**2
-    return max(4.0 * c / (rho**2 * m_e), 4.0 * c * L**2 / (rho**2 * I_e))
+    body = max(d_xy / m_e, d_beta / I_e)
+    if model == "paper":
+        return (c / I_k if c else 0.0) + body
+    return max(4.0 * c / (rho**2 * m_e) + d_xy / m_e, 4.0 * c * L**2 / (rho**2 * I_e) + d_beta / I_e)
 
 
 # ----------------------------------------------------------------------------------------------------------------
