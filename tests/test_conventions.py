@@ -19,8 +19,8 @@ CASES = C.candidates()[:10]  # each wheel flipped (4), each pair swapped (6)
 def log(request):
     """A noisy 100 Hz log of a Fourier excitation (two fundamental periods: two different motions)."""
     exc = excitation.default_excitation(duration=request.param)
-    return simulation.simulate_excitation(P, exc, 2e-3, noise=sensors.SensorNoise.realistic(), seed=3,
-                                          sample_every=5, record=("phi", "pose"))
+    return simulation.simulate_excitation(P, exc, 5e-3, noise=sensors.SensorNoise.realistic(), seed=3,
+                                          sample_every=2, record=("phi", "pose"))
 
 
 def _corrupt(rec, c, fields=("phi", "tau")):
