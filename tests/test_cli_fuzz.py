@@ -157,7 +157,7 @@ def mutated_arrays(draw):
         elif op == "random":  # any dtype, any shape
             arrays[name] = draw(hnp.arrays(hnp.scalar_dtypes(), hnp.array_shapes(min_dims=0, max_dims=3, min_side=0,
                                                                                   max_side=6)))
-        elif a is None or a.size == 0:
+        elif a is None or a.size == 0 or a.ndim == 0:
             continue
         elif op == "poke":
             a = np.array(a, dtype=np.float64)
