@@ -215,7 +215,8 @@ def actuator_of(recording, motor=None):
         ValueError: a current or duty input whose motor constants are unknown (named).
     """
     kind = recording.input_kind
-    constants = {**(recording.motor or {}), **{k: v for k, v in (motor or {}).items() if v is not None}}
+    given = {k: getattr(v, "value", v) for k, v in (motor or {}).items()}  # numbers or ParameterEstimates
+    constants = {**(recording.motor or {}), **{k: v for k, v in given.items() if v is not None}}
     if kind == "tau":
         return kind, actuators.Torque(), np.asarray(recording.tau, dtype=np.float64), "recorded torques (held)"
     missing = [k for k in MOTOR_NEEDS[kind] if constants.get(k) is None]
@@ -228,11 +229,11 @@ def actuator_of(recording, motor=None):
         return (kind, actuators.Current(G, k_t, eta), np.asarray(recording.current, dtype=np.float64),
                 "currents through tau = G k_t i (held)")
     zero_power = constants.get("zero_power") or "brake"
-    given = "" if constants.get("zero_power") else ", not given: assumed"
+    assumed = "" if constants.get("zero_power") else ", not given: assumed"
     motor_model = actuators.DCMotor(G, k_t, float(constants["k_e"]), float(constants["resistance"]), V=1.0,
                                     zero_power=zero_power)
     u = np.asarray(recording.duty, dtype=np.float64) * np.asarray(recording.voltage, dtype=np.float64)[:, None]
-    return kind, motor_model, u, f"DC motor in the loop (duty x voltage held, back-EMF simulated, {zero_power}{given})"
+    return kind, motor_model, u, f"DC motor in the loop (duty x voltage held, back-EMF simulated, {zero_power}{assumed})"
 
 
 def _motor_damping(act) -> float:
