@@ -219,6 +219,19 @@ def actuator_of(recording, motor=None):
     constants = {**(recording.motor or {}), **{k: v for k, v in given.items() if v is not None}}
     if kind == "tau":
         return kind, actuators.Torque(), np.asarray(recording.tau, dtype=np.float64), "recorded torques (held)"
+    zero_power = constants.get("zero_power") or "brake"
+    assumed = "" if constants.get("zero_power") else ", not given: assumed"
+    u_duty = None if kind != "duty" else (np.asarray(recording.duty, dtype=np.float64)
+                                          * np.asarray(recording.voltage, dtype=np.float64)[:, None])
+    # the combinations least squares identifies (identification.actuation): k_i = G k_t,
+    # k_v = G k_t / R_a, b_emf = G^2 k_t k_e / R_a
+    if kind == "current" and constants.get("k_i") is not None:
+        return (kind, actuators.Current(1.0, float(constants["k_i"])), np.asarray(recording.current, dtype=np.float64),
+                "currents through tau = k_i i (held)")
+    if kind == "duty" and constants.get("k_v") is not None and constants.get("b_emf") is not None:
+        k_v, b_emf = float(constants["k_v"]), float(constants["b_emf"])
+        return (kind, actuators.DCMotor(1.0, k_v, b_emf / k_v, 1.0, V=1.0, zero_power=zero_power), u_duty,
+                f"DC motor in the loop (duty x voltage held, back-EMF simulated, {zero_power}{assumed})")
     missing = [k for k in MOTOR_NEEDS[kind] if constants.get(k) is None]
     if missing:
         raise ValueError(f"a {kind} input needs the motor constants {', '.join(missing)} (sidecar 'motor'), "
@@ -228,12 +241,9 @@ def actuator_of(recording, motor=None):
         eta = float(constants.get("efficiency") or 1.0)
         return (kind, actuators.Current(G, k_t, eta), np.asarray(recording.current, dtype=np.float64),
                 "currents through tau = G k_t i (held)")
-    zero_power = constants.get("zero_power") or "brake"
-    assumed = "" if constants.get("zero_power") else ", not given: assumed"
     motor_model = actuators.DCMotor(G, k_t, float(constants["k_e"]), float(constants["resistance"]), V=1.0,
                                     zero_power=zero_power)
-    u = np.asarray(recording.duty, dtype=np.float64) * np.asarray(recording.voltage, dtype=np.float64)[:, None]
-    return kind, motor_model, u, f"DC motor in the loop (duty x voltage held, back-EMF simulated, {zero_power}{assumed})"
+    return kind, motor_model, u_duty, f"DC motor in the loop (duty x voltage held, back-EMF simulated, {zero_power}{assumed})"
 
 
 def _motor_damping(act) -> float:
@@ -549,13 +559,47 @@ def predict(
     return out
 
 
+def identified_motor(estimate, recording) -> dict:
+    """The motor model a fit identified for ``recording``'s input: ``k_i`` (current) or ``k_v``, ``b_emf``
+    (duty) from ``estimate.parameters`` where the sidecar leaves constants unknown
+    (:mod:`identification.actuation`), the zero-power mode least squares chose, and any
+    ``estimate.extra["motor"]``; empty for a torque recording.
+
+    Raises:
+        ValueError: the fit has no value for a combination the recording's motor model needs.
+    """
+    extra = estimate.extra or {}
+    out = {k: getattr(v, "value", v) for k, v in (extra.get("motor") or {}).items()}
+    if recording.input_kind == "tau":
+        return out
+    for rep in (estimate.fit or {}).get("recordings", []) or []:
+        zp = rep.get("zero_power") if isinstance(rep, dict) else None
+        if isinstance(zp, dict) and zp.get("value") in ("brake", "coast") and not (recording.motor or {}).get("zero_power"):
+            out["zero_power"] = zp["value"]
+            break
+    from . import actuation
+
+    act = actuation.actuation(recording.input_kind, recording.motor)
+    if not act.names:
+        return out
+    vals = dict(act.known)
+    for n in act.names:
+        pe = estimate.parameters.get(n)
+        if pe is None or not math.isfinite(pe.value):
+            raise ValueError(f"the fit has no value for {n}, which the recording's motor model needs")
+        vals[n] = float(pe.value)
+    if act.ratio is not None:
+        vals["b_emf"] = act.ratio * vals["k_v"]
+    return {**out, **vals}
+
+
 def predict_estimate(estimate, recording, horizons=HORIZONS, *, spec: FilterSpec | None = None, delay=None,
                      geometry=None, max_starts: int = MAX_STARTS, method: str = "rk4") -> dict:
     """:func:`predict` with the parameters of an :class:`~identification.result.Estimate`; never raises on data.
 
     The friction sign and slope, the filter, the delay (``extra["delay"]``
-    [s]) and identified motor constants (``extra["motor"]``) come from the
-    estimate unless given.
+    [s], a number or least squares' ``{"value": ...}``) and the identified
+    motor model (:func:`identified_motor`) come from the estimate unless given.
 
     Args:
         estimate: the fit.
@@ -581,11 +625,12 @@ def predict_estimate(estimate, recording, horizons=HORIZONS, *, spec: FilterSpec
         spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()
     if delay is None:
         delay = extra.get("delay", 0.0)
-        delay = float(getattr(delay, "value", delay) or 0.0)
+        delay = delay.get("value", 0.0) if isinstance(delay, dict) else getattr(delay, "value", delay)
+        delay = float(delay or 0.0)
     try:
         params = _params(estimate, least_squares._geometry_of(recording, geometry))
         return predict(params, recording, horizons, model=estimate.model, method=method,
                        sign=extra.get("sign", "smooth"), slope=float(extra.get("slope", DEFAULT_SLOPE)),
-                       delay=delay, motor=extra.get("motor"), spec=spec, max_starts=max_starts)
+                       delay=delay, motor=identified_motor(estimate, recording), spec=spec, max_starts=max_starts)
     except ValueError as exc:
         return {"prediction": None, "baseline": None, "prediction_skipped": str(exc)}

@@ -191,3 +191,20 @@ def test_true_model_predicts_a_log_with_jittered_time_stamps(params):
         err = good["prediction"][key]["position_rms_m"]
         assert err < 0.01 * good["baseline"][key]["position_rms_m"], (key, err, good["baseline"][key])
         assert late["prediction"][key]["position_rms_m"] > 10 * err
+
+
+def test_the_motor_combinations_a_fit_identifies_drive_the_same_motor(params):
+    """Least squares identifies k_v = G k_t / R_a and b_emf = G^2 k_t k_e / R_a where the sidecar leaves
+    k_t and R_a unknown: the DC motor built from them gives the datasheet motor's torque (hand formula)."""
+    n = 5
+    G, kt, ke, Ra = (MOTOR[k] for k in ("gear_ratio", "k_t", "k_e", "resistance"))
+    rec = Recording(t=np.arange(n) * 0.02, duty=np.full((n, 4), 0.4), voltage=np.full(n, 12.0),
+                    pose=np.zeros((n, 3)), geometry=_geometry(params),
+                    motor={"gear_ratio": G, "k_t": None, "k_e": ke, "resistance": None})
+    kind, act, u, text = P.actuator_of(rec, {"k_v": G * kt / Ra, "b_emf": G**2 * kt * ke / Ra})
+    w = jnp.array([3.0, -1.0, 0.0, 10.0])
+    hand = G * kt * (0.4 * 12.0 - G * ke * np.asarray(w)) / Ra
+    np.testing.assert_allclose(act.torque(jnp.asarray(u[0]), w), hand, rtol=1e-12)
+    assert kind == "duty" and "DC motor in the loop" in text and "assumed" in text
+    with pytest.raises(ValueError, match="k_t, resistance"):
+        P.actuator_of(rec)
