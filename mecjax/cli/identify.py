@@ -74,6 +74,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
                    help="held-out recordings to predict (one or more)")
+    p.add_argument("--horizons", type=_horizons, default=(0.25, 0.5, 1.0), metavar="H1,H2,...",
+                   help="k-step-ahead prediction horizons [s] on each HELDOUT: from many start points, the state "
+                        "taken from the measurements, the recorded inputs simulated for H seconds (default: 0.25,0.5,1)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder for result.json and the figures (created if missing; other files in it are kept)")
     p.add_argument("--overwrite", action="store_true",
@@ -91,11 +94,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
+    p.add_argument("--force", action="store_true",
+                   help="fit even when a recording's wheel conventions look wrong (a flipped wheel sign or a swapped "
+                        "wheel order, see docs/your-robot.md); the finding is then a warning in result.json")
     for key, unit in (("R", "m"), ("r", "m"), ("s_x", "m"), ("s_y", "m"), ("g", "m/s^2")):
         p.add_argument(f"--{key.replace('_', '-')}", dest=f"geom_{key}", type=float, default=None,
                        metavar="VALUE", help=f"override the sidecar's {key} [{unit}]")
     p.set_defaults(func=run)
     return p
+
+
+def _horizons(text: str) -> tuple[float, ...]:
+    """``--horizons``: comma-separated seconds, each positive."""
+    from identification.prediction import parse_horizons
+
+    try:
+        return parse_horizons(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--horizons: ")) from None
 
 
 def figure_names(n_fit: int, n_validate: int, *, trace: bool = True) -> list[str]:
@@ -123,6 +139,35 @@ def _load(paths, overrides, map_file=None):
             raise ValueError(f"{path}: the geometry lacks {', '.join(missing)} (add it to the sidecar or pass the flags)")
         recs.append(rec)
     return recs
+
+
+def check_conventions(paths, recs, *, model="rigid", spec=None, force=False) -> list[str]:
+    """Look for a flipped wheel sign or a swapped wheel order in each recording before a fit.
+
+    Args:
+        paths, recs: the recordings' paths and the recordings.
+        model: the model the fit uses.
+        spec: least squares' filter (a :class:`~identification.differentiation.FilterSpec`).
+        force: report what is found as warnings instead of refusing.
+
+    Returns:
+        The warnings (``path: finding``): notes, and with ``force`` the convention errors.
+
+    Raises:
+        ValueError: a convention error (without ``force``), one line naming the file, the wheel(s) and
+            the field(s); :func:`mecjax.cli.main` makes it exit status 1.
+    """
+    from identification import conventions
+    from identification.differentiation import FilterSpec
+
+    out = []
+    for path, rec in zip(paths, recs):
+        found = conventions.check(rec, model=model, spec=spec or FilterSpec())
+        if found.problems and not force:
+            raise ValueError(f"{path}: {'; '.join(found.problems)}. Fix the wheel order or signs in the recording "
+                             "(or in the map's wheels), or pass --force to fit anyway")
+        out += [f"{path}: {w}" for w in (*found.problems, *found.notes)]
+    return out
 
 
 def input_files(paths) -> list[Path]:
@@ -208,7 +253,7 @@ def physical_warnings(est) -> list[str]:
 
 
 def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_paths=(), figures=True,
-                   spec=None, truth=None) -> dict:
+                   spec=None, truth=None, horizons=(0.25, 0.5, 1.0)) -> dict:
     """Validate, then write the figures into ``staging``; returns the content of ``result.json``.
 
     Args:
@@ -220,9 +265,13 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
         figures: draw the figures.
         spec: least squares' filter (validation differentiates with it).
         truth: the true parameters when the recordings know them.
+        horizons: k-step-ahead prediction horizons [s] on the held-out recordings
+            (:func:`identification.prediction.predict_estimate`).
     """
+    from identification import prediction as _prediction
     from identification import report, validation
 
+    as_logged = list(validate)  # the k-step prediction keeps the motor in the loop: the logged inputs
     if est.method == "ls":  # current and duty inputs: the torques of the fitted motor model
         from identification.least_squares import as_torque_recording
 
@@ -237,9 +286,10 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
     held, held_series = [], []
     if validate:
         with stages.stage(f"validating on {len(validate)} held-out recording(s)"):
-            for path, rec in zip(validate_paths, validate):
+            for path, rec, logged in zip(validate_paths, validate, as_logged):
                 v = validation.validate(est, rec, spec=spec, return_series=figures)
                 held_series.append(v.pop("series", None))
+                v.update(report.jsonable(_prediction.predict_estimate(est, logged, horizons, spec=spec)))
                 held.append({"file": str(path), "recording": str(path), **v})
     result = report.result_dict(est, validation=held or None, recordings=paths, prediction=prediction)
     warnings = list(result.get("warnings") or [])
@@ -296,6 +346,34 @@ def findings(result: dict) -> list[str]:
         if err:
             parts.append(f"motion not simulated ({err})")
         lines.append(f"validation {Path(v['file']).name}: relative residual RMS " + (", ".join(parts) or "-"))
+        lines += prediction_table(v)
+    return lines
+
+
+def _num(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.3g}"
+
+
+def prediction_table(entry: dict) -> list[str]:
+    """The k-step-ahead prediction lines of one ``result.json`` ``validation`` entry (none without one).
+
+    Args:
+        entry: one item of ``result["validation"]`` (``file``, ``prediction``, ``baseline``,
+            ``prediction_skipped``).
+    """
+    name = Path(entry["file"]).name
+    if entry.get("prediction_skipped"):
+        return [f"prediction {name}: not predicted ({entry['prediction_skipped']})"]
+    pred, base = entry.get("prediction"), entry.get("baseline") or {}
+    if not pred:
+        return []
+    lines = [f"prediction {name}: RMS error at the horizon, model (constant velocity)",
+             f"  {'horizon':>9}  {'position [m]':>18}  {'heading [rad]':>18}  starts"]
+    for key, s in pred.items():
+        b = base.get(key) or {}
+        pos = f"{_num(s.get('position_rms_m'))} ({_num(b.get('position_rms_m'))})"
+        head = f"{_num(s.get('heading_rms_rad'))} ({_num(b.get('heading_rms_rad'))})"
+        lines.append(f"  {key + ' s':>9}  {pos:>18}  {head:>18}  {s.get('n_starts', 0)}")
     return lines
 
 
@@ -305,8 +383,9 @@ def run(args) -> int:
     Args:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
-            ``validate`` (a list), ``out``, ``overwrite``, ``cutoff`` [Hz],
+            ``validate`` (a list), ``horizons`` [s], ``out``, ``overwrite``, ``cutoff`` [Hz],
             ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``no_figures``,
+            ``force``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
 
@@ -326,7 +405,7 @@ def run(args) -> int:
     quiet = getattr(args, "quiet", False)
     methods = ("ls", "output-error") if args.method == "both" else (args.method,)
     per_method = 2 + bool(args.validate) + (not args.no_figures)
-    stages = Stages("identify", 1 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
+    stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
     if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
         raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
@@ -344,6 +423,9 @@ def run(args) -> int:
             recs = _load(args.recordings, overrides, args.map)
             heldout = _load(args.validate, overrides, args.map) if args.validate else []
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
+        with stages.stage("checking wheel conventions"):
+            convention_warnings = check_conventions([*args.recordings, *args.validate], [*recs, *heldout],
+                                                    model=args.model, spec=spec, force=args.force)
         truth = report.truth_of((recs[0].meta or {}).get("truth"))
         for m in methods:
             label = "least squares" if m == "ls" else "output error"
@@ -353,7 +435,9 @@ def run(args) -> int:
             results[m] = fit_and_report(estimates[m], recs, args.recordings, stages=stages,
                                         staging=outs.path(target).parent, validate=heldout,
                                         validate_paths=args.validate, figures=not args.no_figures,
-                                        spec=spec, truth=truth)
+                                        spec=spec, truth=truth,
+                                        horizons=getattr(args, "horizons", (0.25, 0.5, 1.0)))
+            results[m]["warnings"] = [*convention_warnings, *results[m]["warnings"]]
         comparison = None
         if len(methods) > 1:
             from identification import adequacy
