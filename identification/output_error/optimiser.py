@@ -3,6 +3,15 @@
 Both minimise the same cost of :mod:`.normal_equations` over the flat
 variable vector; LM moves only in :attr:`Coordinates.free_dirs` of the
 log-parameters (and all initial states).
+
+Why a hand-written LM and not ``optimistix.LevenbergMarquardt`` (with
+lineax): on the same problem (``experiments/lm_comparison.py``, the demo
+recording) optimistix reaches the same optimum (parameters equal to 2e-11)
+in 47 steps against 7 iterations and takes 440-880 times as long warm
+(65 times per iteration): it materialises the Jacobian with one tangent per
+variable and factorises it by QR, where this loop needs a few tangents shared
+by all segments and solves block-assembled normal equations with Marquardt's
+scaling. See ``docs/performance.md``, "Output error's optimiser".
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import numpy as np
 
 from .normal_equations import _evaluate, _unpack
 from .simulate import _segments
+
 
 def _say(progress, msg):
     if progress:
