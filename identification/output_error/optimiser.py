@@ -8,7 +8,7 @@ Why a hand-written LM and not ``optimistix.LevenbergMarquardt`` (with
 lineax): on the same problem (``experiments/lm_comparison.py``, the demo
 recording) optimistix reaches the same optimum (parameters equal to 2e-11)
 in 47 steps against 7 iterations and takes 440-880 times as long warm
-(65 times per iteration): it materialises the Jacobian with one tangent per
+(65 times per iteration; 42 per iteration on a 30 s, 1 kHz log): it materialises the Jacobian with one tangent per
 variable and factorises it by QR, where this loop needs a few tangents shared
 by all segments and solves block-assembled normal equations with Marquardt's
 scaling. See ``docs/performance.md``, "Output error's optimiser".
