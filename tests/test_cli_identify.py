@@ -278,3 +278,25 @@ def test_body_damping_option(files, tmp_path):
     res = _result(out)
     for name in ("d_x", "d_y", "d_beta"):  # the rich log has no damping: each is >= 0 and its interval reaches 0
         assert res["parameters"][name]["value"] >= 0 and res["parameters"][name]["ci95"][0] == 0.0
+
+
+def test_noise_option_sets_output_error_noise_levels(files, tmp_path):
+    out = tmp_path / "noise"
+    rc = main(["identify", str(files / "part.csv"), "--method", "output-error", "--out", str(out), "--max-iter", "3",
+               "--no-figures", "--noise", "phi=0.002"])
+    assert rc == 0
+    assert _result(out)["fit"]["noise"] == {"phi": {"sd": [0.002] * 4, "source": "given"}}
+
+
+@pytest.mark.parametrize("extra", [
+    ["--method", "ls", "--noise", "phi=0.002"],  # least squares has no noise weights
+    ["--method", "output-error", "--noise", "pose=0.001,0.002"],  # pose takes 1 or 3 values
+    ["--method", "output-error", "--noise", "speed=0.01"],  # no such group
+    ["--method", "output-error", "--noise", "phi=-1"],
+    ["--method", "output-error", "--noise", "auto", "phi=0.002"],
+])
+def test_bad_noise_option_is_a_usage_error_before_any_work(files, tmp_path, capsys, extra):
+    out = tmp_path / "bad"
+    assert main(["identify", str(files / "part.csv"), "--out", str(out), *extra]) == 2
+    assert "--noise" in capsys.readouterr().err
+    assert not out.exists()

@@ -232,9 +232,7 @@ def test_bad_input_is_rejected(paper_params, rigid_rec):
         fit_output_error(rigid_rec, segments=0)
     with pytest.raises(ValueError, match="init"):
         fit_output_error(rigid_rec, init={"m_pc": -1.0})
-    t = rigid_rec.t.copy()
-    t[50:] += 0.005
-    with pytest.raises(ValueError, match="uniformly sampled"):
-        fit_output_error(rigid_rec.replace(t=t))
+    with pytest.raises(ValueError, match="weights must be"):  # irregular t is fitted: test_output_error_time_base.py
+        fit_output_error(rigid_rec, weights="loud")
     with pytest.raises(ValueError, match="weights"):
         fit_output_error(rigid_rec, weights={"encoder": 1.0})

@@ -72,12 +72,14 @@ The package, one job per module:
 * :mod:`.fit`: :func:`fit_output_error` and the estimate it returns.
 """
 
-from .data import AUTO_SEGMENT_S, CONTINUITY_REL, GEOMETRY, _prepare  # noqa: F401 (_prepare, _blocks, _segment: tests)
+from .data import (AUTO_SEGMENT_S, CONTINUITY_REL, GEOMETRY, NOISE_AUTO, UNIFORM_RTOL,  # noqa: F401 (_prepare,
+                   _prepare, parse_noise)  # _blocks, _segment: the tests)
 from .fit import fit_output_error
 from .jacobian import _blocks
 from .options import METHODS, OutputErrorOptions
 from .parameterisation import COUNTER_SPIN_MIN, INFO_RTOL, PHYSICAL, REL_SD_MAX
 from .simulate import _segment, simulate_outputs
 
-__all__ = ["fit_output_error", "simulate_outputs", "OutputErrorOptions", "PHYSICAL", "METHODS", "GEOMETRY",
-           "AUTO_SEGMENT_S", "CONTINUITY_REL", "COUNTER_SPIN_MIN", "REL_SD_MAX", "INFO_RTOL"]
+__all__ = ["fit_output_error", "simulate_outputs", "parse_noise", "OutputErrorOptions", "PHYSICAL", "METHODS",
+           "GEOMETRY", "AUTO_SEGMENT_S", "CONTINUITY_REL", "COUNTER_SPIN_MIN", "REL_SD_MAX", "INFO_RTOL", "NOISE_AUTO",
+           "UNIFORM_RTOL"]

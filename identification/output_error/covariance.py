@@ -18,6 +18,7 @@ from .normal_equations import _torque_information, _unpack
 from .parameterisation import INFO_RTOL, _marginal_information
 from .states import _GROUPS
 
+
 def _surrogate_jacobian(F):
     """A (p, p) matrix ``B`` with ``B^T B = F`` (for the SVD-based helpers)."""
     e, V = np.linalg.eigh(F)

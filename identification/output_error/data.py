@@ -36,17 +36,30 @@ AUTO_SEGMENT_S = 1.0
 CONTINUITY_REL = 1.0
 
 
-def _uniform_dt(rec, i) -> float:
+# Sample intervals equal to within this (relative to their mean) count as uniform: the fit then
+# integrates with one step, their mean; otherwise on the recorded sample times, step by step.
+UNIFORM_RTOL = 1e-6
+
+
+def _sample_steps(rec, i):
+    """The integration steps of a recording: its sample interval [s] (a float) when the
+    sample times are uniform to :data:`UNIFORM_RTOL`, else the (N-1,) intervals
+    ``t_k+1 - t_k`` [s] themselves (each step of the simulation spans one interval)."""
     if rec.n < 3:
         raise ValueError(f"recording {i}: output-error fitting needs at least 3 samples, got {rec.n}")
-    d = np.diff(rec.t)
-    if np.any(np.abs(d - d.mean()) > 1e-6 * d.mean()):
-        row = int(np.argmax(np.abs(d - d.mean())))
-        raise ValueError(
-            f"recording {i}: output-error fitting needs uniformly sampled t; interval at row {row + 1} is "
-            f"{d[row]:g} s, the mean is {d.mean():g} s (resample the log first)"
-        )
-    return float(d.mean())
+    d = np.diff(np.asarray(rec.t, dtype=np.float64))
+    if not np.all(d > 0):
+        row = int(np.argmin(d))
+        raise ValueError(f"recording {i}: t must be strictly increasing; row {row + 2} (t = {rec.t[row + 1]:g} s) "
+                         f"does not follow row {row + 1} (t = {rec.t[row]:g} s)")
+    if np.all(np.abs(d - d.mean()) <= UNIFORM_RTOL * d.mean()):
+        return float(d.mean())
+    return d
+
+
+def _mean_step(dt) -> float:
+    """The mean sample interval [s] of :func:`_sample_steps`'s result."""
+    return float(dt) if np.ndim(dt) == 0 else float(np.mean(dt))
 
 
 def _geometry(rec, i) -> np.ndarray:
@@ -56,9 +69,60 @@ def _geometry(rec, i) -> np.ndarray:
     return np.array([rec.geometry[k] for k in GEOMETRY], dtype=np.float64)
 
 
+def parse_noise(items) -> dict:
+    """``--noise`` values -> output error's ``weights``: the noise sd per motion group.
+
+    Args:
+        items: strings ``GROUP=SD`` or ``GROUP=SD1,SD2,...`` with ``GROUP`` one of
+            ``phi`` (4 wheels) [rad], ``phi_dot`` (4) [rad/s], ``pose`` (``x, y,
+            beta``: 3) [m, m, rad]; one number applies to the whole group. E.g.
+            ``["pose=0.005,0.005,0.01", "phi=4e-4"]``.
+
+    Returns:
+        dict group -> float or tuple of floats, e.g. ``{"pose": (0.005, 0.005, 0.01), "phi": 0.0004}``.
+
+    Raises:
+        ValueError: naming the item: not ``GROUP=VALUES``, an unknown or repeated group,
+            the wrong count, or a value that is not a positive finite number.
+    """
+    out = {}
+    for item in items or ():
+        name, sep, values = str(item).partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"--noise expects GROUP=SD or GROUP=SD1,SD2,... (GROUP one of {', '.join(_GROUPS)}), "
+                             f"got {item!r}")
+        if name not in _GROUPS:
+            raise ValueError(f"--noise {item}: unknown motion group {name!r}; expected one of {', '.join(_GROUPS)}")
+        if name in out:
+            raise ValueError(f"--noise names {name} twice")
+        n = _GROUPS[name].stop - _GROUPS[name].start
+        parts = [v.strip() for v in values.split(",")]
+        if len(parts) not in (1, n):
+            raise ValueError(f"--noise {item}: {name} takes 1 or {n} standard deviations, got {len(parts)}")
+        vals = []
+        for j, v in enumerate(parts):
+            try:
+                x = float(v)
+            except ValueError:
+                raise ValueError(f"--noise {item}: value {j + 1} ({v!r}) is not a number") from None
+            if not math.isfinite(x) or x <= 0:
+                raise ValueError(f"--noise {item}: value {j + 1} ({v}) must be a positive finite standard deviation")
+            vals.append(x)
+        out[name] = vals[0] if len(vals) == 1 else tuple(vals)
+    return out
+
+
 def _noise_sd(rec, weights, i) -> dict:
     """Noise sd per motion group: the caller's ``weights``, else the
     recording's ``meta["noise"]``, else defaults."""
+    return _noise_levels(rec, weights, i)[0]
+
+
+def _noise_levels(rec, weights, i):
+    """``(sd, source)``: the noise sd per motion group (arrays of the group's size) as
+    :func:`_noise_sd`, and where each came from: ``"given"`` (the caller's ``weights``),
+    ``"meta"`` (the recording's ``meta["noise"]``) or ``"default"`` (:data:`_DEFAULT_SD`)."""
     noise = rec.meta.get("noise", {}) if isinstance(rec.meta, dict) else {}
     noise = noise if isinstance(noise, dict) else {}
     sd = {}
@@ -70,28 +134,70 @@ def _noise_sd(rec, weights, i) -> dict:
     for k in sd:
         if sd[k] is not None and np.all(np.asarray(sd[k]) == 0):
             sd[k] = None
+    source = {k: "meta" for k, v in sd.items() if v is not None}
     for k, v in (weights or {}).items():
         if k not in _GROUPS:
             raise ValueError(f"weights: unknown motion group {k!r}; expected one of {tuple(_GROUPS)}")
         sd[k] = v
+        source[k] = "given"
     out = {}
     for k in _GROUPS:
         v = sd.get(k)
-        v = _DEFAULT_SD[k] if v is None else v
+        if v is None:
+            v, source[k] = _DEFAULT_SD[k], "default"
         n = _GROUPS[k].stop - _GROUPS[k].start
         arr = np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)) if np.ndim(v) == 0 else np.asarray(v, float)
         if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ValueError(f"recording {i}: noise sd of {k!r} must be positive and finite with {n} entries, got {v!r}")
         out[k] = arr
+    return out, {k: source[k] for k in _GROUPS}
+
+
+# Output error's weights="auto": the groups without a given or recorded noise level take the RMS of
+# their residuals at the start values (least squares by default) as their noise sd.
+NOISE_AUTO = "auto"
+
+
+def _noise_from_residuals(residuals, recs) -> list:
+    """Per recording, the noise sd of its ``"default"`` groups from the residuals at the start.
+
+    Args:
+        residuals: per recording, the weighted residuals (K, Ls, 11) at the start.
+        recs: the prepared recordings (:class:`_Rec`) the residuals belong to.
+
+    Returns:
+        per recording a dict group -> sd: one number for ``phi`` [rad] and ``phi_dot``
+        [rad/s] (pooled over the wheels), three for ``pose`` [m, m, rad]; a group whose
+        residuals are all zero keeps its default.
+    """
+    out = []
+    for r, res in zip(recs, residuals):
+        found = {}
+        for name, sl in _GROUPS.items():
+            w = r.w[..., sl]
+            if r.noise_source[name] != "default" or not np.any(w > 0):
+                continue
+            e = np.where(w > 0, res[..., sl] / np.where(w > 0, w, 1.0), 0.0).reshape(-1, w.shape[-1])
+            m = (w > 0).reshape(-1, w.shape[-1])
+            if name == "pose":
+                rms = np.sqrt(np.sum(e**2, axis=0) / np.maximum(np.sum(m, axis=0), 1))
+                sd = tuple(float(x) for x in rms) if np.all(rms > 0) and np.all(np.isfinite(rms)) else None
+            else:
+                rms = float(np.sqrt(np.sum(e**2) / max(int(np.sum(m)), 1)))
+                sd = rms if rms > 0 and math.isfinite(rms) else None
+            if sd is not None:
+                found[name] = sd
+        out.append(found)
     return out
 
 
-def _smooth_speed(phi, k, dt, half=5):
-    """Wheel speeds (4,) at sample ``k`` from a local linear fit of the angles."""
+def _smooth_speed(phi, k, dt, half=5, t=None):
+    """Rates (columns of ``phi``) at sample ``k`` from a local linear fit over ``2 half + 1`` samples:
+    at the uniform interval ``dt`` [s], or at the sample times ``t`` (N,) [s] where given."""
     lo, hi = max(0, k - half), min(phi.shape[0], k + half + 1)
     if hi - lo < 2:
-        return np.zeros(4)
-    tt = (np.arange(lo, hi) - k) * dt
+        return np.zeros(phi.shape[1])
+    tt = (np.arange(lo, hi) - k) * dt if t is None else np.asarray(t[lo:hi], np.float64) - float(t[k])
     A = np.stack([np.ones_like(tt), tt], axis=1)
     coef, *_ = np.linalg.lstsq(A, phi[lo:hi], rcond=None)
     return coef[1]
@@ -104,7 +210,9 @@ def _kinematic_matrices(params):
 
 
 def _initial_states(rec, model, starts, dt, params) -> np.ndarray:
-    """Native initial states (K, ns) at the given sample indices, from the data."""
+    """Native initial states (K, ns) at the given sample indices, from the data (``dt``: as
+    :func:`_sample_steps` returns it; rates are fitted on the sample times where they are irregular)."""
+    t = None if np.ndim(dt) == 0 else np.asarray(rec.t, np.float64)
     ns = _n_state(model)
     sp, sv, sq = _state_slices(model)
     S = np.zeros((len(starts), ns))
@@ -118,9 +226,9 @@ def _initial_states(rec, model, starts, dt, params) -> np.ndarray:
         if rec.phi_dot is not None:
             w = rec.phi_dot[k]
         elif rec.phi is not None:
-            w = _smooth_speed(rec.phi, k, dt)
+            w = _smooth_speed(rec.phi, k, dt, t=t)
         else:
-            vw = _smooth_speed(pose, k, dt)
+            vw = _smooth_speed(pose, k, dt, t=t)
             w = Jm @ np.asarray(kinematics.world_to_body(pose[k, 2], vw))
         S[j, sv] = Jod @ w if model == "rigid" else w
     return S
@@ -136,9 +244,20 @@ class _Rec(NamedTuple):
     free_state: np.ndarray  # (ns,) bool
     wc: np.ndarray  # (ns,) continuity weights
     geometry: np.ndarray  # (5,)
-    dt: float
+    dt: object  # the step [s]: a float (uniform sample times), or (K, Ls) per step (the recorded intervals)
     n_obs: int
     torque_var: float  # known torque noise variance [N^2 m^2] (0: unknown / none)
+    noise_sd: dict | None = None  # per motion group, the noise sd (group size,) the weights are 1 / of
+    noise_source: dict | None = None  # per motion group, where noise_sd came from (see _noise_levels)
+
+
+def _segment_steps(d, K, Ls) -> np.ndarray:
+    """The (K, Ls) steps [s] of K segments of Ls samples: step ``k`` of segment ``j`` spans the
+    interval from sample ``j Ls + k`` to the next; past the data the last interval is repeated."""
+    steps = np.empty(K * Ls)
+    steps[: d.shape[0]] = d
+    steps[d.shape[0]:] = d[-1]
+    return steps.reshape(K, Ls)
 
 
 def _torque_sd(rec, torque_sd, i) -> float:
@@ -165,7 +284,7 @@ def _resolve_hold(recs, hold) -> str:
 
 
 def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold="zoh") -> _Rec:
-    dt = _uniform_dt(rec, i)
+    dt = _sample_steps(rec, i)
     geometry = _geometry(rec, i)
     if not rec.groups:
         raise ValueError(f"recording {i}: needs at least one motion group (phi, phi_dot or pose)")
@@ -181,7 +300,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
         raise ValueError(f"recording {i}: {K} segments of {N} samples leave fewer than 2 samples per segment")
     K = -(-N // Ls)
     total = K * Ls
-    sd = _noise_sd(rec, weights, i)
+    sd, sources = _noise_levels(rec, weights, i)
     y = np.zeros((total, _N_OUT))
     w = np.zeros((total, _N_OUT))
     pose = rec.unwrapped_pose()
@@ -206,7 +325,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
     wc = np.zeros(ns)
     rho = geometry[0] + geometry[1]
     L = geometry[2] + geometry[3]
-    speed_sd = min(float(np.min(sd["phi_dot"])), float(np.min(sd["phi"])) / dt)
+    speed_sd = min(float(np.min(sd["phi_dot"])), float(np.min(sd["phi"])) / _mean_step(dt))
     wc[sp] = 1.0 / (CONTINUITY_REL * sd["phi"])
     wc[sq] = 1.0 / (CONTINUITY_REL * sd["pose"])
     if model == "rigid":
@@ -222,9 +341,11 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
         free_state=free_state,
         wc=wc,
         geometry=geometry,
-        dt=dt,
+        dt=dt if np.ndim(dt) == 0 else _segment_steps(dt, K, Ls),
         n_obs=int(np.count_nonzero(w)),
         torque_var=_torque_sd(rec, torque_sd, i) ** 2,
+        noise_sd=sd,
+        noise_source=sources,
     )
 
 

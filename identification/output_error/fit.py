@@ -14,16 +14,21 @@ from mecjax.friction import resolve as resolve_sign
 from mecjax.params import check_model
 
 from .covariance import _covariance, _group_statistics
-from .data import GEOMETRY, _check_motion, _geometry, _prepare, _resolve_hold
+from .data import NOISE_AUTO, GEOMETRY, _check_motion, _geometry, _noise_from_residuals, _prepare, _resolve_hold
 from .normal_equations import _evaluate, _layout, _pack, _unpack
 from .optimiser import _levenberg_marquardt, _optax_fit
 from .options import METHODS, OutputErrorOptions
 from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _coordinates, _default_init,
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
                                _structural_holds, _weak_directions, _with_losses, loss_names)
+from .states import _GROUPS
 from ..result import Estimate, ParameterEstimate
 
 __all__ = ["fit_output_error"]
+
+# fit["noise"][group]["source"] of the levels weights="auto" took from a first fit's residuals
+NOISE_AUTO_SOURCE = "residuals of a first fit"
+
 
 def fit_output_error(
     recordings,
@@ -53,7 +58,8 @@ def fit_output_error(
     Args:
         recordings: a :class:`mecjax.recording.Recording`, or a sequence of them
             (several runs of one robot, fitted together with shared parameters),
-            each uniformly sampled, with geometry ``R, r, s_x, s_y, g``.
+            with geometry ``R, r, s_x, s_y, g``; irregular sample times are
+            integrated as recorded, one step per sample interval.
         model: ``"rigid"`` or ``"paper"``.
         init: start values, a dict with some of ``m_pc, I_pc, I_k, f`` (SI), a
             :class:`~mecjax.RobotParams` or an :class:`Estimate` (e.g. from
@@ -67,9 +73,19 @@ def fit_output_error(
             (``1``: single shooting), or ``None`` (default) for one segment per
             :data:`AUTO_SEGMENT_S` (1 s) of recording.
         weights: noise standard deviations per motion group, e.g.
-            ``{"phi": 4e-4, "pose": (1e-3, 1e-3, 2e-3)}`` [rad, rad/s, m, rad];
-            residuals are divided by them. Default: from the recording's
-            ``meta["noise"]`` (encoder counts, speed and pose sd), else defaults.
+            ``{"phi": 4e-4, "pose": (1e-3, 1e-3, 2e-3)}`` [rad, rad/s, m, rad]
+            (:func:`~identification.output_error.parse_noise` reads the CLI's
+            ``--noise``); residuals are divided by them. Default: from the
+            recording's ``meta["noise"]`` (encoder counts, speed and pose sd),
+            else defaults (encoder quantisation of 4096 counts, 0.01 rad/s,
+            1 mm / 1 mrad). ``"auto"``: fit twice; the groups
+            ``meta["noise"]`` does not give take the RMS of their residuals
+            at the first fit's optimum (per channel for the pose) as their
+            noise sd, and the second fit, started from the first, uses them.
+            The variance factor is then about 1 by construction and cannot
+            reveal a model error (the residuals' lag-1 autocorrelation
+            still can). ``fit["noise"]`` of the result says which levels
+            were used and where from.
         max_iter: iteration limit.
         progress: print one line per iteration to stderr.
         integrator: the rollout's method (``"rk4"`` default, as the simulator).
@@ -111,6 +127,52 @@ def fit_output_error(
         ``extra`` holds the Cramer-Rao bound, the variance factor, the
         optimiser's statistics and the estimated initial states.
     """
+    if isinstance(weights, str):
+        if weights != NOISE_AUTO:
+            raise ValueError(f"weights must be a dict of noise sds per motion group, None or {NOISE_AUTO!r}, "
+                             f"got {weights!r}")
+        kw = dict(model=model, fixed=fixed, method=method, segments=segments, max_iter=max_iter,
+                  integrator=integrator, sign=sign, slope=slope, ftol=ftol, xtol=xtol, learning_rate=learning_rate,
+                  torque_sd=torque_sd, hold=hold, friction=friction, shared_friction=shared_friction, damping=damping)
+        with warnings.catch_warnings():  # the first fit's warnings concern weights it does not keep
+            warnings.simplefilter("ignore")
+            first = _fit(recordings, init=init, weights=None, progress=progress, **kw)
+        return _fit(recordings, init=first, weights=first.extra["residual_noise"], progress=progress,
+                    noise_label=NOISE_AUTO_SOURCE, **kw)
+    if isinstance(weights, list):
+        raise ValueError("weights must be a dict of noise sds per motion group (shared by the recordings), None or "
+                         f"{NOISE_AUTO!r}, got a list")
+    return _fit(recordings, model, init, fixed, method, segments, weights, max_iter, progress, integrator=integrator,
+                sign=sign, slope=slope, ftol=ftol, xtol=xtol, learning_rate=learning_rate, torque_sd=torque_sd,
+                hold=hold, friction=friction, shared_friction=shared_friction, damping=damping)
+
+
+def _fit(
+    recordings,
+    model: str = "rigid",
+    init=None,
+    fixed=None,
+    method: str = "lm",
+    segments: int | None = None,
+    weights=None,
+    max_iter: int = 100,
+    progress: bool = False,
+    *,
+    integrator: str = "rk4",
+    sign: str = "smooth",
+    slope: float = 10.0,
+    ftol: float = 1e-12,
+    xtol: float = 1e-10,
+    learning_rate: float = 1e-2,
+    torque_sd=None,
+    hold: str = "auto",
+    friction: str = "rolling",
+    shared_friction: bool = False,
+    damping: str = "none",
+    noise_label: str | None = None,
+) -> Estimate:
+    """The fit of :func:`fit_output_error`; ``weights``: one dict for all recordings or a list, one per
+    recording; ``noise_label``: the source reported for the groups those lists set."""
     check_model(model)
     sign, slope = resolve_sign(sign, slope)  # a sign law (SmoothSign(slope), ExactSign()) or its alias
     if method not in METHODS:
@@ -158,7 +220,11 @@ def fit_output_error(
         raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
     ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
     hold = _resolve_hold(recs_in, hold)
-    recs = [_prepare(r, i, model, segments, weights, ref, torque_sd, hold) for i, r in enumerate(recs_in)]
+    per_rec = weights if isinstance(weights, list) else [weights] * len(recs_in)
+    recs = [_prepare(r, i, model, segments, per_rec[i], ref, torque_sd, hold) for i, r in enumerate(recs_in)]
+    if noise_label:  # the levels a first fit's residuals gave
+        recs = [r._replace(noise_source={k: noise_label if k in (w or {}) else v for k, v in r.noise_source.items()})
+                for r, w in zip(recs, per_rec)]
     opts = OutputErrorOptions(model=model, optimizer=method, integrator=integrator, sign=sign, slope=slope, hold=hold,
                               max_iter=int(max_iter), ftol=ftol, xtol=xtol, learning_rate=learning_rate,
                               progress=progress)
@@ -229,7 +295,8 @@ def fit_output_error(
         model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
              time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs],
-             held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope)),
+             held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope),
+             residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref,
     )
 
@@ -294,6 +361,7 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     fit["covariance"] = cov_kind
     fit["cost"] = ev.cost
     fit["start_cost"] = info.get("start_cost")
+    fit["noise"] = _noise_report(recs)
     return Estimate(
         model=model,
         method="output-error",
@@ -364,3 +432,16 @@ def _free_without(held, coords):
         E[exact] = 0.0
         E, _ = np.linalg.qr(E)
     return E
+
+
+def _noise_report(recs) -> dict:
+    """Per motion group the recordings have: the noise sd the residuals were divided by (of the first
+    recording that has the group; SI units) and where it came from (``"given"``, ``"meta"``,
+    ``"default"`` or ``"residuals at the start"``)."""
+    out = {}
+    for name, sl in _GROUPS.items():
+        for r in recs:
+            if np.any(r.w[..., sl] > 0):
+                out[name] = {"sd": [float(v) for v in r.noise_sd[name]], "source": r.noise_source[name]}
+                break
+    return out

@@ -16,6 +16,7 @@ import numpy as np
 
 from .jacobian import _blocks, _residuals, _torque_blocks
 
+
 class _Layout(NamedTuple):
     p: int  # free physical parameters
     offsets: tuple  # per recording, index of its first state variable

@@ -93,6 +93,7 @@ class Coordinates:
             return self.lin
         return jnp.asarray(self.report[0]), jnp.asarray(self.report[1])
 
+
 def _robot(geometry, q) -> RobotParams:
     """A :class:`RobotParams` with the given ``geometry`` (5,) ``[R, r, s_x, s_y, g]``
     and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``

@@ -93,6 +93,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--segments", type=int, default=None, metavar="N",
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
+    p.add_argument("--noise", nargs="+", action="extend", default=[], metavar="GROUP=SD[,SD...]",
+                   help="output error: the sensors' noise sd per motion group, e.g. --noise pose=0.005,0.005,0.01 "
+                        "phi=4e-4 phi_dot=0.02 [rad, rad/s, m, m, rad] (one number for a whole group); 'auto': the "
+                        "groups the recording's meta does not give, from the residuals of a first fit "
+                        "(default: the recording's meta[\"noise\"], else encoder and motion-capture defaults)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
     p.add_argument("--force", action="store_true",
                    help="fit even when a recording's wheel conventions look wrong (a flipped wheel sign or a swapped "
@@ -190,7 +195,7 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
     Args:
         recs: the recordings.
         args: the parsed arguments (``model``, ``fix``, ``filter``, ``cutoff``,
-            ``motion``, ``segments``, ``max_iter``, ``friction``, ``shared_friction``).
+            ``motion``, ``segments``, ``max_iter``, ``noise``, ``friction``, ``shared_friction``).
         method: ``"ls"`` or ``"output-error"`` (default ``args.method``).
         init: output error's start (an :class:`~identification.result.Estimate`).
         progress: output error prints a line per iteration.
@@ -201,11 +206,6 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
 
     method = method or args.method
     fixed = parse_fixed(args.fix)
-    if method != "ls":
-        for r in recs:
-            if not r.is_uniform():
-                raise ValueError(f"{r.source or 'a recording'}: output error needs uniformly spaced samples; least "
-                                 "squares (--method ls) takes irregular ones")
     friction = getattr(args, "friction", "rolling")
     if method == "ls":
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
@@ -219,7 +219,7 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
                             max_iter=args.max_iter, progress=progress, friction=friction,
                             shared_friction=getattr(args, "shared_friction", False),
-                            damping=getattr(args, "damping", "none"))
+                            damping=getattr(args, "damping", "none"), weights=noise_weights(getattr(args, "noise", [])))
 
 
 def parse_delay(text) -> float | str:
@@ -235,6 +235,21 @@ def parse_delay(text) -> float | str:
     if not math.isfinite(value):
         raise UsageError(f"--delay {text}: expected a finite number of seconds (e.g. 0.02) or 'auto'")
     return value
+
+
+def noise_weights(items):
+    """``--noise`` -> :func:`~identification.output_error.fit_output_error`'s ``weights``
+    (``None`` without it, ``"auto"`` for ``--noise auto``)."""
+    from identification.output_error import NOISE_AUTO, parse_noise
+
+    items = list(items or [])
+    if not items:
+        return None
+    if NOISE_AUTO in items:
+        if len(items) > 1:
+            raise ValueError(f"--noise {NOISE_AUTO} takes no other values, got {' '.join(items)}")
+        return NOISE_AUTO
+    return parse_noise(items)
 
 
 def physical_warnings(est) -> list[str]:
@@ -384,7 +399,7 @@ def run(args) -> int:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
             ``validate`` (a list), ``horizons`` [s], ``out``, ``overwrite``, ``cutoff`` [Hz],
-            ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``no_figures``,
+            ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``noise``, ``no_figures``,
             ``force``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
@@ -409,6 +424,14 @@ def run(args) -> int:
     parse_fixed(args.fix)  # bad --fix: fail before any work
     if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
         raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
+    if getattr(args, "noise", None):
+        if args.method == "ls":
+            raise UsageError("--noise sets output error's noise levels; least squares does not use them "
+                             "(use --method output-error or both)")
+        try:
+            noise_weights(args.noise)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     out = Path(args.out)
     figures = [] if args.no_figures else figure_names(len(args.recordings), len(args.validate))
     prefix = {m: (f"{m}/" if len(methods) > 1 else "") for m in methods}
