@@ -512,7 +512,8 @@ def _check_geometry(geometry: dict) -> None:
 META_HOLDS = (None, "zoh", "linear")
 # meta["noise"] entries read by the estimators: non-negative numbers (SensorNoise.to_dict()
 # plus "torque_sd_total"; "phi_sd" for a real log without an encoder count).
-_NOISE_NUMBERS = ("torque_sd", "torque_sd_rel", "speed_sd", "roller_ripple", "torque_sd_total", "phi_sd")
+_NOISE_NUMBERS = ("torque_sd", "torque_sd_rel", "speed_sd", "roller_ripple", "torque_sd_total", "phi_sd",
+                  "yaw_rate_sd", "current_sd", "voltage_sd")
 _NOISE_COUNTS = ("encoder_counts", "n_rollers")
 
 

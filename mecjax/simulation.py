@@ -29,13 +29,14 @@ from .friction import DEFAULT_SLOPE
 from .friction import name_of as sign_name
 from .friction import resolve as resolve_sign
 from .params import FIELDS, RobotParams, check_for_model
-from .recording import MOTION_GROUPS, Recording
+from .kinematics import forward as body_velocity
+from .recording import ALL_MOTION_GROUPS, Recording
 from .sensors import SensorNoise, apply_noise
 from .state import State
 
 TORQUE_HOLDS = ("function", "zoh", "linear")
 
-__all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth"]
+__all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth", "motion_groups"]
 
 
 def _torques_at(fn, t):
@@ -70,11 +71,41 @@ def _check_record(record) -> tuple[str, ...]:
         record = (record,)
     record = tuple(record)
     if not record:
-        raise ValueError(f"record must name at least one motion group of {MOTION_GROUPS}")
+        raise ValueError(f"record must name at least one motion group of {ALL_MOTION_GROUPS}")
     for g in record:
-        if g not in MOTION_GROUPS:
-            raise ValueError(f"record: unknown motion group {g!r}; expected some of {MOTION_GROUPS}")
-    return tuple(g for g in MOTION_GROUPS if g in record)
+        if g not in ALL_MOTION_GROUPS:
+            raise ValueError(f"record: unknown motion group {g!r}; expected some of {ALL_MOTION_GROUPS}")
+    if set(record) <= {"yaw_rate"}:
+        raise ValueError("record: yaw_rate alone gives only the heading rate; add phi, phi_dot, pose or twist")
+    return tuple(g for g in ALL_MOTION_GROUPS if g in record)
+
+
+def motion_groups(params: RobotParams, traj, record, keep) -> dict:
+    """The motion groups ``record`` of the trajectory ``traj`` at the state indices ``keep``.
+
+    ``phi``, ``phi_dot``, ``pose`` are the state's; the odometry ``twist`` is
+    the body velocity ``[v_x, v_y, beta_dot]`` (2.16)-(2.18) of the wheel
+    speeds, and the gyro's ``yaw_rate`` its ``beta_dot``.
+
+    Args:
+        params: the robot (its geometry gives the kinematics).
+        traj: a :class:`~mecjax.Trajectory` of one robot.
+        record: motion group names (validated), some of
+            :data:`~mecjax.recording.ALL_MOTION_GROUPS`.
+        keep: (N,) state indices to keep.
+
+    Returns:
+        dict group -> float64 array: ``phi``, ``phi_dot`` (N, 4), ``pose``,
+        ``twist`` (N, 3), ``yaw_rate`` (N,) [rad, rad/s, m and rad, m/s and rad/s, rad/s].
+    """
+    out = {g: np.asarray(getattr(traj, g), dtype=np.float64)[keep] for g in record if g in ("phi", "phi_dot", "pose")}
+    if "twist" in record or "yaw_rate" in record:
+        twist = np.asarray(body_velocity(params, np.asarray(traj.phi_dot)[keep]), dtype=np.float64)
+        if "twist" in record:
+            out["twist"] = twist
+        if "yaw_rate" in record:
+            out["yaw_rate"] = twist[:, 2].copy()
+    return out
 
 
 def _check_finite_trajectory(traj, dt):
@@ -124,7 +155,8 @@ def simulate_recording(
         seed: seed of the noise (``int``, numpy Generator or jax key).
         hold: ``"zoh"`` or ``"linear"`` for torque samples (see the module
             docstring for how many samples are recorded).
-        record: motion groups to record, some of ``("phi", "phi_dot", "pose")``.
+        record: motion groups to record, some of ``("phi", "phi_dot", "pose",
+            "twist", "yaw_rate")`` (:func:`motion_groups`).
         method: integrator, ``"rk4"`` (default), ``"semi_implicit_euler"``, ``"euler"``.
         n_steps: number of steps for a torque function.
         t0: initial time [s].
@@ -174,7 +206,7 @@ def simulate_recording(
         tau = np.asarray(torques, dtype=np.float64)
         keep = np.arange(tau.shape[0])  # zoh: N states; linear: N states (N - 1 steps)
     keep = keep[::sample_every]
-    groups = {g: np.asarray(getattr(traj, g), dtype=np.float64)[keep] for g in record}
+    groups = motion_groups(params, traj, record, keep)
     if "phi" in groups:
         _check_sample_rate(groups["phi"], float(dt) * sample_every, sample_every)
     info = {
@@ -188,7 +220,8 @@ def simulate_recording(
         "sample_rate_hz": 1.0 / (float(dt) * sample_every),
         "sign": sign_name(sign),
         "slope": float(slope),
-        "units": {"t": "s", "tau": "N m", "phi": "rad", "phi_dot": "rad/s", "pose": "m, m, rad"},
+        "units": {"t": "s", "tau": "N m", "phi": "rad", "phi_dot": "rad/s", "pose": "m, m, rad",
+                  "twist": "m/s, m/s, rad/s", "yaw_rate": "rad/s"},
         "noise": None,
         "noise_seed": None,
     }
