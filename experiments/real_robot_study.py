@@ -143,8 +143,8 @@ def score_parameters(result: dict, truth: dict) -> dict:
     and the names without a known truth under ``"_no_truth"``."""
     out, no_truth = {}, []
     for name, p in result.get("parameters", {}).items():
-        if p.get("fixed") or not p.get("identifiable") or p.get("value") is None:
-            continue
+        if name == "delay" or p.get("fixed") or not p.get("identifiable") or p.get("value") is None:
+            continue  # the delay is scored by score_delay (in seconds, not relative)
         if name not in truth:
             no_truth.append(name)
             continue
