@@ -102,10 +102,10 @@ def log_times(n_steps: int, rate: float, step: float, jitter: float = 0.0, rng=N
         every = _steps_per(period, step, f"the log period 1 / {rate:g} Hz")
         return np.arange(0, n_steps + 1, every)
     steps = period / step
-    if steps * jitter < 1:
+    if steps * jitter < 0.5:
         raise ValueError(
-            f"the timing jitter +-{jitter:g} of the log period {period:g} s is less than one integration step of "
-            f"{step:g} s, so the timestamps (on the integration grid) could not jitter; raise the integration rate"
+            f"the timing jitter +-{jitter:g} of the log period {period:g} s is less than half an integration step "
+            f"of {step:g} s, so the timestamps (on the integration grid) could not jitter; raise the integration rate"
         )
     if round(steps * (1 - jitter)) < 1:
         raise ValueError(

@@ -114,7 +114,7 @@ def test_log_times_jitter_statistics():
         robot_logs.log_times(100, 30.0, 1e-3)
     with pytest.raises(ValueError, match="shrink below one integration step"):
         robot_logs.log_times(100, 400.0, 1e-3, 0.9, rng)
-    with pytest.raises(ValueError, match="less than one integration step"):
+    with pytest.raises(ValueError, match="less than half an integration step"):
         robot_logs.log_times(100, 100.0, 1e-2, 0.2, rng)  # the log rate is the integration rate
 
 
