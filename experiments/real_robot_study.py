@@ -6,7 +6,9 @@ Two variants, each over N seeds (default 20):
   goBILDA 5203 312 rpm motors) driven by duty cycles at a 12 V supply, logged
   at 40 Hz with +-20 % timing jitter (1 ms timestamps on a 1 kHz integration),
   2 % stale rows, odometry pose and twist only (no encoders), a 20 ms input
-  delay, and gearbox friction where ``mecjax simulate`` offers it;
+  delay, and gearbox friction where ``mecjax simulate`` offers it (Coulomb
+  0.06 N m, about the motor's no-load friction torque at the wheel, and viscous
+  0.004 N m s/rad per wheel, fitted with ``--friction coulomb-viscous``);
 * ``current-1kHz``: the same robot driven by motor currents logged at 1 kHz
   (no jitter: an industrial base's fixed-rate log), the same stale rows,
   odometry and delay.
@@ -133,8 +135,17 @@ def truth_values(sidecar: dict) -> dict:
     for key, value in (sidecar.get("motor") or {}).items():
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             truth[key] = float(value)
-    for key, value in (sidecar["meta"].get("losses_truth") or {}).items():
-        truth[key] = float(value)
+    losses = sidecar["meta"].get("losses")
+    if losses:
+        # With Coulomb friction least squares replaces the rolling law N f sgn(phi_dot) by per-wheel
+        # tau_c,i sgn(phi_dot_i), which then holds both (the same function of the wheel speed), and reports
+        # f as the equivalent rolling coefficient mean(tau_c) / N.
+        n_f = float(params.N) * truth["f"]
+        tau_c, b = np.asarray(losses["tau_c"], float) + n_f, np.asarray(losses["b"], float)
+        truth.update({f"tau_c_{i + 1}": float(v) for i, v in enumerate(tau_c)})
+        truth.update({f"b_{i + 1}": float(v) for i, v in enumerate(b)})
+        truth.update(tau_c=float(tau_c.mean()), b=float(b.mean()), f=float(tau_c.mean() / float(params.N)))
+        truth.update({name: float(v) for name, v in zip(("d_x", "d_y", "d_beta"), losses["d"])})
     return truth
 
 
@@ -216,6 +227,8 @@ def identify_args(fit: Path, held: Path, out: Path, mass: float, method: str, ca
         args += ["--delay", "auto"]
     if caps["k-step prediction (identify --horizons)"]:
         args += ["--validate", held, "--horizons", f"{HORIZON:g}"]
+    if caps["gearbox friction (simulate)"]:
+        args += ["--friction", "coulomb-viscous"]
     return args
 
 

@@ -92,3 +92,15 @@ def test_the_command_lines_use_options_that_exist():
         "--delay": "0.02", "--record": "pose,twist"}
     c = dict(zip(study.VARIANTS["current-1kHz"][::2], study.VARIANTS["current-1kHz"][1::2]))
     assert c["--input"] == "current" and c["--rate"] == "1000" and float(c["--delay"]) == study.TRUE_DELAY
+
+
+def test_friction_truth_folds_the_rolling_law_into_the_coulomb_terms():
+    import mecjax
+
+    p = mecjax.RobotParams.competition()
+    sidecar = {"meta": {"truth": p.to_dict(), "losses": {"tau_c": [0.06, 0.06, 0.05, 0.07], "b": [0.004] * 4,
+                                                          "d": [0.0, 2.0, 0.0]}}}
+    truth = study.truth_values(sidecar)
+    n_f = 13.0 * 9.81 / 4 * 0.002  # N f: a quarter of the weight times f
+    assert truth["tau_c_3"] == pytest.approx(0.05 + n_f) and truth["b_2"] == 0.004 and truth["d_y"] == 2.0
+    assert truth["f"] == pytest.approx((0.06 + n_f) / (13.0 * 9.81 / 4))
