@@ -305,7 +305,7 @@ def table(summaries: dict, caps: dict, settings: dict) -> str:
         "",
         f"Written by `experiments/real_robot_study.py` ({settings['seeds']} seeds, {settings['duration']:g} s fit logs, "
         f"{settings['held_duration']:g} s held-out logs, `mecjax identify --method {settings['method']}` with "
-        f"`--fix {WEIGHED_MASS}` at the weighed 13 kg). Acceptance: every identifiable parameter within "
+        f"`--fix {WEIGHED_MASS}` at the weighed 13 kg; commit {settings.get('commit', 'unknown')}). Acceptance: every identifiable parameter within "
         f"{100 * PARAM_TOL:g} %, the delay within {1000 * DELAY_TOL:g} ms, 95 % intervals covering the truth in at "
         f"least {100 * COVERAGE:g} % of the seeds, and the 1 s prediction within {100 * PREDICTION_TOL:g} % of the "
         "true parameters'.",
@@ -360,6 +360,18 @@ def within_markers(page: str, text: str) -> str:
     return page.rstrip("\n") + "\n\n" + block
 
 
+def _commit() -> str:
+    """The checkout's commit (short), for the table's header; ``"unknown"`` outside git."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
@@ -381,7 +393,7 @@ def main(argv=None) -> int:
         parser.error(f"{args.json} exists; pass --overwrite")
     caps = capabilities()
     settings = {"seeds": args.seeds, "duration": args.duration, "held_duration": args.held_duration,
-                "method": args.method}
+                "method": args.method, "commit": _commit()}
     rows = {}
     with tempfile.TemporaryDirectory(prefix="real_robot_study-") as tmp:
         for variant in args.variants:
