@@ -51,7 +51,7 @@ from .params import MotorParams, RobotParams
 from .recording import Recording
 from .fixed_step import rollout
 from .sensors import SensorNoise, apply_noise
-from .simulation import _check_finite_trajectory, _check_record, motion_groups, params_truth
+from .simulation import _check_finite_trajectory, _check_record, losses_truth, motion_groups, params_truth
 from .state import State
 
 INPUTS = ("tau", "current", "duty")
@@ -305,7 +305,7 @@ def simulate_log(
     Returns:
         The :class:`~mecjax.recording.Recording`: ``t`` (N,) [s], the input
         kind's arrays, the motion groups, ``geometry``, ``motor`` (with
-        ``zero_power`` for duty), and ``meta`` with ``truth``, ``input_kind``,
+        ``zero_power`` for duty), and ``meta`` with ``truth``, ``losses`` (the true losses, or ``None``), ``input_kind``,
         ``delay`` [s], ``jitter``, ``rate_hz``, ``integration_dt`` [s], ``hold``
         (``"zoh"``/``"linear"``, ``None`` for a function), ``stale_rows``.
     """
@@ -381,6 +381,7 @@ def simulate_log(
         "noise": None,
         "noise_seed": None,
         "seed": int(seed),
+        "losses": losses_truth(params),
     }
     if input_kind == "duty":
         info["voltage"] = float(voltage)

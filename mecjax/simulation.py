@@ -36,11 +36,28 @@ from .state import State
 
 TORQUE_HOLDS = ("function", "zoh", "linear")
 
-__all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth", "motion_groups"]
+__all__ = ["simulate_recording", "simulate_excitation", "simulate_set_trajectory", "params_truth", "motion_groups", "losses_truth"]
 
 
 def _torques_at(fn, t):
     return controls.evaluate(fn, t)
+
+
+def losses_truth(params: RobotParams) -> dict | None:
+    """The true losses of ``params`` (for ``meta["losses"]``), or ``None`` without losses.
+
+    Args:
+        params: one robot.
+
+    Returns:
+        ``{"tau_c": [4 floats] [N m], "b": [4] [N m s/rad], "d": [3] [N s/m, N s/m, N m s/rad]}``
+        (:class:`mecjax.losses.Losses`), or ``None`` when ``params.losses`` is ``None``.
+    """
+    losses = getattr(params, "losses", None)
+    if losses is None:
+        return None
+    return {name: [float(v) for v in np.asarray(getattr(losses, name), dtype=np.float64).ravel()]
+            for name in ("tau_c", "b", "d")}
 
 
 def params_truth(params: RobotParams) -> dict:
@@ -167,7 +184,8 @@ def simulate_recording(
 
     Returns:
         A :class:`~mecjax.recording.Recording` with ``geometry`` from ``params``
-        and ``meta`` holding ``truth`` (all parameter fields), ``model``,
+        and ``meta`` holding ``truth`` (all parameter fields), ``losses``
+        (:func:`losses_truth`), ``model``,
         ``method``, ``dt``, ``hold``, ``sample_every``, ``sample_rate_hz``,
         ``noise`` and ``noise_seed``.
 
@@ -224,6 +242,7 @@ def simulate_recording(
                   "twist": "m/s, m/s, rad/s", "yaw_rate": "rad/s"},
         "noise": None,
         "noise_seed": None,
+        "losses": losses_truth(params),
     }
     info.update(meta or {})
     geometry = {k: truth[k] for k in ("R", "r", "s_x", "s_y", "g")}

@@ -19,11 +19,14 @@ from mecjax.recording import Recording, load, stale_rows
 from mecjax.sensors import SensorNoise, apply_noise
 
 # One simulated log (one compilation): 13 kg robot, duty at 12 V through the paper model, logged at a nominal
-# 250 Hz with +-20 % jitter on a 1 kHz integration grid, input delay 20 ms, inputs ramped between rows.
+# 250 Hz with +-20 % jitter on a 1 kHz integration grid, input delay 20 ms, inputs ramped between rows,
+# gearbox Coulomb and viscous friction.
 DELAY = 0.02
+TAU_C, B = 0.05, np.array([0.003, 0.002, 0.003, 0.004])  # [N m], [N m s/rad]
 LOG = ["--preset", "competition", "--model", "paper", "--input", "duty", "--duration", "2", "--rate", "250",
        "--integration-rate", "1000", "--jitter", "0.2", "--delay", str(DELAY), "--input-hold", "linear",
-       "--record", "phi_dot,pose,twist,yaw_rate", "--seed", "4"]
+       "--record", "phi_dot,pose,twist,yaw_rate", "--seed", "4", "--gearbox-coulomb", str(TAU_C),
+       "--gearbox-viscous", ",".join(map(str, B))]
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +62,7 @@ def test_duty_log_times_and_sidecar(duty_log):
                                                k_e=(12.0 - R_a * 0.25) / (19.2 * 312 * 2 * np.pi / 60),
                                                resistance=R_a), rel=1e-12)
     assert side["meta"]["delay"] == DELAY and side["meta"]["jitter"] == 0.2
+    assert side["meta"]["losses"] == {"tau_c": [TAU_C] * 4, "b": B.tolist(), "d": [0.0] * 3}
     header = out.read_text().splitlines()[0]
     assert header == "t,duty1,duty2,duty3,duty4,voltage,phi_dot1,phi_dot2,phi_dot3,phi_dot4,x,y,beta,v_x,v_y,beta_dot,yaw_rate"
 
@@ -73,10 +77,13 @@ def _hand_torque(rec, delay):
 
 def test_delayed_duty_through_the_motor_equation_by_hand(duty_log):
     rec, _ = duty_log
-    p = mecjax.RobotParams.competition()
+    p = mecjax.RobotParams.competition()  # without the gearbox friction: added by hand below
     phi_ddot = _derivative(rec.t, rec.phi_dot)
     inverse = np.asarray(jax.vmap(lambda v, a: dynamics.inverse_dynamics(p, v, a, model="paper"))(
         jnp.asarray(rec.phi_dot[1:-1]), jnp.asarray(phi_ddot)))
+    # the gearbox: tau_c sgn(phi_dot) with the smooth sign (4.2) tanh(10 phi_dot / 2), and b phi_dot
+    phi_dot = rec.phi_dot[1:-1]
+    inverse = inverse + TAU_C * np.tanh(5.0 * phi_dot) + B * phi_dot
     rms = np.sqrt(np.mean(inverse**2))
     assert rms > 0.05  # [N m] the robot is driven
     # The finite differences straddle the kinks of the ramped, delayed duty (between rows): RMS error.
@@ -212,6 +219,9 @@ def test_stale_rows_from_the_command_line(tmp_path):
         (["--input", "current", "--motor-json", "{d}/bad_motor.json"], r"unknown field\(s\) \['kt'\]"),
         (["--input", "current", "--motor-json", "{d}/neg_motor.json"], "'k_t' must be positive"),
         (["--twist-noise", "1,2"], "--twist-noise must be one number or v_x,v_y,beta_dot"),
+        (["--gearbox-coulomb", "0.1,0.1"], r"--gearbox-coulomb must be one non-negative number or 4 \(tau_c1"),
+        (["--gearbox-viscous", "0.1,-1,0,0"], r"--gearbox-viscous must be .*got -1 \(column 2, b2\)"),
+        (["--body-damping", "x"], r"--body-damping must be one non-negative number or 3 \(d_x,d_y,d_beta\)"),
         (["--record", "yaw_rate"], "yaw_rate alone gives only the heading rate"),
         (LOG + ["--voltage", "1"], r"needs a duty of .* outside \[-1, 1\]"),  # the fixture's compilation
     ],

@@ -61,6 +61,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "chassis with 12 V gear motors, RobotParams.competition)")
     p.add_argument("--method", choices=("rk4", "semi_implicit_euler", "euler"), default="rk4",
                    help="integrator (default: rk4)")
+    p.add_argument("--gearbox-coulomb", type=str, default=None, metavar="NM",
+                   help="gearbox Coulomb friction tau_c sgn(phi_dot) at each wheel [N m]: one number or four, "
+                        "tau_c1,..,tau_c4 (RobotParams.losses; default: none)")
+    p.add_argument("--gearbox-viscous", type=str, default=None, metavar="NMS",
+                   help="gearbox viscous friction b phi_dot at each wheel [N m s/rad]: one number or four")
+    p.add_argument("--body-damping", type=str, default=None, metavar="D",
+                   help="the rollers' body-frame viscous damping d_x,d_y,d_beta [N s/m, N s/m, N m s/rad] (or one "
+                        "number for all three)")
     p.add_argument("--input", choices=tuple(INPUT_CHOICES), default="torque", dest="input_kind",
                    help="what the log records as input: torque (wheel torques tau, default), current (motor "
                         "currents, tau = G k_t i) or duty (duty cycles in [-1, 1] with the supply voltage, a DC "
@@ -180,6 +188,35 @@ def _pose_sd(text, flag="--pose-noise", columns="x,y,beta"):
     return values[0] if len(values) == 1 else tuple(values)
 
 
+def _numbers(text, flag, n, columns):
+    """One non-negative number, or ``n`` comma-separated ones (``columns`` names them), as a tuple of ``n``."""
+    expected = f"one non-negative number or {n} ({columns})"
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{flag} must be {expected}, got {text!r}") from None
+    if len(values) not in (1, n):
+        raise ValueError(f"{flag} must be {expected}, got {text!r}")
+    for i, v in enumerate(values):
+        if not (math.isfinite(v) and v >= 0):
+            where = f" (column {i + 1}, {columns.split(',')[i]})" if len(values) > 1 else ""
+            raise ValueError(f"{flag} must be {expected}, got {v:g}{where}")
+    return tuple(values * n if len(values) == 1 else values)
+
+
+def _losses(args):
+    """The ``--gearbox-coulomb/--gearbox-viscous/--body-damping`` losses, or ``None`` without any."""
+    given = {"tau_c": (args.gearbox_coulomb, "--gearbox-coulomb", 4, "tau_c1,tau_c2,tau_c3,tau_c4"),
+             "b": (args.gearbox_viscous, "--gearbox-viscous", 4, "b1,b2,b3,b4"),
+             "d": (args.body_damping, "--body-damping", 3, "d_x,d_y,d_beta")}
+    values = {k: _numbers(text, flag, n, cols) for k, (text, flag, n, cols) in given.items() if text is not None}
+    if not values:
+        return None
+    from ..losses import Losses
+
+    return Losses(**values)
+
+
 def _fraction(value, flag, what):
     if not (math.isfinite(value) and 0 <= value < 1):
         raise ValueError(f"{flag} must be {what} in [0, 1), got {value:g}")
@@ -294,6 +331,9 @@ def run(args) -> int:
     )
     record = tuple(g.strip() for g in args.record.split(",") if g.strip())
     params = _params(args.params_json, args.preset)
+    losses = _losses(args)
+    if losses is not None:
+        params = params.replace(losses=losses)
     motor = _motor(args.motor_json) if kind != "tau" else None
     hold = args.torque_hold or ("function" if legacy else "zoh")
     meta = {"scenario": args.scenario, "preset": args.preset, "command": "mecjax simulate",
