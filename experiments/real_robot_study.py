@@ -315,7 +315,8 @@ def table(summaries: dict, caps: dict, settings: dict) -> str:
     ]
     lines += [f"- {name}: {'yes' if have else '**not yet**'}" for name, have in caps.items()]
     for variant, s in summaries.items():
-        lines += ["", f"### {variant}", "", f"`mecjax simulate ... {' '.join(VARIANTS[variant])}`", ""]
+        friction = [x for pair in FRICTION_OPTIONS for x in pair] if caps.get("gearbox friction (simulate)") else []
+        lines += ["", f"### {variant}", "", f"`mecjax simulate ... {' '.join(VARIANTS[variant] + friction)}`", ""]
         if not s["fitted"]:
             lines.append("Not yet supported: `mecjax identify` refused the fit" + (" (the first seed; the others "
                          "were not tried)" if s["seeds"] == 1 else "") + ":")
