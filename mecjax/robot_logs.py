@@ -56,16 +56,28 @@ from .state import State
 
 INPUTS = ("tau", "current", "duty")
 LOG_HOLDS = ("zoh", "linear", "function")
-_JITTER_KEY, _STALE_KEY = 16, 17
+# Spawn keys of the jitter's and the stale rows' streams (children of SeedSequence(seed); the sensor
+# noise's channels are its first children, 0..7).
+STREAMS = {"jitter": 16, "stale": 17}
 
-__all__ = ["INPUTS", "LOG_HOLDS", "HeldInput", "DelayedInput", "log_times", "design_inputs", "actuator_for",
-           "mark_stale", "simulate_log"]
+__all__ = ["INPUTS", "LOG_HOLDS", "STREAMS", "random_stream", "HeldInput", "DelayedInput", "log_times",
+           "design_inputs", "actuator_for", "mark_stale", "simulate_log"]
 
 
-def _stream(seed, key) -> np.random.Generator:
+def random_stream(seed: int, what: str) -> np.random.Generator:
+    """The random generator of the log's ``what`` (``"jitter"`` or ``"stale"``) for ``seed``.
+
+    Args:
+        seed: non-negative int.
+        what: a key of :data:`STREAMS`.
+
+    Returns:
+        A :class:`numpy.random.Generator` on ``SeedSequence(seed, spawn_key=(STREAMS[what],))``,
+        independent of the sensor noise's streams of the same seed.
+    """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key,)))
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(STREAMS[what],)))
 
 
 def _steps_per(interval, step, what) -> int:
@@ -329,7 +341,7 @@ def simulate_log(
         raise ValueError(f"noise must be a SensorNoise or None, got {type(noise).__name__}")
     h = 1.0 / integration_rate
     n = _steps_per(duration, h, f"the duration {duration:g} s")
-    idx = log_times(n, rate, h, jitter, _stream(seed, _JITTER_KEY))
+    idx = log_times(n, rate, h, jitter, random_stream(seed, "jitter"))
     if idx.size < 2:
         raise ValueError(f"the log has {idx.size} sample in {duration:g} s at {rate:g} Hz; it needs at least 2")
     t_log = idx / float(integration_rate)  # [s], the grid time j h (written as j / rate: clean decimals)
@@ -390,5 +402,5 @@ def simulate_log(
     rec = Recording(t_log, geometry=geometry, meta=info, motor=motor_entry, **inputs, **groups)
     if noise is not None and not noise.is_zero:
         rec = apply_noise(rec, noise, int(seed))
-    rec, _ = mark_stale(rec, stale, _stream(seed, _STALE_KEY))
+    rec, _ = mark_stale(rec, stale, random_stream(seed, "stale"))
     return rec

@@ -278,7 +278,7 @@ def run(args) -> int:
         neither, and nothing else.
     """
     from .. import excitation, recording, trajectories
-    from ..robot_logs import _STALE_KEY, _stream, mark_stale, simulate_log
+    from ..robot_logs import mark_stale, random_stream, simulate_log
     from ..sensors import SensorNoise
     from ..simulation import _set_state0, simulate_excitation, simulate_set_trajectory
     from . import provenance
@@ -351,7 +351,7 @@ def run(args) -> int:
                 else:
                     rec = simulate_excitation(params, _excitation(excitation, args.scenario, n * dt), dt, **common)
                 if args.stale:
-                    rec, _ = mark_stale(rec, args.stale, _stream(args.seed, _STALE_KEY))
+                    rec, _ = mark_stale(rec, args.stale, random_stream(args.seed, "stale"))
             else:
                 duration = n / integration_rate
                 if args.scenario == "paper":
