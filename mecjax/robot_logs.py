@@ -280,6 +280,7 @@ def simulate_log(
     integration_rate: float = 1000.0,
     jitter: float = 0.0,
     stale: float = 0.0,
+    stops=(),
     delay: float = 0.0,
     hold: str = "zoh",
     record=("pose", "twist"),
@@ -305,6 +306,9 @@ def simulate_log(
         integration_rate: the integrator's rate ``1 / h`` [Hz].
         jitter: timing jitter, a fraction of the period in ``[0, 1)``.
         stale: fraction of stale rows in ``[0, 1)``.
+        stops: ``(start, end)`` intervals [s] in which the commanded input is
+            exactly zero (rows with ``start <= t_k < end``): the motors brake or
+            coast (``zero_power``) instead of following the design. Held inputs only.
         delay: input delay [s], ``>= 0``.
         hold: ``"zoh"`` (default), ``"linear"``, or ``"function"`` (the design
             function itself, delayed: torque and current only).
@@ -319,7 +323,7 @@ def simulate_log(
         kind's arrays, the motion groups, ``geometry``, ``motor`` (with
         ``zero_power`` for duty), and ``meta`` with ``truth``, ``losses`` (the true losses, or ``None``), ``input_kind``,
         ``delay`` [s], ``jitter``, ``rate_hz``, ``integration_dt`` [s], ``hold``
-        (``"zoh"``/``"linear"``, ``None`` for a function), ``stale_rows``.
+        (``"zoh"``/``"linear"``, ``None`` for a function), ``stops`` [s], ``stale_rows``.
     """
     truth = params_truth(params)
     record = _check_record(record)
@@ -353,6 +357,13 @@ def simulate_log(
         _check_finite_trajectory(ref, h)
         phi_dot_ref = np.asarray(ref.phi_dot, dtype=np.float64)[idx]
     u = design_inputs(input_kind, tau_design, phi_dot_ref, motor, voltage)
+    stops = [(float(a), float(b)) for a, b in stops]
+    if stops and hold == "function":
+        raise ValueError("stops (a zero input on some rows) need a held input: hold 'zoh' or 'linear'")
+    for a, b in stops:
+        if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b <= duration):
+            raise ValueError(f"a stop must be an interval 0 <= start < end <= {duration:g} s, got ({a:g}, {b:g})")
+        u[(t_log >= a) & (t_log < b)] = 0.0
     if input_kind == "duty" and np.abs(u).max() > 1:
         k, j = np.unravel_index(int(np.argmax(np.abs(u))), u.shape)
         raise ValueError(
@@ -394,6 +405,7 @@ def simulate_log(
         "noise_seed": None,
         "seed": int(seed),
         "losses": losses_truth(params),
+        "stops": [list(ab) for ab in stops],
     }
     if input_kind == "duty":
         info["voltage"] = float(voltage)

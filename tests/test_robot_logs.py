@@ -20,13 +20,13 @@ from mecjax.sensors import SensorNoise, apply_noise
 
 # One simulated log (one compilation): 13 kg robot, duty at 12 V through the paper model, logged at a nominal
 # 250 Hz with +-20 % jitter on a 1 kHz integration grid, input delay 20 ms, inputs ramped between rows,
-# gearbox Coulomb and viscous friction.
+# gearbox Coulomb and viscous friction, and one 0.3 s stop (zero duty: the motors brake) in the middle.
 DELAY = 0.02
 TAU_C, B = 0.05, np.array([0.003, 0.002, 0.003, 0.004])  # [N m], [N m s/rad]
 LOG = ["--preset", "competition", "--model", "paper", "--input", "duty", "--duration", "2", "--rate", "250",
        "--integration-rate", "1000", "--jitter", "0.2", "--delay", str(DELAY), "--input-hold", "linear",
        "--record", "phi_dot,pose,twist,yaw_rate", "--seed", "4", "--gearbox-coulomb", str(TAU_C),
-       "--gearbox-viscous", ",".join(map(str, B))]
+       "--gearbox-viscous", ",".join(map(str, B)), "--stops", "1", "--stop-length", "0.3"]
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +63,19 @@ def test_duty_log_times_and_sidecar(duty_log):
                                                resistance=R_a), rel=1e-12)
     assert side["meta"]["delay"] == DELAY and side["meta"]["jitter"] == 0.2
     assert side["meta"]["losses"] == {"tau_c": [TAU_C] * 4, "b": B.tolist(), "d": [0.0] * 3}
+    assert side["meta"]["stops"] == [[0.85, 1.15]]
+    in_stop = (rec.t >= 0.85) & (rec.t < 1.15)
+    assert in_stop.sum() > 50 and np.all(rec.duty[in_stop] == 0)
+    assert np.all(rec.duty[1:][~in_stop[1:]] != 0)  # elsewhere the design (at rest at t = 0)
     header = out.read_text().splitlines()[0]
     assert header == "t,duty1,duty2,duty3,duty4,voltage,phi_dot1,phi_dot2,phi_dot3,phi_dot4,x,y,beta,v_x,v_y,beta_dot,yaw_rate"
+
+
+def _away_from_the_stop(rec):
+    """The interior rows whose 3-point stencil is clear of the torque's steps at the stop's edges."""
+    keep = np.all([np.abs(rec.t[1:-1] - (edge + DELAY)) > 0.015 for edge in (0.85, 1.15)], axis=0)
+    assert keep.sum() > 470
+    return keep
 
 
 def _hand_torque(rec, delay):
@@ -84,10 +95,14 @@ def test_delayed_duty_through_the_motor_equation_by_hand(duty_log):
     # the gearbox: tau_c sgn(phi_dot) with the smooth sign (4.2) tanh(10 phi_dot / 2), and b phi_dot
     phi_dot = rec.phi_dot[1:-1]
     inverse = inverse + TAU_C * np.tanh(5.0 * phi_dot) + B * phi_dot
+    # The finite differences cannot follow the torque's step at the stop's edges (seen DELAY late): those rows
+    # are left out; elsewhere they straddle the ramped duty's kinks (between rows): an RMS error.
+    keep = _away_from_the_stop(rec)
+    inverse = inverse[keep]
     rms = np.sqrt(np.mean(inverse**2))
     assert rms > 0.05  # [N m] the robot is driven
-    # The finite differences straddle the kinks of the ramped, delayed duty (between rows): RMS error.
-    err = {d: np.sqrt(np.mean((_hand_torque(rec, d)[1:-1] - inverse) ** 2)) / rms for d in (DELAY, DELAY - 0.005, 0.0)}
+    err = {d: np.sqrt(np.mean((_hand_torque(rec, d)[1:-1][keep] - inverse) ** 2)) / rms
+           for d in (DELAY, DELAY - 0.005, 0.0)}
     assert err[DELAY] < 3e-3, err
     assert err[DELAY - 0.005] > 5 * err[DELAY] and err[0.0] > 10 * err[DELAY], err  # the delay is 20 ms
 
@@ -99,8 +114,9 @@ def test_twist_is_the_pose_rate_in_the_body_frame(duty_log):
     c, s = np.cos(beta), np.sin(beta)
     body = np.column_stack([c * world[:, 0] + s * world[:, 1], -s * world[:, 0] + c * world[:, 1], world[:, 2]])
     speed = np.abs(rec.twist).max(axis=0)
-    assert speed.min() > 0.05  # every component moves
-    np.testing.assert_allclose(body, rec.twist[1:-1], atol=2e-3 * speed.max())
+    assert speed.min() > 0.02  # every component moves (by far more than the tolerance below)
+    keep = _away_from_the_stop(rec)
+    np.testing.assert_allclose(body[keep], rec.twist[1:-1][keep], atol=2e-3 * speed.max())
     np.testing.assert_array_equal(rec.yaw_rate, rec.twist[:, 2])
 
 
@@ -219,6 +235,10 @@ def test_stale_rows_from_the_command_line(tmp_path):
         (["--input", "current", "--motor-json", "{d}/bad_motor.json"], r"unknown field\(s\) \['kt'\]"),
         (["--input", "current", "--motor-json", "{d}/neg_motor.json"], "'k_t' must be positive"),
         (["--twist-noise", "1,2"], "--twist-noise must be one number or v_x,v_y,beta_dot"),
+        (["--stops", "-1"], "--stops must be a non-negative number"),
+        (["--stops", "1", "--stop-length", "0"], "--stop-length must be a positive number"),
+        (["--input", "current", "--stops", "2", "--stop-length", "0.5"], r"--stops 2 of --stop-length 0.5 s do not fit"),
+        (["--stops", "1", "--input-hold", "function"], "--stops need a held input"),
         (["--gearbox-coulomb", "0.1,0.1"], r"--gearbox-coulomb must be one non-negative number or 4 \(tau_c1"),
         (["--gearbox-viscous", "0.1,-1,0,0"], r"--gearbox-viscous must be .*got -1 \(column 2, b2\)"),
         (["--body-damping", "x"], r"--body-damping must be one non-negative number or 3 \(d_x,d_y,d_beta\)"),

@@ -98,6 +98,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--stale", type=float, default=0.0, metavar="FRAC",
                    help="fraction of rows (in [0, 1)) whose motion repeats the previous row's while the "
                         "inputs are fresh, as a logger that missed a sensor update writes them")
+    p.add_argument("--stops", type=int, default=0, metavar="N",
+                   help="N stops of --stop-length seconds, evenly spread over the run, in which the commanded "
+                        "input is exactly zero: the motors brake or coast (--zero-power) (default: 0)")
+    p.add_argument("--stop-length", type=float, default=0.5, metavar="S", help="length of each stop [s] (default: 0.5)")
     p.add_argument("--delay", type=float, default=0.0, metavar="S",
                    help="input delay [s]: the actuator sees each logged input this long after its row's time")
     p.add_argument("--torque-noise-rel", type=float, default=0.0, metavar="FRAC",
@@ -247,6 +251,12 @@ def _check_log_options(args, kind):
         raise ValueError(f"--integration-rate must be a positive number of Hz, got {args.integration_rate:g}")
     _fraction(args.jitter, "--jitter", "a fraction of the sample period")
     _fraction(args.stale, "--stale", "a fraction of the rows")
+    if args.stops < 0:
+        raise ValueError(f"--stops must be a non-negative number of stops, got {args.stops}")
+    if not (math.isfinite(args.stop_length) and args.stop_length > 0):
+        raise ValueError(f"--stop-length must be a positive number of seconds, got {args.stop_length:g}")
+    if args.stops and args.torque_hold == "function":
+        raise ValueError("--stops need a held input: --input-hold zoh or linear")
     if not (math.isfinite(args.delay) and args.delay >= 0):
         raise ValueError(f"--delay must be a non-negative number of seconds, got {args.delay:g}")
     if kind == "duty" and args.torque_hold == "function":
@@ -299,7 +309,8 @@ def run(args) -> int:
     duration = _DEFAULT_DURATION[args.scenario] if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"--duration must be a positive number of seconds, got {duration}")
-    legacy = kind == "tau" and integration_rate == args.rate and args.jitter == 0 and args.delay == 0
+    legacy = (kind == "tau" and integration_rate == args.rate and args.jitter == 0 and args.delay == 0
+              and not args.stops)
     if legacy:
         n = round(duration * args.rate)
         if n < 1 or not math.isclose(n, duration * args.rate, rel_tol=1e-9, abs_tol=1e-9):
@@ -315,6 +326,7 @@ def run(args) -> int:
                              f"{args.rate:g} Hz")
         if integration_rate < args.rate:
             raise ValueError(f"--integration-rate {integration_rate:g} Hz must be at least --rate {args.rate:g} Hz")
+    stops = _stops(args.stops, args.stop_length, duration)
     dt = 1.0 / args.rate
     noise = SensorNoise(
         torque_sd=args.torque_noise_sd,
@@ -366,7 +378,7 @@ def run(args) -> int:
                     params, design, state0, duration, input_kind=kind, motor=motor,
                     voltage=12.0 if args.voltage is None else args.voltage, zero_power=args.zero_power or "brake",
                     rate=args.rate, integration_rate=integration_rate, jitter=args.jitter, stale=args.stale,
-                    delay=args.delay, hold=hold, record=record, noise=None if noise.is_zero else noise,
+                    delay=args.delay, stops=stops, hold=hold, record=record, noise=None if noise.is_zero else noise,
                     seed=args.seed, model=args.model, method=args.method, meta=dict(meta, torque_hold=hold),
                 )
         with stages.stage("writing the recording"):
@@ -384,6 +396,13 @@ def run(args) -> int:
         + ("" if noise.is_zero else f", noise {noise.to_dict()} (seed {args.seed})")
     )
     return 0
+
+
+def _stops(n, length, duration):
+    """``n`` stops of ``length`` s centred at ``(k + 1/2) duration / n``: a list of ``(start, end)`` [s]."""
+    if n * length >= duration:
+        raise ValueError(f"--stops {n} of --stop-length {length:g} s do not fit in --duration {duration:g} s")
+    return [((k + 0.5) * duration / n - length / 2, (k + 0.5) * duration / n + length / 2) for k in range(n)]
 
 
 def _excitation(excitation, scenario, duration):
