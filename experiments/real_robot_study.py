@@ -194,6 +194,11 @@ def true_prediction(held: Path, truth_sidecar: dict) -> float | None:
     from mecjax.recording import load
 
     params = mecjax.RobotParams(**truth_sidecar["meta"]["truth"])
+    losses = truth_sidecar["meta"].get("losses")
+    if losses:  # the true gearbox friction and damping belong to the true robot
+        from mecjax.losses import Losses
+
+        params = params.replace(losses=Losses(**{k: np.asarray(v, float) for k, v in losses.items()}))
     out = predict(params, load(held), (HORIZON,), model=truth_sidecar["meta"].get("model", "rigid"),
                   delay=TRUE_DELAY)
     return float(out["prediction"][horizon_key(HORIZON)]["position_rms_m"])
