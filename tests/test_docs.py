@@ -18,6 +18,9 @@ from urllib.parse import urlsplit
 import pytest
 from docs_site import ROOT, build_site
 
+# One worker builds the site for all of these tests (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("site")
+
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):

@@ -23,6 +23,9 @@ from pathlib import Path
 import pytest
 from docs_site import ROOT, build_site
 
+# One worker builds the site for all of these tests (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("site")
+
 EXAMPLES = ROOT / "docs" / "examples"
 NOTEBOOKS = sorted(EXAMPLES.glob("*.ipynb"))
 
