@@ -131,12 +131,8 @@ class FilterSpec:
 
 def _check_uniform(t) -> float:
     t = np.asarray(t, dtype=np.float64)
-    if t.ndim != 1 or t.shape[0] < 3:
-        raise ValueError(f"t must be a 1-D array of at least 3 sample times, got shape {t.shape}")
+    _check_increasing(t)
     d = np.diff(t)
-    if np.any(d <= 0):
-        row = int(np.flatnonzero(d <= 0)[0]) + 1
-        raise ValueError(f"t must be strictly increasing: row {row} ({t[row]}) follows {t[row - 1]}")
     dt = float(np.mean(d))
     bad = np.abs(d - dt) > 1e-6 * dt
     if bad.any():
@@ -149,6 +145,8 @@ def _check_uniform(t) -> float:
 
 
 def _check_increasing(t) -> None:
+    """Refuse sample times that are not a 1-D, strictly increasing array of at least 3 (rows 1-based)."""
+    t = np.asarray(t, dtype=np.float64)
     if t.ndim != 1 or t.shape[0] < 3:
         raise ValueError(f"t must be a 1-D array of at least 3 sample times, got shape {t.shape}")
     d = np.diff(t)
