@@ -1,21 +1,11 @@
 """experiments/real_robot_study.py: its scoring, summary, table and docs markers, on hand-made results
 (the study's numbers themselves are what it measures; a --quick run takes minutes, not seconds)."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 
-EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, mod)
-    spec.loader.exec_module(mod)
-    return mod
+from experiment_loader import load_experiment as _load
 
 
 study = _load("real_robot_study")
