@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import functools
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -19,17 +18,14 @@ import numpy as np
 import mecjax
 from mecjax import excitation
 from mecjax.recording import Recording
+from experiment_loader import load_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @functools.lru_cache(maxsize=1)
 def _mv():
-    path = ROOT / "experiments" / "mujoco_validation.py"
-    spec = importlib.util.spec_from_file_location("mujoco_validation", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_experiment("mujoco_validation")
 
 
 @functools.lru_cache(maxsize=1)

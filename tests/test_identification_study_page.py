@@ -1,16 +1,13 @@
 """experiments/identification_study.py rewrites only its own part of docs/identification_study.md."""
 
-import importlib.util
 from pathlib import Path
+from experiment_loader import load_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("identification_study", ROOT / "experiments" / "identification_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_experiment("identification_study")
 
 
 def test_the_page_keeps_what_the_script_did_not_write():

@@ -3,7 +3,6 @@
 Skipped only when mujoco (the ``validation`` extra) is not installed.
 """
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -15,15 +14,12 @@ mujoco = pytest.importorskip("mujoco")
 
 import mecjax  # noqa: E402
 from mecjax import kinematics  # noqa: E402
+from experiment_loader import load_experiment  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def mv():
-    path = Path(__file__).resolve().parents[1] / "experiments" / "mujoco_validation.py"
-    spec = importlib.util.spec_from_file_location("mujoco_validation", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_experiment("mujoco_validation")
 
 
 @pytest.fixture(scope="module")

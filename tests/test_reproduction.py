@@ -4,19 +4,17 @@ Coarse settings keep this file fast; the 1e-9 m requirement itself is checked
 at the real setting (RK4, dt = 1 ms, 10 s) without figures.
 """
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import mecjax
 from mecjax import plotting, reproduction
 from mecjax.cli import main as cli_main
 from mecjax.trajectories import StraightLine
+from experiment_loader import load_experiment
 
 SUMMARY_KEYS = ("max_position_error_m", "max_angle_error_rad", "max_velocity_error_m_s", "peak_torques_Nm")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -108,11 +106,7 @@ def test_holds_order_the_errors(coarse):
 
 def _script():
     """experiments/paper_reproduction.py as a module."""
-    path = Path(__file__).resolve().parents[1] / "experiments" / "paper_reproduction.py"
-    spec = importlib.util.spec_from_file_location("paper_reproduction", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_experiment("paper_reproduction")
 
 
 def test_cli_keeps_other_files_and_refuses_its_own_without_overwrite(tmp_path, capsys):

@@ -1,8 +1,6 @@
 """experiments/turning_comparison.py at a coarse setting."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -10,17 +8,14 @@ import numpy as np
 import pytest
 
 import mecjax
+from experiment_loader import load_experiment
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
 def script():
-    path = Path(__file__).resolve().parents[1] / "experiments" / "turning_comparison.py"
-    spec = importlib.util.spec_from_file_location("turning_comparison", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_experiment("turning_comparison")
 
 
 @pytest.fixture(scope="module")
