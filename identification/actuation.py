@@ -83,21 +83,24 @@ class Actuation:
                 **({"efficiency": self.efficiency} if self.kind == "current" else {})}
 
 
-def actuation(kind: str, motor: dict | None = None, efficiency: float = 1.0) -> Actuation:
+def actuation(kind: str, motor: dict | None = None, efficiency: float | None = None) -> Actuation:
     """The :class:`Actuation` of an input kind with the motor constants ``motor`` (sidecar ``motor``).
 
     Args:
         kind: ``"tau"``, ``"current"`` or ``"duty"``.
         motor: ``gear_ratio`` [-], ``k_t`` [N m/A], ``k_e`` [V s/rad],
             ``resistance`` [Ohm]: a positive number, or ``None``/absent for unknown.
-        efficiency: gearbox efficiency in ``(0, 1]`` (current input only).
+        efficiency: gearbox efficiency in ``(0, 1]`` (current input only);
+            ``None`` (default): the sidecar's ``motor["efficiency"]``, else 1.
 
     Returns:
         The :class:`Actuation`.
     """
     if kind not in INPUT_KINDS:
         raise ValueError(f"input kind must be one of {INPUT_KINDS}, got {kind!r}")
-    eff = float(efficiency)
+    if efficiency is None:
+        efficiency = (motor or {}).get("efficiency")
+    eff = 1.0 if efficiency is None else float(efficiency)
     if not (0.0 < eff <= 1.0):
         raise ValueError(f"efficiency must be in (0, 1], got {efficiency!r}")
     m = {k: (None if (motor or {}).get(k) is None else float(motor[k])) for k in MOTOR_CONSTANTS}

@@ -171,7 +171,7 @@ def prepare(
     damping: str = "none",
     delay: float = 0.0,
     zero_power: str | None = None,
-    efficiency: float = 1.0,
+    efficiency: float | None = None,
     motion: differentiation.WheelMotion | None = None,
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
@@ -207,7 +207,7 @@ def prepare(
         delay: input delay [s]: the input acting at ``t`` is the one logged at ``t - delay``.
         zero_power: ``"brake"`` or ``"coast"`` for a duty input (default: the
             recording's ``motor["zero_power"]``, else ``"brake"``).
-        efficiency: gearbox efficiency of a current input.
+        efficiency: gearbox efficiency of a current input (default: the sidecar's ``motor["efficiency"]``, else 1).
         motion: the recording's :class:`~identification.differentiation.WheelMotion`
             if already computed (with ``spec`` and ``source``).
     """
@@ -991,7 +991,7 @@ def fit_least_squares(
     delay=0.0,
     delay_bounds=DELAY_BOUNDS,
     zero_power=None,
-    efficiency: float = 1.0,
+    efficiency: float | None = None,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -1069,7 +1069,8 @@ def fit_least_squares(
             ``None`` (default): each recording's ``motor["zero_power"]``, and
             where that is not given both are fitted and the smaller residual
             chosen, both residuals reported in ``fit["recordings"][i]["zero_power"]``).
-        efficiency: gearbox efficiency of current inputs (``tau = G k_t eta i``).
+        efficiency: gearbox efficiency of current inputs (``tau = G k_t eta i``; default: each sidecar's
+            ``motor["efficiency"]``, else 1).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -1268,7 +1269,7 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
             delay["value"], delay["stderr"], tuple(delay["ci95"]), True, fixed=not auto,
             note="input delay: the input acting at t is the one logged at t - delay")
     # derived motor constants, by the delta method
-    acts = [actuation.actuation(r.input_kind, r.motor, d.info.get("input", {}).get("efficiency", 1.0))
+    acts = [actuation.actuation(r.input_kind, r.motor, d.info.get("input", {}).get("efficiency"))
             for r, d in zip(recs, data)]
     done = set()
     for act in acts:

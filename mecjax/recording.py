@@ -21,7 +21,8 @@ the heading rate.
 The known geometry ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2] travel with
 it, the motor constants ``motor`` (``gear_ratio`` [-], ``k_t`` [N m/A],
 ``k_e`` [V s/rad], ``resistance`` [Ohm], each a number or ``None`` for
-unknown, and ``zero_power``: ``"brake"``, ``"coast"`` or ``None``), plus
+unknown, the gearbox ``efficiency`` in (0, 1] of a current input (``None``
+or absent: 1), and ``zero_power``: ``"brake"``, ``"coast"`` or ``None``), plus
 free metadata. A robot whose wheels are known only by their rolling
 radius ``rho`` may give ``rolling_radius`` instead of ``R`` and ``r``: it
 is stored as ``R = rho, r = 0``, since the kinematics and both models use
@@ -104,7 +105,8 @@ ARRAYS = ("t",) + INPUTS + ALL_MOTION_GROUPS
 # Width of each (N, k) array; absent: an (N,) array.
 WIDTHS = {"tau": 4, "current": 4, "duty": 4, "phi": 4, "phi_dot": 4, "pose": 3, "twist": 3}
 # Sidecar "motor": constant -> unit (numbers, or null for unknown), and zero_power's values.
-MOTOR_KEYS = {"gear_ratio": "-", "k_t": "N m/A", "k_e": "V s/rad", "resistance": "Ohm", "zero_power": None}
+MOTOR_KEYS = {"gear_ratio": "-", "k_t": "N m/A", "k_e": "V s/rad", "resistance": "Ohm", "efficiency": "-",
+              "zero_power": None}
 ZERO_POWER = ("brake", "coast", None)
 # Plausibility limits (a larger value is taken for a unit error).
 MAX_VOLTAGE = 1000.0  # [V]; 12000 would be millivolts
@@ -211,7 +213,8 @@ class Recording:
         yaw_rate: (N,) heading rate [rad/s] (a gyro), or ``None``.
         motor: the motor constants, any of ``gear_ratio`` [-], ``k_t``
             [N m/A], ``k_e`` [V s/rad], ``resistance`` [Ohm] (a positive
-            number, or ``None`` for unknown) and ``zero_power``
+            number, or ``None`` for unknown), ``efficiency`` (the gearbox
+            efficiency in (0, 1] of a current input; ``None``: 1) and ``zero_power``
             (``"brake"``, ``"coast"`` or ``None``: what the driver does at
             zero duty).
 
@@ -447,6 +450,9 @@ def _check_motor(motor, where: str) -> dict:
         if value is None:
             out[key] = None
             continue
+        if key == "efficiency" and not (_finite_number(value) and 0 < value <= 1):
+            raise ValueError(f"{where}['efficiency'] (gearbox efficiency of a current input) must be a number in "
+                             f"(0, 1] or null (1), got {value!r}")
         if not _finite_number(value) or value <= 0:
             raise ValueError(
                 f"{where}[{key!r}] must be a positive number [{MOTOR_KEYS[key]}] or null (unknown), got {value!r}"

@@ -75,6 +75,17 @@ def test_actuation_cases_and_derived_constants():
     np.testing.assert_allclose(brake, -1.0)
 
 
+def test_sidecar_efficiency_scales_the_current_torque_and_is_validated():
+    G, kt = 19.2, 0.0135
+    motor = {"gear_ratio": G, "k_t": kt, "efficiency": 0.8}
+    assert actuation.actuation("current", motor).known["k_i"] == pytest.approx(G * kt * 0.8)
+    assert actuation.actuation("current", motor, efficiency=0.5).known["k_i"] == pytest.approx(G * kt * 0.5)
+    assert actuation.actuation("current", {"gear_ratio": G, "k_t": kt, "efficiency": None}).efficiency == 1.0
+    rec, _ = actuated_logs.log(3, duration=2.0, kind="current", rate=50.0, stale=0.0)
+    with pytest.raises(ValueError, match=r"\['efficiency'\].*\(0, 1\]"):
+        rec.replace(motor={"gear_ratio": G, "k_t": kt, "efficiency": 1.2})
+
+
 def test_wheel_motion_irregular_and_stale_against_the_truth(duty_log):
     rec, truth = duty_log
     motion = differentiation.wheel_motion(rec, source="twist")
