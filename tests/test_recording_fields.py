@@ -182,7 +182,8 @@ def test_contract_names():
     assert recording.CSV_COLUMNS["current"] == ("current1", "current2", "current3", "current4")
     assert recording.CSV_COLUMNS["twist"] == ("v_x", "v_y", "beta_dot")
     assert recording.INPUT_KINDS == {"tau": ("tau",), "current": ("current",), "duty": ("duty", "voltage")}
-    assert tuple(recording.MOTOR_KEYS) == ("gear_ratio", "k_t", "k_e", "resistance", "zero_power")
+    assert {"gear_ratio", "k_t", "k_e", "resistance", "zero_power"} <= set(recording.MOTOR_KEYS)  # the contract
+    assert set(recording.MOTOR_KEYS) - {"gear_ratio", "k_t", "k_e", "resistance", "zero_power"} == {"efficiency"}
 
 
 def test_competition_preset_and_its_motor_in_the_sidecar(tmp_path):
