@@ -120,7 +120,7 @@ def vector_field(t, y: State, args) -> State:
     c = module.coefficients(args.params)
     rolling = rigid.project(y.phi_dot) if model == "rigid" else y.phi_dot  # the rigid model reads V only
     phi_ddot = module.wheel_acceleration(c, rolling, tau, sign, slope)
-    v_body = kinematics.body_velocity(c.k, c.k_beta, y.phi_dot)
+    v_body = kinematics.body_velocity(c.k, c.k_beta, y.phi_dot, c.k_y)
     pose_dot = kinematics.body_to_world(y.pose[2], v_body)
     return State(pose_dot.astype(dtype), jnp.asarray(y.phi_dot, dtype), phi_ddot.astype(dtype))
 

@@ -28,7 +28,7 @@ from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
 from .models import MODULES, name_of
 from .losses import LOSS_FIELDS
-from .params import FIELDS, RobotParams, check_for_model, with_losses
+from .params import EXTRA_FIELDS, FIELDS, RobotParams, check_for_model, with_losses
 from .state import State, Trajectory
 
 HOLDS = controls.HOLDS
@@ -50,7 +50,7 @@ class _System(NamedTuple):
     ``vdot`` is called with ``tau=None`` at the stages where the policy is evaluated."""
 
     def qdot(self, q, v):
-        v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v)
+        v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v, self.coefficients.k_y)
         if not self.carry_rotation:
             pose, _ = q
             return kinematics.body_to_world(unstack(pose)[2], v_body), v
@@ -69,7 +69,7 @@ def _batch_of_params(params):
     """The batch shape of ``params``: every field has shape ``()`` or one common shape
     (the losses' fields: ``(k,)`` or that shape then ``k``)."""
     batch = ()
-    shapes = [(name, tuple(np.shape(getattr(params, name)))) for name in FIELDS]
+    shapes = [(name, tuple(np.shape(getattr(params, name)))) for name in FIELDS + EXTRA_FIELDS]
     if params.losses is not None:
         shapes += [(f"losses.{name}", tuple(np.shape(getattr(params.losses, name)))[:-1]) for name in LOSS_FIELDS]
     for name, shape in shapes:
@@ -653,7 +653,7 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
                                                getattr(policy, "at", "stages"))
         pose, phi, phi_dot = _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method,
                                   sign, slope, checkpoint_every, save_every, torque_fn, feedback)
-        v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0))
+        v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0), coefficients.k_y)
         return tuple(_batch_last_to_first(x, local_batch) for x in (pose, phi, phi_dot, jnp.moveaxis(v_body, 0, 1)))
 
     robots = (coefficients, tuple(component_first(x) for x in state0), inputs)

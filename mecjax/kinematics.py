@@ -7,12 +7,26 @@ the velocity of the centre S in the platform frame ``x_p y_p`` and the yaw
 rate. Wheel speeds ``phi_dot`` are (4,) [rad/s].
 
 All functions are written for one robot; batch with ``jax.vmap``.
+
+Lateral gain. ``RobotParams.lateral_gain`` ``g_y`` (default 1: the paper's
+ideal wheel) scales the sideways motion per wheel turn: with the contact
+velocity ``u = [v_x - beta_dot y_i, v_y + beta_dot x_i]`` of wheel ``i`` at
+``(x_i, y_i) = (+-s_x, +-s_y)``, no slip along the contacting roller reads
+``rho phi_dot_i = u_x -+ u_y / g_y`` instead of (2.1)-(2.4)'s
+``u_x -+ u_y``. Written out, ``J`` (2.11) keeps its form with the ``v_y``
+column divided by ``g_y`` and the lever ``L = s_x + s_y`` replaced by
+``L_g = s_x / g_y + s_y`` (only the ``s_x`` part of the yaw column, which
+enters through ``u_y``, is divided); ``J_od = diag(1, g_y, 1) J_od(L_g)``,
+and the null space ``n = [1, 1, -1, -1]`` is unchanged. For ``N`` rollers per
+wheel, averaging the tilt of the contacting roller over its passage gives
+:func:`roller_tilt_gain`.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._components import unstack
 from .params import RobotParams
@@ -38,24 +52,58 @@ def null_space_direction(dtype=None) -> jax.Array:
     return jnp.asarray(NULL_SPACE, dtype=dtype)
 
 
+def roller_tilt_gain(n_rollers):
+    """The lateral kinematic gain of a mecanum wheel with ``n_rollers`` rollers.
+
+    The contacting roller's axis is turned about the wheel axis by its angle
+    ``theta`` from its lowest position (``|theta| <= pi/N``), so no slip along
+    it gives ``rho phi_dot = u_x +- u_y / cos theta``; over one roller's
+    passage (``theta`` uniform in wheel angle) the mean of ``1 / cos theta`` is
+    ``ln tan(pi/4 + pi/(2N)) / (pi/N)``, and
+
+        g_y = (pi / N) / ln tan(pi/4 + pi/(2N))    (0.98851 for N = 12, 0.99714 for N = 24).
+
+    Args:
+        n_rollers: rollers per wheel ``N`` (a positive integer, or an array of them).
+
+    Returns:
+        ``g_y`` [-], in ``(0, 1)``, approaching 1 as ``N`` grows.
+
+    Raises:
+        ValueError: for a concrete ``n_rollers`` that is not an integer >= 3
+            (fewer rollers cannot keep a contact: ``pi/4 + pi/(2N)`` reaches ``pi/2``).
+    """
+    if not isinstance(n_rollers, jax.core.Tracer):
+        arr = np.asarray(n_rollers, dtype=np.float64)
+        if not np.all(np.isfinite(arr)) or np.any(arr < 3) or np.any(arr != np.round(arr)):
+            raise ValueError(f"n_rollers must be an integer >= 3 (rollers per wheel), got {n_rollers!r}")
+    a = jnp.pi / jnp.asarray(n_rollers, dtype=jnp.result_type(float))
+    return a / jnp.log(jnp.tan(jnp.pi / 4.0 + a / 2.0))
+
+
 def J(params: RobotParams) -> jax.Array:
     """Inverse-kinematics matrix ``J`` (4, 3), eq. (2.11): ``phi_dot = J v_body``.
 
+    With the lateral gain ``g_y`` (``params.lateral_gain``, module docstring)
+    the ``v_y`` column is divided by ``g_y`` and the lever is
+    ``L_g = s_x / g_y + s_y``; ``g_y = 1`` is (2.11).
+
     Args:
-        params: robot parameters (``rho = R + r``, ``L = s_x + s_y``).
+        params: robot parameters (``rho = R + r``, ``L_g = s_x / g_y + s_y``).
 
     Returns:
         (4, 3) matrix [1/m, 1/m, 1] mapping ``[v_x, v_y, beta_dot]`` to wheel speeds [rad/s].
     """
-    rho, L = params.rho, params.L
+    rho, L = params.rho, params.L_g
     one = jnp.ones_like(jnp.asarray(rho))
+    lat = one / params.lateral_gain
     return (
         jnp.stack(
             [
-                jnp.stack([one, -one, -L * one]),
-                jnp.stack([one, one, L * one]),
-                jnp.stack([one, one, -L * one]),
-                jnp.stack([one, -one, L * one]),
+                jnp.stack([one, -lat, -L * one]),
+                jnp.stack([one, lat, L * one]),
+                jnp.stack([one, lat, -L * one]),
+                jnp.stack([one, -lat, L * one]),
             ]
         )
         / rho
@@ -66,7 +114,8 @@ def J_od(params: RobotParams) -> jax.Array:
     """Forward-kinematics matrix ``J_od = (J^T J)^-1 J^T`` (3, 4), eq. (2.14).
 
     The printed (2.13) reads ``J_od = J+ phi_dot J+``: OCR damage for
-    ``J_od = J+`` (ERRATA).
+    ``J_od = J+`` (ERRATA). With the lateral gain ``g_y``:
+    ``diag(1, g_y, 1)`` times the same matrix with ``L_g = s_x/g_y + s_y``.
 
     Args:
         params: robot parameters.
@@ -74,15 +123,16 @@ def J_od(params: RobotParams) -> jax.Array:
     Returns:
         (3, 4) matrix [m, m, 1] mapping wheel speeds [rad/s] to ``[v_x, v_y, beta_dot]``.
     """
-    rho, L = params.rho, params.L
+    rho, L = params.rho, params.L_g
     one = jnp.ones_like(jnp.asarray(rho))
+    lat = params.lateral_gain * one
     return (
         rho
         / 4.0
         * jnp.stack(
             [
                 jnp.stack([one, one, one, one]),
-                jnp.stack([-one, one, one, -one]),
+                jnp.stack([-lat, lat, lat, -lat]),
                 jnp.stack([-one / L, one / L, -one / L, one / L]),
             ]
         )
@@ -101,12 +151,14 @@ def inverse(params: RobotParams, v_body: jax.Array) -> jax.Array:
         (what ``jax.vmap`` of the one-robot call gives).
     """
     v_body = jnp.asarray(v_body)
-    return jnp.moveaxis(wheel_speeds(1.0 / params.rho, params.L, jnp.moveaxis(v_body, -1, 0)), 0, -1)
+    return jnp.moveaxis(wheel_speeds(1.0 / params.rho, params.L_g, jnp.moveaxis(v_body, -1, 0), params.lateral_gain),
+                        0, -1)
 
 
-def wheel_speeds(inv_rho, L, v_body: jax.Array) -> jax.Array:
+def wheel_speeds(inv_rho, L, v_body: jax.Array, lateral_gain=1.0) -> jax.Array:
     """(2.5)-(2.8) with the constants given: ``phi_dot = J v_body`` for
-    ``inv_rho = 1/rho`` [1/m] and ``L = s_x + s_y`` [m].
+    ``inv_rho = 1/rho`` [1/m] and ``L = s_x + s_y`` [m] (``L_g = s_x/g_y + s_y``
+    with a lateral gain ``g_y``, which divides ``v_y``).
 
     Component-first (``v_body`` may be ``(3, *batch)`` with constants of shape
     ``batch``), for the loops of a batched rollout; :func:`inverse` is this
@@ -114,28 +166,46 @@ def wheel_speeds(inv_rho, L, v_body: jax.Array) -> jax.Array:
 
     Args:
         inv_rho: ``1 / (R + r)`` [1/m].
-        L: ``s_x + s_y`` [m].
+        L: ``s_x + s_y`` [m] (``L_g`` with a lateral gain).
         v_body: (3, ...) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
+        lateral_gain: ``g_y`` [-] (default 1: the ideal wheel).
 
     Returns:
         (4, ...) wheel speeds [rad/s].
     """
     v_x, v_y, beta_dot = unstack(v_body)
+    v_y = v_y / lateral_gain
     w = L * beta_dot
     return jnp.stack([v_x - v_y - w, v_x + v_y + w, v_x + v_y - w, v_x - v_y + w]) * inv_rho
 
 
 def forward_coefficients(params: RobotParams):
-    """The constants of the forward kinematics (2.16)-(2.18): ``(rho/4, rho/(4 L))``.
+    """The constants of the forward kinematics (2.16)-(2.18): ``(rho/4, rho/(4 L_g))``.
+
+    The sideways one, ``g_y rho/4``, is :func:`lateral_coefficient` (``rho/4``
+    for the ideal wheel).
 
     Args:
         params: robot parameters (any batch shape).
 
     Returns:
-        ``(k, k_beta)``: ``rho/4`` [m] and ``rho/(4 L)`` [-], the parameters' shape.
+        ``(k, k_beta)``: ``rho/4`` [m] and ``rho/(4 L_g)`` [-] (``L_g = s_x/g_y + s_y``;
+        ``L`` for ``g_y = 1``), the parameters' shape.
     """
     k = params.rho / 4.0
-    return k, k / params.L
+    return k, k / params.L_g
+
+
+def lateral_coefficient(params: RobotParams):
+    """``k_y = g_y rho / 4`` [m]: the sideways constant of the forward kinematics, ``v_y = k_y (-p1+p2+p3-p4)``.
+
+    Args:
+        params: robot parameters (any batch shape).
+
+    Returns:
+        ``g_y rho / 4`` [m] (``rho/4``, the paper's (2.17), for ``g_y = 1``).
+    """
+    return params.lateral_gain * params.rho / 4.0
 
 
 def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
@@ -152,10 +222,11 @@ def forward(params: RobotParams, phi_dot: jax.Array) -> jax.Array:
         ``(*batch, 3)`` for a batch.
     """
     phi_dot = jnp.asarray(phi_dot)
-    return jnp.moveaxis(body_velocity(*forward_coefficients(params), jnp.moveaxis(phi_dot, -1, 0)), 0, -1)
+    k, k_beta = forward_coefficients(params)
+    return jnp.moveaxis(body_velocity(k, k_beta, jnp.moveaxis(phi_dot, -1, 0), lateral_coefficient(params)), 0, -1)
 
 
-def body_velocity(k, k_beta, phi_dot: jax.Array) -> jax.Array:
+def body_velocity(k, k_beta, phi_dot: jax.Array, k_y=None) -> jax.Array:
     """(2.16)-(2.18) with the constants of :func:`forward_coefficients` given.
 
     Component-first (``phi_dot`` may be ``(4, *batch)`` with constants of
@@ -164,16 +235,18 @@ def body_velocity(k, k_beta, phi_dot: jax.Array) -> jax.Array:
 
     Args:
         k: ``rho / 4`` [m].
-        k_beta: ``rho / (4 L)`` [-].
+        k_beta: ``rho / (4 L_g)`` [-].
         phi_dot: (4, ...) wheel speeds [rad/s].
+        k_y: ``g_y rho / 4`` [m] (:func:`lateral_coefficient`); ``None``: ``k`` (the ideal wheel).
 
     Returns:
         (3, ...) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s].
     """
+    k_y = k if k_y is None else k_y
     p1, p2, p3, p4 = unstack(phi_dot)
     # Summed in pairs, so that mirror-symmetric wheel speeds (p1 = p4, p2 = p3: no yaw)
     # give exactly zero yaw rate in floating point.
-    return jnp.stack([k * ((p1 + p2) + (p3 + p4)), k * ((p2 - p1) + (p3 - p4)), k_beta * ((p2 - p1) + (p4 - p3))])
+    return jnp.stack([k * ((p1 + p2) + (p3 + p4)), k_y * ((p2 - p1) + (p3 - p4)), k_beta * ((p2 - p1) + (p4 - p3))])
 
 
 def slip_residual(phi_dot: jax.Array) -> jax.Array:

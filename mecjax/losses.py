@@ -181,13 +181,14 @@ def coefficients(losses, dtype=None):
     return tuple(out)
 
 
-def loss_torques(tau_c, b, d, k, k_beta, phi_dot, sign_of):
+def loss_torques(tau_c, b, d, k, k_beta, phi_dot, sign_of, k_y=None):
     """``tau_loss = tau_c sgn(phi_dot) + b phi_dot + J_od^T D J_od phi_dot`` (4, ...) [N m], component-first.
 
-    ``J_od`` is written with its coefficients ``k = rho/4``, ``k_beta = rho/(4 L)``
-    (2.16)-(2.18): ``V = [k (p1+p2+p3+p4), k (-p1+p2+p3-p4), k_beta (-p1+p2-p3+p4)]``
-    and ``J_od^T F = [k F_x - k F_y - k_beta F_b, k F_x + k F_y + k_beta F_b,
-    k F_x + k F_y - k_beta F_b, k F_x - k F_y + k_beta F_b]``.
+    ``J_od`` is written with its coefficients ``k = rho/4``, ``k_y = g_y rho/4``
+    (``k`` for the ideal wheel), ``k_beta = rho/(4 L_g)`` (2.16)-(2.18):
+    ``V = [k (p1+p2+p3+p4), k_y (-p1+p2+p3-p4), k_beta (-p1+p2-p3+p4)]``
+    and ``J_od^T F = [k F_x - k_y F_y - k_beta F_b, k F_x + k_y F_y + k_beta F_b,
+    k F_x + k_y F_y - k_beta F_b, k F_x - k_y F_y + k_beta F_b]``.
 
     Args:
         tau_c, b: (4, ...) Coulomb moments [N m] and viscous coefficients [N m s/rad], or ``None``.
@@ -195,6 +196,7 @@ def loss_torques(tau_c, b, d, k, k_beta, phi_dot, sign_of):
         k, k_beta: forward-kinematics coefficients [m], [-] (shape ``batch``).
         phi_dot: (4, ...) wheel speeds [rad/s].
         sign_of: the sign function, ``sign_of(phi_dot)`` in ``[-1, 1]``.
+        k_y: ``g_y rho/4`` [m] (:func:`mecjax.kinematics.lateral_coefficient`); ``None``: ``k``.
 
     Returns:
         (4, ...) loss moments [N m] (``0.0`` when all three are ``None``), in ``phi_dot``'s dtype.
@@ -213,9 +215,10 @@ def loss_torques(tau_c, b, d, k, k_beta, phi_dot, sign_of):
         p1, p2, p3, p4 = unstack(phi_dot)
         d = d.astype(dtype)
         f_x = d[0] * (k * ((p1 + p2) + (p3 + p4)))
-        f_y = d[1] * (k * ((p2 - p1) + (p3 - p4)))
+        k_y = k if k_y is None else k_y
+        f_y = d[1] * (k_y * ((p2 - p1) + (p3 - p4)))
         f_b = d[2] * (k_beta * ((p2 - p1) + (p4 - p3)))
-        kx, ky, kb = k * f_x, k * f_y, k_beta * f_b
+        kx, ky, kb = k * f_x, k_y * f_y, k_beta * f_b
         out = out + jnp.stack([kx - ky - kb, kx + ky + kb, kx + ky - kb, kx - ky + kb])
     return out
 
@@ -237,7 +240,8 @@ def loss_moments(params, phi_dot, sign="smooth", slope=None):
     phi_dot = jnp.asarray(phi_dot)
     tau_c, b, d = coefficients(params.losses)
     k, k_beta = kinematics.forward_coefficients(params)
-    out = loss_torques(tau_c, b, d, k, k_beta, phi_dot, lambda x: friction.sign(x, sign, slope))
+    out = loss_torques(tau_c, b, d, k, k_beta, phi_dot, lambda x: friction.sign(x, sign, slope),
+                       kinematics.lateral_coefficient(params))
     return jnp.zeros_like(phi_dot) + out
 
 

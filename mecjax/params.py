@@ -21,19 +21,27 @@ import numpy as np
 from .losses import check_losses
 
 FIELDS = ("R", "r", "s_x", "s_y", "m_p", "m_k", "I_k", "I_pzp", "I_kzp", "f", "g")
+# Fields beyond the paper's: the rollers' lateral kinematic gain (1 = the paper's ideal wheel).
+# Not in FIELDS (the paper's eleven, which e.g. ``meta["truth"]`` lists); a pytree leaf after them.
+EXTRA_FIELDS = ("lateral_gain",)
 
 # Fields that must be strictly positive for the physics to make sense; every
 # other field must be finite and non-negative. I_k may be zero for the
 # rigid-body model (the free-body limit); the paper's model needs I_k > 0
 # because its wheel-space mass matrix (3.27) is singular without it, see
 # `check_for_model`.
-_POSITIVE = ("R", "s_x", "s_y", "m_p", "m_k", "I_pzp")
+_POSITIVE = ("R", "s_x", "s_y", "m_p", "m_k", "I_pzp", "lateral_gain")
 
 MODELS = ("paper", "rigid")
 
 
 def _is_concrete(x: Any) -> bool:
     return not isinstance(x, jax.core.Tracer)
+
+
+def _is_ideal_wheel(lateral_gain: Any) -> bool:
+    """Whether a concrete ``lateral_gain`` is exactly 1 everywhere (a traced one is not known to be)."""
+    return _is_concrete(lateral_gain) and bool(np.all(np.asarray(lateral_gain) == 1.0))
 
 
 def _validate_field(name: str, value: Any) -> None:
@@ -80,11 +88,26 @@ class RobotParams:
             body-frame damping ``d`` (3,) [N s/m, N s/m, N m s/rad], which
             every model and rollout then includes. For a batch its fields
             have the leading batch shape (``(*batch, 4)``, ``(*batch, 3)``).
+        lateral_gain: ``g_y`` [-], the rollers' lateral kinematic gain: per
+            wheel turn the platform moves sideways (and turns through the
+            ``s_x`` share of its yaw lever) ``g_y`` times as far as the
+            paper's ideal wheel (2.1)-(2.4). A wheel of ``N`` rollers whose
+            contacting roller axis tilts by ``|theta| <= pi/N`` has
+            ``g_y = (pi/N) / ln tan(pi/4 + pi/(2N))`` (0.98851 at ``N = 12``,
+            :func:`mecjax.kinematics.roller_tilt_gain`); ``1.0`` (default) is
+            the paper's kinematics. The inverse kinematics becomes
+            ``phi_dot = J_g V`` with the ``v_y`` column of ``J`` divided by
+            ``g_y`` and the yaw lever ``L_g = s_x/g_y + s_y``
+            (:func:`mecjax.kinematics.J`). Must be positive and finite; values
+            above 1 are accepted (an identified gain scatters about its
+            value), though finite rollers give ``g_y < 1``. Only the rigid
+            model supports ``g_y != 1``; the paper's model refuses it
+            (:func:`check_for_model`).
 
     Constructing from concrete values validates them: a non-finite or
     negative value, or a zero where the physics needs a positive value
     (``R, s_x, s_y, m_p, m_k, I_pzp``), raises ``ValueError`` naming the
-    field. Inside ``jit``/``vmap``/``grad`` (traced values) nothing is
+    field (``lateral_gain`` must be positive). Inside ``jit``/``vmap``/``grad`` (traced values) nothing is
     checked, so the pytree can carry tracers freely.
 
     Examples:
@@ -106,9 +129,10 @@ class RobotParams:
     f: Any
     g: Any = 9.81
     losses: Any = None
+    lateral_gain: Any = 1.0
 
     def __post_init__(self):
-        for name in FIELDS:
+        for name in FIELDS + EXTRA_FIELDS:
             _validate_field(name, getattr(self, name))
         check_losses(self.losses)
 
@@ -136,6 +160,7 @@ class RobotParams:
             f=0.002,
             g=9.81,
             losses=None,
+            lateral_gain=1.0,
         )
         return cls._preset(values, overrides)
 
@@ -181,6 +206,7 @@ class RobotParams:
             f=0.002,
             g=9.81,
             losses=None,
+            lateral_gain=1.0,
         )
         return cls._preset(values, overrides)
 
@@ -193,8 +219,13 @@ class RobotParams:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """Field name -> value (as stored) of the scalar fields :data:`FIELDS` (``losses`` is not among them)."""
-        return {name: getattr(self, name) for name in FIELDS}
+        """Field name -> value (as stored) of the scalar fields :data:`FIELDS` (``losses`` is not among them),
+        and ``lateral_gain`` unless it is the ideal wheel's ``1.0`` (so a paper robot's dict is the paper's eleven
+        fields, and ``RobotParams(**p.to_dict())`` rebuilds ``p`` but for its losses)."""
+        out = {name: getattr(self, name) for name in FIELDS}
+        if not _is_ideal_wheel(self.lateral_gain):
+            out["lateral_gain"] = self.lateral_gain
+        return out
 
     # ------------------------------------------------------------------
     # Derived quantities
@@ -207,6 +238,12 @@ class RobotParams:
     def L(self):
         """Lever arm ``s_x + s_y`` [m] of the wheels about S (2.1)-(2.4)."""
         return self.s_x + self.s_y
+
+    @property
+    def L_g(self):
+        """Kinematic yaw lever ``s_x / g_y + s_y`` [m] with the lateral gain ``g_y``
+        (:attr:`lateral_gain`); ``L`` for the ideal wheel ``g_y = 1``."""
+        return self.s_x / self.lateral_gain + self.s_y
 
     @property
     def m_pc(self):
@@ -246,14 +283,14 @@ class RobotParams:
 
 
 def _flatten(p: RobotParams):
-    return tuple(getattr(p, n) for n in FIELDS) + (p.losses,), None
+    return tuple(getattr(p, n) for n in FIELDS + EXTRA_FIELDS) + (p.losses,), None
 
 
 def _unflatten(_aux, children) -> RobotParams:
     # Bypass __init__/__post_init__: pytree transformations rebuild the
     # object with tracers, sentinels or axis specs as leaves.
     obj = object.__new__(RobotParams)
-    for name, value in zip(FIELDS + ("losses",), children):
+    for name, value in zip(FIELDS + EXTRA_FIELDS + ("losses",), children):
         object.__setattr__(obj, name, value)
     return obj
 
@@ -287,7 +324,9 @@ def check_for_model(params: RobotParams, model: str) -> None:
 
     The paper's model needs ``I_k > 0``: with ``I_k = 0`` its mass matrix
     (3.27) has the null vector ``n = [1, 1, -1, -1]`` and (3.30) divides by
-    ``C = I_k``. Traced values are not checked.
+    ``C = I_k``. It is the paper's, with the paper's kinematics (2.1)-(2.4):
+    a ``lateral_gain`` other than 1 is refused (use ``model="rigid"``).
+    Traced values are not checked.
     """
     check_model(model)
     if not isinstance(params, RobotParams):
@@ -304,6 +343,15 @@ def check_for_model(params: RobotParams, model: str) -> None:
                 raise ValueError(
                     "RobotParams.I_k must be positive for model='paper' "
                     f"(its mass matrix (3.27) is singular at I_k = 0), got {v}{where}"
+                )
+    if model == "paper" and _is_concrete(params.lateral_gain):
+        gains = np.asarray(params.lateral_gain).reshape(-1)
+        for i, v in enumerate(gains):
+            if v != 1.0:
+                where = f" (robot {i} of the batch)" if np.ndim(params.lateral_gain) else ""
+                raise ValueError(
+                    f"RobotParams.lateral_gain = {v}{where}: model='paper' is the paper's, with the ideal "
+                    "wheel's kinematics (2.1)-(2.4) (lateral_gain = 1); use model='rigid' for a lateral gain"
                 )
 
 

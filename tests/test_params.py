@@ -130,7 +130,8 @@ def test_I_k_zero_in_rollout():
 def test_pytree_round_trip():
     p = RobotParams.paper()
     leaves, treedef = jax.tree_util.tree_flatten(p)
-    assert leaves == [PAPER[n] for n in FIELDS]
+    # The paper's eleven fields, then the lateral gain (1.0: the paper's ideal wheel).
+    assert leaves == [PAPER[n] for n in FIELDS] + [1.0]
     q = jax.tree_util.tree_unflatten(treedef, leaves)
     assert isinstance(q, RobotParams)
     assert q.to_dict() == p.to_dict()

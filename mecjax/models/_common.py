@@ -36,7 +36,7 @@ def reduced_torques(c, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.
     """``Q = tau - N f sgn(phi_dot) - tau_loss`` (4, ...) [N m] from a model's coefficients, component-first.
 
     Args:
-        c: a model's ``Coefficients`` (fields ``friction``, ``k``, ``k_beta``, ``tau_c``, ``b``, ``d``).
+        c: a model's ``Coefficients`` (fields ``friction``, ``k``, ``k_beta``, ``k_y``, ``tau_c``, ``b``, ``d``).
         phi_dot: (4, ...) wheel speeds [rad/s].
         tau: (4, ...) driving torques [N m].
         sign, slope: the friction sign, ``"smooth"`` (4.2, with ``slope`` [s/rad]) or ``"exact"``.
@@ -48,7 +48,7 @@ def reduced_torques(c, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.
     if c.tau_c is None and c.b is None and c.d is None:
         return Q
     return Q - _losses.loss_torques(c.tau_c, c.b, c.d, c.k, c.k_beta, phi_dot,
-                                    lambda x: sign_function(x, sign, slope))
+                                    lambda x: sign_function(x, sign, slope), c.k_y)
 
 
 def friction_reduced_torques(friction, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE) -> jax.Array:
@@ -74,15 +74,23 @@ def body_mass_diagonal(params: RobotParams) -> jax.Array:
     ``[m_pc + 4 I_k/rho^2, m_pc + 4 I_k/rho^2, I_pc + 4 I_k L^2/rho^2]``,
     the left-hand coefficients of (3.48)-(3.50) [kg, kg, kg m^2].
 
+    With a lateral gain ``g_y`` (rigid model only) it is
+    ``diag(m_pc, m_pc, I_pc) + I_k J^T J`` of the kinematics
+    :func:`mecjax.kinematics.J`: ``[m_pc + 4 I_k/rho^2, m_pc + 4 I_k/(g_y rho)^2,
+    I_pc + 4 I_k L_g^2/rho^2]`` (``L_g = s_x/g_y + s_y``): a wheel turn moves the
+    platform sideways only ``g_y`` as far, so the wheels' spin inertia weighs
+    ``1/g_y^2`` as much in the sideways mass.
+
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
 
     Returns:
-        (3,) ``[m_e, m_e, I_e]``.
+        (3,) ``[m_e, m_ey, I_e]`` (``m_ey = m_e`` for ``g_y = 1``).
     """
     wheel = 4.0 * params.I_k / params.rho**2
     m = params.m_pc + wheel
-    return jnp.stack([m, m, params.I_pc + wheel * params.L**2])
+    m_y = params.m_pc + wheel / params.lateral_gain**2
+    return jnp.stack([m, m_y, params.I_pc + wheel * params.L_g**2])
 
 
 def matvec(A: jax.Array, x: jax.Array) -> jax.Array:

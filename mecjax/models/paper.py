@@ -90,6 +90,8 @@ class Coefficients(NamedTuple):
         p, q, s: the entries of ``M^-1`` (3.30) [1/(kg m^2)].
         friction: ``N f`` (3.47) [N m], the rolling-friction moment at full sign.
         k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+        k_y: ``rho/4`` [m], the sideways constant of (2.17) (``g_y rho/4`` in general; the paper's
+            model takes only ``lateral_gain = 1``, :func:`mecjax.params.check_for_model`).
         tau_c, b, d: the losses (:mod:`mecjax.losses`) component-first, ``(4, ...)``,
             ``(4, ...)``, ``(3, ...)``, or ``None`` (no losses: nothing of them in the loop).
     """
@@ -100,6 +102,7 @@ class Coefficients(NamedTuple):
     friction: jax.Array
     k: jax.Array
     k_beta: jax.Array
+    k_y: jax.Array
     tau_c: jax.Array | None = None
     b: jax.Array | None = None
     d: jax.Array | None = None
@@ -116,7 +119,8 @@ def coefficients(params: RobotParams) -> Coefficients:
     """
     p, q, s = _inverse_entries(params)
     k, k_beta = kinematics.forward_coefficients(params)
-    return Coefficients(p, q, s, params.N * params.f, k, k_beta, *_losses.coefficients(params.losses))
+    return Coefficients(p, q, s, params.N * params.f, k, k_beta, kinematics.lateral_coefficient(params),
+                        *_losses.coefficients(params.losses))
 
 
 def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):

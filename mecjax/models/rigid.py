@@ -12,6 +12,17 @@ i.e. ``M_V dV/dt + m_pc beta_dot [-v_y, v_x, 0] = J^T Q``. The wheel speeds
 follow the no-slip constraint ``phi_dot = J V``. Only ``J^T Q`` enters: torques
 along ``n = [1, 1, -1, -1]`` do nothing. Wheel-space arguments are read
 through ``V = J_od phi_dot``; returned accelerations satisfy no slip.
+
+Lateral gain. With ``RobotParams.lateral_gain = g_y`` the constraint is
+``phi_dot = J_g V`` (:func:`mecjax.kinematics.J`: the ``v_y`` column over
+``g_y``, the lever ``L_g = s_x/g_y + s_y``), still constant. The Lagrangian
+``T = 1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |phi_dot|^2`` with the
+wheel angles as coordinates and the constraint's multipliers eliminated by
+``J_g^T`` gives the same equations with ``M_V = diag(m_pc, m_pc, I_pc) + I_k
+J_g^T J_g = diag(m_pc + 4 I_k/rho^2, m_pc + 4 I_k/(g_y rho)^2, I_pc + 4 I_k
+L_g^2/rho^2)``, the same velocity product (the wheels' spin carries no
+``omega x v`` term), and ``J_g^T Q = [(Q1+Q2+Q3+Q4)/rho, (-Q1+Q2+Q3-Q4)/(g_y
+rho), L_g (-Q1+Q2-Q3+Q4)/rho]``. ``g_y = 1`` is the model above.
 """
 
 from __future__ import annotations
@@ -30,10 +41,11 @@ from ._common import body_mass_diagonal, matvec, reduced_torques, wheel_forces
 
 
 def mass_matrix(params: RobotParams) -> jax.Array:
-    """Body-space inertia ``M_V = diag(m_e, m_e, I_e)`` (3, 3) with
-    ``m_e = m_pc + 4 I_k/rho^2`` [kg], ``I_e = I_pc + 4 I_k L^2/rho^2`` [kg m^2].
+    """Body-space inertia ``M_V = diag(m_e, m_ey, I_e)`` (3, 3) with
+    ``m_e = m_pc + 4 I_k/rho^2`` [kg], ``m_ey = m_pc + 4 I_k/(g_y rho)^2`` [kg]
+    (``m_e`` for the ideal wheel ``g_y = 1``), ``I_e = I_pc + 4 I_k L_g^2/rho^2`` [kg m^2].
 
-    Equal to ``J^T M J`` of the paper's wheel-space ``M`` (3.27).
+    Equal to ``J^T M J`` of the paper's wheel-space ``M`` (3.27) for ``g_y = 1``.
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
@@ -80,7 +92,7 @@ def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE)
 
 def body_acceleration(params, v_body, tau, sign="smooth", slope=DEFAULT_SLOPE):
     """``dV/dt`` (3,) [m/s^2, m/s^2, rad/s^2] from the body velocity and the torques:
-    ``M_V^-1 (J^T Q - m_pc beta_dot [-v_y, v_x, 0])``.
+    ``M_V^-1 (J^T Q - m_pc beta_dot [-v_y, v_x, 0])`` (``J`` with the lateral gain).
 
     Args:
         v_body: (3,) ``[v_x, v_y, beta_dot]``.
@@ -94,17 +106,28 @@ class Coefficients(NamedTuple):
     """The rigid-body model reduced to the constants a rollout's loop needs
     (computed once per robot by :func:`coefficients`, outside the loop).
 
-    With ``m_e = m_pc + 4 I_k/rho^2`` and ``I_e = I_pc + 4 I_k L^2/rho^2``:
+    With ``m_e = m_pc + 4 I_k/rho^2``, ``m_ey = m_pc + 4 I_k/(g_y rho)^2``,
+    ``I_e = I_pc + 4 I_k L_g^2/rho^2`` and ``L_g = s_x/g_y + s_y`` (the lateral
+    gain ``g_y``; ``m_ey = m_e``, ``L_g = L`` for the ideal wheel ``g_y = 1``):
 
     Attributes:
-        force: ``1 / (rho m_e)`` [1/(m kg)]: body acceleration per unit wheel-force sum.
-        coriolis: ``m_pc / m_e`` [-]: weight of the velocity-product term.
-        yaw: ``L / (rho I_e)`` [1/(kg m^2)]: yaw acceleration per unit wheel-force sum.
+        force: ``1 / (rho m_e)`` [1/(m kg)]: forward acceleration per unit wheel-force sum.
+        coriolis: ``m_pc / m_e`` [-]: weight of the velocity-product term (forward).
+        yaw: ``L_g / (rho I_e)`` [1/(kg m^2)]: yaw acceleration per unit wheel-force sum.
         friction: ``N f`` (3.47) [N m].
-        k, k_beta: ``rho/4`` [m] and ``rho/(4 L)`` [-] of the forward kinematics (2.16)-(2.18).
+        k, k_beta: ``rho/4`` [m] and ``rho/(4 L_g)`` [-] of the forward kinematics (2.16)-(2.18).
         pair, spin, coriolis_pair: the same model in wheel space, for :func:`wheel_acceleration`:
-            ``2 / (rho^2 m_e)`` [1/(kg m^2)], ``L^2 / (rho^2 I_e)`` [1/(kg m^2)] and
-            ``m_pc rho / (8 L m_e)`` [-] (``J dV/dt`` written out; see there).
+            ``1/(rho^2 m_e) + 1/((g_y rho)^2 m_ey)`` [1/(kg m^2)] (``2 / (rho^2 m_e)`` for
+            ``g_y = 1``), ``L_g^2 / (rho^2 I_e)`` [1/(kg m^2)] and
+            ``m_pc rho / (8 L_g m_e) (g_y + m_e/(g_y m_ey)) / 2`` [-] (``m_pc rho / (8 L m_e)``)
+            (``J dV/dt`` written out; see there).
+        force_y: ``1 / (g_y rho m_ey)`` [1/(m kg)]: sideways acceleration per unit wheel-force sum.
+        coriolis_y: ``m_pc / m_ey`` [-]: weight of the velocity-product term (sideways).
+        k_y: ``g_y rho / 4`` [m], the sideways constant of the forward kinematics.
+        cross, coriolis_cross: the wheel-space terms that couple the pairs (1, 4) and (2, 3) when
+            the sideways and forward motions differ: ``1/(rho^2 m_e) - 1/((g_y rho)^2 m_ey)``
+            [1/(kg m^2)] and ``m_pc rho / (8 L_g m_e) (m_e/(g_y m_ey) - g_y) / 2`` [-]; exactly 0 for
+            ``g_y = 1``.
         tau_c, b, d: the losses (:mod:`mecjax.losses`) component-first, ``(4, ...)``,
             ``(4, ...)``, ``(3, ...)``, or ``None`` (no losses: nothing of them in the loop).
     """
@@ -118,6 +141,11 @@ class Coefficients(NamedTuple):
     pair: jax.Array
     spin: jax.Array
     coriolis_pair: jax.Array
+    force_y: jax.Array
+    coriolis_y: jax.Array
+    k_y: jax.Array
+    cross: jax.Array
+    coriolis_cross: jax.Array
     tau_c: jax.Array | None = None
     b: jax.Array | None = None
     d: jax.Array | None = None
@@ -132,11 +160,18 @@ def coefficients(params: RobotParams) -> Coefficients:
     Returns:
         :class:`Coefficients`.
     """
-    m_e, _, I_e = (d for d in body_mass_diagonal(params))
-    rho, L = params.rho, params.L
+    m_e, m_ey, I_e = (d for d in body_mass_diagonal(params))
+    rho, L, g_y = params.rho, params.L_g, params.lateral_gain
     k, k_beta = kinematics.forward_coefficients(params)
+    # Written so that g_y = 1 gives the ideal wheel's coefficients bit for bit (x + x = 2 x, x - x = 0,
+    # (1 + m_e/m_e) / 2 = 1 exactly).
+    c_x, c_y = 1.0 / (rho**2 * m_e), 1.0 / ((g_y**2 * rho**2) * m_ey)
+    cor = params.m_pc * rho / (8.0 * L * m_e)
+    ratio = m_e / (g_y * m_ey)
     return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, k, k_beta,
-                        2.0 / (rho**2 * m_e), L**2 / (rho**2 * I_e), params.m_pc * rho / (8.0 * L * m_e),
+                        c_x + c_y, L**2 / (rho**2 * I_e), cor * ((g_y + ratio) * 0.5),
+                        1.0 / ((g_y * rho) * m_ey), params.m_pc / m_ey, kinematics.lateral_coefficient(params),
+                        c_x - c_y, cor * ((ratio - g_y) * 0.5),
                         *_losses.coefficients(params.losses))
 
 
@@ -148,7 +183,7 @@ def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
     return jnp.stack(
         [
             c.force * ((Q1 + Q2) + (Q3 + Q4)) + c.coriolis * beta_dot * v_y,
-            c.force * ((Q2 - Q1) + (Q3 - Q4)) - c.coriolis * beta_dot * v_x,
+            c.force_y * ((Q2 - Q1) + (Q3 - Q4)) - c.coriolis_y * beta_dot * v_x,
             c.yaw * ((Q2 - Q1) + (Q4 - Q3)),  # in pairs: exactly 0 for mirror-symmetric forces
         ]
     )
@@ -185,13 +220,19 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     with ``e = (Q2 - Q1) + (Q4 - Q3)`` and ``w = (p2 - p1) + (p4 - p3)`` (the
     yaw rate times ``4 L / rho``). Written this way the loop of a rollout has
     four coefficients instead of seven, and its gradient accumulates four.
+    With a lateral gain ``g_y != 1`` the forward and sideways parts no longer
+    cancel between the pairs: ``phi_ddot_1,4`` gains ``cross (Q2 + Q3) +
+    coriolis_cross w (p1 + p4)`` and ``phi_ddot_2,3`` gains ``cross (Q1 + Q4) -
+    coriolis_cross w (p2 + p3)`` (both 0 for ``g_y = 1``), with ``w`` the yaw
+    rate times ``4 L_g / rho``.
     """
     Q1, Q2, Q3, Q4 = unstack(reduced_torques(c, phi_dot, tau, sign, slope))
     p1, p2, p3, p4 = unstack(phi_dot)
     w = (p2 - p1) + (p4 - p3)  # in pairs: exactly 0 for mirror-symmetric wheel speeds
     yaw = c.spin * ((Q2 - Q1) + (Q4 - Q3))
-    along = c.pair * (Q1 + Q4) + c.coriolis_pair * w * (p2 + p3)
-    across = c.pair * (Q2 + Q3) - c.coriolis_pair * w * (p1 + p4)
+    q14, q23, p14, p23 = Q1 + Q4, Q2 + Q3, p1 + p4, p2 + p3
+    along = c.pair * q14 + c.cross * q23 + c.coriolis_pair * w * p23 + c.coriolis_cross * w * p14
+    across = c.pair * q23 + c.cross * q14 - c.coriolis_pair * w * p14 - c.coriolis_cross * w * p23
     return jnp.stack([along - yaw, across + yaw, across - yaw, along + yaw])
 
 
@@ -284,7 +325,8 @@ def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope
 
 
 def kinetic_energy(params, phi_dot):
-    """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``.
+    """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``
+    (``J``, ``J_od`` with the lateral gain).
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
