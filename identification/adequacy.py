@@ -139,7 +139,7 @@ def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, leve
         sign = oe_estimate.extra.get("sign", "smooth")
         slope = float(oe_estimate.extra.get("slope", 10.0))
         for i, rec in enumerate(recs):
-            g = {k: float(rec.geometry[k]) for k in ("R", "r", "s_x", "s_y", "g") if k in rec.geometry}
+            g = dict(rec.geometry)  # R, r, s_x, s_y, g and the lateral gain (or roller count)
             start = params_from_physical(init, g)
             end = params_from_physical(values, g)
             e0 = held_out_motion_error(start, rec, model=oe_estimate.model, sign=sign, slope=slope)

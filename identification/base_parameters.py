@@ -85,7 +85,7 @@ UNITS = {
     "I_pzp": "kg m^2",
     "I_kzp": "kg m^2",
 }
-GEOMETRY = ("R", "r", "s_x", "s_y", "g")
+GEOMETRY = ("R", "r", "s_x", "s_y", "g", "lateral_gain")
 FIXABLE = REPORTED
 
 
@@ -94,15 +94,26 @@ def check_geometry(geometry: Mapping) -> dict:
 
     Args:
         geometry: mapping with ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2] (``g``
-            defaults to 9.81 when absent).
+            defaults to 9.81 when absent), and optionally the rollers' lateral
+            kinematic gain ``lateral_gain`` [-] or the roller count ``n_rollers``
+            (:func:`mecjax.recording.lateral_gain_of`: the gain, else the
+            tilted-roller formula of the count, else 1).
 
     Returns:
-        dict with float ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2].
+        dict with float ``R, r, s_x, s_y`` [m], ``g`` [m/s^2] and ``lateral_gain`` [-].
     """
+    from mecjax.recording import lateral_gain_of
+
     if geometry is None:
         raise ValueError("the geometry (R, r, s_x, s_y, g) is required")
     out = {}
     for key in GEOMETRY:
+        if key == "lateral_gain":
+            g_y = lateral_gain_of(geometry)[0]
+            if not np.isfinite(g_y) or g_y <= 0:
+                raise ValueError(f"geometry lateral_gain must be a positive finite number, got {g_y!r}")
+            out[key] = g_y
+            continue
         if key not in geometry:
             if key == "g":
                 out["g"] = 9.81
@@ -113,6 +124,25 @@ def check_geometry(geometry: Mapping) -> dict:
             raise ValueError(f"geometry {key} must be a positive finite number, got {geometry[key]!r}")
         out[key] = v
     return out
+
+
+def check_model_geometry(model: str, geometry: Mapping) -> None:
+    """Refuse a lateral gain other than 1 for the paper's model (its kinematics are the ideal wheel's).
+
+    Args:
+        model: ``"rigid"`` or ``"paper"``.
+        geometry: the geometry (:func:`check_geometry`'s keys, or a recording's).
+
+    Raises:
+        ValueError: for ``model="paper"`` with ``lateral_gain != 1`` (given, or from ``n_rollers``).
+    """
+    from mecjax.recording import lateral_gain_of
+
+    g_y, source = lateral_gain_of(geometry)
+    if model == "paper" and g_y != 1.0:
+        raise ValueError(f"the geometry's lateral gain g_y = {g_y:.5g} ({source}) needs the rigid model: the paper's "
+                         "model has the ideal wheel's kinematics (2.1)-(2.4) (fit model='rigid', or set the "
+                         "geometry's lateral_gain to 1)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,10 +178,11 @@ class BaseParameters:
         Returns:
             (p, 4) float array: rows of ``m_e = m_pc + 4 I_k/rho^2``,
             ``I_e = I_pc + 4 I_k L^2/rho^2`` (entries [1/m^2] and [1]),
-            ``m_pc``, ``m_pc f`` or ``I_k``, in the order of :attr:`names`.
+            ``m_pc``, ``m_pc f`` or ``I_k``, in the order of :attr:`names`;
+            with a lateral gain ``g_y`` the lever is ``L_g = s_x/g_y + s_y``.
         """
         g = check_geometry(geometry)
-        rho, L = g["R"] + g["r"], g["s_x"] + g["s_y"]
+        rho, L = g["R"] + g["r"], g["s_x"] / g["lateral_gain"] + g["s_y"]
         a, b = 4.0 / rho**2, 4.0 * L**2 / rho**2
         rows = {
             "m_e": [1.0, 0.0, a, 0.0],

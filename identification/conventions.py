@@ -155,13 +155,37 @@ def _rate(x, t, uniform):
 
 
 def _kinematics_matrix(geometry) -> np.ndarray:
+    from mecjax.recording import lateral_gain_of
+
+    g_y = lateral_gain_of(geometry)[0]  # (2.11) with the rollers' lateral gain (1: the ideal wheel)
     rho = float(geometry["R"]) + float(geometry["r"])
-    L = float(geometry["s_x"]) + float(geometry["s_y"])
-    return np.array([[1, -1, -L], [1, 1, L], [1, 1, -L], [1, -1, L]], dtype=np.float64) / rho
+    L = float(geometry["s_x"]) / g_y + float(geometry["s_y"])
+    return np.array([[1, -1 / g_y, -L], [1, 1 / g_y, L], [1, 1 / g_y, -L], [1, -1 / g_y, L]], dtype=np.float64) / rho
 
 
 def _wheel_and_platform_speeds(recording, spec):
     """Measured wheel speeds (N, 4) and the no-slip wheel speeds of the platform motion (N, 4), or ``None``."""
+    speeds = wheel_and_body_speeds(recording, spec)
+    if speeds is None:
+        return None
+    w, v_body, keep = speeds
+    v = v_body @ _kinematics_matrix(least_squares._geometry_of(recording)).T
+    return w[keep], v[keep]
+
+
+def wheel_and_body_speeds(recording, spec):
+    """Measured wheel speeds and the platform's body velocity, both filtered alike, or ``None``.
+
+    Args:
+        recording: a :class:`mecjax.recording.Recording`.
+        spec: the zero-phase filter (:class:`~identification.differentiation.FilterSpec`).
+
+    Returns:
+        ``(w, v_body, keep)``: (N, 4) wheel speeds [rad/s] (from ``phi_dot``, else
+        ``phi``), (N, 3) ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s] (from ``twist``,
+        else ``pose``) and the slice of samples clear of the filter's edges;
+        ``None`` without wheel motion or without platform motion.
+    """
     t = np.asarray(recording.t, dtype=np.float64)
     uniform = recording.is_uniform()
     if recording.phi_dot is not None:
@@ -180,10 +204,9 @@ def _wheel_and_platform_speeds(recording, spec):
                            v_world[:, 2]], 1)
     else:
         return None
-    v = v_body @ _kinematics_matrix(least_squares._geometry_of(recording)).T
     edge = differentiation.edge_samples(1.0 / float(np.median(np.diff(t))), spec) + 1 if spec.method != "none" else 1
     keep = slice(edge, len(t) - edge) if len(t) > 2 * edge + 10 else slice(None)
-    return w[keep], v[keep]
+    return w, v_body, keep
 
 
 def _kinematic_score(w, v, corr: Correction) -> float:

@@ -90,6 +90,7 @@ from .base_parameters import (
     BaseParameters,
     base_parameters,
     check_geometry,
+    check_model_geometry,
     physical_estimates,
     resolve_fixed,
     substitution,
@@ -214,6 +215,7 @@ def prepare(
     from . import actuation
 
     g = _geometry_of(recording, geometry)
+    check_model_geometry(model, g)
     sign, slope = resolve_sign(sign, slope)
     if hold == "auto":
         if recording.input_kind == "tau":

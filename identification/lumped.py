@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from mecjax.params import RobotParams
 
-GEOMETRY = ("R", "r", "s_x", "s_y", "g")
+GEOMETRY = ("R", "r", "s_x", "s_y", "g", "lateral_gain")
 # The split of the lumped mass and inertia used when their parts are not known:
 # fractions (platform, one wheel) with platform + 4 wheel = 1.
 NOMINAL_SPLIT = (0.5, 0.125)
@@ -38,7 +38,8 @@ class LumpedParams:
         I_pc: total yaw inertia ``I_pzp + 4 I_kzp`` [kg m^2].
         I_k: wheel spin inertia [kg m^2].
         m_pc_f: ``m_pc f`` [kg m] (``N f = m_pc_f g / 4``).
-        geometry: ``R, r, s_x, s_y`` [m] and ``g`` [m/s^2] (values may be traced).
+        geometry: ``R, r, s_x, s_y`` [m], ``g`` [m/s^2] and optionally ``lateral_gain`` [-]
+            (default 1; values may be traced).
         parts: known parts of the totals (``m_p`` or ``m_k``, ``I_pzp`` or ``I_kzp``);
             the others follow from the totals, unknown pairs get :data:`NOMINAL_SPLIT`.
     """
@@ -66,14 +67,15 @@ class LumpedParams:
 
         Args:
             q: (4,) linear coordinates [kg, kg m^2, kg m^2, kg m].
-            geometry: mapping with ``R, r, s_x, s_y, g``, or a (5,) array in that order.
+            geometry: mapping with ``R, r, s_x, s_y, g`` (and optionally ``lateral_gain``), or a (5,) or
+                (6,) array in the order of :data:`GEOMETRY`.
             parts: known parts, see :attr:`parts`.
 
         Returns:
             :class:`LumpedParams`.
         """
         if not isinstance(geometry, Mapping):
-            geometry = {k: geometry[i] for i, k in enumerate(GEOMETRY)}
+            geometry = {k: geometry[i] for i, k in enumerate(GEOMETRY[:len(geometry)])}
         return cls(q[0], q[1], q[2], q[3], dict(geometry), dict(parts or {}))
 
     @classmethod
@@ -110,4 +112,4 @@ class LumpedParams:
         I_pzp, I_kzp = self._split(self.I_pc, "I_pzp", "I_kzp")
         g = self.geometry
         return RobotParams(R=g["R"], r=g["r"], s_x=g["s_x"], s_y=g["s_y"], g=g["g"], m_p=m_p, m_k=m_k, I_k=self.I_k,
-                           I_pzp=I_pzp, I_kzp=I_kzp, f=self.f)
+                           I_pzp=I_pzp, I_kzp=I_kzp, f=self.f, lateral_gain=g.get("lateral_gain", 1.0))

@@ -244,8 +244,9 @@ def damping_columns(geometry: Mapping, phi_dot, damping: str) -> np.ndarray:
     if not names:
         return np.zeros(w.shape[:1] + (4, 0))
     g = check_geometry(geometry)
-    rho, L = g["R"] + g["r"], g["s_x"] + g["s_y"]
-    J_od = rho / 4.0 * np.array([[1.0, 1.0, 1.0, 1.0], [-1.0, 1.0, 1.0, -1.0],
+    g_y = g["lateral_gain"]
+    rho, L = g["R"] + g["r"], g["s_x"] / g_y + g["s_y"]  # the lever L_g with the lateral gain
+    J_od = rho / 4.0 * np.array([[1.0, 1.0, 1.0, 1.0], [-g_y, g_y, g_y, -g_y],
                                  [-1.0 / L, 1.0 / L, -1.0 / L, 1.0 / L]])
     V = w @ J_od.T  # (N, 3)
     return J_od.T[None, :, :] * V[:, None, :]

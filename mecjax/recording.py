@@ -91,7 +91,7 @@ __all__ = [
     "describe_rows",
 ]
 
-GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g")
+GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g", "lateral_gain", "n_rollers")
 # The motion groups of wheel encoders and motion capture (what the estimators read today).
 MOTION_GROUPS = ("phi", "phi_dot", "pose")
 # Odometry and gyro groups: body-frame twist [v_x, v_y, beta_dot] and the yaw rate.
@@ -127,6 +127,8 @@ UNITS = {
     "s_x": "m",
     "s_y": "m",
     "g": "m/s^2",
+    "lateral_gain": "-",
+    "n_rollers": "-",
 }
 # CSV column names of each array (in the order written).
 CSV_COLUMNS = {
@@ -490,6 +492,16 @@ def _check_geometry(geometry: dict) -> None:
             raise ValueError(f"Recording.geometry has an unknown key {key!r}; expected some of {GEOMETRY_KEYS}")
         if not math.isfinite(value):
             raise ValueError(f"Recording.geometry[{key!r}] must be finite, got {value}")
+        if key == "n_rollers":
+            if value < 3 or not float(value).is_integer():
+                raise ValueError(f"Recording.geometry['n_rollers'] (rollers per wheel) must be an integer >= 3, "
+                                 f"got {value}")
+            continue
+        if key == "lateral_gain":
+            if not 0.5 <= value <= 1.5:
+                raise ValueError(f"Recording.geometry['lateral_gain'] (the rollers' lateral kinematic gain g_y, "
+                                 f"dimensionless) must lie in [0.5, 1.5], got {value}")
+            continue
         if key == "r":
             if value < 0:
                 raise ValueError(f"Recording.geometry['r'] (roller radius) must be non-negative [m], got {value}")
@@ -506,6 +518,33 @@ def _check_geometry(geometry: dict) -> None:
                 f"Recording.geometry['g'] = {value} m/s^2 is implausibly large (more than {_MAX_G:g}): "
                 "mm/s^2 given instead of m/s^2?"
             )
+
+
+def lateral_gain_of(geometry) -> tuple[float, str]:
+    """The rollers' lateral kinematic gain ``g_y`` [-] a recording's geometry implies, and where it came from.
+
+    ``geometry["lateral_gain"]`` when given; else, with ``geometry["n_rollers"]``
+    (rollers per wheel), the tilted-roller formula
+    :func:`mecjax.kinematics.roller_tilt_gain`; else 1 (the paper's ideal
+    wheel). ``meta["noise"]["n_rollers"]`` (the order of a simulated roller
+    ripple) is not read: it says nothing of the kinematics the log was made with.
+
+    Args:
+        geometry: a recording's ``geometry`` mapping.
+
+    Returns:
+        ``(g_y, source)``: the gain and ``"geometry lateral_gain"``, ``"n_rollers = N"`` or
+        ``"default (ideal wheel)"``.
+    """
+    geometry = geometry or {}
+    if geometry.get("lateral_gain") is not None:
+        return float(geometry["lateral_gain"]), "geometry lateral_gain"
+    if geometry.get("n_rollers") is not None:
+        from .kinematics import roller_tilt_gain
+
+        n = int(geometry["n_rollers"])
+        return float(roller_tilt_gain(n)), f"n_rollers = {n}"
+    return 1.0, "default (ideal wheel)"
 
 
 # meta keys that mecjax reads, and what they must hold (anything else in meta is free).

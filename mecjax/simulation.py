@@ -246,6 +246,8 @@ def simulate_recording(
     }
     info.update(meta or {})
     geometry = {k: truth[k] for k in ("R", "r", "s_x", "s_y", "g")}
+    if float(params.lateral_gain) != 1.0:  # the kinematics the log was made with (ideal wheel: not written)
+        geometry["lateral_gain"] = float(params.lateral_gain)
     rec = Recording(t[keep], tau[keep], geometry=geometry, meta=info, **groups)
     if noise is not None:
         rec = apply_noise(rec, noise, seed)

@@ -19,7 +19,7 @@ from mecjax.fixed_step import HOLDS
 
 from .states import _GROUPS, _N_OUT, _n_state, _state_slices
 
-GEOMETRY = ("R", "r", "s_x", "s_y", "g")
+GEOMETRY = ("R", "r", "s_x", "s_y", "g", "lateral_gain")
 
 
 # Default noise levels [SI] when neither the caller nor the recording's meta
@@ -63,10 +63,13 @@ def _mean_step(dt) -> float:
 
 
 def _geometry(rec, i) -> np.ndarray:
-    missing = [k for k in GEOMETRY if k not in rec.geometry]
+    """(6,) ``[R, r, s_x, s_y, g, lateral_gain]`` of recording ``i`` (the gain: :func:`mecjax.recording.lateral_gain_of`)."""
+    from mecjax.recording import lateral_gain_of
+
+    missing = [k for k in GEOMETRY[:5] if k not in rec.geometry]
     if missing:
         raise ValueError(f"recording {i}: geometry is missing {missing} (give them in the JSON sidecar)")
-    return np.array([rec.geometry[k] for k in GEOMETRY], dtype=np.float64)
+    return np.array([rec.geometry[k] for k in GEOMETRY[:5]] + [lateral_gain_of(rec.geometry)[0]], dtype=np.float64)
 
 
 def parse_noise(items) -> dict:
@@ -243,7 +246,7 @@ class _Rec(NamedTuple):
     S0: np.ndarray  # (K, ns)
     free_state: np.ndarray  # (ns,) bool
     wc: np.ndarray  # (ns,) continuity weights
-    geometry: np.ndarray  # (5,)
+    geometry: np.ndarray  # (6,) [R, r, s_x, s_y, g, lateral_gain]
     dt: object  # the step [s]: a float (uniform sample times), or (K, Ls) per step (the recorded intervals)
     n_obs: int
     torque_var: float  # known torque noise variance [N^2 m^2] (0: unknown / none)
@@ -324,7 +327,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
     # continuity sd: a small fraction of one sample's noise in each native coordinate
     wc = np.zeros(ns)
     rho = geometry[0] + geometry[1]
-    L = geometry[2] + geometry[3]
+    L = geometry[2] / geometry[5] + geometry[3]
     speed_sd = min(float(np.min(sd["phi_dot"])), float(np.min(sd["phi"])) / _mean_step(dt))
     wc[sp] = 1.0 / (CONTINUITY_REL * sd["phi"])
     wc[sq] = 1.0 / (CONTINUITY_REL * sd["pose"])

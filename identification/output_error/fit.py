@@ -211,6 +211,9 @@ def _fit(
             losses_init = ls_est
     start = {k: fixed_v.get(k, init_v.get(k)) for k in PHYSICAL}
     geometry0 = dict(zip(GEOMETRY, _geometry(recs_in[0], 0)))
+    from ..base_parameters import check_model_geometry
+
+    check_model_geometry(model, geometry0)
     names, M, c, z0 = _coordinates(model, fixed_all, start, geometry0)
     report, extras = None, ()
     if extra_names:

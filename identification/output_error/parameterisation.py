@@ -95,7 +95,7 @@ class Coordinates:
 
 
 def _robot(geometry, q) -> RobotParams:
-    """A :class:`RobotParams` with the given ``geometry`` (5,) ``[R, r, s_x, s_y, g]``
+    """A :class:`RobotParams` with the given ``geometry`` (6,) ``[R, r, s_x, s_y, g, lateral_gain]``
     and linear coordinates ``q`` (4,) ``[m_pc, I_pc, I_k, m_pc f]``
     (:class:`identification.lumped.LumpedParams`, nominal split of ``m_pc``, ``I_pc``:
     neither model depends on it); a (15,) ``q`` continues with the losses

@@ -10,7 +10,9 @@ Prints the parameter table, then what the fit found (residual per signal
 group, variance factor, validation, warnings, run time, the files written),
 and writes ``DIR/result.json`` (keys ``model``, ``method``, ``parameters``,
 ``base_parameters``, ``fit``, ``validation`` (a list, one entry per
-``--validate`` file), ``identifiability``, ``warnings``, ``truth`` when the
+``--validate`` file), ``identifiability``, ``warnings``, ``lateral_gain``
+(the rollers' kinematic gain used, where it came from, and the one the
+wheel and platform motion show), ``truth`` when the
 recording knows it, ``provenance``) and the figures. Only those files are
 written (see :mod:`mecjax.cli.outputs`): other files in ``DIR`` are never
 touched, ``--overwrite`` replaces only this command's files, and a failure
@@ -102,6 +104,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="fit even when a recording's wheel conventions look wrong (a flipped wheel sign or a swapped "
                         "wheel order, see docs/your-robot.md); the finding is then a warning in result.json")
+    p.add_argument("--lateral-gain", dest="lateral_gain", default=None, metavar="auto|VALUE",
+                   help="the rollers' lateral kinematic gain g_y (sideways motion per wheel turn over the ideal "
+                        "wheel's; rigid model): a number in [0.5, 1.5], or auto: measured from recordings with both "
+                        "wheel and platform motion (default: the sidecar's geometry lateral_gain, else the formula of "
+                        "its n_rollers, else 1)")
     for key, unit in (("R", "m"), ("r", "m"), ("s_x", "m"), ("s_y", "m"), ("g", "m/s^2")):
         p.add_argument(f"--{key.replace('_', '-')}", dest=f"geom_{key}", type=float, default=None,
                        metavar="VALUE", help=f"override the sidecar's {key} [{unit}]")
@@ -144,6 +151,70 @@ def _load(paths, overrides, map_file=None):
             raise ValueError(f"{path}: the geometry lacks {', '.join(missing)} (add it to the sidecar or pass the flags)")
         recs.append(rec)
     return recs
+
+
+def parse_lateral_gain(text):
+    """``--lateral-gain``: ``None`` (not given), ``"auto"`` or a number in [0.5, 1.5]; else a UsageError."""
+    if text is None:
+        return None
+    if str(text).strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--lateral-gain {text}: expected a number (e.g. 0.9885) or 'auto'") from None
+    if not (math.isfinite(value) and 0.5 <= value <= 1.5):
+        raise UsageError(f"--lateral-gain {text}: the lateral kinematic gain g_y must lie in [0.5, 1.5] (1: the ideal "
+                         "wheel; 12 rollers: 0.9885)")
+    return value
+
+
+def lateral_gain_setup(recs, heldout, choice, spec, model="rigid"):
+    """Apply ``--lateral-gain`` and measure the gain where the recordings allow.
+
+    Args:
+        recs, heldout: the fitted and held-out recordings.
+        choice: :func:`parse_lateral_gain`'s result.
+        spec: least squares' filter (the estimate filters wheel and platform motion with it).
+        model: the model fitted (the paper's takes only g_y = 1).
+
+    Returns:
+        ``(recs, heldout, info, warnings)``: the recordings with ``geometry["lateral_gain"]`` set when
+        ``choice`` is a number or ``"auto"``; ``info`` for ``result.json``'s ``lateral_gain`` (``value``
+        used, ``source``, ``estimate``: :func:`identification.kinematic_gain.estimate` or ``None``);
+        the warnings (a measured gain whose interval excludes the one used).
+
+    Raises:
+        ValueError: ``auto`` without a recording that determines the gain.
+    """
+    from identification import kinematic_gain
+    from mecjax.recording import lateral_gain_of
+
+    est = kinematic_gain.estimate(recs, spec)
+    if choice == "auto":
+        if est is None or not est["determined"]:
+            why = ("no recording has both wheel motion (phi or phi_dot) and platform motion (pose or twist)"
+                   if est is None else f"their sideways motion determines it only to +-{est['interval'][1] - est['value']:.3g} "
+                   f"({est['level']:.0%}; needs +-{kinematic_gain.DETERMINED_HALF_WIDTH:g})")
+            raise ValueError(f"--lateral-gain auto: the recordings do not determine the lateral gain: {why}; give the "
+                             "value, or the roller count n_rollers in the sidecar's geometry")
+        value, source = est["value"], "measured (--lateral-gain auto)"
+    elif choice is not None:
+        value, source = float(choice), "--lateral-gain"
+    else:
+        value, source = lateral_gain_of(recs[0].geometry)
+    if choice is not None:
+        recs = [r.replace(geometry={**r.geometry, "lateral_gain": value}) for r in recs]
+        heldout = [r.replace(geometry={**r.geometry, "lateral_gain": value}) for r in heldout]
+    if model == "paper" and value != 1.0:
+        raise ValueError(f"the lateral gain {value:.5g} ({source}) needs the rigid model: the paper's model has the ideal "
+                         "wheel's kinematics (use --model rigid, or --lateral-gain 1)")
+    warnings = []
+    if choice != "auto":
+        text = kinematic_gain.disagreement(est, value)
+        if text:
+            warnings.append(text)
+    return recs, heldout, {"value": value, "source": source, "estimate": est}, warnings
 
 
 def check_conventions(paths, recs, *, model="rigid", spec=None, force=False) -> list[str]:
@@ -335,6 +406,15 @@ def findings(result: dict) -> list[str]:
     """
     fit = result.get("fit") or {}
     lines = []
+    gain = result.get("lateral_gain")
+    if gain:
+        line = f"lateral kinematic gain g_y = {gain['value']:.5f} ({gain['source']})"
+        est = gain.get("estimate")
+        if est and est.get("value") is not None and None not in est["interval"]:
+            lo, hi = est["interval"]
+            line += (f"; the wheel and platform motion show {est['value']:.5f} ({est['level']:.0%} interval {lo:.5f} "
+                     f"to {hi:.5f}{'' if est['determined'] else ', not determined'})")
+        lines.append(line)
     groups = fit.get("groups")
     if groups:
         parts = []
@@ -422,6 +502,7 @@ def run(args) -> int:
     per_method = 2 + bool(args.validate) + (not args.no_figures)
     stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
+    gain_choice = parse_lateral_gain(getattr(args, "lateral_gain", None))
     if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
         raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
     if getattr(args, "noise", None):
@@ -449,6 +530,8 @@ def run(args) -> int:
         with stages.stage("checking wheel conventions"):
             convention_warnings = check_conventions([*args.recordings, *args.validate], [*recs, *heldout],
                                                     model=args.model, spec=spec, force=args.force)
+            recs, heldout, gain_info, gain_warnings = lateral_gain_setup(recs, heldout, gain_choice, spec, args.model)
+            convention_warnings += gain_warnings
         truth = report.truth_of((recs[0].meta or {}).get("truth"))
         for m in methods:
             label = "least squares" if m == "ls" else "output error"
@@ -461,6 +544,7 @@ def run(args) -> int:
                                         spec=spec, truth=truth,
                                         horizons=getattr(args, "horizons", (0.25, 0.5, 1.0)))
             results[m]["warnings"] = [*convention_warnings, *results[m]["warnings"]]
+            results[m]["lateral_gain"] = report.jsonable(gain_info)
         comparison = None
         if len(methods) > 1:
             from identification import adequacy

@@ -371,7 +371,7 @@ def parse(content) -> Mapping:
         v = _number(value, f"geometry.{key}", positive=key != "r")
         if key == "r" and v < 0:
             raise ValueError(f"geometry.r: must be non-negative, got {value!r}")
-        geometry[key] = v if key == "g" else v * g_factor
+        geometry[key] = v if key in ("g", "lateral_gain", "n_rollers") else v * g_factor  # [m/s^2], [-], count
     if "rolling_radius" in geometry and ("R" in geometry or "r" in geometry):
         raise ValueError("geometry: give either rolling_radius or R and r, not both")
 
