@@ -560,46 +560,33 @@ def predict(
 
 
 def identified_motor(estimate, recording) -> dict:
-    """The motor model a fit identified for ``recording``'s input: ``k_i`` (current) or ``k_v``, ``b_emf``
-    (duty) from ``estimate.parameters`` where the sidecar leaves constants unknown
-    (:mod:`identification.actuation`), the zero-power mode least squares chose, and any
-    ``estimate.extra["motor"]``; empty for a torque recording.
+    """The fitted actuator of ``recording``'s input as a complete sidecar ``motor`` (empty for a torque
+    input): :func:`identification.fitted.fitted_motor`.
 
     Raises:
         ValueError: the fit has no value for a combination the recording's motor model needs.
     """
-    extra = estimate.extra or {}
-    out = {k: getattr(v, "value", v) for k, v in (extra.get("motor") or {}).items()}
-    if recording.input_kind == "tau":
-        return out
-    for rep in (estimate.fit or {}).get("recordings", []) or []:
-        zp = rep.get("zero_power") if isinstance(rep, dict) else None
-        if isinstance(zp, dict) and zp.get("value") in ("brake", "coast") and not (recording.motor or {}).get("zero_power"):
-            out["zero_power"] = zp["value"]
-            break
-    from . import actuation
+    from .fitted import fitted_motor
 
-    act = actuation.actuation(recording.input_kind, recording.motor)
-    if not act.names:
-        return out
-    vals = dict(act.known)
-    for n in act.names:
-        pe = estimate.parameters.get(n)
-        if pe is None or not math.isfinite(pe.value):
-            raise ValueError(f"the fit has no value for {n}, which the recording's motor model needs")
-        vals[n] = float(pe.value)
-    if act.ratio is not None:
-        vals["b_emf"] = act.ratio * vals["k_v"]
-    return {**out, **vals}
+    return fitted_motor(estimate, recording)[0] or {}
+
+
+def predict_system(system, recording, horizons=HORIZONS, *, spec: FilterSpec | None = None,
+                   max_starts: int = MAX_STARTS, method: str = "rk4", return_series: bool = False) -> dict:
+    """:func:`predict` with a :class:`~identification.fitted.FittedSystem`: its robot (losses included),
+    model, sign law, delay and fitted motor; the filter ``spec`` defaults to the fit's."""
+    return predict(system.params, recording, horizons, model=system.model, method=method, sign=system.sign,
+                   slope=system.slope, delay=system.delay, motor=system.motor,
+                   spec=system.spec if spec is None else spec, max_starts=max_starts, return_series=return_series)
 
 
 def predict_estimate(estimate, recording, horizons=HORIZONS, *, spec: FilterSpec | None = None, delay=None,
                      geometry=None, max_starts: int = MAX_STARTS, method: str = "rk4") -> dict:
-    """:func:`predict` with the parameters of an :class:`~identification.result.Estimate`; never raises on data.
+    """:func:`predict` with the system an :class:`~identification.result.Estimate` describes; never raises on data.
 
-    The friction sign and slope, the filter, the delay (``extra["delay"]``
-    [s], a number or least squares' ``{"value": ...}``) and the identified
-    motor model (:func:`identified_motor`) come from the estimate unless given.
+    The system is :func:`identification.fitted.fitted_system`'s: the robot with
+    its fitted losses, the fitted motor and zero-power mode, the fit's delay,
+    friction sign and slope and filter (``spec``, ``delay`` override them).
 
     Args:
         estimate: the fit.
@@ -616,21 +603,12 @@ def predict_estimate(estimate, recording, horizons=HORIZONS, *, spec: FilterSpec
         allow a prediction, ``{"prediction": None, "baseline": None,
         "prediction_skipped": reason}``.
     """
-    from . import least_squares
-    from .validation import _params
+    from .fitted import fitted_system
 
-    extra = estimate.extra or {}
-    if spec is None:
-        f = (estimate.fit or {}).get("filter")
-        spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()
-    if delay is None:
-        delay = extra.get("delay", 0.0)
-        delay = delay.get("value", 0.0) if isinstance(delay, dict) else getattr(delay, "value", delay)
-        delay = float(delay or 0.0)
     try:
-        params = _params(estimate, least_squares._geometry_of(recording, geometry))
-        return predict(params, recording, horizons, model=estimate.model, method=method,
-                       sign=extra.get("sign", "smooth"), slope=float(extra.get("slope", DEFAULT_SLOPE)),
-                       delay=delay, motor=identified_motor(estimate, recording), spec=spec, max_starts=max_starts)
+        system = fitted_system(estimate, recording, geometry=geometry)
+        if delay is not None:
+            system = dataclasses.replace(system, delay=float(delay))
+        return predict_system(system, recording, horizons, spec=spec, max_starts=max_starts, method=method)
     except ValueError as exc:
         return {"prediction": None, "baseline": None, "prediction_skipped": str(exc)}

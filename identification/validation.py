@@ -119,6 +119,8 @@ def validate(
         and ``motion`` (per recorded group: ``rms`` and ``relative``; or ``{"error": why}``
         when the fit does not determine the parameters a simulation needs).
     """
+    from .fitted import fitted_system, torque_recording
+
     extra = estimate.extra or {}
     sign, slope = resolve_sign(extra.get("sign", "smooth") if sign is None else sign,
                                float(extra.get("slope", DEFAULT_SLOPE) if slope is None else slope))
@@ -126,9 +128,24 @@ def validate(
         f = (estimate.fit or {}).get("filter")
         spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()
     model = estimate.model
-    data = least_squares.prepare(recording, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry)
-    g = least_squares._geometry_of(recording, geometry)
-    tau_pred = data.W @ np.asarray(estimate.base_values, dtype=np.float64)
+    try:  # the fitted system: robot with its losses, fitted motor, delay (identification.fitted)
+        system, why = fitted_system(estimate, recording, geometry=geometry), None
+    except ValueError as exc:
+        system, why = None, str(exc)
+    if system is None:  # not simulable: the torque residual of the base parameters alone
+        data = least_squares.prepare(recording, model, spec=spec, source=source, sign=sign, slope=slope,
+                                     geometry=geometry)
+        theta = np.asarray(estimate.base_values, dtype=np.float64)
+        if data.U is not None:
+            raise ValueError(f"cannot validate on this recording: {why}")
+    else:
+        data = least_squares.prepare(system.recording(recording), model, spec=spec, source=source, sign=sign,
+                                     slope=slope, geometry=geometry, friction=system.friction,
+                                     shared_friction=system.shared_friction, damping=system.damping,
+                                     delay=system.delay,
+                                     zero_power=(system.motor or {}).get("zero_power"))
+        theta = system.theta
+    tau_pred = data.W @ theta
     r_tau = data.y - tau_pred
     out = {
         "torque": {
@@ -138,15 +155,17 @@ def validate(
             "samples_used": int(data.y.shape[0]),
         }
     }
-    try:
-        params = _params(estimate, g)
-    except ValueError as exc:
-        out["motion"] = {"error": str(exc)}
+    if system is None:
+        out["motion"] = {"error": why}
         out["duration_s"] = float(recording.t[-1] - recording.t[0])
         if return_series:
             out["series"] = {"t_torque": data.t, "tau_measured": data.y, "tau_predicted": tau_pred,
                              "t": np.asarray(recording.t), "simulated": {}, "recorded": {}}
         return out
+    params = system.params
+    out["system"] = system.to_json()
+    # the recorded inputs through the fitted actuator, delayed (a torque input without delay: as recorded)
+    recording = torque_recording(system, recording, spec=spec, source=source)
     motion = differentiation.wheel_motion(recording, spec, source)
     state0 = initial_state(recording, motion, params)
     dt = float(np.mean(np.diff(recording.t)))

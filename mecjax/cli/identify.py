@@ -357,12 +357,8 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
     from identification import prediction as _prediction
     from identification import report, validation
 
-    as_logged = list(validate)  # the k-step prediction keeps the motor in the loop: the logged inputs
-    if est.method == "ls":  # current and duty inputs: the torques of the fitted motor model
-        from identification.least_squares import as_torque_recording
-
-        recs = [as_torque_recording(r, est, spec=spec) for r in recs]
-        validate = [as_torque_recording(r, est, spec=spec) for r in validate]
+    # every path (residuals, k-step prediction, figures) simulates the fitted system of
+    # identification.fitted: the robot with its fitted losses, the fitted motor, the delay
     prediction, series = [], []
     with stages.stage("predicting the fitted recordings"):
         for path, rec in zip(paths, recs):
@@ -372,10 +368,10 @@ def fit_and_report(est, recs, paths, *, stages, staging, validate=(), validate_p
     held, held_series = [], []
     if validate:
         with stages.stage(f"validating on {len(validate)} held-out recording(s)"):
-            for path, rec, logged in zip(validate_paths, validate, as_logged):
+            for path, rec in zip(validate_paths, validate):
                 v = validation.validate(est, rec, spec=spec, return_series=figures)
                 held_series.append(v.pop("series", None))
-                v.update(report.jsonable(_prediction.predict_estimate(est, logged, horizons, spec=spec)))
+                v.update(report.jsonable(_prediction.predict_estimate(est, rec, horizons, spec=spec)))
                 held.append({"file": str(path), "recording": str(path), **v})
     result = report.result_dict(est, validation=held or None, recordings=paths, prediction=prediction)
     warnings = list(result.get("warnings") or [])
