@@ -4,9 +4,10 @@ What a controller needs of a model is how well it predicts a short time
 ahead from where the robot is now. From many start samples ``k`` of a
 recording the state there is taken from the measurements (the pose, and the
 wheel speeds: recorded ``phi_dot``; else the odometry ``twist`` through the
-inverse kinematics (2.9); else differentiated encoder angles ``phi``; else
-the differentiated pose, both with the fit's zero-phase filter on a uniform
-time base, central differences on the recorded stamps otherwise), the model
+inverse kinematics (2.9), both as logged; else differentiated encoder angles
+``phi``; else the differentiated pose, both with the fit's zero-phase filter
+on a uniform time base, central differences on the recorded stamps
+otherwise), the model
 is simulated with the recorded inputs for a horizon ``H``, and the
 simulated pose at the recorded sample ``j`` nearest ``t_k + H`` is compared
 with the recorded pose there:
@@ -31,10 +32,10 @@ Inputs (``Recording.input_kind``):
   replaying a torque loses the motor's back-EMF damping.
 
 The motor constants are the recording's sidecar ``motor`` (``gear_ratio``,
-``k_t``, ``k_e``, ``resistance``, ``zero_power``) overlaid by what the fit
-identified (``Estimate.extra["motor"]``); an input delay ``d`` (``delay=``,
-default ``Estimate.extra["delay"]`` or 0) applies the input recorded at
-``t - d`` at time ``t``.
+``k_t``, ``k_e``, ``resistance``, ``zero_power``); an input delay ``d``
+(``delay=``) applies the input recorded at ``t - d`` at time ``t``. For a fit
+(:func:`predict_estimate`) the robot, its losses, the motor and the delay are
+the fitted system's (:func:`identification.fitted.fitted_system`).
 
 The baseline (``constant_velocity``) moves the start pose on with the start
 velocity, constant in the world frame: ``[x, y, beta](t_k + H) = [x, y,
@@ -161,7 +162,9 @@ def start_velocities(recording, params, spec: FilterSpec = FilterSpec()):
 
     In order of preference: recorded ``phi_dot``; ``twist`` through the
     inverse kinematics (2.9); differentiated ``phi``; the differentiated pose
-    (world velocity to body frame, then (2.9)). Differentiation uses the
+    (world velocity to body frame, then (2.9)). Measured speeds are used as
+    logged (unbiased; their noise enters every prediction from them, the
+    model's and the baseline's alike). Differentiation uses the
     fit's zero-phase filter ``spec`` on a uniform time base
     (:func:`identification.differentiation.wheel_motion`) and central
     differences on the recorded time stamps otherwise.
