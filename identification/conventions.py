@@ -16,7 +16,8 @@ whether one of them makes the recording consistent where it is not as it is:
 * **Dynamic** (wheel motion and a torque or current input): the inputs must be what the model's
   inverse dynamics needs for that motion. Score: the least-squares fit's relative residual of the
   (corrected) inputs on the regressor of the (corrected) motion (:mod:`identification.least_squares`,
-  the base parameters kept non-negative, :func:`scipy.optimize.nnls`, so that all four torques flipped
+  the base parameters kept non-negative, :func:`scipy.optimize.nnls` (the regressor built and factored
+  once per wheel-motion correction), so that all four torques flipped
   cannot be fitted by negative masses; a current is a torque up to the scale ``G k_t``, which the fit
   absorbs). Without platform motion the
   corrections are tried on the inputs, on the wheel motion and on both (the whole wheel); with it, the
@@ -235,7 +236,16 @@ def _either(texts: list[str]) -> str:
 
 
 def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
-    """Relative least-squares residuals of the inputs on the regressor, per ``(what, correction)``."""
+    """Relative least-squares residuals of the inputs on the regressor, per ``(what, correction)``.
+
+    The regressor (and its normal equations) depends on the wheel-motion correction only: it is built
+    once per motion correction (once in all when only the inputs are tried). The corrected inputs' rows
+    need no filtering of their own: the zero-phase filter acts along time and the correction (a signed
+    permutation) and the rigid model's projection ``P`` act on each sample alike, so
+    ``lowpass(P (u M)) = P (lowpass(u) M)``; the inputs are filtered once.
+    """
+    from . import regressor
+
     inputs = recording.tau if recording.tau is not None else recording.current
     geometry = least_squares._geometry_of(recording)
     if (recording.torque_hold if recording.tau is not None else "zoh") == "zoh":
@@ -243,17 +253,26 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
     rec = recording.replace(**{g: motion_fix.apply(getattr(recording, g)) for g in ("phi", "phi_dot")
                                if getattr(recording, g) is not None})
     motion = differentiation.wheel_motion(rec, spec, "auto")
-    cache = {}
+    inputs = np.asarray(inputs, dtype=np.float64)
+    if motion.t.shape != np.shape(recording.t) or not np.array_equal(motion.t, recording.t):
+        raise ValueError("the dynamic check needs a uniform time base")
+    if spec.method != "none":
+        inputs = differentiation.lowpass(inputs, 1.0 / float(np.mean(np.diff(motion.t))), spec)
+    systems, cache = {}, {}
+
+    def system(m_fix: Correction):
+        if m_fix not in systems:
+            data = least_squares.prepare_arrays(motion.t, np.zeros_like(inputs), m_fix.apply(motion.phi_dot),
+                                                m_fix.apply(motion.phi_ddot), model, geometry, spec=spec,
+                                                trim=motion.edge)
+            systems[m_fix] = (_NonNegative(data.W.reshape(-1, data.W.shape[-1])), data.keep)
+        return systems[m_fix]
 
     def score(m_fix: Correction, u_fix: Correction) -> float:
         key = (m_fix, u_fix)
         if key not in cache:
-            data = least_squares.prepare_arrays(motion.t, u_fix.apply(inputs), m_fix.apply(motion.phi_dot),
-                                                m_fix.apply(motion.phi_ddot), model, geometry, spec=spec,
-                                                trim=motion.edge)
-            A = data.W.reshape(-1, data.W.shape[-1])
-            y = data.y.reshape(-1)
-            cache[key] = _nonnegative_residual(A, y)
+            solver, keep = system(m_fix)
+            cache[key] = solver.residual(regressor.target(model, u_fix.apply(inputs[keep])).reshape(-1))
         return cache[key]
 
     identity = Correction()
@@ -266,20 +285,27 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
     return out
 
 
-def _nonnegative_residual(A, y) -> float:
-    """``min ||A theta - y|| / ||y||`` over ``theta >= 0`` (the base parameters are masses, inertias and
-    friction), solved on the normal equations' Cholesky factor (``A`` may have many rows)."""
-    yy = float(y @ y)
-    if yy == 0.0:
-        return float("nan")
-    scale = np.linalg.norm(A, axis=0)
-    scale[scale == 0] = 1.0
-    As = A / scale
-    G, b = As.T @ As, As.T @ y
-    G += np.eye(len(b)) * 1e-12 * np.trace(G)
-    R = np.linalg.cholesky(G).T  # G = R^T R
-    theta = scipy.optimize.nnls(R, np.linalg.solve(R.T, b))[0]
-    return float(np.sqrt(max(yy - 2.0 * b @ theta + theta @ G @ theta, 0.0) / yy))
+class _NonNegative:
+    """``min ||A theta - y|| / ||y||`` over ``theta >= 0`` for one ``A`` and many ``y`` (the base parameters
+    are masses, inertias and friction), solved on the normal equations' Cholesky factor (``A`` may have
+    many rows): the factor is computed once."""
+
+    def __init__(self, A):
+        scale = np.linalg.norm(A, axis=0)
+        scale[scale == 0] = 1.0
+        self.As = A / scale
+        G = self.As.T @ self.As
+        self.G = G + np.eye(G.shape[0]) * 1e-12 * np.trace(G)
+        self.R = np.linalg.cholesky(self.G).T  # G = R^T R
+
+    def residual(self, y) -> float:
+        """The relative residual for the target ``y`` (rows of ``A``,)."""
+        yy = float(y @ y)
+        if yy == 0.0:
+            return float("nan")
+        b = self.As.T @ y
+        theta = scipy.optimize.nnls(self.R, np.linalg.solve(self.R.T, b))[0]
+        return float(np.sqrt(max(yy - 2.0 * b @ theta + theta @ self.G @ theta, 0.0) / yy))
 
 
 MAX_SAMPLES = 2500
