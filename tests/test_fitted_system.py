@@ -16,7 +16,7 @@ from mecjax.recording import Recording
 
 G, KT, KE, RA = 19.2, 0.0135, 0.0186, 1.30  # a gear motor (goBILDA-like), sidecar 'motor'
 K_V, B_EMF = G * KT / RA, G**2 * KT * KE / RA
-TAU_C = (0.11, 0.12, 0.13, 0.14)  # [N m]
+TAU_C = (0.03, 0.04, 0.05, 0.06)  # [N m] (small enough that +30 % keeps the 1 ms motor step: one compilation)
 B = (0.004, 0.005, 0.006, 0.007)  # [N m s/rad]
 D = (2.0, 6.0, 0.3)  # [N s/m, N s/m, N m s/rad]
 DELAY = 0.02  # [s]
