@@ -1,8 +1,10 @@
-"""Output error's noise levels: ``parse_noise`` (the CLI's ``--noise``) and ``weights="auto"``
-(issue 13, "Noise levels that fit the sensors")."""
+"""Output error's noise levels: ``parse_noise`` (the CLI's ``--noise``), the default levels from the
+data (identification/noise_level.py), their precedence and ``weights="auto"`` (issue 13, "Noise levels
+that fit the sensors"; issue 12, a variance factor that compares the residuals with the sensors' noise)."""
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -23,26 +25,60 @@ def test_parse_noise_reads_groups_and_names_bad_items():
             parse_noise(bad)
 
 
-def test_auto_noise_levels_are_the_sensors_noise():
-    """Encoders (4096 counts) and pose noise of known sd (2, 3 mm and 5 mrad), not recorded in meta: ``weights="auto"`` takes the
-    residual RMS of a first fit per channel, which is that noise (100 samples: about 7 % sampling
-    error, less the fitted states' share), and the variance factor is then at most about 1 -- the
-    default 1 mm / 1 mrad makes it several times larger. (The residuals at the least-squares start are no
-    such estimate: with pose data alone they were 3-13 times the noise.)"""
+def _pose_log(n=300, record=("phi", "pose"), pose_sd=(2e-3, 3e-3, 5e-3)):
+    """The model's own log: 50 Hz, 4096-count encoders and pose noise, nothing of it in ``meta``."""
     p = mecjax.RobotParams.paper()
-    t = np.arange(100) * 0.02
+    t = np.arange(n) * 0.02
     rng = np.random.default_rng(0)
     tau = sum(0.05 * rng.normal(size=(1, 4)) * np.sin(np.pi * k * t[:, None] + rng.uniform(0, 6, (1, 4)))
               for k in (1, 2, 3))
+    rec = simulate_recording(p, tau, 0.02, noise=SensorNoise(pose_sd=pose_sd, encoder_counts=4096), seed=1,
+                             record=record)
+    return dataclasses.replace(rec, meta={**rec.meta, "noise": None})
+
+
+def test_default_noise_levels_are_the_sensors_from_the_data():
+    """No noise level in meta: the default levels are the data's (pose within 15 % at 300 samples; encoders
+    exactly count / sqrt(12)), so the variance factor compares the residuals with the sensors' noise: about 1
+    on the model's own data (measured 1.44), and no model-error warning. (With the old fixed defaults,
+    1 mm / 1 mrad, it was 6.55, above the warning's threshold.)"""
     sd = (2e-3, 3e-3, 5e-3)
-    rec = simulate_recording(p, tau, 0.02, noise=SensorNoise(pose_sd=sd, encoder_counts=4096), seed=1,
-                             record=("phi", "pose"))
-    rec = dataclasses.replace(rec, meta={**rec.meta, "noise": None})
+    rec = _pose_log(pose_sd=sd)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        est = fit_output_error(rec)
+    noise = est.fit["noise"]
+    assert noise["pose"]["source"] == "data" and noise["phi"]["source"] == "data"
+    np.testing.assert_allclose(noise["pose"]["sd"], sd, rtol=0.15)
+    np.testing.assert_allclose(noise["phi"]["sd"], 2 * math.pi / 4096 / math.sqrt(12), rtol=1e-9)
+    assert "quantisation" in noise["phi"]["method"] and "differences" in noise["pose"]["method"]
+    assert 0.5 < est.fit["variance_factor"] < 2.5
+    assert not any("variance factor" in str(w.message) for w in caught)
+
+
+def test_noise_level_precedence_and_fallback():
+    """Per group: the caller's weights, then meta["noise"] (the sidecar), then the data, then the default;
+    a group the data cannot measure (noise-free pose) falls back to the default and says why."""
+    from identification.output_error.data import _DEFAULT_SD, _noise_levels
+
+    rec = _pose_log(n=200, pose_sd=(0.0, 0.0, 0.0))  # an exact pose
+    sd, source, info = _noise_levels(rec, None, 0)
+    assert source == {"phi": "data", "phi_dot": "default", "pose": "default"}  # (no phi_dot recorded)
+    assert "no noise floor" in info["pose"]["note"] and "default level is used" in info["pose"]["note"]
+    np.testing.assert_array_equal(sd["pose"], _DEFAULT_SD["pose"])
+    meta = {**rec.meta, "noise": {"encoder_counts": 1000, "pose_sd": [1e-3, 1e-3, 2e-3]}}
+    sd, source, _ = _noise_levels(rec.replace(meta=meta), {"phi_dot": 0.05}, 0)
+    assert source == {"phi": "sidecar", "phi_dot": "given", "pose": "sidecar"}
+    np.testing.assert_allclose(sd["phi"], 2 * math.pi / 1000 / math.sqrt(12))
+
+
+def test_auto_replaces_only_the_levels_left_at_the_default():
+    """``weights="auto"``: the pose, noise-free here, has no data level; it takes its residual RMS at a first
+    fit's optimum, while the encoders keep the level of their quantisation."""
+    rec = _pose_log(n=100, pose_sd=(0.0, 0.0, 0.0))
     est = fit_output_error(rec, weights="auto")
     noise = est.fit["noise"]
-    assert set(noise) == {"phi", "pose"} and noise["pose"]["source"] == "residuals of a first fit"
-    np.testing.assert_allclose(noise["pose"]["sd"], sd, rtol=0.3)
-    assert est.fit["variance_factor"] < 1.5  # measured 0.45
+    assert noise["pose"]["source"] == "residuals of a first fit" and noise["phi"]["source"] == "data"
+    np.testing.assert_allclose(noise["phi"]["sd"], 2 * math.pi / 4096 / math.sqrt(12), rtol=1e-9)
+    assert all(0 < v < 1e-3 for v in noise["pose"]["sd"])  # exact pose: far below the 1 mm default
     assert math.isfinite(est.parameters["m_pc"].value)
-    default = fit_output_error(rec)
-    assert default.fit["noise"]["pose"]["source"] == "default" and default.fit["variance_factor"] > 3

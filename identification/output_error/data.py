@@ -117,15 +117,27 @@ def parse_noise(items) -> dict:
 
 
 def _noise_sd(rec, weights, i) -> dict:
-    """Noise sd per motion group: the caller's ``weights``, else the
-    recording's ``meta["noise"]``, else defaults."""
+    """Noise sd per motion group: the caller's ``weights``, else the recording's
+    ``meta["noise"]``, else the data's (:mod:`identification.noise_level`), else defaults."""
     return _noise_levels(rec, weights, i)[0]
 
 
+# Channel names of the motion groups, for the notes of the noise levels.
+_CHANNELS = {"phi": ("wheel 1", "wheel 2", "wheel 3", "wheel 4"),
+             "phi_dot": ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), "pose": ("x", "y", "beta")}
+
+
 def _noise_levels(rec, weights, i):
-    """``(sd, source)``: the noise sd per motion group (arrays of the group's size) as
-    :func:`_noise_sd`, and where each came from: ``"given"`` (the caller's ``weights``),
-    ``"meta"`` (the recording's ``meta["noise"]``) or ``"default"`` (:data:`_DEFAULT_SD`)."""
+    """``(sd, source, info)``: the noise sd per motion group (arrays of the group's size), where each
+    came from and how.
+
+    Per group, the first of: the caller's ``weights`` (source ``"given"``), the recording's
+    ``meta["noise"]`` (``"sidecar"``: ``encoder_counts``, ``phi_sd``, ``speed_sd``, ``pose_sd``),
+    the model-free estimate from the group's own samples (``"data"``,
+    :func:`identification.noise_level.recording_noise`), else :data:`_DEFAULT_SD`
+    (``"default"``; a group whose estimate failed for some channels only takes the default for
+    those: ``"data and default"``). ``info`` per group: ``method`` (how the data estimate was
+    found) and ``note`` (why a channel fell back), for ``fit["noise"]``."""
     noise = rec.meta.get("noise", {}) if isinstance(rec.meta, dict) else {}
     noise = noise if isinstance(noise, dict) else {}
     sd = {}
@@ -137,12 +149,30 @@ def _noise_levels(rec, weights, i):
     for k in sd:
         if sd[k] is not None and np.all(np.asarray(sd[k]) == 0):
             sd[k] = None
-    source = {k: "meta" for k, v in sd.items() if v is not None}
+    source = {k: "sidecar" for k, v in sd.items() if v is not None}
+    info = {}
     for k, v in (weights or {}).items():
         if k not in _GROUPS:
             raise ValueError(f"weights: unknown motion group {k!r}; expected one of {tuple(_GROUPS)}")
         sd[k] = v
         source[k] = "given"
+    from ..noise_level import recording_noise
+
+    todo = [k for k in _GROUPS if sd.get(k) is None and getattr(rec, k, None) is not None]
+    for k, level in (recording_noise(rec, todo) if todo else {}).items():
+        if not level.ok.any():
+            notes = level.note if len(set(level.note)) > 1 else level.note[:1]
+            names = _CHANNELS[k] if len(notes) > 1 else ("",)
+            info[k] = {"note": "; ".join(f"{c}: {n}" if c else n for c, n in zip(names, notes))
+                               + " (the default level is used)"}
+            continue
+        default = np.broadcast_to(np.asarray(_DEFAULT_SD[k], np.float64), level.sd.shape)
+        sd[k] = tuple(np.where(level.ok, level.sd, default))
+        source[k] = "data" if level.ok.all() else "data and default"
+        info[k] = {"method": ", ".join(f"{c}: {_method_text(level, j)}" for j, c in enumerate(_CHANNELS[k]))}
+        if not level.ok.all():
+            info[k]["note"] = "; ".join(f"{c}: {n} (the default level is used)"
+                                        for c, n, ok in zip(_CHANNELS[k], level.note, level.ok) if not ok)
     out = {}
     for k in _GROUPS:
         v = sd.get(k)
@@ -153,16 +183,25 @@ def _noise_levels(rec, weights, i):
         if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ValueError(f"recording {i}: noise sd of {k!r} must be positive and finite with {n} entries, got {v!r}")
         out[k] = arr
-    return out, {k: source[k] for k in _GROUPS}
+    return out, {k: source[k] for k in _GROUPS}, info
 
 
-# Output error's weights="auto": the groups without a given or recorded noise level take the RMS of
-# their residuals at the start values (least squares by default) as their noise sd.
+def _method_text(level, j) -> str:
+    """How channel ``j`` of a :class:`~identification.noise_level.NoiseLevel` was found, in words."""
+    if not level.ok[j]:
+        return "default"
+    if level.method[j] == "quantisation":
+        return f"quantisation step {level.quantum[j]:.6g} / sqrt(12)"
+    return f"differences of order {level.order[j]}"
+
+
+# Output error's weights="auto": the groups left at the default (no given, recorded or data-estimated
+# level) take the RMS of their residuals at a first fit's optimum as their noise sd.
 NOISE_AUTO = "auto"
 
 
 def _noise_from_residuals(residuals, recs) -> list:
-    """Per recording, the noise sd of its ``"default"`` groups from the residuals at the start.
+    """Per recording, the noise sd of its ``"default"`` groups from the residuals at an optimum.
 
     Args:
         residuals: per recording, the weighted residuals (K, Ls, 11) at the start.
@@ -252,6 +291,7 @@ class _Rec(NamedTuple):
     torque_var: float  # known torque noise variance [N^2 m^2] (0: unknown / none)
     noise_sd: dict | None = None  # per motion group, the noise sd (group size,) the weights are 1 / of
     noise_source: dict | None = None  # per motion group, where noise_sd came from (see _noise_levels)
+    noise_info: dict | None = None  # per motion group, how a data estimate was found / why it fell back
 
 
 def _segment_steps(d, K, Ls) -> np.ndarray:
@@ -303,7 +343,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
         raise ValueError(f"recording {i}: {K} segments of {N} samples leave fewer than 2 samples per segment")
     K = -(-N // Ls)
     total = K * Ls
-    sd, sources = _noise_levels(rec, weights, i)
+    sd, sources, noise_info = _noise_levels(rec, weights, i)
     y = np.zeros((total, _N_OUT))
     w = np.zeros((total, _N_OUT))
     pose = rec.unwrapped_pose()
@@ -349,6 +389,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
         torque_var=_torque_sd(rec, torque_sd, i) ** 2,
         noise_sd=sd,
         noise_source=sources,
+        noise_info=noise_info,
     )
 
 

@@ -75,17 +75,22 @@ def fit_output_error(
         weights: noise standard deviations per motion group, e.g.
             ``{"phi": 4e-4, "pose": (1e-3, 1e-3, 2e-3)}`` [rad, rad/s, m, rad]
             (:func:`~identification.output_error.parse_noise` reads the CLI's
-            ``--noise``); residuals are divided by them. Default: from the
-            recording's ``meta["noise"]`` (encoder counts, speed and pose sd),
-            else defaults (encoder quantisation of 4096 counts, 0.01 rad/s,
-            1 mm / 1 mrad). ``"auto"``: fit twice; the groups
-            ``meta["noise"]`` does not give take the RMS of their residuals
-            at the first fit's optimum (per channel for the pose) as their
-            noise sd, and the second fit, started from the first, uses them.
-            The variance factor is then about 1 by construction and cannot
-            reveal a model error (the residuals' lag-1 autocorrelation
-            still can). ``fit["noise"]`` of the result says which levels
-            were used and where from.
+            ``--noise``); residuals are divided by them. Default, per group:
+            the recording's ``meta["noise"]`` (the sidecar: encoder counts,
+            speed and pose sd), else the model-free estimate from the group's
+            own samples (:func:`identification.noise_level.recording_noise`:
+            the noise floor of its differences of order k, or an encoder's
+            count / sqrt(12)), so that the variance factor compares the model's
+            residuals with the sensors' noise; where that estimate fails (no
+            noise floor: noise-free data, or a signal not smooth at the sample
+            scale) the defaults (encoder quantisation of 4096 counts,
+            0.01 rad/s, 1 mm / 1 mrad). ``"auto"``: fit twice; the groups
+            left at the defaults take the RMS of their residuals at the first
+            fit's optimum (per channel for the pose) as their noise sd, and
+            the second fit, started from the first, uses them (the variance
+            factor of those groups is then about 1 by construction). ``fit["noise"]``
+            of the result says which levels were used, where from and, for a
+            data estimate or a default, how or why.
         max_iter: iteration limit.
         progress: print one line per iteration to stderr.
         integrator: the rollout's method (``"rk4"`` default, as the simulator).
@@ -439,12 +444,15 @@ def _free_without(held, coords):
 
 def _noise_report(recs) -> dict:
     """Per motion group the recordings have: the noise sd the residuals were divided by (of the first
-    recording that has the group; SI units) and where it came from (``"given"``, ``"meta"``,
-    ``"default"`` or ``"residuals at the start"``)."""
+    recording that has the group; SI units), where it came from (``source``: ``"given"``, ``"sidecar"``,
+    ``"data"``, ``"data and default"``, ``"default"`` or :data:`NOISE_AUTO_SOURCE`) and, for a data
+    estimate or a default, ``method`` (how the data gave it) and ``note`` (why a default was used)."""
     out = {}
     for name, sl in _GROUPS.items():
         for r in recs:
             if np.any(r.w[..., sl] > 0):
                 out[name] = {"sd": [float(v) for v in r.noise_sd[name]], "source": r.noise_source[name]}
+                if r.noise_source[name] in ("data", "data and default", "default"):
+                    out[name].update((r.noise_info or {}).get(name, {}))
                 break
     return out
