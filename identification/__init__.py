@@ -10,6 +10,7 @@ from recorded wheel torques and motion, on top of the mecjax models.
 * :mod:`~identification.least_squares`: IDIM-LS (ordinary / weighted, batched).
 * :mod:`~identification.output_error`: simulation-error fitting.
 * :mod:`~identification.uncertainty`: covariance, Cramer-Rao bound, conditioning.
+* :mod:`~identification.noise_level`: model-free noise levels of recorded signals.
 * :mod:`~identification.identifiability`: what the data determine.
 * :mod:`~identification.validation`: prediction of held-out recordings.
 * :mod:`~identification.report`: tables, ``result.json`` and figures.

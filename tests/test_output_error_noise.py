@@ -82,3 +82,48 @@ def test_auto_replaces_only_the_levels_left_at_the_default():
     np.testing.assert_allclose(noise["phi"]["sd"], 2 * math.pi / 4096 / math.sqrt(12), rtol=1e-9)
     assert all(0 < v < 1e-3 for v in noise["pose"]["sd"])  # exact pose: far below the 1 mm default
     assert math.isfinite(est.parameters["m_pc"].value)
+
+
+@pytest.fixture(scope="module")
+def cli_logs(tmp_path_factory):
+    """Two 2 s logs at 250 Hz with encoders and 1 mm / 2 mrad motion capture, whose sidecars state no
+    noise: the model's own, and one whose wheels also have viscous friction (b = 3e-3 N m s/rad) that
+    the fitted rolling-friction model lacks."""
+    from mecjax import excitation, recording, simulation
+    from mecjax.losses import Losses
+
+    d = tmp_path_factory.mktemp("noise_logs")
+    p = mecjax.RobotParams.paper()
+    noise = SensorNoise(torque_sd_rel=0.02, encoder_counts=4096, pose_sd=(1e-3, 1e-3, 2e-3))
+    for name, robot in (("model", p), ("viscous", p.replace(losses=Losses(b=3e-3)))):
+        rec = simulation.simulate_excitation(robot, excitation.default_excitation(duration=2.0), 1e-3, noise=noise,
+                                             seed=4, sample_every=4, record=("phi", "pose"))
+        rec = rec.replace(meta={k: v for k, v in rec.meta.items() if k not in ("noise", "noise_seed", "losses")})
+        recording.save(rec, d / f"{name}.npz")
+    return d
+
+
+def test_cli_warns_on_a_mismatch_log_and_not_on_the_models_own(cli_logs, tmp_path, capsys):
+    """With the noise levels from the data (no sidecar noise, no --noise), the variance factor is about 1 on
+    the model's own log (measured 1.4) and hundreds on the log with unmodelled viscous friction (measured
+    374): the model-error warning fires there, on stderr and in result.json, and only there."""
+    import json
+
+    from mecjax.cli import main
+
+    results = {}
+    for name in ("model", "viscous"):
+        out = tmp_path / name
+        assert main(["identify", str(cli_logs / f"{name}.npz"), "--method", "output-error", "--out", str(out),
+                     "--no-figures"]) == 0
+        results[name] = json.loads((out / "result.json").read_text()), capsys.readouterr().err
+    for res, _ in results.values():
+        assert {g: v["source"] for g, v in res["fit"]["noise"].items()} == {"phi": "data", "pose": "data"}
+        np.testing.assert_allclose(res["fit"]["noise"]["pose"]["sd"], (1e-3, 1e-3, 2e-3), rtol=0.1)
+    model, model_err = results["model"]
+    viscous, viscous_err = results["viscous"]
+    assert model["fit"]["variance_factor"] < 4 and not any("variance factor" in w for w in model["warnings"])
+    assert "variance factor" not in model_err
+    assert viscous["fit"]["variance_factor"] > 20
+    assert any("variance factor" in w and "does not explain" in w for w in viscous["warnings"])
+    assert "does not explain the data to the noise level" in viscous_err

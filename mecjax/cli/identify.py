@@ -98,8 +98,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--noise", nargs="+", action="extend", default=[], metavar="GROUP=SD[,SD...]",
                    help="output error: the sensors' noise sd per motion group, e.g. --noise pose=0.005,0.005,0.01 "
                         "phi=4e-4 phi_dot=0.02 [rad, rad/s, m, m, rad] (one number for a whole group); 'auto': the "
-                        "groups the recording's meta does not give, from the residuals of a first fit "
-                        "(default: the recording's meta[\"noise\"], else encoder and motion-capture defaults)")
+                        "groups left at the defaults, from the residuals of a first fit (default: the sidecar's "
+                        "meta[\"noise\"], else the data's own noise floor, else encoder and motion-capture defaults; "
+                        "result.json's fit.noise says which)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
     p.add_argument("--force", action="store_true",
                    help="fit even when a recording's wheel conventions look wrong (a flipped wheel sign or a swapped "
