@@ -5,7 +5,10 @@ a log records: ``tau_k`` acts over ``[t_k, t_k+1)``) with
 :func:`mecjax.rollout`, and its parameters are chosen to minimise the
 weighted mismatch between the simulated and the recorded motion (wheel angles
 ``phi``, wheel speeds ``phi_dot`` and/or the pose ``x, y, beta``, whichever
-the recording has), each channel divided by its noise standard deviation::
+the recording has), each channel divided by its noise standard deviation
+``sigma`` (the caller's ``weights``, else the recording's ``meta["noise"]``,
+else the data's own level, :mod:`identification.noise_level`, which needs no
+model, else a default)::
 
     cost(theta, s) = 1/2 sum_k |(y_k - y_model(t_k; theta, s)) / sigma|^2
                    + 1/2 sum_j |(x_end,j - s_j+1) / sigma_c|^2
@@ -30,7 +33,11 @@ Covariance: with at least 10 segments (``identification.uncertainty.MIN_CLUSTERS
 the cluster-robust sandwich over the segments, at least as large as the
 model-based one (:func:`.covariance._covariance`); ``fit["variance_factor"]`` (``2 cost /
 dof``, about 1 when the model explains the data to the given noise levels)
-and ``fit["groups"]`` per motion group; above 4 a warning. The dynamics of
+and ``fit["groups"]`` per motion group; above 4
+(:data:`identification.uncertainty.VARIANCE_FACTOR_WARN`) a warning. With the
+noise levels from the sensors (stated, or measured from the data without the
+model) it compares the model's residuals with the sensors' noise; ``fit["noise"]``
+says where each group's level came from. The dynamics of
 both models depend on the masses and inertias only through
 ``m_pc = m_p + 4 m_k`` and ``I_pc = I_pzp + 4 I_kzp`` (3.7)-(3.8), so those are
 what can be estimated.
