@@ -121,9 +121,10 @@ def part_a(quick: bool) -> str:
     return "\n".join(lines)
 
 
-def jittered_pose_log(duration, seed):
+def jittered_pose_log(duration, seed, viscous=0.0):
     """The model's own log: bundled multisine torques held at 40 Hz sample times jittered by +-20 %,
-    mocap pose with 1 mm / 1 mm / 2 mrad of noise, integrated on a 1 ms grid (times rounded to it)."""
+    mocap pose with 1 mm / 1 mm / 2 mrad of noise, integrated on a 1 ms grid (times rounded to it);
+    with ``viscous`` > 0 [N m s/rad] the robot's wheels also have that viscous friction (a mismatch)."""
     import jax.numpy as jnp
 
     import mecjax
@@ -132,8 +133,11 @@ def jittered_pose_log(duration, seed):
     from mecjax.sensors import SensorNoise, apply_noise
     from mecjax.simulation import simulate_recording
 
+    from mecjax.losses import Losses
+
     p = mecjax.RobotParams.paper()
     exc = default_excitation(duration)
+    robot = p.replace(losses=Losses(b=viscous)) if viscous else p
     rng = np.random.default_rng(seed)
     steps = np.round(25 * (1 + rng.uniform(-0.2, 0.2, int(duration * 40)))).astype(int)  # [ms]
     idx = np.concatenate([[0], np.cumsum(steps)])[:-1]
@@ -141,7 +145,7 @@ def jittered_pose_log(duration, seed):
     t = t_fine[idx]
     tau_log = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
     tau_fine = tau_log[np.searchsorted(idx, np.arange(idx[-1] + 1), side="right") - 1]
-    fine = simulate_recording(p, tau_fine, 1e-3, model="rigid", state0=exc.initial_state(p), record=("pose",))
+    fine = simulate_recording(robot, tau_fine, 1e-3, model="rigid", state0=exc.initial_state(p), record=("pose",))
     geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
     rec = Recording(t, tau_log, pose=np.asarray(fine.pose)[idx], geometry=geometry,
                     meta={"hold": "zoh", "truth": fine.meta.get("truth")})
@@ -174,7 +178,7 @@ def _row(name, est, seconds, base=None) -> str:
             f"{'yes' if _warned(est) else 'no'} | {diff} | {seconds:.1f} |"), est.fit["variance_factor"] > VARIANCE_FACTOR_WARN
 
 
-def part_b(quick: bool) -> str:
+def part_b(quick: bool, only=None) -> str:
     from identification_study import simulate_clean
     from mecjax.sensors import SensorNoise, apply_noise
 
@@ -184,14 +188,16 @@ def part_b(quick: bool) -> str:
              "|---|---|---|---|---|---|---|"]
     duration = 10.0
     clean, _ = simulate_clean("rigid", duration, 1000.0)
-    for seed in range(2 if quick else 5):
+    for seed in range(2 if quick else 5) if only is None else ():
         rec = apply_noise(clean, SensorNoise.realistic(), seed)
         base, _ = _fit(rec)
         est, s = _fit(_without_motion_noise(rec))
         lines.append(_row(f"model's own, seed {seed} ({duration:g} s, 1 kHz, encoders)", est, s, base)[0])
-    est, s = _fit(jittered_pose_log(10.0, 1))
-    lines.append(_row("model's own, 40 Hz +-20 % jitter, pose only", est, s)[0])
-    for fam in ms.FAMILIES[:3] if quick else ms.FAMILIES:
+    for b in (0.0, 3e-3):
+        est, s = _fit(_without_motion_noise(jittered_pose_log(10.0, 1, viscous=b)))
+        name = "model's own" if not b else f"viscous wheel friction {b:g} N m s/rad"
+        lines.append(_row(f"{name}, 40 Hz +-20 % jitter, pose only", est, s)[0])
+    for fam in (ms.FAMILIES[:3] if quick else ms.FAMILIES) if only is None else ():
         rec, _ = ms.synthetic_recording(fam, duration, 0)
         est, s = _fit(_without_motion_noise(rec))
         lines.append(_row(f"mismatch `{fam}` ({duration:g} s)", est, s)[0])
@@ -205,13 +211,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--part", choices=("a", "b", "both"), default="both")
+    ap.add_argument("--only-jittered", action="store_true", help="part B: the 40 Hz logs only")
     args = ap.parse_args(argv)
     if args.part in ("a", "both"):
         print("Part A: the data's noise levels against the sensors'\n")
         print(part_a(args.quick), "\n", flush=True)
     if args.part in ("b", "both"):
         print("Part B: output error with the data's noise levels\n")
-        print(part_b(args.quick), flush=True)
+        print(part_b(args.quick, only='jittered' if args.only_jittered else None), flush=True)
     return 0
 
 
