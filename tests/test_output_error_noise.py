@@ -4,7 +4,6 @@ that fit the sensors"; issue 12, a variance factor that compares the residuals w
 
 import dataclasses
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -35,25 +34,6 @@ def _pose_log(n=300, record=("phi", "pose"), pose_sd=(2e-3, 3e-3, 5e-3)):
     rec = simulate_recording(p, tau, 0.02, noise=SensorNoise(pose_sd=pose_sd, encoder_counts=4096), seed=1,
                              record=record)
     return dataclasses.replace(rec, meta={**rec.meta, "noise": None})
-
-
-def test_default_noise_levels_are_the_sensors_from_the_data():
-    """No noise level in meta: the default levels are the data's (pose within 15 % at 300 samples; encoders
-    exactly count / sqrt(12)), so the variance factor compares the residuals with the sensors' noise: about 1
-    on the model's own data (measured 1.44), and no model-error warning. (With the old fixed defaults,
-    1 mm / 1 mrad, it was 6.55, above the warning's threshold.)"""
-    sd = (2e-3, 3e-3, 5e-3)
-    rec = _pose_log(pose_sd=sd)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        est = fit_output_error(rec)
-    noise = est.fit["noise"]
-    assert noise["pose"]["source"] == "data" and noise["phi"]["source"] == "data"
-    np.testing.assert_allclose(noise["pose"]["sd"], sd, rtol=0.15)
-    np.testing.assert_allclose(noise["phi"]["sd"], 2 * math.pi / 4096 / math.sqrt(12), rtol=1e-9)
-    assert "quantisation" in noise["phi"]["method"] and "differences" in noise["pose"]["method"]
-    assert 0.5 < est.fit["variance_factor"] < 2.5
-    assert not any("variance factor" in str(w.message) for w in caught)
 
 
 def test_noise_level_precedence_and_fallback():
@@ -104,9 +84,11 @@ def cli_logs(tmp_path_factory):
 
 
 def test_cli_warns_on_a_mismatch_log_and_not_on_the_models_own(cli_logs, tmp_path, capsys):
-    """With the noise levels from the data (no sidecar noise, no --noise), the variance factor is about 1 on
-    the model's own log (measured 1.4) and hundreds on the log with unmodelled viscous friction (measured
-    374): the model-error warning fires there, on stderr and in result.json, and only there."""
+    """With the noise levels from the data (no sidecar noise, no --noise: pose within 10 % of the simulated
+    noise at 500 samples, encoders exactly count / sqrt(12)), the variance factor is about 1 on the model's
+    own log (measured 1.4) and hundreds on the log with unmodelled viscous friction (measured 374): the
+    model-error warning fires there, on stderr and in result.json, and only there. (With the old fixed
+    defaults, 1 mm / 1 mrad, a 50 Hz log with 2-5 mm of pose noise gave 6.55 on the model's own data.)"""
     import json
 
     from mecjax.cli import main
@@ -116,10 +98,15 @@ def test_cli_warns_on_a_mismatch_log_and_not_on_the_models_own(cli_logs, tmp_pat
         out = tmp_path / name
         assert main(["identify", str(cli_logs / f"{name}.npz"), "--method", "output-error", "--out", str(out),
                      "--no-figures"]) == 0
-        results[name] = json.loads((out / "result.json").read_text()), capsys.readouterr().err
+        captured = capsys.readouterr()
+        assert "noise levels from: phi data, pose data" in captured.out
+        results[name] = json.loads((out / "result.json").read_text()), captured.err
     for res, _ in results.values():
         assert {g: v["source"] for g, v in res["fit"]["noise"].items()} == {"phi": "data", "pose": "data"}
         np.testing.assert_allclose(res["fit"]["noise"]["pose"]["sd"], (1e-3, 1e-3, 2e-3), rtol=0.1)
+        np.testing.assert_allclose(res["fit"]["noise"]["phi"]["sd"], 2 * math.pi / 4096 / math.sqrt(12), rtol=1e-9)
+        assert "quantisation" in res["fit"]["noise"]["phi"]["method"]
+        assert "differences" in res["fit"]["noise"]["pose"]["method"]
     model, model_err = results["model"]
     viscous, viscous_err = results["viscous"]
     assert model["fit"]["variance_factor"] < 4 and not any("variance factor" in w for w in model["warnings"])

@@ -430,6 +430,10 @@ def findings(result: dict) -> list[str]:
     vf = fit.get("variance_factor", (result.get("identifiability") or {}).get("variance_factor"))
     if vf is not None:
         lines.append(f"variance factor {vf:.3g} (about 1 when the residuals match the assumed noise)")
+    noise = fit.get("noise")
+    if isinstance(noise, dict) and noise:
+        lines.append("noise levels from: " + ", ".join(f"{g} {v.get('source')}" for g, v in noise.items()))
+        lines += [f"  {g}: {v['note']}" for g, v in noise.items() if v.get("note")]
     for v in result.get("validation") or []:
         parts = []
         tq = v.get("torque") or {}
