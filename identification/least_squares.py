@@ -84,7 +84,7 @@ import numpy as np
 from mecjax.friction import DEFAULT_SLOPE
 from mecjax.friction import resolve as resolve_sign
 
-from . import differentiation, regressor, uncertainty
+from . import differentiation, low_speed as _low_speed, regressor, uncertainty
 from .base_parameters import (
     LINEAR,
     BaseParameters,
@@ -126,6 +126,7 @@ class RegressionData:
         U_raw: (n, 4, m) the same unfiltered.
         input_names: the free input parameters (e.g. ``("k_v", "b_emf")``).
         rows_dropped: regression rows left out as missing (inside gaps left by stale rows).
+        rows_low_speed: regression rows left out as low-speed (:mod:`identification.low_speed`).
         info: what :func:`prepare` did (input kind, zero power, delay, stale rows), for reports.
     """
 
@@ -146,6 +147,7 @@ class RegressionData:
     U_raw: np.ndarray | None = None
     input_names: tuple = ()
     rows_dropped: int = 0
+    rows_low_speed: int = 0
     info: dict = dataclasses.field(default_factory=dict)
 
 
@@ -174,6 +176,8 @@ def prepare(
     zero_power: str | None = None,
     efficiency: float | None = None,
     motion: differentiation.WheelMotion | None = None,
+    low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
+    low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
 ) -> RegressionData:
     """Filter, differentiate and build the regression rows of one recording.
 
@@ -211,6 +215,10 @@ def prepare(
         efficiency: gearbox efficiency of a current input (default: the sidecar's ``motor["efficiency"]``, else 1).
         motion: the recording's :class:`~identification.differentiation.WheelMotion`
             if already computed (with ``spec`` and ``source``).
+        low_speed: rows at which any wheel's (filtered) speed is below this [rad/s],
+            or changes sign, are left out after the filter
+            (:func:`identification.low_speed.low_speed_rows`; 0: none, the option off).
+        low_speed_margin: and every row within this many seconds of one [s].
     """
     from . import actuation
 
@@ -241,15 +249,22 @@ def prepare(
         fs = 1.0 / float(np.mean(np.diff(motion.t)))
         terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}
     known, cols = actuation.torque_columns(act, terms)
+    low_speed, low_speed_margin = _low_speed.check(low_speed, low_speed_margin)
+    fs = 1.0 / float(np.mean(np.diff(motion.t)))
+    margin = int(round(low_speed_margin * fs))
+    slow = _low_speed.low_speed_rows(motion.phi_dot, low_speed, margin)
     data = prepare_arrays(
         motion.t, known, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
         source=motion.source, name=name, friction=friction, shared_friction=shared_friction, damping=damping,
         input_columns=cols if act.names else None, input_names=act.names, missing=motion.missing,
+        exclude=slow,
     )
     info = {"input": act.describe(), "hold": hold, "delay": delay,
             "stale_rows": int(motion.stale.size), "resampled": bool(motion.resampled),
-            "rows_dropped": data.rows_dropped}
+            "rows_dropped": data.rows_dropped,
+            "low_speed": {"threshold": low_speed, "margin_s": low_speed_margin,
+                          "rows_dropped": data.rows_low_speed, "rows_kept": int(data.keep.size)}}
     if act.kind == "duty":
         info["zero_power"] = zero_power
     return dataclasses.replace(data, info=info)
@@ -309,6 +324,7 @@ def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
     slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
     shared_friction: bool = False, damping: str = "none", input_columns=None, input_names=(), missing=None,
+    exclude=None,
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
 
@@ -327,6 +343,8 @@ def prepare_arrays(
             for the free input parameters ``p`` named ``input_names``), or ``None``.
         input_names: their names.
         missing: (N,) bool rows to leave out of the regression (inside stale gaps), or ``None``.
+        exclude: (N,) bool further rows to leave out, counted apart (``rows_low_speed``): the
+            low-speed rows of :func:`identification.low_speed.low_speed_rows`, or ``None``.
     """
     t = np.asarray(t, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -372,12 +390,24 @@ def prepare_arrays(
         missing = np.asarray(missing, dtype=bool)
         dropped = int(np.sum(missing[keep]))
         keep = keep[~missing[keep]]
+    slow = 0
+    if exclude is not None:
+        exclude = np.asarray(exclude, dtype=bool)
+        if exclude.shape != (n,):
+            raise ValueError(f"exclude must have shape ({n},), got {exclude.shape}")
+        slow = int(np.sum(exclude[keep]))
+        if slow and slow == keep.size:
+            raise ValueError(
+                f"the recording {name or 'given'!r}: every one of its {keep.size} rows is a low-speed row (some wheel "
+                "slower than low_speed or reversing), so none is left to fit: lower low_speed (--low-speed), "
+                "e.g. to 0")
+        keep = keep[~exclude[keep]]
     acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
     spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
     return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
                           spin, float(np.sum(acc**2)), None if U is None else U[keep],
                           None if U_raw is None else U_raw[keep], tuple(input_names) if U is not None else (),
-                          dropped)
+                          dropped, slow)
 
 
 def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
@@ -572,6 +602,8 @@ def _fit_core(
     shared_friction: bool = False,
     damping: str = "none",
     ss_only: bool = False,
+    low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
+    low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -623,6 +655,7 @@ def _fit_core(
             linear, bounded at 0 and reported in ``parameters`` (``d_x``, ``d_y``
             [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
             sideways sliding or turning it competes with the rolling friction.
+        low_speed, low_speed_margin: see :func:`fit_least_squares` (recordings only).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -652,7 +685,7 @@ def _fit_core(
         data = [
             prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
                     name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
-                    damping=damping)
+                    damping=damping, low_speed=low_speed, low_speed_margin=low_speed_margin)
             for i, r in enumerate(recs)
         ]
     else:
@@ -994,6 +1027,8 @@ def fit_least_squares(
     delay_bounds=DELAY_BOUNDS,
     zero_power=None,
     efficiency: float | None = None,
+    low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
+    low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -1073,6 +1108,18 @@ def fit_least_squares(
             chosen, both residuals reported in ``fit["recordings"][i]["zero_power"]``).
         efficiency: gearbox efficiency of current inputs (``tau = G k_t eta i``; default: each sidecar's
             ``motor["efficiency"]``, else 1).
+        low_speed: the low-speed rows [rad/s] (:mod:`identification.low_speed`): every
+            sample at which some wheel's filtered speed is below it, or reverses, is left
+            out after the filter (default :data:`~identification.low_speed.DEFAULT_LOW_SPEED`
+            = 0.5 rad/s; 0: none). The friction law (4.2), ``N f tanh(5 phi_dot)``,
+            applies where the wheels turn (``tanh`` saturated); a slow or sticking
+            wheel's friction is anything within ``+-N f``, not what (4.2) says, and
+            biases ``f`` and ``I_k`` on data with stiction (MuJoCo's joint friction,
+            real wheels). Reported in ``fit["low_speed"]`` and per recording in
+            ``fit["recordings"][i]["low_speed"]`` (rows left out, rows kept).
+            Recordings only (prepared ``data`` are used as given).
+        low_speed_margin: also leave out every sample within this many seconds of
+            a low-speed one [s] (default 0).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -1116,7 +1163,8 @@ def fit_least_squares(
 
     base = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
                     name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
-                    damping=damping, delay=0.0, efficiency=efficiency, motion=m)
+                    damping=damping, delay=0.0, efficiency=efficiency, motion=m,
+                    low_speed=low_speed, low_speed_margin=low_speed_margin)
             for i, (r, m) in enumerate(zip(recs, motions))]
 
     def prepared(d, zps):  # the motion's rows are the same at every delay and zero power: redo the inputs only
@@ -1314,6 +1362,11 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
             est.warnings.append(f"recording {i}: {d.info['stale_rows']} stale rows (motion repeated while the inputs "
                                 f"changed) treated as missing: {d.rows_dropped} regression rows left out")
     est.fit["delay"] = {k: v for k, v in delay.items() if k != "profile"}
+    ls_info = [d.info["low_speed"] for d in data if "low_speed" in d.info]
+    if ls_info:
+        est.fit["low_speed"] = {"threshold": ls_info[0]["threshold"], "margin_s": ls_info[0]["margin_s"],
+                                "rows_dropped": sum(x["rows_dropped"] for x in ls_info),
+                                "rows_kept": sum(x["rows_kept"] for x in ls_info)}
     return est
 
 

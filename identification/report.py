@@ -87,8 +87,9 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
     Returns:
         Multi-line text: one row per reported parameter with its unit, then
         the base parameters (expression, value, standard error,
-        identifiable), the rank and column-scaled condition number, notes on
-        undetermined parameters and the fit's warnings.
+        identifiable), the rank and column-scaled condition number, the
+        low-speed samples least squares left out, notes on undetermined
+        parameters and the fit's warnings.
     """
     head = f"{'parameter':10s} {'estimate':>11s} {'std.err.':>11s} {'95 % interval':>25s}  {'identifiable':12s}"
     if truth:
@@ -133,6 +134,13 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
         "condition number (column-scaled) "
         f"{'inf' if not np.isfinite(cond) else f'{cond:.3g}'}"
     )
+    slow = (estimate.fit or {}).get("low_speed")
+    if slow and slow.get("threshold", 0.0) > 0.0:  # least squares (identification.low_speed)
+        total = slow["rows_dropped"] + slow["rows_kept"]
+        margin = f", +-{slow['margin_s']:g} s" if slow.get("margin_s") else ""
+        lines.append(f"low-speed samples left out: {slow['rows_dropped']} of {total} "
+                     f"({100.0 * slow['rows_dropped'] / max(total, 1):.0f} %: a wheel below {slow['threshold']:g} rad/s "
+                     f"or reversing{margin})")
     for name, pe in estimate.parameters.items():
         if not pe.identifiable and pe.note:
             lines.append(f"  {name}: {pe.note}")

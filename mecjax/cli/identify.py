@@ -92,6 +92,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--delay", default="0", metavar="SECONDS|auto",
                    help="least squares: the input delay [s] (the input acting at t is the one logged at t - delay), "
                         "or auto: estimated with its interval from 0 to 0.2 s (default: 0)")
+    p.add_argument("--low-speed", type=_non_negative("--low-speed", "rad/s"), default=None, metavar="RAD_S",
+                   help="least squares: leave out the samples at which some wheel turns slower than this or reverses "
+                        "(there the friction law tanh(5 phi_dot) (4.2) does not hold: a slow or sticking wheel's "
+                        "friction is anything within +-N f); 0: keep every sample (default: 0.5)")
+    p.add_argument("--low-speed-margin", type=_non_negative("--low-speed-margin", "s"), default=None, metavar="SECONDS",
+                   help="least squares: also leave out the samples within this time of a low-speed one (default: 0)")
     p.add_argument("--segments", type=int, default=None, metavar="N",
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
@@ -115,6 +121,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        metavar="VALUE", help=f"override the sidecar's {key} [{unit}]")
     p.set_defaults(func=run)
     return p
+
+
+def _non_negative(flag: str, unit: str):
+    """An ``argparse`` type: a finite number >= 0 (``flag`` and ``unit`` for the message)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number of {unit} >= 0, got {text!r}") from None
+        if not (math.isfinite(value) and value >= 0.0):
+            raise argparse.ArgumentTypeError(f"expected a finite number of {unit} >= 0, got {text!r}")
+        return value
+
+    parse.__name__ = flag
+    return parse
 
 
 def _horizons(text: str) -> tuple[float, ...]:
@@ -267,7 +289,8 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
     Args:
         recs: the recordings.
         args: the parsed arguments (``model``, ``fix``, ``filter``, ``cutoff``,
-            ``motion``, ``segments``, ``max_iter``, ``noise``, ``friction``, ``shared_friction``).
+            ``motion``, ``segments``, ``max_iter``, ``noise``, ``friction``, ``shared_friction``,
+            ``low_speed``, ``low_speed_margin``).
         method: ``"ls"`` or ``"output-error"`` (default ``args.method``).
         init: output error's start (an :class:`~identification.result.Estimate`).
         progress: output error prints a line per iteration.
@@ -280,12 +303,18 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
     fixed = parse_fixed(args.fix)
     friction = getattr(args, "friction", "rolling")
     if method == "ls":
+        from identification import low_speed
+
         spec = FilterSpec(args.filter, args.cutoff if args.cutoff is not None else 5.0)
+        slow = getattr(args, "low_speed", None)
+        margin = getattr(args, "low_speed_margin", None)
         return least_squares.fit_least_squares(recs, model=args.model, fixed=fixed, spec=spec, source=args.motion,
                                                friction=friction,
                                                shared_friction=getattr(args, "shared_friction", False),
                                                damping=getattr(args, "damping", "none"),
-                                               delay=parse_delay(getattr(args, "delay", "0")))
+                                               delay=parse_delay(getattr(args, "delay", "0")),
+                                               low_speed=low_speed.DEFAULT_LOW_SPEED if slow is None else slow,
+                                               low_speed_margin=low_speed.DEFAULT_MARGIN_S if margin is None else margin)
     from identification.output_error import fit_output_error
 
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
@@ -480,8 +509,8 @@ def run(args) -> int:
         args: the parsed ``argparse.Namespace`` (``recordings``, ``map``,
             ``model``, ``method``, ``friction``, ``shared_friction``, ``fix``,
             ``validate`` (a list), ``horizons`` [s], ``out``, ``overwrite``, ``cutoff`` [Hz],
-            ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``segments``, ``max_iter``, ``noise``, ``no_figures``,
-            ``force``,
+            ``filter``, ``motion``, ``delay`` (seconds or "auto"), ``low_speed`` [rad/s], ``low_speed_margin`` [s]
+            (``None``: the defaults), ``segments``, ``max_iter``, ``noise``, ``no_figures``, ``force``,
             ``quiet`` and the geometry overrides ``geom_R, geom_r, geom_s_x,
             geom_s_y`` [m], ``geom_g`` [m/s^2]).
 
