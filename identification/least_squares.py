@@ -396,12 +396,15 @@ def prepare_arrays(
         if exclude.shape != (n,):
             raise ValueError(f"exclude must have shape ({n},), got {exclude.shape}")
         slow = int(np.sum(exclude[keep]))
-        if slow and slow == keep.size:
+        if slow and slow == keep.size and np.any(np.abs(W_raw) > 0):  # (no motion at all: _check_excitation says so)
             raise ValueError(
                 f"the recording {name or 'given'!r}: every one of its {keep.size} rows is a low-speed row (some wheel "
                 "slower than low_speed or reversing), so none is left to fit: lower low_speed (--low-speed), "
                 "e.g. to 0")
-        keep = keep[~exclude[keep]]
+        if slow == keep.size:  # no motion at all: keep the rows, _check_excitation says what is wrong
+            slow = 0
+        else:
+            keep = keep[~exclude[keep]]
     acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
     spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
     return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
@@ -430,13 +433,20 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     return np.array([typical(n) for n in names])
 
 
+def _grid_dt(data: RegressionData) -> float:
+    """The sample interval of the (uniform) grid the rows were taken from [s], also when rows were left out."""
+    if data.t.shape[0] < 2 or data.keep[-1] == data.keep[0]:
+        return 1.0
+    return float((data.t[-1] - data.t[0]) / (data.keep[-1] - data.keep[0]))
+
+
 def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
     """``F^T A`` for the trimmed rows ``A`` (n, 4, k): zero-pad to the full record and filter."""
     if data.spec.method == "none":
         return A_trim
     full = np.zeros((data.n_total,) + A_trim.shape[1:])
     full[data.keep] = A_trim
-    fs = 1.0 / float(np.mean(np.diff(data.t))) if data.t.shape[0] > 1 else 1.0
+    fs = 1.0 / _grid_dt(data) if data.t.shape[0] > 1 else 1.0
     return differentiation.lowpass(full, fs, data.spec)
 
 
@@ -529,21 +539,31 @@ def bounded_solve(As, bs, cond: uncertainty.Conditioning, lower) -> tuple[np.nda
     return z, active
 
 
-def _block_scores(a, r, t, block_s) -> list:
-    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds."""
+def _block_scores(a, r, t, block_s, keep=None) -> list:
+    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds.
+
+    ``keep``: the rows' grid indices (rows may have been left out); the blocks are
+    ``block_s`` of grid time, blocks left without rows are skipped.
+    """
     n = r.shape[0]
     if n == 0:
         return []
-    dt = float(np.mean(np.diff(t))) if n > 1 else 1.0
+    idx = np.arange(n) if keep is None else np.asarray(keep) - int(keep[0])
+    dt = float((t[-1] - t[0]) / idx[-1]) if n > 1 and idx[-1] > 0 else 1.0
     per = max(1, int(round(block_s / dt)))
     k = a.shape[-1]
     out = []
-    for lo in range(0, n, per):
-        hi = min(n, lo + per)
+    span = int(idx[-1]) + 1
+    for lo in range(0, span, per):
+        hi = min(span, lo + per)
+        rows = slice(*np.searchsorted(idx, [lo, hi]))
+        m = rows.stop - rows.start
+        score = np.einsum("nck,nc->k", a[rows].reshape(m, -1, k), r[rows].reshape(m, -1))
         if hi - lo < per // 2 and out:  # a short tail joins the last block
-            out[-1] = out[-1] + np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1))
+            out[-1] = out[-1] + score
             continue
-        out.append(np.einsum("nck,nc->k", a[lo:hi].reshape(hi - lo, -1, k), r[lo:hi].reshape(hi - lo, -1)))
+        if m:
+            out.append(score)
     return out
 
 
@@ -561,7 +581,7 @@ def _decorrelation_step(d: RegressionData) -> int:
     """Samples between (nearly) independent filtered residuals: ``1 / (2 f_c)``, 1 without a filter."""
     if d.spec.method == "none" or d.t.shape[0] < 2:
         return 1
-    fs = 1.0 / float(np.mean(np.diff(d.t)))
+    fs = 1.0 / _grid_dt(d)
     return max(1, int(round(fs / (2.0 * d.spec.cutoff_hz))))
 
 
@@ -833,7 +853,7 @@ def _fit_core(
     # cluster-robust sandwich over time blocks (the residuals' correlation within a block is kept)
     scores = []
     for wi, a, r, d in zip(w, A, residuals, data):
-        scores.extend(_block_scores(wi * a, r, d.t, block_s))
+        scores.extend(_block_scores(wi * a, r, d.t, block_s, d.keep))
     n_blocks = len(scores)
     cov_cluster = uncertainty.cluster_robust(P, np.array(scores)) if n_blocks > 1 else None
     kind = _covariance_kind(covariance, n_blocks)
@@ -1110,8 +1130,10 @@ def fit_least_squares(
             ``motor["efficiency"]``, else 1).
         low_speed: the low-speed rows [rad/s] (:mod:`identification.low_speed`): every
             sample at which some wheel's filtered speed is below it, or reverses, is left
-            out after the filter (default :data:`~identification.low_speed.DEFAULT_LOW_SPEED`
-            = 0.5 rad/s; 0: none). The friction law (4.2), ``N f tanh(5 phi_dot)``,
+            out after the filter (default 0: none; 0.5 rad/s,
+            :data:`~identification.low_speed.STICTION_LOW_SPEED`, on logs whose wheels
+            stick: see :data:`~identification.low_speed.DEFAULT_LOW_SPEED` why it is
+            not the default). The friction law (4.2), ``N f tanh(5 phi_dot)``,
             applies where the wheels turn (``tanh`` saturated); a slow or sticking
             wheel's friction is anything within ``+-N f``, not what (4.2) says, and
             biases ``f`` and ``I_k`` on data with stiction (MuJoCo's joint friction,
@@ -1275,7 +1297,7 @@ def _with_delay_column(data, prepared, d_hat, chosen, est0, recs) -> list:
     held inputs' cell averages are piecewise linear in the delay.
     """
     p = {n: float(v) for n, v in zip(est0.extra["free"], est0.extra["z"])}
-    h = min(float(np.mean(np.diff(d.t))) for d in data) if data else 1e-3
+    h = min(_grid_dt(d) for d in data) if data else 1e-3
     eps = 0.5 * h
     plus, minus = prepared(d_hat + eps, chosen), prepared(d_hat - eps, chosen)
     out = []

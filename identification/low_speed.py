@@ -32,9 +32,13 @@ rows are left out *after* the zero-phase filter
 (:func:`identification.least_squares.prepare_arrays`), which keeps the
 covariance exact (the filter's transpose sees the gaps). Measured on the
 MuJoCo logs, the threshold alone already removes the friction law's share of
-the bias (to within 0.1-0.6 points); dilating the mask by the filter's
-support (:func:`filter_support`, 0.15-0.35 s at 5 Hz) left out 55-85 % of
-the rows without removing more of it, so the default margin is 0.
+the bias (to within 0.7 points) at :data:`STICTION_LOW_SPEED` = 0.5 rad/s;
+dilating the mask by the filter's support (:func:`filter_support`, 0.15 s
+holds 90 % of the 5 Hz filter's impulse response) left out 45-62 % of the
+rows instead of 26-54 % without removing more of it, so the margin's
+default is 0. The option is off by default (:data:`DEFAULT_LOW_SPEED` = 0,
+see there why); ``fit_least_squares(..., low_speed=0.5)`` or
+``mecjax identify --low-speed 0.5`` turns it on.
 """
 
 from __future__ import annotations
@@ -45,9 +49,15 @@ import numpy as np
 
 from .differentiation import FilterSpec, lowpass
 
-# Rows with any |phi_dot| below this [rad/s] are left out of least squares by default: there
-# tanh(5 phi_dot) of (4.2) is below 0.987 of sgn, and a sticking wheel's friction is undetermined.
-DEFAULT_LOW_SPEED = 0.5
+# The threshold [rad/s] measured to remove the friction law's share of the bias on data whose wheels
+# stick (docs/identification_study.md): below it tanh(5 phi_dot) of (4.2) is under 0.987 of sgn.
+STICTION_LOW_SPEED = 0.5
+# The default: 0, every row kept (the behaviour before). Leaving the low-speed rows out is not the
+# default yet: on the MuJoCo roller logs it removes the friction law's share, but the intervals,
+# no longer widened by that misfit, then miss the roller tilt's bias that the rigid model still has
+# (the test log of tests/test_physical_consistency.py: 4 -> 0 of 4 covered), and on short logs it
+# costs precision (a third to a half of the rows). See the study's section "Stiction: the low-speed rows".
+DEFAULT_LOW_SPEED = 0.0
 # Default dilation of the low-speed mask on each side [s].
 DEFAULT_MARGIN_S = 0.0
 
@@ -71,7 +81,7 @@ def check(threshold, margin_s) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def low_speed_rows(phi_dot, threshold: float = DEFAULT_LOW_SPEED, margin: int = 0) -> np.ndarray:
+def low_speed_rows(phi_dot, threshold: float = STICTION_LOW_SPEED, margin: int = 0) -> np.ndarray:
     """The samples at which some wheel is slow or reverses, dilated by ``margin`` samples.
 
     A sample is low-speed when any wheel's ``|phi_dot| < threshold``, or when a

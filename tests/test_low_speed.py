@@ -83,7 +83,9 @@ def _errors(est):
 
 def test_sticking_friction_biases_least_squares_and_the_low_speed_rows_remove_it(sticky):
     off = ls.fit_least_squares(sticky, model="rigid", low_speed=0.0)
-    on = ls.fit_least_squares(sticky, model="rigid")  # the default: 0.5 rad/s
+    off_default = ls.fit_least_squares(sticky, model="rigid")  # the default keeps every row
+    assert off_default.fit["low_speed"]["rows_dropped"] == 0
+    on = ls.fit_least_squares(sticky, model="rigid", low_speed=low_speed.STICTION_LOW_SPEED)  # 0.5 rad/s
     e_off, e_on = _errors(off), _errors(on)
     # the estimator's gentle tanh(5 phi_dot) against a sticking wheel: I_pc, I_k and f off by about 1 %
     assert max(abs(e_off[k]) for k in ("I_pc", "I_k", "f")) > 0.008, e_off
@@ -99,7 +101,7 @@ def test_sticking_friction_biases_least_squares_and_the_low_speed_rows_remove_it
     assert 0.1 * n < rep["rows_dropped"] < 0.6 * n
     assert on.fit["recordings"][0]["low_speed"]["rows_dropped"] == rep["rows_dropped"]
     # a margin leaves out more
-    wide = ls.fit_least_squares(sticky, model="rigid", low_speed_margin=0.05)
+    wide = ls.fit_least_squares(sticky, model="rigid", low_speed=0.5, low_speed_margin=0.05)
     assert wide.fit["low_speed"]["rows_dropped"] > rep["rows_dropped"]
 
 
@@ -107,7 +109,7 @@ def test_every_row_slow_is_a_clear_error(sticky):
     with pytest.raises(ValueError, match="low-speed row.*lower low_speed"):
         ls.fit_least_squares(sticky, model="rigid", low_speed=1e3)
     with pytest.raises(ValueError, match="low_speed_margin must be a finite number of s >= 0"):
-        ls.fit_least_squares(sticky, model="rigid", low_speed_margin=-0.1)
+        ls.fit_least_squares(sticky, model="rigid", low_speed=0.5, low_speed_margin=-0.1)
 
 
 def test_identify_flags_and_report(sticky, tmp_path, capsys):
@@ -116,13 +118,13 @@ def test_identify_flags_and_report(sticky, tmp_path, capsys):
 
     path = tmp_path / "sticky.npz"
     recording.save(sticky.slice(0, 4000), path)
-    assert main(["identify", str(path), "--out", str(tmp_path / "a"), "--no-figures"]) == 0
+    assert main(["identify", str(path), "--out", str(tmp_path / "a"), "--no-figures", "--low-speed", "0.5"]) == 0
     text = capsys.readouterr().out
     res = json.loads((tmp_path / "a" / "result.json").read_text())
     slow = res["fit"]["low_speed"]
     assert slow["threshold"] == 0.5 and slow["rows_dropped"] > 0
     assert f"low-speed samples left out: {slow['rows_dropped']} of {slow['rows_dropped'] + slow['rows_kept']}" in text
-    assert main(["identify", str(path), "--out", str(tmp_path / "b"), "--no-figures", "--low-speed", "0"]) == 0
+    assert main(["identify", str(path), "--out", str(tmp_path / "b"), "--no-figures"]) == 0  # default: off
     assert "low-speed samples" not in capsys.readouterr().out
     res = json.loads((tmp_path / "b" / "result.json").read_text())
     assert res["fit"]["low_speed"]["rows_dropped"] == 0

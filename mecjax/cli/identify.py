@@ -95,7 +95,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--low-speed", type=_non_negative("--low-speed", "rad/s"), default=None, metavar="RAD_S",
                    help="least squares: leave out the samples at which some wheel turns slower than this or reverses "
                         "(there the friction law tanh(5 phi_dot) (4.2) does not hold: a slow or sticking wheel's "
-                        "friction is anything within +-N f); 0: keep every sample (default: 0.5)")
+                        "friction is anything within +-N f); 0.5 removes the friction law's bias on logs whose wheels stick "
+                        "(default: 0, keep every sample)")
     p.add_argument("--low-speed-margin", type=_non_negative("--low-speed-margin", "s"), default=None, metavar="SECONDS",
                    help="least squares: also leave out the samples within this time of a low-speed one (default: 0)")
     p.add_argument("--segments", type=int, default=None, metavar="N",
