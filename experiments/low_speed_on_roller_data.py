@@ -6,9 +6,11 @@ wheel that slows or reverses sticks, while the estimator's law (4.2), ``N f tanh
 (``experiments/mujoco_validation.py``, 12 and 24 rollers per wheel, the ``multisine`` and
 ``translate_turn`` excitations of ``experiments/mismatch_study.py``), noise-free and with
 ``SensorNoise.realistic()``, and fits them by least squares (rigid model, default settings otherwise)
-with the low-speed rows kept (``low_speed=0``, the behaviour before), left out at the default 0.5 rad/s,
+with the low-speed rows kept (``low_speed=0``, the default), left out at 0.5 rad/s,
 left out with a margin of 0.15 s (the 5 Hz filter's support holding 90 % of its impulse response,
-:func:`identification.low_speed.filter_support`), and at 1 rad/s. Its last rows refit the noise-free logs
+:func:`identification.low_speed.filter_support`), and at 1 rad/s; and, with the rollers' lateral
+kinematic gain known (the geometry's ``n_rollers``, :func:`mecjax.recording.lateral_gain_of`), kept and
+left out at 0.5 rad/s. Its last rows refit the noise-free logs
 with MuJoCo's friction torque (read from its constraint forces at every step) replaced in the logged
 torques by the estimator's own law: what differs from the first rows is the friction law's share.
 
@@ -27,8 +29,10 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-SETTINGS = (("kept (before)", dict(low_speed=0.0)), ("< 0.5 rad/s (default)", dict()),
-            ("< 0.5 rad/s, +-0.15 s", dict(low_speed_margin=0.15)), ("< 1 rad/s", dict(low_speed=1.0)))
+SETTINGS = (("kept (default)", dict(low_speed=0.0), False), ("< 0.5 rad/s", dict(low_speed=0.5), False),
+            ("< 0.5 rad/s, +-0.15 s", dict(low_speed=0.5, low_speed_margin=0.15), False),
+            ("< 1 rad/s", dict(low_speed=1.0), False),
+            ("kept, lateral gain", dict(low_speed=0.0), True), ("< 0.5 rad/s, lateral gain", dict(low_speed=0.5), True))
 NAMES = ("m_pc", "I_pc", "I_k", "f")
 
 
@@ -123,8 +127,8 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for (n_rollers, name, kind), rec in logs.items():
         truth = rec.meta["truth_identification"]
-        for label, kw in SETTINGS:
-            est = ls.fit_least_squares(rec, model="rigid", **kw)
+        for label, kw, gain in SETTINGS:
+            est = ls.fit_least_squares(rec, model="rigid", geometry={"n_rollers": n_rollers} if gain else None, **kw)
             slow = est.fit["low_speed"]
             share = slow["rows_dropped"] / (slow["rows_dropped"] + slow["rows_kept"])
             errs = " | ".join(f"{100 * (est.parameters[k].value / truth[k] - 1):+.2f}" for k in NAMES)

@@ -558,12 +558,13 @@ def _block_scores(a, r, t, block_s, keep=None) -> list:
         hi = min(span, lo + per)
         rows = slice(*np.searchsorted(idx, [lo, hi]))
         m = rows.stop - rows.start
+        if m == 0:  # a block of time inside a gap: no rows, no score
+            continue
         score = np.einsum("nck,nc->k", a[rows].reshape(m, -1, k), r[rows].reshape(m, -1))
         if hi - lo < per // 2 and out:  # a short tail joins the last block
             out[-1] = out[-1] + score
             continue
-        if m:
-            out.append(score)
+        out.append(score)
     return out
 
 

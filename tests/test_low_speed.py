@@ -130,3 +130,18 @@ def test_identify_flags_and_report(sticky, tmp_path, capsys):
     assert res["fit"]["low_speed"]["rows_dropped"] == 0
     assert main(["identify", str(path), "--out", str(tmp_path / "c"), "--no-figures", "--low-speed", "-1"]) == 2
     assert "--low-speed" in capsys.readouterr().err
+
+
+def test_covariance_blocks_are_blocks_of_time_across_gaps():
+    # rows 0-2 and 10-13 of a 0.1 s grid, blocks of 0.3 s: [0, 0.3) holds rows 0-2, the blocks inside the
+    # gap hold none, [0.9, 1.2) rows 10-11, [1.2, 1.4) rows 12-13 (not a short tail: 2 of 3 grid steps)
+    keep = np.array([0, 1, 2, 10, 11, 12, 13])
+    t = 0.1 * keep
+    a = np.ones((7, 1, 1))
+    r = np.arange(7.0).reshape(7, 1)
+    got = [float(s[0]) for s in ls._block_scores(a, r, t, 0.3, keep)]
+    assert got == [0 + 1 + 2, 3 + 4, 5 + 6]
+    # without gaps: blocks of rows (4 of 0.1 s), a tail under half a block (1 row) joined to the last one
+    r9 = np.arange(9.0).reshape(9, 1)
+    got = [float(s[0]) for s in ls._block_scores(np.ones((9, 1, 1)), r9, 0.1 * np.arange(9), 0.4)]
+    assert got == [0 + 1 + 2 + 3, 4 + 5 + 6 + 7 + 8]
