@@ -54,9 +54,10 @@ from .differentiation import FilterSpec, lowpass
 STICTION_LOW_SPEED = 0.5
 # The default: 0, every row kept (the behaviour before). Leaving the low-speed rows out is not the
 # default yet: on the MuJoCo roller logs it removes the friction law's share, but the intervals,
-# no longer widened by that misfit, then miss the roller tilt's bias that the rigid model still has
-# (the test log of tests/test_physical_consistency.py: 4 -> 0 of 4 covered), and on short logs it
-# costs precision (a third to a half of the rows). See the study's section "Stiction: the low-speed rows".
+# no longer widened by that misfit, then miss the roller tilt's bias where the geometry does not give
+# the rollers (the test log of tests/test_physical_consistency.py: 4 -> 0 of 4 covered; with
+# n_rollers given, 4 of 4), and on short logs it costs precision (a third to a half of the rows).
+# See docs/identification_study.md, "Stiction: the low-speed rows".
 DEFAULT_LOW_SPEED = 0.0
 # Default dilation of the low-speed mask on each side [s].
 DEFAULT_MARGIN_S = 0.0
