@@ -12,11 +12,13 @@ inertia ``I_k``. With the body-frame velocity ``V = [v_x, v_y, beta_dot]`` at S
     m (a_y + dw/dt c_x - w^2 c_y)                     = F_y
     I_S dw/dt + m (c_x a_y - c_y a_x)                 = M_z
 
-and the wheels obey no slip ``phi_dot = K V`` with ``K = J diag(1, 1/g_y, 1)``
-(``J`` the inverse kinematics (2.11); ``g_y`` the lateral kinematic gain:
-``g_y < 1`` makes the robot move sideways ``g_y`` times as far per wheel turn
-as the ideal wheel, as finite rollers do). Lagrange-d'Alembert with these
-constraints gives
+and the wheels obey no slip ``phi_dot = K V`` with ``K`` the ideal wheel's
+(2.11) with the lever ``s_x / g_y + s_y``, times ``diag(1, 1/g_y, 1)`` (``g_y``
+the lateral kinematic gain: ``g_y < 1`` makes the robot move sideways, and
+turn through the ``s_x`` share of its lever, ``g_y`` times as far per wheel
+turn as the ideal wheel, as finite rollers do: no slip along the contacting
+roller divides the contact's sideways velocity ``v_y + beta_dot x_i`` by
+``g_y``). Lagrange-d'Alembert with these constraints gives
 
     (M_S + I_k K^T K) dV/dt + bias(V) = K^T Q,
     Q_i = tau_i(t - delay) + A_i sin(n_r phi_i + theta_i) - N_i f_i sgn(phi_dot_i) - b_i phi_dot_i
@@ -84,7 +86,9 @@ def _constants(params, effects: Effects, slope):
     c_x, c_y = (float(v) for v in effects.com_offset)
     I_S = float(params.I_pc)
     M_S = np.array([[m, 0.0, -m * c_y], [0.0, m, m * c_x], [-m * c_y, m * c_x, I_S]])
-    K = np.asarray(kinematics.J(params), dtype=np.float64) @ np.diag([1.0, 1.0 / float(effects.lateral_gain), 1.0])
+    g_y = float(effects.lateral_gain)
+    ideal = params.replace(s_x=float(params.s_x) / g_y, lateral_gain=1.0)  # the lever s_x/g_y + s_y
+    K = np.asarray(kinematics.J(ideal), dtype=np.float64) @ np.diag([1.0, 1.0 / g_y, 1.0])
     M = M_S + float(params.I_k) * K.T @ K
     friction = normal_loads(params, effects.com_offset) * float(params.f) * np.asarray(effects.friction_scale, float)
     return dict(
@@ -96,14 +100,18 @@ def _constants(params, effects: Effects, slope):
 
 
 def _derivative(k, y, tau):
-    phi, V = y[:4], y[4:]
+    phi, V = y[:4], y[4:7]  # then, when the state carries it, the pose [x, y, beta]
     phi_dot = k["K"] @ V
     Q = (tau + k["ripple"] * jnp.sin(k["n_r"] * phi + k["phase"])
          - k["friction"] * jnp.tanh(0.5 * k["slope"] * phi_dot) - k["viscous"] * phi_dot)
     v_x, v_y, w = V[0], V[1], V[2]
     m, c_x, c_y = k["m"], k["c_x"], k["c_y"]
     bias = jnp.stack([-m * w * v_y - m * w**2 * c_x, m * w * v_x - m * w**2 * c_y, m * (c_x * w * v_x + c_y * w * v_y)])
-    return jnp.concatenate([phi_dot, k["M_inv"] @ (k["K"].T @ Q - bias)])
+    out = [phi_dot, k["M_inv"] @ (k["K"].T @ Q - bias)]
+    if y.shape[0] == 10:
+        c, s = jnp.cos(y[9]), jnp.sin(y[9])
+        out.append(jnp.stack([c * v_x - s * v_y, s * v_x + c * v_y, w]))
+    return jnp.concatenate(out)
 
 
 @jax.jit
@@ -120,7 +128,8 @@ def _rk4_scan(k, y0, tau, dt):
     return ys
 
 
-def simulate(params, tau_acting, dt, effects: Effects = Effects(), phi0=None, v_body0=None, slope=10.0):
+def simulate(params, tau_acting, dt, effects: Effects = Effects(), phi0=None, v_body0=None, slope=10.0,
+             with_pose=False):
     """Simulate under the torque samples that act on the wheels (zero-order hold).
 
     Args:
@@ -132,12 +141,16 @@ def simulate(params, tau_acting, dt, effects: Effects = Effects(), phi0=None, v_
         v_body0: (3,) initial body velocity ``[v_x, v_y, beta_dot]`` [m/s, m/s, rad/s] (default rest).
         slope: slope of the smooth friction sign (4.2) [s/rad].
 
+        with_pose: also return the pose of S, integrated from the origin.
+
     Returns:
-        ``(phi, phi_dot)``, each (N, 4) [rad, rad/s], at the N sample times at which the torques were applied.
+        ``(phi, phi_dot)``, each (N, 4) [rad, rad/s], at the N sample times at which the torques were applied;
+        with ``with_pose``, ``(phi, phi_dot, pose)`` with ``pose`` (N, 3) ``[x, y, beta]`` [m, m, rad].
     """
     k = _constants(params, effects, slope)
     phi0 = np.zeros(4) if phi0 is None else np.asarray(phi0, float)
     v0 = np.zeros(3) if v_body0 is None else np.asarray(v_body0, float)
-    ys = np.asarray(_rk4_scan(k, jnp.asarray(np.concatenate([phi0, v0])), jnp.asarray(tau_acting, jnp.float64),
-                              jnp.asarray(float(dt))))
-    return ys[:, :4], ys[:, 4:] @ np.asarray(k["K"]).T
+    ys = np.asarray(_rk4_scan(k, jnp.asarray(np.concatenate([phi0, v0, np.zeros(3)])),
+                              jnp.asarray(tau_acting, jnp.float64), jnp.asarray(float(dt))))
+    out = ys[:, :4], ys[:, 4:7] @ np.asarray(k["K"]).T
+    return (*out, ys[:, 7:10]) if with_pose else out

@@ -83,7 +83,8 @@ FAMILY_TEXT = {
     "none": "the rigid model itself (control)",
     "viscous": f"viscous wheel friction b phi_dot, b = {VISCOUS_B:g} N m s/rad per wheel",
     "delay": f"the torques act {1e3 * DELAY_S:g} ms after they are logged",
-    "lateral_gain": f"lateral kinematic gain {LATERAL_GAIN:g} (finite rollers)",
+    "lateral_gain": (f"lateral kinematic gain {LATERAL_GAIN:g} (finite rollers: sideways, and the s_x share of the yaw "
+                     "lever; the log has a motion-capture pose, read only by --lateral-gain auto)"),
     "ripple": (f"roller ripple acting on the wheels, N * {1e3 * RIPPLE_LEVER:g} mm sin({RIPPLE_ROLLERS} phi_i + theta_i), "
                "random phases"),
     "friction_per_wheel": f"per-wheel rolling resistance f_i = f x {FRICTION_SCALE} (truth: their mean)",
@@ -176,9 +177,10 @@ def mujoco_log(sim, name, duration):
 
     Returns:
         The clean :class:`mecjax.recording.Recording`: ``t`` (N,) [s], ``tau`` (N, 4) [N m] held
-        over each sample, ``phi`` (N, 4) [rad] at the sample times (before the sample's torque
-        acts), N = ``duration`` x :data:`RATE`; ``meta["truth_identification"]`` holds
-        :func:`mujoco_truth`.
+        over each sample, ``phi`` (N, 4) [rad] and ``pose`` (N, 3) [m, m, rad] at the sample times
+        (before the sample's torque acts), N = ``duration`` x :data:`RATE`; ``geometry`` with the
+        roller count ``n_rollers``; ``meta["truth_identification"]`` holds :func:`mujoco_truth`.
+        The fits read ``phi`` only (:func:`fit_one`); the pose serves ``--lateral-gain auto``.
     """
     import jax
     import jax.numpy as jnp
@@ -202,21 +204,24 @@ def mujoco_log(sim, name, duration):
     else:
         tau = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
     phi = np.zeros((n, 4))
+    pose = np.zeros((n, 3))
     integral = np.zeros(4)
     d = sim.data
     for k in range(n):
         phi[k] = d.qpos[sim.q_wheel]
+        pose[k] = d.qpos[sim.q_pose]
         if name == "feedback":
             e = ref[k] - d.qvel[sim.v_wheel]
             integral += e / RATE
             tau[k] = FEEDBACK_KP * e + FEEDBACK_KI * integral
         d.ctrl[:] = tau[k]
         mujoco.mj_step(sim.model, d, steps)
-    geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
+    # The roller count is the robot's geometry (its user knows it): the fits take the lateral gain from it.
+    geometry = {**{k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}, "n_rollers": sim.n_rollers}
     meta = {"source": "MuJoCo roller model (experiments/mujoco_validation.py)", "excitation_name": name,
             "hold": "zoh", "sample_rate_hz": RATE, "truth_identification": mujoco_truth(sim),
             "mismatch_study": {"kind": "mujoco", "name": name, "duration": duration}}
-    return Recording(t, tau, phi=phi, geometry=geometry, meta=meta)
+    return Recording(t, tau, phi=phi, pose=pose, geometry=geometry, meta=meta)
 
 
 def recording_files(names=MUJOCO_EXCITATIONS) -> list[str]:
@@ -224,7 +229,7 @@ def recording_files(names=MUJOCO_EXCITATIONS) -> list[str]:
     return [f"mujoco_{n}{ext}" for n in names for ext in (".npz", ".json")]
 
 
-def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, progress=True):
+def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, progress=True, noise_free=False):
     """The noisy MuJoCo logs, simulated or loaded.
 
     Args:
@@ -234,6 +239,7 @@ def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, 
         reuse: a folder of an earlier run's logs (``recordings/``) to load instead.
         names: the excitations (:data:`MUJOCO_EXCITATIONS`).
         progress: report each simulation on stderr.
+        noise_free: no sensor noise (the clean simulation).
 
     Returns:
         dict name -> :class:`mecjax.recording.Recording`.
@@ -252,6 +258,10 @@ def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, 
             got = (rec.meta or {}).get("mismatch_study", {}).get("duration")
             if got != setting.mujoco_duration:
                 raise ValueError(f"--recordings: {str(path)!r} is {got} s long; this run needs {setting.mujoco_duration} s")
+            clean = (rec.meta or {}).get("noise") is None
+            if clean != noise_free:
+                raise ValueError(f"--recordings: {str(path)!r} is {'noise-free' if clean else 'noisy'}; this run "
+                                 f"needs {'noise-free' if noise_free else 'noisy'} logs")
             out[name] = rec
             continue
         mv = _load_module("mujoco_validation")
@@ -260,7 +270,7 @@ def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, 
         t0 = time.perf_counter()
         sim = mv.Sim(mecjax.RobotParams.paper())
         clean = mujoco_log(sim, name, setting.mujoco_duration)
-        rec = apply_noise(clean, SensorNoise.realistic(), 1000 + i)
+        rec = clean if noise_free else apply_noise(clean, SensorNoise.realistic(), 1000 + i)
         if progress:
             print(f"[mismatch] MuJoCo {name}: {setting.mujoco_duration:g} s simulated in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
@@ -284,13 +294,14 @@ def windows(rec, lengths):
 # Data: the rigid model plus one effect
 
 
-def synthetic_recording(family, duration, seed):
+def synthetic_recording(family, duration, seed, noise_free=False):
     """The noisy recording of one synthetic family and its truth.
 
     Args:
         family: one of :data:`FAMILIES` (see :data:`FAMILY_TEXT`).
         duration: length [s] of the bundled multisine (``default_excitation(duration)``).
         seed: the sensor noise's seed (``int``).
+        noise_free: no sensor noise.
 
     Returns:
         ``(recording, truth)``: a :class:`mecjax.recording.Recording` (``t, tau, phi`` at
@@ -334,8 +345,10 @@ def synthetic_recording(family, duration, seed):
             "friction_per_wheel": md.Effects(friction_scale=FRICTION_SCALE),
             "com_offset": md.Effects(com_offset=COM_OFFSET),
         }[family]
-        phi, _ = md.simulate(p, tau, 1 / RATE, effects, phi0=np.asarray(state0.phi))
-        clean = Recording(t, tau, phi=phi, geometry=geometry, meta=meta)
+        phi, _, pose = md.simulate(p, tau, 1 / RATE, effects, phi0=np.asarray(state0.phi), with_pose=True)
+        # the pose (motion capture) only where the family needs it: for --lateral-gain auto (fit_one reads phi)
+        clean = Recording(t, tau, phi=phi, pose=pose if family == "lateral_gain" else None, geometry=geometry,
+                          meta=meta)
         if family == "friction_per_wheel":
             truth["f"] = float(p.f) * float(np.mean(FRICTION_SCALE))
     if family == "correlated_noise":
@@ -348,6 +361,8 @@ def synthetic_recording(family, duration, seed):
         m = dict(rec.meta)
         m["noise"] = dict(m["noise"], torque_sd_rel=0.02, torque_sd_total=sd, torque_noise_time_constant_s=NOISE_TAU_C)
         rec = rec.replace(tau=rec.tau + e, meta=m)
+    elif noise_free:
+        rec = clean
     else:
         rec = apply_noise(clean, SensorNoise.realistic(), seed)
     return rec, truth
@@ -357,12 +372,42 @@ def synthetic_recording(family, duration, seed):
 # Fits
 
 
+def lateral_gain_for(rec, choice):
+    """The recording the fits see, and the lateral gain they assume.
+
+    Args:
+        rec: the recording (``phi``, perhaps ``pose``).
+        choice: ``None`` (the recording's geometry: its ``lateral_gain``, else its ``n_rollers``' formula,
+            else 1), a number, or ``"auto"`` (measured by :func:`identification.kinematic_gain.estimate`
+            where the recording has a pose and determines it; else as ``None``).
+
+    Returns:
+        ``(recording, info)``: the recording without its pose (the fits read ``phi`` and ``tau``, as
+        without a pose) and with ``geometry["lateral_gain"]`` when ``choice`` set one; ``info``
+        ``{value, source, measured}`` (``measured``: the estimate's value and interval, or ``None``).
+    """
+    from identification import kinematic_gain
+    from mecjax.recording import lateral_gain_of
+
+    est = kinematic_gain.estimate(rec) if rec.pose is not None else None
+    measured = None if est is None else {"value": est["value"], "interval": est["interval"],
+                                          "determined": est["determined"]}
+    value, source = lateral_gain_of(rec.geometry)
+    if choice == "auto" and est is not None and est["determined"]:
+        value, source = est["value"], "measured"
+    elif choice not in (None, "auto"):
+        value, source = float(choice), "given"
+    geometry = {**rec.geometry, "lateral_gain": value}
+    fit_rec = rec.replace(pose=None, geometry=geometry) if rec.pose is not None else rec.replace(geometry=geometry)
+    return fit_rec, {"value": value, "source": source, "measured": measured}
+
+
 def fit_one(estimator, rec, truth):
     """One fit at default settings, rigid model.
 
     Args:
         estimator: ``"ls"`` (``fit_least_squares``) or ``"oe"`` (``fit_output_error``).
-        rec: the recording.
+        rec: the recording (its geometry's lateral gain is the fits': :func:`lateral_gain_for`).
         truth: ``{m_pc, I_pc, I_k, f}`` (SI).
 
     Returns:
@@ -416,7 +461,8 @@ def _num(x):
     return x if math.isfinite(x) else None
 
 
-def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progress=True):
+def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progress=True, lateral_gain=None,
+        noise_free=False):
     """All fits of the study.
 
     Args:
@@ -425,6 +471,8 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
         estimators: some of :data:`ESTIMATORS`.
         only: names of :data:`MUJOCO_EXCITATIONS` and :data:`FAMILIES` to run (``None``: all).
         progress: one line per fit on stderr.
+        lateral_gain: the fits' lateral gain, :func:`lateral_gain_for`'s ``choice``.
+        noise_free: logs without sensor noise.
 
     Returns:
         The list of :func:`fit_one` rows (one per window and estimator) with ``source, case,
@@ -443,21 +491,24 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
                   f"{row['seconds']:.1f} s", file=sys.stderr, flush=True)
 
     if mj_names:
-        recs = mujoco_recordings(setting, save, reuse, mj_names, progress)
+        recs = mujoco_recordings(setting, save, reuse, mj_names, progress, noise_free)
         for name in mj_names:
             truth = recs[name].meta["truth_identification"]
             for T, start, win in windows(recs[name], setting.windows):
+                win, gain = lateral_gain_for(win, lateral_gain)
                 for est in estimators:
                     row = fit_one(est, win, truth)
-                    row.update(source="mujoco", case=name, window_s=T, start_s=start, seed=None)
+                    row.update(source="mujoco", case=name, window_s=T, start_s=start, seed=None, lateral_gain=gain)
                     rows.append(row)
                     log(row, f"mujoco/{name} {T:g}s@{start:g}")
     for fam in fam_names:
         for seed in range(setting.seeds):
-            rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed)
+            rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed, noise_free)
+            rec, gain = lateral_gain_for(rec, lateral_gain)
             for est in estimators:
                 row = fit_one(est, rec, truth)
-                row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed)
+                row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed,
+                           lateral_gain=gain)
                 rows.append(row)
                 log(row, f"rigid+{fam} seed {seed}")
     return rows
@@ -665,6 +716,11 @@ def main(argv=None) -> int:
                         help="rewrite the table and figures from --out's mismatch_study.json (with --overwrite to replace them)")
     parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
                         help="run only these MuJoCo excitations / synthetic families")
+    parser.add_argument("--lateral-gain", default=None, metavar="auto|VALUE",
+                        help="the fits' lateral kinematic gain g_y: a number (1: the ideal wheel), or auto: measured "
+                             "from each log's wheel and platform motion where it determines it (default: each log's "
+                             "geometry: the MuJoCo logs' n_rollers, else 1)")
+    parser.add_argument("--noise-free", action="store_true", help="logs without sensor noise")
     args = parser.parse_args(argv)
     from mecjax.cli import exit_status
     from mecjax.outputs import Outputs, in_folder
@@ -706,12 +762,19 @@ def main(argv=None) -> int:
         with Outputs(targets, overwrite=args.overwrite, inputs=inputs) as outs:
             save = None if args.recordings is not None else (lambda name: outs.path(out / RECORDINGS / name))
             t0 = time.perf_counter()
-            rows = run(setting, save, tuple(args.estimators), args.recordings, args.only)
+            gain = args.lateral_gain
+            if gain is not None and gain != "auto":
+                gain = float(gain)
+                if not 0.5 <= gain <= 1.5:
+                    raise ValueError(f"--lateral-gain must be 'auto' or a number in [0.5, 1.5], got {gain}")
+            rows = run(setting, save, tuple(args.estimators), args.recordings, args.only, lateral_gain=gain,
+                       noise_free=args.noise_free)
             runtime = time.perf_counter() - t0
             summary = summarise(rows)
             info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
                     "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
                     "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
+                    "lateral_gain": args.lateral_gain or "geometry", "noise_free": args.noise_free,
                     "recordings": args.recordings or str(out / RECORDINGS)}
             text = markdown(summary, info) + _changes(summary, args.baseline)
             outs.path(out / OUTPUTS[1]).write_text(text)

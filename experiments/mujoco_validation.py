@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import inspect
 import math
 import sys
 from pathlib import Path
@@ -300,6 +301,7 @@ class Sim:
 
         self.mujoco = mujoco
         self.params = params
+        self.n_rollers = int(kwargs.get("n_rollers", inspect.signature(mjcf).parameters["n_rollers"].default))
         self.model = mujoco.MjModel.from_xml_string(mjcf(params, **kwargs))
         self.data = mujoco.MjData(self.model)
         jid = lambda name: self.model.joint(name).id

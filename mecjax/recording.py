@@ -80,6 +80,8 @@ __all__ = [
     "validate_recording",
     "sidecar_path",
     "GEOMETRY_KEYS",
+    "KINEMATIC_KEYS",
+    "lateral_gain_of",
     "MOTION_GROUPS",
     "CSV_COLUMNS",
     "MAX_WHEEL_SPEED",
@@ -92,7 +94,10 @@ __all__ = [
     "describe_rows",
 ]
 
-GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g", "lateral_gain", "n_rollers")
+GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g")
+# Optional geometry of the rollers' kinematics: the lateral gain g_y [-] or the roller count it follows from
+# (lateral_gain_of); accepted in Recording.geometry and the sidecar beside GEOMETRY_KEYS.
+KINEMATIC_KEYS = ("lateral_gain", "n_rollers")
 # The motion groups of wheel encoders and motion capture (what the estimators read today).
 MOTION_GROUPS = ("phi", "phi_dot", "pose")
 # Odometry and gyro groups: body-frame twist [v_x, v_y, beta_dot] and the yaw rate.
@@ -494,8 +499,9 @@ def _check_finite(name: str, arr: np.ndarray, row) -> None:
 
 def _check_geometry(geometry: dict) -> None:
     for key, value in geometry.items():
-        if key not in GEOMETRY_KEYS:
-            raise ValueError(f"Recording.geometry has an unknown key {key!r}; expected some of {GEOMETRY_KEYS}")
+        if key not in GEOMETRY_KEYS + KINEMATIC_KEYS:
+            raise ValueError(f"Recording.geometry has an unknown key {key!r}; expected some of "
+                             f"{GEOMETRY_KEYS + KINEMATIC_KEYS}")
         if not math.isfinite(value):
             raise ValueError(f"Recording.geometry[{key!r}] must be finite, got {value}")
         if key == "n_rollers":
@@ -911,7 +917,7 @@ def _no_duplicate_keys(pairs):
     return out
 
 
-SIDECAR_KEYS = GEOMETRY_KEYS + ("rolling_radius",)
+SIDECAR_KEYS = GEOMETRY_KEYS + KINEMATIC_KEYS + ("rolling_radius",)
 
 
 def _read_sidecar(path: Path) -> tuple[dict, dict, dict]:
@@ -938,8 +944,8 @@ def _read_sidecar(path: Path) -> tuple[dict, dict, dict]:
     unknown = sorted(set(content) - set(SIDECAR_KEYS))
     if unknown:
         raise ValueError(
-            f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} (or 'rolling_radius' for R and r) "
-            "and optionally 'motor' and 'meta'"
+            f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} (or 'rolling_radius' for R and r), "
+            f"optionally {KINEMATIC_KEYS} (the rollers' lateral gain, or their count per wheel), 'motor' and 'meta'"
         )
     for key, value in content.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):

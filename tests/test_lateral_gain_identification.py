@@ -68,3 +68,32 @@ def test_gain_from_roller_count_and_the_paper_model_refuses_it(rec):
         rec.replace(geometry={**g, "n_rollers": 2.5})
     with pytest.raises(ValueError, match=r"geometry\['lateral_gain'\].*\[0\.5, 1\.5\]"):
         rec.replace(geometry={**g, "lateral_gain": 0.2})
+
+
+def test_identify_lateral_gain_auto_and_the_warning(tmp_path, capsys):
+    import json
+
+    from mecjax import recording, sensors
+    from mecjax.cli import main
+
+    rec = simulation.simulate_excitation(P, excitation.default_excitation(duration=5.0), 1e-3, sample_every=4,
+                                         noise=sensors.SensorNoise.realistic(), seed=3, record=("phi", "pose"))
+    rec = rec.replace(geometry={k: v for k, v in rec.geometry.items() if k != "lateral_gain"})  # a user who does not know
+    recording.save(rec, tmp_path / "run.npz")
+    res = {}
+    for name, extra in (("plain", []), ("auto", ["--lateral-gain", "auto"])):
+        assert main(["identify", str(tmp_path / "run.npz"), "--out", str(tmp_path / name), "--no-figures", *extra]) == 0
+        res[name] = json.loads((tmp_path / name / "result.json").read_text())
+    out = capsys.readouterr()
+    plain, auto = res["plain"]["lateral_gain"], res["auto"]["lateral_gain"]
+    assert plain["value"] == 1.0 and plain["source"] == "default (ideal wheel)"
+    lo, hi = plain["estimate"]["interval"]
+    assert lo <= G <= hi and plain["estimate"]["determined"]
+    assert any("--lateral-gain" in w for w in res["plain"]["warnings"])
+    assert auto["value"] == pytest.approx(G, abs=2e-3) and auto["source"].startswith("measured")
+    assert not any("--lateral-gain" in w for w in res["auto"]["warnings"])
+    assert "lateral kinematic gain g_y = 1.00000" in out.out and "--lateral-gain" in out.err
+    err = {k: abs(res[k]["parameters"]["I_k"]["value"] / TRUTH["I_k"] - 1) for k in res}
+    assert err["auto"] < err["plain"]
+    assert main(["identify", str(tmp_path / "run.npz"), "--out", str(tmp_path / "bad"), "--lateral-gain", "2"]) == 2
+    assert "--lateral-gain 2" in capsys.readouterr().err

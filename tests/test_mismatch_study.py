@@ -49,6 +49,26 @@ def test_dynamics_without_effects_is_mecjax_rigid_model(md):
     assert np.abs(rec.phi[-1]).max() > 0.1  # it moved
 
 
+def test_lateral_gain_family_is_mecjax_rigid_model_with_the_gain(md):
+    """The Newton-Euler helper's lateral gain (its K built from the ideal wheel's J with the lever
+    s_x/g_y + s_y and the v_y column over g_y, M = M_S + I_k K^T K) against mecjax's rigid model with
+    RobotParams.lateral_gain (its closed-form coefficients), and its pose against mecjax's."""
+    from mecjax.excitation import default_excitation
+    from mecjax.simulation import simulate_recording
+
+    p = mecjax.RobotParams.paper()
+    g = 0.97
+    t = np.arange(1500) * 1e-3
+    tau = np.asarray(default_excitation(1.5).torque_samples(p, jnp.asarray(t), model="rigid"))
+    rec = simulate_recording(p.replace(lateral_gain=g), tau, 1e-3, model="rigid", record=("phi", "phi_dot", "pose"))
+    phi, phi_dot, pose = md.simulate(p, tau, 1e-3, md.Effects(lateral_gain=g), with_pose=True)
+    assert np.abs(phi - rec.phi).max() < 1e-11
+    assert np.abs(phi_dot - rec.phi_dot).max() < 1e-10
+    assert np.abs(pose - rec.pose).max() < 1e-10
+    ideal, _ = md.simulate(p, tau, 1e-3)
+    assert np.abs(ideal - phi).max() > 1e-4  # the gain changes the motion
+
+
 def test_com_offset_matches_euler_lagrange_of_a_free_body(md):
     """With I_k = 0 and no friction the body-frame equations with a centre-of-mass
     offset equal Euler-Lagrange (by autodiff) of ``T = m |r_c'|^2 / 2 + I_c beta'^2 / 2``

@@ -70,7 +70,7 @@ _TOP_KEYS = ("input", "time", "wheels", "fields", "geometry", "motor", "meta")
 _TIME_KEYS = ("base", "rate", "stamp", "column", "unit")
 _WHEEL_KEYS = ("joints", "signs")
 _FIELD_KEYS = ("topic", "member", "columns", "unit", "counts_per_rev", "signs", "unwrap")
-_GEOMETRY_KEYS = recording.GEOMETRY_KEYS + ("rolling_radius", "unit")
+_GEOMETRY_KEYS = recording.GEOMETRY_KEYS + recording.KINEMATIC_KEYS + ("rolling_radius", "unit")
 _JOINT_MEMBERS = ("position", "velocity", "effort")
 _DEFAULT_MEMBER = {"phi": "position", "phi_dot": "velocity", "tau": "effort", "current": "effort", "duty": "effort"}
 
