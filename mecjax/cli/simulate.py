@@ -158,12 +158,13 @@ def _json_numbers(path, flag, fields, what) -> dict:
 
 
 def _params(path, preset="paper"):
-    from ..params import FIELDS, RobotParams
+    from ..params import EXTRA_FIELDS, FIELDS, RobotParams
 
     make = {"paper": RobotParams.paper, "competition": RobotParams.competition}[preset]
     if path is None:
         return make()
-    return make(**_json_numbers(path, "--params-json", FIELDS, "RobotParams fields"))
+    # lateral_gain (the rollers' kinematic gain, rigid model) beside the paper's fields; the sidecar records it
+    return make(**_json_numbers(path, "--params-json", FIELDS + EXTRA_FIELDS, "RobotParams fields"))
 
 
 def _motor(path):
