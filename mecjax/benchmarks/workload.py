@@ -62,7 +62,8 @@ def batch_params(batch: int, dtype=jnp.float64, seed: int = 0) -> RobotParams:
     # Values are positive by construction: rebuild the pytree directly rather
     # than validating 11 x batch numbers one by one in Python.
     treedef = jax.tree_util.tree_structure(RobotParams.paper())
-    return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(values[k], dtype) for k in FIELDS])
+    ideal = jnp.ones(batch, dtype)  # lateral_gain: the paper's ideal wheel (its leaf follows the paper's eleven)
+    return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(values[k], dtype) for k in FIELDS] + [ideal])
 
 
 def batch_state(batch: int, dtype=jnp.float64) -> State:
