@@ -147,9 +147,10 @@ def test_work_energy_balance_and_gradient_in_g():
         tr = mecjax.rollout(p.replace(lateral_gain=gy), s0, samples, 0.01, model="rigid", slope=slope)
         return jnp.sum(tr.pose[-1] ** 2)
 
+    value_and_tangent = jax.jit(lambda gy: jax.jvp(loss, (gy,), (jnp.ones_like(gy),)))  # one compilation
     h = 1e-5
-    fd = (float(loss(g + h)) - float(loss(g - h))) / (2 * h)
-    assert float(jax.jvp(loss, (jnp.asarray(g),), (jnp.asarray(1.0),))[1]) == pytest.approx(fd, rel=1e-6)
+    fd = (float(value_and_tangent(jnp.asarray(g + h))[0]) - float(value_and_tangent(jnp.asarray(g - h))[0])) / (2 * h)
+    assert float(value_and_tangent(jnp.asarray(g))[1]) == pytest.approx(fd, rel=1e-6)
     assert abs(fd) > 1e-4
 
 
