@@ -1,8 +1,8 @@
 r"""The rollers' lateral kinematic gain ``g_y`` measured from wheel and platform motion.
 
 A mecanum wheel of ``N`` rollers moves the platform sideways ``g_y`` times as
-far per wheel turn as the paper's ideal wheel (:func:`mecjax.kinematics.
-roller_tilt_gain`, ``RobotParams.lateral_gain``). A recording with both wheel
+far per wheel turn as the paper's ideal wheel
+(:func:`mecjax.kinematics.roller_tilt_gain`, ``RobotParams.lateral_gain``). A recording with both wheel
 motion (``phi`` / ``phi_dot``) and platform motion (``pose`` / ``twist``)
 measures it: with the ideal wheel's sideways velocity of the wheel speeds
 ``x = rho/4 ((phi_dot_2 - phi_dot_1) + (phi_dot_3 - phi_dot_4))`` (2.17) and
