@@ -144,35 +144,15 @@ def roller_semi_axis(R, r, n_rollers):
 
 
 def roller_tilt_gain(n_rollers):
-    """The lateral kinematic gain of a wheel with ``n_rollers`` discrete 45-degree rollers.
+    """The lateral kinematic gain g_y [-] of a wheel with ``n_rollers`` discrete 45-degree rollers, as a float.
 
-    A roller that touches the floor at the wheel angle ``theta`` from its own
-    lowest position (``|theta| <= pi / N``) has its axis turned by ``theta``
-    about the wheel axis: ``(cos theta, +-1, -sin theta) / sqrt(2)`` instead of
-    ``(1, +-1, 0) / sqrt(2)``. No slip along that axis at the contact gives
-    ``rho phi_dot = u_x +- u_y / cos theta`` (``u`` the platform velocity at
-    the wheel's contact, ``u_y = v_y + beta_dot x_i``) instead of the ideal
-    wheel's ``u_x +- u_y`` (2.1)-(2.4). Over a roller passage the wheel angle
-    is uniform, so per wheel turn the robot moves sideways (and turns through
-    the ``s_x`` share of its yaw lever) ``1 / mean(1 / cos theta)`` as far as
-    the ideal wheel says:
-
-        g_y = (pi / N) / ln tan(pi / 4 + pi / (2 N))
-
-    (0.98851 at N = 12, 0.99714 at N = 24; 1 as N -> infinity). The forward
-    motion (``u_x``) is unaffected. This is geometry of any wheel with finite
-    rollers, not a numerical effect; the rigid and paper models assume g_y = 1.
-
-    Args:
-        n_rollers: rollers per wheel (N >= 2).
-
-    Returns:
-        g_y [-].
+    :func:`mecjax.kinematics.roller_tilt_gain` (its derivation is there; 0.98851 at N = 12, 0.99714 at
+    N = 24): the rigid model carries it as ``RobotParams.lateral_gain``, and a recording whose sidecar gives
+    ``n_rollers`` is fitted with it.
     """
-    if n_rollers < 2:
-        raise ValueError(f"n_rollers must be at least 2, got {n_rollers}")
-    h = math.pi / n_rollers
-    return h / math.log(math.tan(math.pi / 4 + h / 2))
+    from mecjax import kinematics
+
+    return float(kinematics.roller_tilt_gain(n_rollers))
 
 
 def mjcf(
