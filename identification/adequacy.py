@@ -82,20 +82,23 @@ def disagreements(ls: Estimate, oe: Estimate, *, level: float = 0.95,
     return out
 
 
-def held_out_motion_error(params, recording, *, model: str, sign: str = "smooth", slope: float = 10.0) -> float:
+def held_out_motion_error(params, recording, *, model: str, sign: str = "smooth", slope: float = 10.0,
+                          delay: float = 0.0, motor: dict | None = None) -> float:
     """Mean over the recorded motion groups of the relative RMS simulation error of ``params`` on ``recording``.
 
     Args:
         params: :class:`mecjax.RobotParams`.
         recording: a held-out :class:`mecjax.recording.Recording` (uniformly sampled).
         model, sign, slope: as in :func:`identification.output_error.fit_output_error`.
+        delay, motor: the input delay [s] and the motor model of a current or duty recording
+            (:func:`identification.output_error.simulate_outputs`).
 
     Returns:
         ``mean_g rms(sim_g - rec_g) / rms(rec_g - rec_g[0])`` (dimensionless).
     """
     from .output_error import simulate_outputs
 
-    sim = simulate_outputs(params, recording, model=model, sign=sign, slope=slope)
+    sim = simulate_outputs(params, recording, model=model, sign=sign, slope=slope, delay=delay, motor=motor)
     errs = []
     for name, rec in (("phi", recording.phi), ("phi_dot", recording.phi_dot), ("pose", recording.unwrapped_pose())):
         if rec is None:
@@ -142,8 +145,15 @@ def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, leve
             g = dict(rec.geometry)  # R, r, s_x, s_y, g and the lateral gain (or roller count)
             start = params_from_physical(init, g)
             end = params_from_physical(values, g)
-            e0 = held_out_motion_error(start, rec, model=oe_estimate.model, sign=sign, slope=slope)
-            e1 = held_out_motion_error(end, rec, model=oe_estimate.model, sign=sign, slope=slope)
+            # a current or duty recording: the fit's motor model and delay at the start and the end alike
+            act = {}
+            if rec.input_kind != "tau":
+                from .prediction import identified_motor
+
+                d = (oe_estimate.extra or {}).get("delay") or {}
+                act = dict(motor=identified_motor(oe_estimate, rec), delay=float(d.get("value") or 0.0))
+            e0 = held_out_motion_error(start, rec, model=oe_estimate.model, sign=sign, slope=slope, **act)
+            e1 = held_out_motion_error(end, rec, model=oe_estimate.model, sign=sign, slope=slope, **act)
             if e1 > e0:
                 warn.append(
                     f"output error ends worse than its start on held-out recording {i + 1}: relative motion error "

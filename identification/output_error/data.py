@@ -267,6 +267,8 @@ def _initial_states(rec, model, starts, dt, params) -> np.ndarray:
             S[j, sq] = pose[k]
         if rec.phi_dot is not None:
             w = rec.phi_dot[k]
+        elif rec.twist is not None:  # odometry: the body velocity itself
+            w = Jm @ np.asarray(rec.twist[k], dtype=np.float64)
         elif rec.phi is not None:
             w = _smooth_speed(rec.phi, k, dt, t=t)
         else:
@@ -292,6 +294,8 @@ class _Rec(NamedTuple):
     noise_sd: dict | None = None  # per motion group, the noise sd (group size,) the weights are 1 / of
     noise_source: dict | None = None  # per motion group, where noise_sd came from (see _noise_levels)
     noise_info: dict | None = None  # per motion group, how a data estimate was found / why it fell back
+    actuator: tuple | None = None  # (kind, zero_power) when simulated through sub-steps (tau is then (Micro, motor
+    # map), see .inputs); None: the torques above, on the sample steps dt
 
 
 def _segment_steps(d, K, Ls) -> np.ndarray:
@@ -320,10 +324,17 @@ def _resolve_hold(recs, hold) -> str:
         return hold
     if hold != "auto":
         raise ValueError(f"hold must be 'auto' or one of {HOLDS}, got {hold!r}")
-    found = {r.torque_hold for r in recs}
+    found = {_input_hold(r) for r in recs}
     if len(found) != 1 or not found <= set(HOLDS):
         raise ValueError(f"hold: the recordings' torques are held differently ({sorted(found)}); pass hold= explicitly")
     return found.pop()
+
+
+def _input_hold(rec) -> str:
+    """How a recording's input samples act between samples (:func:`.inputs.input_hold`)."""
+    from .inputs import input_hold
+
+    return input_hold(rec)
 
 
 def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold="zoh") -> _Rec:
@@ -351,12 +362,16 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
         if arr is not None:
             y[:N, _GROUPS[name]] = arr
             w[:N, _GROUPS[name]] = 1.0 / sd[name]
+    # stale rows (motion repeated while the inputs changed, mecjax.recording.stale_rows): missing
+    from mecjax.recording import stale_rows
+
+    w[stale_rows(rec)] = 0.0
     # torques per segment: Ls samples held (zoh), or Ls + 1 interpolated (linear, the last one
     # shared with the next segment); beyond the data the last sample is repeated (weight 0 there)
     extra = 1 if hold == "linear" else 0
     tau = np.empty((total + extra, 4))
-    tau[:N] = rec.tau
-    tau[N:] = rec.tau[-1]
+    tau[:N] = rec.tau if rec.tau is not None else 0.0  # current, duty: sub-steps instead (see .inputs)
+    tau[N:] = tau[N - 1]
     starts = list(range(0, total, Ls))
     ns = _n_state(model)
     sp, sv, sq = _state_slices(model)
@@ -397,7 +412,7 @@ def _check_motion(recs_in):
     for i, rec in enumerate(recs_in):
         arrays = [a for a in (rec.phi, rec.phi_dot, rec.pose) if a is not None]
         moving = any(np.any(np.abs(np.asarray(a) - np.asarray(a)[0]) > 0) for a in arrays)
-        if not moving and not np.any(np.asarray(rec.tau) != 0):
+        if not moving and not np.any(np.asarray(rec.inputs) != 0):
             raise ValueError(
-                f"recording {i}: no excitation: the torques are zero and the motion constant throughout, "
+                f"recording {i}: no excitation: the inputs are zero and the motion constant throughout, "
                 "so it determines no parameter")

@@ -17,6 +17,7 @@ from .covariance import _covariance, _group_statistics
 from .data import NOISE_AUTO, GEOMETRY, _check_motion, _geometry, _noise_from_residuals, _prepare, _resolve_hold
 from .normal_equations import _evaluate, _layout, _pack, _unpack
 from .optimiser import _levenberg_marquardt, _optax_fit
+from . import inputs as _inputs
 from .options import METHODS, OutputErrorOptions
 from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _coordinates, _default_init,
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
@@ -52,6 +53,7 @@ def fit_output_error(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    delay=None,
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -126,6 +128,26 @@ def fit_output_error(
         damping: ``"none"`` (default) or ``"body"``: the body-frame damping
             ``d_x, d_y`` [N s/m], ``d_beta`` [N m s/rad] of :mod:`mecjax.losses`, fitted
             like the friction family.
+        delay: the input delay [s], held fixed (the input logged at ``t_k`` acts from
+            ``t_k + delay``); ``None`` (default): ``init``'s when it is an estimate with one
+            (least squares' with ``delay="auto"``: ``mecjax identify --method both``), else 0.
+            ``"auto"`` is refused: output error does not estimate the delay.
+
+    Current and duty recordings are simulated through their actuator
+    (:mod:`identification.output_error.inputs`): ``tau = k_i i`` or the DC
+    motor ``tau = k_v (u V) - b_emf phi_dot`` with the back-EMF of the
+    *simulated* wheel speeds (zero duty: the sidecar's ``motor.zero_power``,
+    else least squares' per-recording choice from ``init``, else brake), on
+    sub-steps cut at the sample times and the delayed input times (the input
+    exactly held or interpolated over each, no longer than
+    :data:`~identification.output_error.inputs.MAX_SUBSTEP`). The input parameters the
+    sidecar's motor constants leave unknown (``k_i``; ``k_v``, ``b_emf``) are fitted as
+    logarithms (positive), started from least squares; one the data do not determine
+    (with every motor constant unknown and no mass fixed, the torque scale and the mass
+    scale are one direction) is held and reported as not identifiable.
+    ``fit["recordings"]`` says per recording the input, the zero-power mode and its source,
+    the sub-steps; ``fit["input_parameters"]`` where each input parameter's value comes from;
+    ``extra["delay"]`` (``result.json``'s ``delay``) the delay and its source.
 
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
@@ -138,7 +160,8 @@ def fit_output_error(
                              f"got {weights!r}")
         kw = dict(model=model, fixed=fixed, method=method, segments=segments, max_iter=max_iter,
                   integrator=integrator, sign=sign, slope=slope, ftol=ftol, xtol=xtol, learning_rate=learning_rate,
-                  torque_sd=torque_sd, hold=hold, friction=friction, shared_friction=shared_friction, damping=damping)
+                  torque_sd=torque_sd, hold=hold, friction=friction, shared_friction=shared_friction, damping=damping,
+                  delay=delay)
         with warnings.catch_warnings():  # the first fit's warnings concern weights it does not keep
             warnings.simplefilter("ignore")
             first = _fit(recordings, init=init, weights=None, progress=progress, **kw)
@@ -149,7 +172,7 @@ def fit_output_error(
                          f"{NOISE_AUTO!r}, got a list")
     return _fit(recordings, model, init, fixed, method, segments, weights, max_iter, progress, integrator=integrator,
                 sign=sign, slope=slope, ftol=ftol, xtol=xtol, learning_rate=learning_rate, torque_sd=torque_sd,
-                hold=hold, friction=friction, shared_friction=shared_friction, damping=damping)
+                hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, delay=delay)
 
 
 def _fit(
@@ -174,6 +197,7 @@ def _fit(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    delay=None,
     noise_label: str | None = None,
 ) -> Estimate:
     """The fit of :func:`fit_output_error`; ``weights``: one dict for all recordings or a list, one per
@@ -199,6 +223,8 @@ def _fit(
 
     from ..base_parameters import resolve_fixed
 
+    delay_info = _inputs.resolve_delay(delay, init)
+    input_names = _inputs.free_input_parameters(recs_in)
     fixed_all = resolve_fixed(fixed or {})
     if coulomb and "f" in fixed_all:
         raise ValueError(f"fixed f and friction={friction!r} contradict: the Coulomb moments replace N f")
@@ -208,8 +234,13 @@ def _fit(
     losses_init = init
     need_extras = extra_names and not (isinstance(init, (Estimate, dict)) and all(
         n in (init.parameters if isinstance(init, Estimate) else init) for n in extra_names))
-    if any(k not in init_v and k not in fixed_v for k in PHYSICAL) or need_extras:
+    need_inputs = input_names and not (isinstance(init, (Estimate, dict)) and all(
+        n in (init.parameters if isinstance(init, Estimate) else init) for n in input_names))
+    ls_est = None
+    if any(k not in init_v and k not in fixed_v for k in PHYSICAL) or need_extras or need_inputs:
         family = dict(friction=friction, shared_friction=bool(shared_friction), damping=damping)
+        if delay_info["value"]:
+            family["delay"] = delay_info["value"]
         default, source, ls_est = _default_init(recs_in, model, fixed_all, family)
         init_v = {**default, **init_v}
         if need_extras and ls_est is not None:
@@ -230,6 +261,10 @@ def _fit(
     hold = _resolve_hold(recs_in, hold)
     per_rec = weights if isinstance(weights, list) else [weights] * len(recs_in)
     recs = [_prepare(r, i, model, segments, per_rec[i], ref, torque_sd, hold) for i, r in enumerate(recs_in)]
+    # the actuators (current, duty) and the delay: sub-steps, and the free input parameters' coordinates
+    act = _inputs.setup(recs_in, recs, names, M, c, z0, report, extras, sources=[init, ls_est],
+                        delay=delay_info["value"], ref=ref, model=model, slope=float(slope))
+    names, M, c, z0, report, extras, recs = act.names, act.M, act.c, act.z0, act.report, act.extras, act.recs
     if noise_label:  # the levels a first fit's residuals gave
         recs = [r._replace(noise_source={k: noise_label if k in (w or {}) else v for k, v in r.noise_source.items()})
                 for r, w in zip(recs, per_rec)]
@@ -299,7 +334,7 @@ def _fit(
     structural_end, _ = _structural_holds(model, recs_in, M_r, c_r, z, geometry0)
     report_held = _snap_losses(_weak_directions(ev, layout.p, 0.0, structural_end), coords)
     coords = dataclasses.replace(coords, free_dirs=_free_without(report_held, coords))
-    return _make_estimate(
+    est = _make_estimate(
         model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
              time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs],
@@ -307,6 +342,27 @@ def _fit(
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref,
     )
+    return _with_inputs_report(est, act, delay_info)
+
+
+def _with_inputs_report(est, act, delay_info):
+    """``est`` with the delay (``extra["delay"]``, ``parameters["delay"]`` when not 0), the per-recording
+    inputs (``fit["recordings"]``) and the input parameters' sources (``fit["input_parameters"]``)."""
+    est.extra["delay"] = delay_info
+    est.fit["recordings"] = act.info
+    if act.sources:
+        est.fit["input_parameters"] = act.sources
+    for name, how in act.sources.items():
+        pe = est.parameters.get(name)
+        if pe is not None and not pe.fixed:
+            note = "input parameter " + how + (f"; {pe.note}" if pe.note else "")
+            est.parameters[name] = dataclasses.replace(pe, note=note)
+    if delay_info["value"]:
+        ci = delay_info.get("ci95") or [delay_info["value"]] * 2
+        est.parameters["delay"] = ParameterEstimate(
+            float(delay_info["value"]), float(delay_info.get("stderr") or 0.0), (float(ci[0]), float(ci[1])), True,
+            fixed=True, note=f"input delay [s], {delay_info['source']}")
+    return est
 
 
 def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts, coords, x,

@@ -85,8 +85,8 @@ def _full_residual_jacobian(Jc, computed, w, model, p):
     return Jr.at[:, :, channels, p + additive].set(w[:, :, channels].astype(Jc.dtype))
 
 
-@_jit(static_argnames=("model", "method", "sign", "hold"))
-def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
+@_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
+def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator=None):
     """Per-segment normal-equation blocks by forward mode.
 
     Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns),
@@ -94,7 +94,7 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
     (free physical, state) variables.
     """
     def f(th, s):
-        return _segments(th, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold)
+        return _segments(th, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)
 
     (r, end), (Jc, Jec), computed = _tangents(theta_free, S, model, f)
     p, (K, ns) = theta_free.shape[0], S.shape
@@ -115,12 +115,12 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
     return A, g, 0.5 * jnp.sum(r**2, axis=(1, 2)), end, Je, r
 
 
-@_jit(static_argnames=("model", "method", "sign", "hold"))
-def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
+@_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
+def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator=None):
     """Per-segment ``G G^T`` (K, P, P) with ``G = J^T dr/dtau`` (P, Ls*4): how white
     noise on the recorded torques moves the normal equations' right-hand side."""
     def f(th, s, tq):
-        return _segments(th, s, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold)[0]
+        return _segments(th, s, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)[0]
 
     # one linearisation serves both the tangents along [theta, s] and, transposed, the cotangents on tau
     _, f_lin = jax.linearize(f, theta_free, S, tau)
@@ -132,8 +132,8 @@ def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model,
     return jnp.einsum("pkla,qkla->kpq", G, G)
 
 
-@_jit(static_argnames=("model", "method", "sign", "hold"))
-def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold):
+@_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
+def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator=None):
     """Weighted residuals (K, Ls, 11), end states (K, ns) and cost (K,) of all segments."""
-    r, end = _segments(theta_free, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold)
+    r, end = _segments(theta_free, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)
     return r, end, 0.5 * jnp.sum(r**2, axis=(1, 2))

@@ -79,11 +79,11 @@ def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True
     for r, S, idx in zip(recs, S_list, layout.index):
         args = (th, coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope)
         if not with_jacobian:
-            res, end, ck = (np.asarray(a) for a in _residuals(*args, **opts.static()))
+            res, end, ck = (np.asarray(a) for a in _residuals(*args, **opts.static(), actuator=r.actuator))
             residuals.append(res)
             cost += float(np.sum(ck)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
             continue
-        Ak, gk, ck, end, Je, res = (np.asarray(a) for a in _blocks(*args, **opts.static()))
+        Ak, gk, ck, end, Je, res = (np.asarray(a) for a in _blocks(*args, **opts.static(), actuator=r.actuator))
         residuals.append(res)
         fs = r.free_state
         cols = np.concatenate([np.arange(p), p + np.flatnonzero(fs)])  # block columns that are free
@@ -125,7 +125,8 @@ def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.nd
     Bm = np.zeros((n, n))
     for r, S, idx in zip(recs, S_list, layout.index):
         blocks = np.asarray(_torque_blocks(jnp.asarray(theta_free), coords.lin, jnp.asarray(S), r.tau, r.y, r.w,
-                                           r.geometry, r.dt, opts.slope, **opts.static()))
+                                           r.geometry, r.dt, opts.slope, **opts.static(),
+                                           actuator=r.actuator))
         cols = np.concatenate([np.arange(p), p + np.flatnonzero(r.free_state)])
         for k in range(S.shape[0]):
             vi = np.concatenate([np.arange(p), idx[k]])

@@ -221,7 +221,9 @@ def _physical_values(init, what) -> dict:
     if isinstance(init, RobotParams):
         return {"m_pc": float(init.m_pc), "I_pc": float(init.I_pc), "I_k": float(init.I_k), "f": float(init.f)}
     if isinstance(init, Estimate):
-        return {k: float(init.parameters[k].value) for k in PHYSICAL if np.isfinite(init.parameters[k].value)}
+        # a value on (or beyond) its bound, e.g. least squares' I_k = 0, is no start for a log coordinate
+        return {k: float(init.parameters[k].value) for k in PHYSICAL
+                if np.isfinite(init.parameters[k].value) and init.parameters[k].value > 0}
     if not isinstance(init, dict):
         raise ValueError(f"{what} must be a dict of {PHYSICAL}, a RobotParams or an Estimate, got {type(init).__name__}")
     out = dict(init)
@@ -232,7 +234,8 @@ def _physical_values(init, what) -> dict:
         out["I_pc"] = out["I_pzp"] + 4 * out["I_kzp"]
     for k in ("m_p", "m_k", "I_pzp", "I_kzp"):
         out.pop(k, None)
-    for k in [k for k in out if k.startswith(("tau_c", "b", "d_"))]:  # loss coefficients: see _extra_start
+    # loss coefficients (see _extra_start) and input parameters k_i, k_v, b_emf (see .inputs)
+    for k in [k for k in out if k.startswith(("tau_c", "b", "d_")) or k in ("k_i", "k_v")]:
         out.pop(k)
     unknown = set(out) - set(PHYSICAL)
     if unknown:

@@ -18,6 +18,7 @@ from mecjax.core import step as one_step
 from mecjax.fixed_step import rollout
 from mecjax.params import RobotParams, check_model
 
+from . import inputs as _inputs
 from .data import _initial_states, _resolve_hold, _sample_steps
 from .parameterisation import _linear, _robot
 from .states import _native_from, _state_from_native
@@ -61,27 +62,58 @@ def _simulate(params, state0, tau, dt, *, model, method, hold, sign, slope) -> _
                    jnp.concatenate([state0.pose[None], pose]))
 
 
-def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh"):
+def _simulate_micro(params, state0, act, micro, *, model, method, sign, slope) -> _Motion:
+    """The sub-steps ``micro`` (one segment's :class:`.inputs.Micro` arrays: ``h`` (Lm,), ``a``, ``b``
+    (Lm, 4)) from ``state0``, the actuator ``act`` in the loop (:class:`.inputs.Drive`: evaluated at every
+    stage with the stage's wheel speeds); all Lm + 1 states, the initial one first."""
+    kw = dict(model=model, method=method, sign=sign, slope=slope)
+
+    def advance(state, x):
+        a, b, h = x
+        new = one_step(params, state, _inputs.Drive(act, a, b, h), 0.0, h, **kw)
+        return new, (new.phi, new.phi_dot, new.pose)
+
+    _, (phi, phi_dot, pose) = jax.lax.scan(advance, state0, (micro[1], micro[2], micro[0]))
+    return _Motion(jnp.concatenate([state0.phi[None], phi]), jnp.concatenate([state0.phi_dot[None], phi_dot]),
+                   jnp.concatenate([state0.pose[None], pose]))
+
+
+def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh", actuator=None):
     """Weighted residuals (Ls, 11) of one segment and its end state (native); ``dt``: the step [s],
-    one number or (Ls,) per step (:func:`_simulate`)."""
+    one number or (Ls,) per step (:func:`_simulate`). With ``actuator`` ``(kind, zero_power)``, ``tau`` is
+    ``(micro, (Mm, cm))``: the segment's sub-steps (:class:`.inputs.Micro`, one segment's arrays) and the
+    map of the input parameters ``k = Mm exp(z) + cm`` (:mod:`.inputs`); ``dt`` is unused."""
     params = _robot(geometry, _linear(z, lin))
-    traj = _simulate(params, _state_from_native(params, model, s), tau, dt, model=model, method=method,
-                     hold=hold, sign=sign, slope=slope)
-    pred = jnp.concatenate([traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1]], axis=1)
+    state0 = _state_from_native(params, model, s)
+    if actuator is None:
+        traj = _simulate(params, state0, tau, dt, model=model, method=method, hold=hold, sign=sign, slope=slope)
+        last = -1
+        pred = jnp.concatenate([traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1]], axis=1)
+    else:
+        micro, (Mm, cm) = tau
+        act = _inputs.actuator(actuator[0], actuator[1], Mm @ jnp.exp(z) + cm)
+        traj = _simulate_micro(params, state0, act, micro, model=model, method=method, sign=sign, slope=slope)
+        out, last = micro[3], micro[4]
+        pred = jnp.concatenate([traj.phi[out], traj.phi_dot[out], traj.pose[out]], axis=1)
     r = (pred - y) * w
-    end = _native_from(params, model, traj.phi[-1], traj.phi_dot[-1], traj.pose[-1])
+    end = _native_from(params, model, traj.phi[last], traj.phi_dot[last], traj.pose[last])
     return r, end
 
 
-def _segments(z, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh"):
+def _segments(z, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh", actuator=None):
     """Weighted residuals (K, Ls, 11) and end states (K, ns) of a recording's K segments.
 
     ``jax.vmap`` of :func:`_segment` over the segments. (The natively batched
     :func:`mecjax.rollout`, with the segments as its batch, gives the same
     results, but inside the fit's forward-mode Jacobian it compiled about
     0.3 s slower and ran no faster for the 30 segments of a 30 s, 1 kHz
-    recording.) ``dt``: one step [s] for all, or (K, Ls) per segment and step.
+    recording.) ``dt``: one step [s] for all, or (K, Ls) per segment and step. With ``actuator``,
+    ``tau`` is ``(micro, motor map)`` (:func:`_segment`), the sub-steps per segment.
     """
+    if actuator is not None:
+        micro, mlin = tau
+        return jax.vmap(lambda s, m, b, c: _segment(z, s, (m, mlin), b, c, geometry, None, slope, model, method,
+                                                    sign, lin, hold, actuator))(S, tuple(micro), y, w)
     if jnp.ndim(dt) == 2:
         return jax.vmap(lambda s, a, b, c, h: _segment(z, s, a, b, c, geometry, h, slope, model, method, sign, lin,
                                                        hold))(S, tau, y, w, dt)
@@ -90,8 +122,8 @@ def _segments(z, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, ho
 
 
 def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="rk4", sign="smooth", slope=10.0,
-                     state0=None, hold="auto"):
-    """Simulate a recording's motion channels from its torques.
+                     state0=None, hold="auto", delay: float = 0.0, motor: dict | None = None):
+    """Simulate a recording's motion channels from its inputs, the actuator in the loop.
 
     Args:
         params: the robot's parameters.
@@ -101,18 +133,55 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
         state0: initial :class:`~mecjax.State`; by default estimated from the
             recording's first samples.
         hold: ``"zoh"``, ``"linear"`` or ``"auto"``, as in :func:`fit_output_error`.
+        delay: input delay [s] (the input logged at ``t_k`` acts from ``t_k + delay``).
+        motor: for a current or duty recording, the input parameters ``k_i`` [N m/A],
+            ``k_v`` [N m/V], ``b_emf`` [N m s/rad] and/or motor constants (``gear_ratio``,
+            ``k_t``, ``k_e``, ``resistance``) and ``zero_power`` overriding the sidecar's
+            (:mod:`identification.output_error.inputs`); default: the sidecar's.
 
     Returns:
         dict ``phi`` (N, 4), ``phi_dot`` (N, 4), ``pose`` (N, 3) of the simulation
         at the recording's sample times.
+
+    Raises:
+        ValueError: a current or duty recording whose motor model needs an input parameter that neither
+            ``motor`` nor the sidecar gives (named).
     """
+    from .. import actuation
+
     check_model(model)
     dt = _sample_steps(recording, 0)
     hold = _resolve_hold([recording], hold)
     if state0 is None:
         s0 = _initial_states(recording, model, [0], dt, params)[0]
         state0 = _state_from_native(params, model, jnp.asarray(s0))
-    tau = recording.tau if hold == "linear" else recording.tau[:-1]  # N samples -> N states either way
-    traj = _simulate(params, state0, jnp.asarray(tau), dt, model=model, method=method, hold=hold, sign=sign,
-                     slope=slope)
-    return {"phi": np.asarray(traj.phi), "phi_dot": np.asarray(traj.phi_dot), "pose": np.asarray(traj.pose)}
+    kind = recording.input_kind
+    if kind == "tau" and not delay:
+        tau = recording.tau if hold == "linear" else recording.tau[:-1]  # N samples -> N states either way
+        traj = _simulate(params, state0, jnp.asarray(tau), dt, model=model, method=method, hold=hold, sign=sign,
+                         slope=slope)
+        return {"phi": np.asarray(traj.phi), "phi_dot": np.asarray(traj.phi_dot), "pose": np.asarray(traj.pose)}
+    given = {k: getattr(v, "value", v) for k, v in (motor or {}).items() if v is not None}
+    constants = {**(recording.motor or {}), **{k: v for k, v in given.items() if k in actuation.MOTOR_CONSTANTS
+                                               or k == "zero_power"}}
+    act = actuation.actuation(kind, constants)
+    k = {**act.known, **{n: float(given[n]) for n in _inputs.INPUT_PARAMETERS if n in given}}
+    if act.ratio is not None and "k_v" in k and "b_emf" not in k:
+        k["b_emf"] = act.ratio * k["k_v"]
+    need = {"tau": (), "current": ("k_i",), "duty": ("k_v", "b_emf")}[kind]
+    missing = [n for n in need if n not in k]
+    if missing:
+        raise ValueError(f"a {kind} recording needs the input parameter(s) {', '.join(missing)} (give motor= or "
+                         "the sidecar's motor constants)")
+    kvec = np.array([k.get(n, 1.0) for n in _inputs.INPUT_PARAMETERS])
+    zero_power = constants.get("zero_power") or "brake"
+    n = recording.n
+    micro = _inputs.micro_grid(recording.t, _inputs.input_samples(recording), 1, n, delay=float(delay), hold=hold,
+                               h_max=_inputs.substep(params, model, kind, kvec, slope))
+    act_obj = _inputs.actuator(kind, zero_power, jnp.asarray(kvec))
+    one = tuple(jnp.asarray(a[0]) for a in micro)
+    traj = jax.jit(_simulate_micro, static_argnames=("model", "method", "sign"))(
+        params, state0, act_obj, one, model=model, method=method, sign=sign, slope=slope)
+    out = np.asarray(micro.out[0])
+    return {"phi": np.asarray(traj.phi)[out], "phi_dot": np.asarray(traj.phi_dot)[out],
+            "pose": np.asarray(traj.pose)[out]}

@@ -90,8 +90,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--motion", choices=("auto", "phi", "phi_dot", "twist", "pose"), default="auto",
                    help="motion group least squares differentiates (default: phi, else phi_dot, else twist, else pose)")
     p.add_argument("--delay", default="0", metavar="SECONDS|auto",
-                   help="least squares: the input delay [s] (the input acting at t is the one logged at t - delay), "
-                        "or auto: estimated with its interval from 0 to 0.2 s (default: 0)")
+                   help="the input delay [s] (the input acting at t is the one logged at t - delay), or auto: "
+                        "least squares estimates it with its interval from 0 to 0.2 s, and with --method both "
+                        "output error holds that estimate fixed (output error alone takes only SECONDS; default: 0)")
     p.add_argument("--segments", type=int, default=None, metavar="N",
                    help="output error: multiple-shooting segments per recording (default: one per second; 1: single shooting)")
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
@@ -288,7 +289,10 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
                                                delay=parse_delay(getattr(args, "delay", "0")))
     from identification.output_error import fit_output_error
 
-    return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init,
+    # the input delay: given (--delay SECONDS), or with an init (least squares' of --method both) the init's
+    delay = parse_delay(getattr(args, "delay", "0"))
+    delay = None if init is not None or delay == "auto" else delay
+    return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init, delay=delay,
                             max_iter=args.max_iter, progress=progress, friction=friction,
                             shared_friction=getattr(args, "shared_friction", False),
                             damping=getattr(args, "damping", "none"), weights=noise_weights(getattr(args, "noise", [])))
@@ -504,8 +508,9 @@ def run(args) -> int:
     stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
     gain_choice = parse_lateral_gain(getattr(args, "lateral_gain", None))
-    if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) != 0.0:
-        raise UsageError(f"--delay {args.delay}: least squares estimates the input delay; use --method ls or both")
+    if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) == "auto":
+        raise UsageError("--delay auto: output error takes a fixed delay (--delay SECONDS); least squares estimates "
+                         "it: use --method both (output error then holds least squares' estimate) or --method ls")
     if getattr(args, "noise", None):
         if args.method == "ls":
             raise UsageError("--noise sets output error's noise levels; least squares does not use them "
