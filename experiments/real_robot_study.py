@@ -252,15 +252,28 @@ def run_seed(variant: str, seed: int, work: Path, *, duration: float, held_durat
     row = {"seed": seed, "fit_s": time.perf_counter() - t0}
     if rc:
         return dict(row, status="not supported", reason=err.replace(str(work) + "/", ""))
-    result = json.loads((out / "result.json").read_text())
-    row.update(status="ok", parameters=score_parameters(result, truth), delay=score_delay(result))
-    fitted = fitted_prediction(result)
-    if fitted is not None:
-        row["prediction_fitted_m"] = fitted
-        try:
-            row["prediction_true_m"] = true_prediction(held, sidecar)
-        except Exception as exc:  # noqa: BLE001 - reported, the study goes on
-            row["prediction_true_error"] = " ".join(str(exc).split())[:200]
+    # --method both writes DIR/ls/result.json and DIR/output-error/result.json: the row scores output error's
+    # (started from least squares, with its delay), and least squares' goes under row["ls"]
+    methods = ("ls", "output-error") if method == "both" else (method,)
+    true_m = None
+    for m in methods:
+        result = json.loads((out / (f"{m}/" if method == "both" else "") / "result.json").read_text())
+        scored = {"status": "ok", "parameters": score_parameters(result, truth), "delay": score_delay(result)}
+        stages = (result.get("provenance") or {}).get("stages_s") or {}
+        label = "least squares" if m == "ls" else "output error"
+        scored["fit_s"] = sum(v for k, v in stages.items() if k.startswith(f"fitting ({label}"))
+        fitted = fitted_prediction(result)
+        if fitted is not None:
+            scored["prediction_fitted_m"] = fitted
+            try:
+                true_m = true_m if true_m is not None else true_prediction(held, sidecar)
+                scored["prediction_true_m"] = true_m
+            except Exception as exc:  # noqa: BLE001 - reported, the study goes on
+                scored["prediction_true_error"] = " ".join(str(exc).split())[:200]
+        if m == "ls" and method == "both":
+            row["ls"] = dict(seed=seed, **scored)
+        else:
+            row.update(scored)
     return row
 
 
@@ -283,6 +296,9 @@ def summarise(rows: list[dict]) -> dict:
                         "coverage": float(np.mean(cov)) if cov else None,
                         "worst": float(np.max(np.abs(err))), "mean": float(np.mean(err))}
     out["parameters"] = params
+    times = [r["fit_s"] for r in ok if r.get("fit_s")]
+    if times:
+        out["fit_s"] = {"mean": float(np.mean(times)), "max": float(np.max(times))}
     delays = [r["delay"] for r in ok if r.get("delay")]
     if delays:
         err = np.array([d["error"] for d in delays])
@@ -321,7 +337,8 @@ def table(summaries: dict, caps: dict, settings: dict) -> str:
     lines += [f"- {name}: {'yes' if have else '**not yet**'}" for name, have in caps.items()]
     for variant, s in summaries.items():
         friction = [x for pair in FRICTION_OPTIONS for x in pair] if caps.get("gearbox friction (simulate)") else []
-        lines += ["", f"### {variant}", "", f"`mecjax simulate ... {' '.join(VARIANTS[variant] + friction)}`", ""]
+        base = s.get("variant", variant)
+        lines += ["", f"### {variant}", "", f"`mecjax simulate ... {' '.join(VARIANTS[base] + friction)}`", ""]
         if not s["fitted"]:
             lines.append("Not yet supported: `mecjax identify` refused the fit" + (" (the first seed; the others "
                          "were not tried)" if s["seeds"] == 1 else "") + ":")
@@ -351,6 +368,9 @@ def table(summaries: dict, caps: dict, settings: dict) -> str:
         else:
             lines.append("1 s prediction: not reported (needs `identify --horizons` and "
                          "`identification.prediction.predict`).")
+        if s.get("fit_s"):
+            lines.append(f"Fit time (the estimator's stage of `mecjax identify`, compilation included): mean "
+                         f"{s['fit_s']['mean']:.1f} s, at most {s['fit_s']['max']:.1f} s.")
         if s["no_truth"]:
             lines.append(f"Identified without a known truth (not scored): {', '.join(s['no_truth'])}.")
     return "\n".join(lines) + "\n"
@@ -414,6 +434,9 @@ def main(argv=None) -> int:
                 if row["status"] != "ok" and seed == 0 and row["status"] == "not supported":
                     break  # identify refuses this kind of log: the same for every seed
     summaries = {v: summarise(r) for v, r in rows.items()}
+    if args.method == "both":  # least squares' own scores, beside output error's
+        for v, r in rows.items():
+            summaries[f"{v} (least squares)"] = dict(summarise([x.get("ls", x) for x in r]), variant=v)
     text = table(summaries, caps, settings)
     print(text)
     if not args.no_doc:

@@ -71,6 +71,7 @@ The package, one job per module:
 * :mod:`.parameterisation`: log coordinates, start values, held directions.
 * :mod:`.states`: the native state vector of a segment and the output channels.
 * :mod:`.data`: checks of a recording, noise levels, initial states, segments.
+* :mod:`.inputs`: the actuators in the loop (current, duty), the input delay, the sub-steps.
 * :mod:`.simulate`: the segments' simulated outputs and residuals, :func:`simulate_outputs`.
 * :mod:`.jacobian`: compiled per-segment residuals and normal-equation blocks (forward mode).
 * :mod:`.normal_equations`: the normal equations over all recordings and segments.
