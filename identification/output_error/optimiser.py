@@ -107,7 +107,7 @@ def _total_cost_fn(recs, opts, coords):
             S = S0.at[:, np.flatnonzero(r.free_state)].set(x[k : k + K * nf].reshape(K, nf))
             k += K * nf
             res, end = _segments(theta, S, r.tau, r.y, r.w, r.geometry, r.dt, opts.slope, st["model"],
-                                 st["method"], st["sign"], coords.lin, st["hold"])
+                                 st["method"], st["sign"], coords.lin, st["hold"], r.actuator)
             total = total + 0.5 * jnp.sum(res**2) + 0.5 * jnp.sum((r.wc * (end[:-1] - S[1:])) ** 2)
         return total
 
