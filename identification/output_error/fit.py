@@ -312,6 +312,22 @@ def _fit(
             x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x_re, recs, layout, opts, coords, S_ref, ev_re)
             trace = trace + trace2[1:]
             n_eval += n_eval2
+        # a direction held at the start that the optimum determines (a start far off, e.g. least squares' I_k on
+        # its bound, inflates the start's variance factor) is released and the fit continued once from the optimum
+        if held.shape[1]:
+            ev_h = ev if ev.A is not None else _evaluate(*_unpack(x, recs, S_ref, layout.p), recs, layout, opts,
+                                                         coords)
+            z_h = _unpack(x, recs, S_ref, layout.p)[0]
+            structural_h, _ = _structural_holds(model, recs_in, M_r, c_r, z_h, geometry0)
+            still = _weak_directions(ev_h, layout.p, 2.0 * ev_h.cost / dof, structural_h)
+            if still.shape[1] < held.shape[1]:
+                notes.append(f"{held.shape[1] - still.shape[1]} parameter direction(s) held at the start are determined "
+                             "at the optimum: released and refitted from there")
+                held = still
+                coords = dataclasses.replace(coords, free_dirs=_complement(held, layout.p))
+                x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x, recs, layout, opts, coords, S_ref, ev_h)
+                trace = trace + trace2[1:]
+                n_eval += n_eval2
     else:
         x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, coords, S_ref)
     elapsed = time.perf_counter() - t_start
