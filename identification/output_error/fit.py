@@ -358,7 +358,30 @@ def _fit(
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref,
     )
-    return _with_inputs_report(est, act, delay_info)
+    return _with_inputs_report(_at_zero(est, start), act, delay_info)
+
+
+# A fitted parameter below this fraction of its start has been driven to its bound 0 (its log coordinate towards
+# -inf, where the data's information on it vanishes).
+AT_ZERO_REL = 1e-6
+
+
+def _at_zero(est, start):
+    """``est`` with each of ``m_pc, I_pc, I_k, f`` that the fit drove to 0 (below :data:`AT_ZERO_REL` of its start)
+    reported as not identifiable, on its bound, with the one-sided interval ``[0, nan]``: the information on a log
+    coordinate vanishes with the value, so its covariance says nothing there."""
+    for name in PHYSICAL:
+        pe = est.parameters.get(name)
+        s0 = (start or {}).get(name)
+        if pe is None or pe.fixed or not s0 or not np.isfinite(pe.value) or pe.value > AT_ZERO_REL * abs(s0):
+            continue
+        note = ("driven to its bound 0 by the fit (the data alone would put it at or below 0: a sign of model error, "
+                "a wrong delay or poor excitation)")
+        est.parameters[name] = dataclasses.replace(pe, value=max(float(pe.value), 0.0), stderr=float("nan"),
+                                                   ci95=(0.0, float("nan")), identifiable=False, bound_active=True,
+                                                   note=note + (f"; {pe.note}" if pe.note else ""))
+        est.warnings.append(f"output error: {name} {note}")
+    return est
 
 
 def _with_inputs_report(est, act, delay_info):
