@@ -128,6 +128,9 @@ class RegressionData:
         rows_dropped: regression rows left out as missing (inside gaps left by stale rows).
         rows_low_speed: regression rows left out as low-speed (:mod:`identification.low_speed`).
         info: what :func:`prepare` did (input kind, zero power, delay, stale rows), for reports.
+        noise_xx: (q, q) second moments that the measured motion's noise adds to the rows
+            ``x = [W | U | y]`` (``q = p + m + 1``; :mod:`identification.motion_noise`), summed over
+            the kept rows and wheels, for the errors-in-variables correction; ``None``: no correction.
     """
 
     t: np.ndarray
@@ -149,6 +152,7 @@ class RegressionData:
     rows_dropped: int = 0
     rows_low_speed: int = 0
     info: dict = dataclasses.field(default_factory=dict)
+    noise_xx: np.ndarray | None = None
 
 
 def _geometry_of(recording, geometry=None) -> dict:
@@ -539,8 +543,9 @@ def bounded_solve(As, bs, cond: uncertainty.Conditioning, lower) -> tuple[np.nda
     return z, active
 
 
-def _block_scores(a, r, t, block_s, keep=None) -> list:
-    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds.
+def _block_scores(a, r, t, block_s, keep=None, shift=None) -> list:
+    """Per-block scores ``sum_rows a^T r`` (k,) of one recording, blocks of ``block_s`` seconds
+    (plus ``shift`` (k,) times the block's share of the rows, when given).
 
     ``keep``: the rows' grid indices (rows may have been left out); the blocks are
     ``block_s`` of grid time, blocks left without rows are skipped.
@@ -561,11 +566,66 @@ def _block_scores(a, r, t, block_s, keep=None) -> list:
         if m == 0:  # a block of time inside a gap: no rows, no score
             continue
         score = np.einsum("nck,nc->k", a[rows].reshape(m, -1, k), r[rows].reshape(m, -1))
+        if shift is not None:
+            score = score + shift * (m / n)
         if hi - lo < per // 2 and out:  # a short tail joins the last block
             out[-1] = out[-1] + score
             continue
         out.append(score)
     return out
+
+
+def _noise_moments_z(d: RegressionData, used_cols, M, offset, in_names, n_base_x, k):
+    """The noise moments of one recording's rows ``x = [W | U | y]`` (``d.noise_xx``) mapped to the
+    regression's ``[A | b]``: ``(S_AA (k, k), S_Ab (k,), S_bb)``.
+
+    ``A = [(W diag(used_cols)) M | -U]`` (the input columns in the order ``in_names``) and
+    ``b = y - W diag(used_cols) offset``, a linear map ``[A | b] = x L``, so ``S = L^T S_xx L``.
+    """
+    p = M.shape[0]
+    m = 0 if d.U is None else d.U.shape[2]
+    q = p + m + 1
+    if d.noise_xx.shape != (q, q):
+        raise ValueError(f"prepared data {d.name!r}: noise_xx has shape {d.noise_xx.shape}, the rows [W | U | y] "
+                         f"need ({q}, {q})")
+    L = np.zeros((q, k + 1))
+    L[:p, :n_base_x] = used_cols[:, None] * M
+    L[:p, k] = -used_cols * offset
+    for j, name in enumerate(d.input_names):
+        L[p + j, in_names.index(name) + n_base_x] = -1.0
+    L[q - 1, k] = 1.0
+    S = L.T @ d.noise_xx @ L
+    return S[:k, :k], S[:k, k], float(S[k, k])
+
+
+def compensated_rows(As, bs, S_AA, S_Ab) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``(C, c)`` with ``C^T C = As^T As - S_AA`` and ``C^T c = As^T bs - S_Ab`` (bias-compensated
+    least squares, :mod:`identification.motion_noise`), so ``||C z - c||^2`` is the corrected criterion
+    ``z^T (As^T As - S_AA) z - 2 z^T (As^T bs - S_Ab)`` up to a constant.
+
+    Computed in column-scaled coordinates from the SVD of ``As``; directions in which the correction
+    leaves no positive information are dropped (zero rows: undetermined).
+
+    Args:
+        As: (n, k) rows; bs: (n,) targets; S_AA: (k, k) and S_Ab: (k,) the noise moments.
+
+    Returns:
+        ``(C (k, k), c (k,))``.
+    """
+    k = As.shape[1]
+    norms = np.linalg.norm(As, axis=0)
+    d_ = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
+    _, s, vt = np.linalg.svd(As * d_[None, :], full_matrices=False)
+    H = (vt.T * s**2) @ vt - d_[:, None] * S_AA * d_[None, :]
+    H = 0.5 * (H + H.T)
+    g = d_ * (As.T @ bs - S_Ab)
+    lam, Q = np.linalg.eigh(H)
+    pos = lam > 1e-14 * max(float(lam.max()), 1e-300)
+    C = np.zeros((k, k))
+    c = np.zeros(k)
+    C[: pos.sum()] = (np.sqrt(lam[pos])[:, None] * Q[:, pos].T) / d_[None, :]
+    c[: pos.sum()] = (Q[:, pos].T @ g) / np.sqrt(lam[pos])
+    return C, c
 
 
 def _covariance_kind(covariance, n_blocks) -> str:
@@ -757,8 +817,10 @@ def _fit_core(
                              f"damping={damping!r} need {structure.size + n_x}: prepare them with the same friction "
                              "and damping")
     W_used = [d.W for d in data]
+    used_cols = np.ones(structure.size + n_x)  # 0 for the columns left out below
     if coulomb:  # the per-wheel Coulomb columns replace the rolling one
         jm = structure.names.index("m_pc_f")
+        used_cols[jm] = 0.0
         W_used = [w_.copy() for w_ in W_used]
         for w_ in W_used:
             w_[..., jm] = 0.0
@@ -777,6 +839,7 @@ def _fit_core(
             # motion lacks: its column is structure, not data, and is left out (m_pc, I_pc, I_k then
             # enter only through m_e and I_e)
             j = structure.names.index("I_k")
+            used_cols[j] = 0.0
             W_used = [w.copy() for w in W_used]
             for w_ in W_used:
                 w_[..., j] = 0.0
@@ -807,14 +870,28 @@ def _fit_core(
     scale = _typical_scale(structure, z_names, g)
     lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
     lower[[j for j, n in enumerate(z_names) if n == "delay"]] = -np.inf
+    # errors in the variables (identification.motion_noise): the moments the motion noise adds to [A | b]
+    eiv = [None if d.noise_xx is None else _noise_moments_z(d, used_cols, M, offset, in_names, n_base_x, k)
+           for d in data]
+    has_eiv = any(e is not None for e in eiv)
+
+    def eiv_sums(w):
+        S_AA, S_Ab, S_bb = np.zeros((k, k)), np.zeros(k), 0.0
+        for wi, e in zip(w, eiv):
+            if e is not None:
+                S_AA, S_Ab, S_bb = S_AA + wi * e[0], S_Ab + wi * e[1], S_bb + wi * e[2]
+        return S_AA, S_Ab, S_bb
 
     def solve(w):
         As = np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)])
         bs = np.concatenate([math.sqrt(wi) * bi.reshape(-1) for wi, bi in zip(w, b)])
+        if has_eiv:  # bias-compensated: the square root of A^T A - S_AA and its right-hand side
+            S_AA, S_Ab, _ = eiv_sums(w)
+            As, bs = compensated_rows(As, bs, S_AA, S_Ab)
         cond = uncertainty.conditioning(As, names=z_names, rtol=rtol, scale=scale, zero_tol=1e-10,
                                         cond_warn=cond_warn)
         z, active = bounded_solve(As, bs, cond, lower)
-        return z, cond, active
+        return z, cond, active, As
 
     if isinstance(weighting, str):
         if weighting not in WEIGHTINGS:
@@ -824,7 +901,7 @@ def _fit_core(
         w = np.asarray(weighting, dtype=np.float64).reshape(-1)
         if w.shape[0] != n_rec or np.any(~np.isfinite(w)) or np.any(w <= 0):
             raise ValueError(f"weighting must be {n_rec} positive finite weights, one per recording, got {weighting!r}")
-    z, cond, active = solve(w)
+    z, cond, active, rows_used = solve(w)
     residuals = [bi - a @ z for a, bi in zip(A, b)]
     ss = np.array([float(np.sum(r * r)) for r in residuals])
     dof_share = n_eff / n_eff.sum() * cond.rank
@@ -834,18 +911,19 @@ def _fit_core(
     if isinstance(weighting, str) and weighting == "per_recording" and n_rec > 1:
         w = 1.0 / np.maximum(sigma2_i, 1e-300)
         w = w / w.max()
-        z, cond, active = solve(w)
+        z, cond, active, rows_used = solve(w)
         residuals = [bi - a @ z for a, bi in zip(A, b)]
         ss = np.array([float(np.sum(r * r)) for r in residuals])
         sigma2_i = ss / (n_eff - dof_share)
     if ss_only:
+        if has_eiv:  # the residual the noise-free rows would have: E||b - A z||^2 less the noise's share
+            S_AA, S_Ab, S_bb = eiv_sums(w)
+            return float(np.sum(w * ss) - (z @ S_AA @ z - 2.0 * z @ S_Ab + S_bb))
         return float(np.sum(w * ss))
     # pooled variance of a row of unit weight, and the white-noise sandwich covariance
     dof_total = float(n_eff.sum() - cond.rank)
     sigma2 = float(np.sum(w * ss) / dof_total)
-    P, _ = uncertainty.information_pinv(
-        np.concatenate([math.sqrt(wi) * a.reshape(-1, k) for wi, a in zip(w, A)]), cond=cond
-    )
+    P, _ = uncertainty.information_pinv(rows_used, cond=cond)  # (A^T A - S_AA)^+ with the correction
     meat = np.zeros((k, k))
     for wi, a, di in zip(w, A, data):
         fa = _filter_transpose(a, di).reshape(-1, k)
@@ -853,8 +931,10 @@ def _fit_core(
     cov_white = sigma2 * (P @ meat @ P)
     # cluster-robust sandwich over time blocks (the residuals' correlation within a block is kept)
     scores = []
-    for wi, a, r, d in zip(w, A, residuals, data):
-        scores.extend(_block_scores(wi * a, r, d.t, block_s, d.keep))
+    for wi, a, r, d, e in zip(w, A, residuals, data, eiv):
+        # bias-compensated scores: a^T r + (S_AA z - S_Ab), the correction shared by the blocks as their rows
+        shift = None if e is None else wi * (e[0] @ z - e[1])
+        scores.extend(_block_scores(wi * a, r, d.t, block_s, d.keep, shift))
     n_blocks = len(scores)
     cov_cluster = uncertainty.cluster_robust(P, np.array(scores)) if n_blocks > 1 else None
     kind = _covariance_kind(covariance, n_blocks)
@@ -1050,6 +1130,8 @@ def fit_least_squares(
     efficiency: float | None = None,
     low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
     low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
+    motion_noise="auto",
+    noise_draws: int | None = None,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -1143,10 +1225,27 @@ def fit_least_squares(
             Recordings only (prepared ``data`` are used as given).
         low_speed_margin: also leave out every sample within this many seconds of
             a low-speed one [s] (default 0).
+        motion_noise: errors in the variables (:mod:`identification.motion_noise`): the regressor
+            is built from the measured, noisy motion, which biases ordinary least squares (attenuation).
+            ``"auto"`` (default): the white-noise sd of the motion group used is estimated from each
+            recording's third divided differences and the fit is bias-compensated, ``(A^T A - S_AA) z =
+            A^T b - S_Ab`` with the noise moments ``S`` measured by ``noise_draws`` perturbations of the
+            recorded motion through the whole pipeline (the delay profile and the zero-power choice
+            use the same corrected residual; nothing is done where the noise is below
+            :data:`EIV_NEGLIGIBLE` of every column's energy); ``"none"``: ordinary least squares; or
+            the sds themselves (one number, one per column of the motion group in its units, or a
+            sequence of those, one per recording). Reported in ``fit["recordings"][i]["motion_noise"]``.
+        noise_draws: perturbations for ``motion_noise`` (default
+            :data:`identification.motion_noise.DEFAULT_DRAWS`).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
     """
+    from . import motion_noise as _mn
+
+    noise_draws = _mn.DEFAULT_DRAWS if noise_draws is None else int(noise_draws)
+    if noise_draws < 1:
+        raise ValueError(f"noise_draws must be a positive number of perturbations, got {noise_draws!r}")
     common = dict(model=model, fixed=fixed, spec=spec, sign=sign, slope=slope, weighting=weighting,
                   noise_sd=noise_sd, level=level, rtol=rtol, cond_warn=cond_warn, max_rel_stderr=max_rel_stderr,
                   covariance=covariance, block_s=block_s, friction=friction, shared_friction=shared_friction,
@@ -1183,6 +1282,8 @@ def fit_least_squares(
         raise ValueError(f"delay_bounds must be (low, high) seconds with low < high, got {delay_bounds!r}")
     motions = [differentiation.wheel_motion(r, spec, source) for r in recs]
     zp = _zero_power_choices(recs, zero_power)
+    sds = [_motion_noise_sd(r, m, motion_noise, i) for i, (r, m) in enumerate(zip(recs, motions))]
+    moments = {}
 
     base = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
                     name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
@@ -1190,8 +1291,22 @@ def fit_least_squares(
                     low_speed=low_speed, low_speed_margin=low_speed_margin)
             for i, (r, m) in enumerate(zip(recs, motions))]
 
-    def prepared(d, zps):  # the motion's rows are the same at every delay and zero power: redo the inputs only
-        return [_with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency)
+    def with_noise(i, data_i, d, zp_i, final):
+        """``data_i`` with the motion noise's moments (computed once per zero power; coasting
+        motors' depend on the delay through the zero-duty mask: redone at the final delay)."""
+        if sds[i] is None:
+            return data_i
+        key = (i, zp_i, d if (final and zp_i == "coast") else None)
+        if key not in moments:
+            moments[key] = _noise_xx(recs[i], motions[i], sds[i], noise_draws, model=model, spec=spec, sign=sign,
+                                     slope=slope, geometry=geometry, hold=hold, friction=friction,
+                                     shared_friction=shared_friction, damping=damping, delay=d, zero_power=zp_i,
+                                     efficiency=efficiency, keep=data_i.keep)
+        return dataclasses.replace(data_i, noise_xx=moments[key])
+
+    def prepared(d, zps, final=False):  # the motion's rows are the same at every delay and zero power: redo the inputs only
+        return [with_noise(i, _with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency), d,
+                           zps[i] or "brake", final)
                 for i, (b_, r, m) in enumerate(zip(base, recs, motions))]
 
     def ss_of(d, zps):
@@ -1205,12 +1320,111 @@ def fit_least_squares(
         chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d_hat, zps))
     else:
         d_hat = float(delay)
-    data_f = prepared(d_hat, chosen)
+    data_f = prepared(d_hat, chosen, final=True)
     if auto:
         est0 = _fit_core(None, data=data_f, geometry=g, **common)
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
     est = _fit_core(None, data=data_f, geometry=g, **common)
-    return _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
+    est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
+    _report_noise(est, data_f, sds, motions, noise_draws)
+    return est
+
+
+# Below this share of the noise in every regressor column's energy the errors-in-variables correction is
+# left out (its effect on the estimates is of that order: far below their standard errors).
+EIV_NEGLIGIBLE = 1e-6
+# Above this share in some column the first-order correction may be incomplete: a warning says so.
+EIV_LARGE = 0.3
+MOTION_NOISE = ("auto", "none")
+
+
+def _motion_noise_sd(recording, motion, motion_noise, i):
+    """The noise sd (k,) of the recording's motion group the regression differentiates, or ``None`` (no correction).
+
+    ``motion_noise``: ``"auto"`` (estimated, :func:`identification.motion_noise.white_noise_sd`), ``"none"``,
+    or the sds themselves (one number for all channels, or one per channel, or a sequence of those, one per
+    recording).
+    """
+    from mecjax.recording import stale_rows  # noqa: F401  (the stale rows are the motion's)
+
+    from . import motion_noise as mn
+
+    values = mn.source_values(recording, motion.source)
+    n_ch = values.shape[1]
+    if isinstance(motion_noise, str):
+        if motion_noise not in MOTION_NOISE:
+            raise ValueError(f"motion_noise must be one of {MOTION_NOISE} or noise sds, got {motion_noise!r}")
+        if motion_noise == "none":
+            return None
+        fresh = np.ones(recording.n, bool)
+        fresh[motion.stale] = False
+        sd = mn.white_noise_sd(recording.t, values, fresh)
+    else:
+        given = motion_noise
+        if isinstance(given, (list, tuple)) and given and isinstance(given[0], (list, tuple, np.ndarray)):
+            given = given[i]
+        sd = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1), (n_ch,)).copy() if np.size(given) in (
+            1, n_ch) else None
+        if sd is None or np.any(~np.isfinite(sd)) or np.any(sd < 0):
+            raise ValueError(f"motion_noise for recording {i}: expected one non-negative sd or {n_ch} (one per "
+                             f"column of {motion.source!r}), got {motion_noise!r}")
+    if not np.any(sd > 0):
+        return None
+    return sd
+
+
+def _noise_xx(recording, motion, sd, n_draws, keep=None, **kw) -> np.ndarray | None:
+    """The moments ``S_xx`` (q, q) the motion noise adds to the rows ``[W | U | y]`` of :func:`prepare`
+    (``kw``: its options), by perturbation (:func:`identification.motion_noise.perturbation_moments`);
+    ``None`` when they are negligible (below :data:`EIV_NEGLIGIBLE` of every column's energy).
+
+    ``keep``: the grid rows the fit uses (the low-speed rows, chosen on the recorded motion, are left
+    out of every draw alike: the draws are prepared without ``low_speed`` and cut to ``keep``).
+    """
+    from . import motion_noise as mn
+
+    kw = {**kw, "low_speed": 0.0}
+
+    def rows(d):
+        parts = [d.W] + ([] if d.U is None else [d.U]) + [d.y[..., None]]
+        x = np.concatenate(parts, axis=2)
+        return x if keep is None else x[np.isin(d.keep, keep)]
+
+    def rows_of(rec):
+        m = differentiation.wheel_motion(rec, motion.spec, motion.source, stale=motion.stale)
+        return rows(prepare(rec, motion=m, source=motion.source, **kw))
+
+    base = rows(prepare(recording, motion=motion, source=motion.source, **kw))
+    S = mn.perturbation_moments(recording, motion.source, sd, rows_of, base, n_draws)
+    energy = np.sum(base.reshape(-1, base.shape[-1]) ** 2, axis=0)
+    share = np.diag(S)[:-1] / np.where(energy[:-1] > 0, energy[:-1], np.inf)
+    if not np.any(share > EIV_NEGLIGIBLE):
+        return None
+    return S
+
+
+def _report_noise(est, data, sds, motions, n_draws) -> None:
+    """``fit["recordings"][i]["motion_noise"]`` and a warning where the correction is large."""
+    for i, (d, sd, m, rep) in enumerate(zip(data, sds, motions, est.fit["recordings"])):
+        if sd is None:
+            rep["motion_noise"] = {"corrected": False, "note": "no motion noise (estimated or given)"}
+            continue
+        entry = {"source": m.source, "sd": [float(x) for x in sd], "draws": int(n_draws),
+                 "corrected": d.noise_xx is not None}
+        if d.noise_xx is not None:
+            xx = d.noise_xx
+            p = d.W.shape[2]
+            energy = np.sum(d.W.reshape(-1, p) ** 2, axis=0)
+            share = np.diag(xx)[:p] / np.where(energy > 0, energy, np.inf)
+            entry["largest_noise_share"] = float(share.max())
+            if share.max() > EIV_LARGE:
+                est.warnings.append(
+                    f"recording {i}: the {m.source} noise (sd {', '.join(f'{x:.3g}' for x in sd)}) is "
+                    f"{share.max():.0%} of a regressor column's energy: the errors-in-variables correction is "
+                    "first order and may be incomplete (a lower filter cut-off or a less noisy motion group helps)")
+        else:
+            entry["note"] = f"the noise is below {EIV_NEGLIGIBLE:g} of every regressor column's energy: not corrected"
+        rep["motion_noise"] = entry
 
 
 def _check_same_motors(recs) -> None:
@@ -1311,7 +1525,12 @@ def _with_delay_column(data, prepared, d_hat, chosen, est0, recs) -> list:
         col, col_raw = col / (2 * eps), col_raw / (2 * eps)
         U = col[..., None] if d.U is None else np.concatenate([d.U, col[..., None]], axis=2)
         U_raw = col_raw[..., None] if d.U_raw is None else np.concatenate([d.U_raw, col_raw[..., None]], axis=2)
-        out.append(dataclasses.replace(d, U=U, U_raw=U_raw, input_names=tuple(d.input_names) + ("delay",)))
+        noise_xx = d.noise_xx
+        if noise_xx is not None:  # the delay column (the held inputs' change) carries no motion noise
+            j = noise_xx.shape[0] - 1  # before y
+            noise_xx = np.insert(np.insert(noise_xx, j, 0.0, axis=0), j, 0.0, axis=1)
+        out.append(dataclasses.replace(d, U=U, U_raw=U_raw, input_names=tuple(d.input_names) + ("delay",),
+                                       noise_xx=noise_xx))
     return out
 
 
@@ -1379,7 +1598,8 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
             zr = dict(zp_report[i])
             if "residual_ss" in zr:
                 n = max(sum(dd.y.size for dd in data), 1)  # the joint fit's rows
-                zr["residual_rms"] = {m: math.sqrt(v / n) for m, v in zr.pop("residual_ss").items()}
+                # (less the motion noise's expected share where corrected: can be about 0 for a fit to the noise level)
+                zr["residual_rms"] = {m: math.sqrt(max(v, 0.0) / n) for m, v in zr.pop("residual_ss").items()}
             rep["zero_power"] = zr
         if d.info.get("stale_rows") and d.rows_dropped:  # (stale rows in the trimmed ends change nothing)
             est.warnings.append(f"recording {i}: {d.info['stale_rows']} stale rows (motion repeated while the inputs "
