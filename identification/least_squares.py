@@ -30,6 +30,12 @@ the wheel accelerations, that column is left out (it is structure, not
 data) and ``m_pc, I_pc, I_k`` (and ``f``) are reported as determined only
 through ``m_e, I_e`` (and ``m_pc f``).
 
+Errors in the variables. ``W_i`` is built from the measured motion, whose
+noise attenuates ordinary least squares; by default (``motion_noise="auto"``)
+the fit is bias-compensated, ``(A^T A - S_AA) z = A^T b - S_Ab``, with the
+noise moments ``S`` measured by perturbing the recording
+(:mod:`identification.motion_noise`, :func:`compensated_rows`).
+
 Weights: ``weighting="ols"`` (all rows equal), ``"per_recording"`` (two
 stages: an ordinary fit, then each recording weighted by the inverse of its
 residual variance: for logs of different noise levels), or explicit
@@ -598,16 +604,21 @@ def _noise_moments_z(d: RegressionData, used_cols, M, offset, in_names, n_base_x
     return S[:k, :k], S[:k, k], float(S[k, k])
 
 
-def compensated_rows(As, bs, S_AA, S_Ab) -> tuple[np.ndarray, np.ndarray]:
+def compensated_rows(As, bs, S_AA, S_Ab, max_noise_share: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Rows ``(C, c)`` with ``C^T C = As^T As - S_AA`` and ``C^T c = As^T bs - S_Ab`` (bias-compensated
     least squares, :mod:`identification.motion_noise`), so ``||C z - c||^2`` is the corrected criterion
     ``z^T (As^T As - S_AA) z - 2 z^T (As^T bs - S_Ab)`` up to a constant.
 
-    Computed in column-scaled coordinates from the SVD of ``As``; directions in which the correction
-    leaves no positive information are dropped (zero rows: undetermined).
+    Computed in column-scaled coordinates from the SVD ``As = U s V^T``: in the directions of the
+    generalised eigenproblem ``S_AA v = nu As^T As v`` the correction keeps the share ``1 - nu`` of the
+    information. A direction whose information is more than ``max_noise_share`` noise (``nu`` above it:
+    e.g. a column the motion excites less than its noise) is not determined by the data and is
+    dropped (zero rows), like the directions ``As`` itself leaves undetermined; the identity above
+    then holds on the rest.
 
     Args:
         As: (n, k) rows; bs: (n,) targets; S_AA: (k, k) and S_Ab: (k,) the noise moments.
+        max_noise_share: the largest noise share ``nu`` of a direction kept (default 0.5).
 
     Returns:
         ``(C (k, k), c (k,))``.
@@ -616,15 +627,19 @@ def compensated_rows(As, bs, S_AA, S_Ab) -> tuple[np.ndarray, np.ndarray]:
     norms = np.linalg.norm(As, axis=0)
     d_ = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
     _, s, vt = np.linalg.svd(As * d_[None, :], full_matrices=False)
-    H = (vt.T * s**2) @ vt - d_[:, None] * S_AA * d_[None, :]
-    H = 0.5 * (H + H.T)
-    g = d_ * (As.T @ bs - S_Ab)
-    lam, Q = np.linalg.eigh(H)
-    pos = lam > 1e-14 * max(float(lam.max()), 1e-300)
+    ok = s > 1e-12 * max(float(s[0]) if s.size else 0.0, 1e-300)
+    V, s = vt[ok].T, s[ok]  # (k, r), (r,)
+    N = (V.T @ (d_[:, None] * S_AA * d_[None, :]) @ V) / np.outer(s, s)  # the noise share, whitened by As
+    nu, R = np.linalg.eigh(0.5 * (N + N.T))
+    keep = nu <= max_noise_share
+    B = (s[:, None] * R[:, keep]) * np.sqrt(1.0 - nu[keep])[None, :]  # H_c = V B B^T V^T (scaled)
     C = np.zeros((k, k))
     c = np.zeros(k)
-    C[: pos.sum()] = (np.sqrt(lam[pos])[:, None] * Q[:, pos].T) / d_[None, :]
-    c[: pos.sum()] = (Q[:, pos].T @ g) / np.sqrt(lam[pos])
+    m = int(keep.sum())
+    C[:m] = (B.T @ V.T) / d_[None, :]
+    g = V.T @ (d_ * (As.T @ bs - S_Ab))  # (r,) the scaled right-hand side in the basis V
+    if m:  # C^T c = V B c: B c = g (exact when nothing is dropped, else on the kept directions)
+        c[:m] = np.linalg.lstsq(B, g, rcond=None)[0]
     return C, c
 
 
@@ -1304,7 +1319,7 @@ def fit_least_squares(
                                      efficiency=efficiency, keep=data_i.keep)
         return dataclasses.replace(data_i, noise_xx=moments[key])
 
-    def prepared(d, zps, final=False):  # the motion's rows are the same at every delay and zero power: redo the inputs only
+    def prepared(d, zps, final=False):  # the motion's rows are the same at every delay and zero power: redo the inputs
         return [with_noise(i, _with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency), d,
                            zps[i] or "brake", final)
                 for i, (b_, r, m) in enumerate(zip(base, recs, motions))]
@@ -1345,8 +1360,6 @@ def _motion_noise_sd(recording, motion, motion_noise, i):
     or the sds themselves (one number for all channels, or one per channel, or a sequence of those, one per
     recording).
     """
-    from mecjax.recording import stale_rows  # noqa: F401  (the stale rows are the motion's)
-
     from . import motion_noise as mn
 
     values = mn.source_values(recording, motion.source)

@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
-# What is perturbed of each motion source: the recording's group of that name.
+# Noise draws of the perturbation (each a pass of the whole pipeline); the moments' relative
+# sampling error is about sqrt(2 / (draws x independent samples in the band)), ~1 % on 30 s at 5 Hz.
 DEFAULT_DRAWS = 16
 # The noise draws' seed (fixed: a fit is reproducible).
 SEED = 20261217
