@@ -1356,9 +1356,9 @@ MOTION_NOISE = ("auto", "none")
 def _motion_noise_sd(recording, motion, motion_noise, i):
     """The noise sd (k,) of the recording's motion group the regression differentiates, or ``None`` (no correction).
 
-    ``motion_noise``: ``"auto"`` (estimated, :func:`identification.motion_noise.white_noise_sd`), ``"none"``,
-    or the sds themselves (one number for all channels, or one per channel, or a sequence of those, one per
-    recording).
+    ``motion_noise``: ``"auto"`` (estimated, :func:`identification.motion_noise.white_noise_sd`: the
+    model-free level of :mod:`identification.noise_level`), ``"none"``, or the sds themselves (one number
+    for all channels, or one per channel, or a sequence of those, one per recording).
     """
     from . import motion_noise as mn
 

@@ -26,14 +26,13 @@ of the changes ``dx_k`` of the rows ``x = [W | U | y]``
 covariance of the noise already in the rows, so nothing is assumed about
 the pipeline beyond smoothness.
 
-Noise level (:func:`white_noise_sd`): per channel of the motion group, from
-the third divided differences of consecutive fresh (not stale) samples on
-their own, possibly irregular, times: for white noise of sd ``s`` a
-difference with the weights ``c_j`` has the variance ``s^2 sum c_j^2``, while
-a smooth signal contributes about ``x'''/6`` (a unit 1 Hz sine sampled at
-40 Hz reads as noise of sd 6e-4; the competition robot's 0.01 m/s twist
-noise is estimated within about 3 %). The noise is assumed white between samples and
-independent between channels.
+Noise level (:func:`white_noise_sd`): per channel of the motion group, the
+model-free level of :mod:`identification.noise_level` (output error's default
+weights come from the same function) on the fresh (not stale) samples' own,
+possibly irregular, times; the competition robot's 0.01 m/s twist noise is
+estimated within a few per cent. A channel without an established level is
+not corrected. The noise is assumed white between samples and independent
+between channels.
 """
 
 from __future__ import annotations
@@ -48,7 +47,12 @@ SEED = 20261217
 
 
 def white_noise_sd(t, values, fresh=None) -> np.ndarray:
-    """Standard deviation of white noise on sampled channels, from third divided differences.
+    """Standard deviation of white noise on sampled channels, model-free, for the correction.
+
+    The level output error uses too: :func:`identification.noise_level.noise_level` (the noise floor
+    of the channels' divided differences on their own, possibly irregular, times; encoder counts by
+    their quantisation step). A channel whose level it cannot establish (noise-free, not smooth at the
+    sample scale, correlated noise, too few rows: its ``note`` says which) gets 0: no correction there.
 
     Args:
         t: (N,) sample times [s], strictly increasing (irregular allowed).
@@ -57,28 +61,14 @@ def white_noise_sd(t, values, fresh=None) -> np.ndarray:
             previous value and are no measurement.
 
     Returns:
-        (k,) float64 noise sd per channel (the unit of ``values``); zeros
-        when fewer than 4 fresh rows.
+        (k,) float64 noise sd per channel (the unit of ``values``).
     """
+    from .noise_level import noise_level
+
     t = np.asarray(t, dtype=np.float64)
     x = np.asarray(values, dtype=np.float64).reshape(t.shape[0], -1)
-    if fresh is not None:
-        keep = np.asarray(fresh, dtype=bool)
-        t, x = t[keep], x[keep]
-    n = t.shape[0]
-    if n < 4:
-        return np.zeros(x.shape[1])
-    # weights of the divided difference x[t_i, .., t_i+3] = sum_j x_i+j / prod_{l != j} (t_i+j - t_i+l)
-    ts = np.stack([t[j: n - 3 + j] for j in range(4)], axis=1)  # (n-3, 4)
-    c = np.ones_like(ts)
-    for j in range(4):
-        for m in range(4):
-            if m != j:
-                c[:, j] = c[:, j] / (ts[:, j] - ts[:, m])
-    d = np.stack([np.sum(c * np.stack([x[j: n - 3 + j, ch] for j in range(4)], axis=1), axis=1)
-                  for ch in range(x.shape[1])], axis=1)  # (n-3, k)
-    var = np.sum(d * d, axis=0) / np.sum(c * c)
-    return np.sqrt(var)
+    level = noise_level(t, x, valid=None if fresh is None else np.asarray(fresh, dtype=bool))
+    return np.where(level.ok, np.nan_to_num(level.sd), 0.0)
 
 
 def source_values(recording, source: str) -> np.ndarray:
