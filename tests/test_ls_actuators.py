@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from identification import actuation, differentiation, least_squares
+from identification import actuation, differentiation
 from identification.least_squares import centre_held_torques, fit_least_squares
 
 import actuated_logs
@@ -201,7 +201,7 @@ def test_cli_delay_auto_writes_the_delay(tmp_path, duty_log):
     assert main(["identify", str(tmp_path / "duty.npz"), "--delay", "soon", "--out", str(tmp_path / "x")]) == 2
 
 
-def test_as_torque_recording_is_the_motor_model():
+def test_torque_recording_is_the_motor_model():
     import jax
     import jax.numpy as jnp
 
@@ -211,7 +211,9 @@ def test_as_torque_recording_is_the_motor_model():
 
     rec, truth = actuated_logs.log(9, duration=10.0, jitter=0.0, stale=0.0, delay=0.02)
     est = fit_least_squares(rec, delay=0.02)
-    tr = least_squares.as_torque_recording(rec, est)
+    from identification.fitted import fitted_system, torque_recording
+
+    tr = torque_recording(fitted_system(est, rec), rec)
     assert tr.input_kind == "tau" and tr.meta["hold"] == "zoh" and np.array_equal(tr.t, rec.t)
     # the DC motor's torque at the true wheel speeds, with the duty logged 20 ms (= 0.5 sample) earlier
     p = mecjax.RobotParams.competition()
