@@ -44,7 +44,7 @@ import itertools
 import numpy as np
 import scipy.optimize
 
-from . import differentiation, least_squares
+from . import differentiation, regression_data
 from .differentiation import FilterSpec
 
 MISMATCH = 0.25
@@ -170,7 +170,7 @@ def _wheel_and_platform_speeds(recording, spec):
     if speeds is None:
         return None
     w, v_body, keep = speeds
-    v = v_body @ _kinematics_matrix(least_squares._geometry_of(recording)).T
+    v = v_body @ _kinematics_matrix(regression_data.geometry_of(recording)).T
     return w[keep], v[keep]
 
 
@@ -247,9 +247,9 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
     from . import regressor
 
     inputs = recording.tau if recording.tau is not None else recording.current
-    geometry = least_squares._geometry_of(recording)
+    geometry = regression_data.geometry_of(recording)
     if (recording.torque_hold if recording.tau is not None else "zoh") == "zoh":
-        inputs = least_squares.centre_held_torques(inputs)
+        inputs = regression_data.centre_held_torques(inputs)
     rec = recording.replace(**{g: motion_fix.apply(getattr(recording, g)) for g in ("phi", "phi_dot")
                                if getattr(recording, g) is not None})
     motion = differentiation.wheel_motion(rec, spec, "auto")
@@ -262,7 +262,7 @@ def _dynamic_scores(recording, motion_fix: Correction, families, model, spec):
 
     def system(m_fix: Correction):
         if m_fix not in systems:
-            data = least_squares.prepare_arrays(motion.t, np.zeros_like(inputs), m_fix.apply(motion.phi_dot),
+            data = regression_data.prepare_arrays(motion.t, np.zeros_like(inputs), m_fix.apply(motion.phi_dot),
                                                 m_fix.apply(motion.phi_ddot), model, geometry, spec=spec,
                                                 trim=motion.edge)
             systems[m_fix] = (_NonNegative(data.W.reshape(-1, data.W.shape[-1])), data.keep)

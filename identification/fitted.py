@@ -275,12 +275,12 @@ def fitted_system(estimate, recording, *, geometry=None) -> FittedSystem:
     Raises:
         ValueError: a quantity the simulation needs is not determined by the fit (named).
     """
-    from . import least_squares
+    from . import regression_data
     from .base_parameters import base_parameters
     from .validation import _params
 
     extra = estimate.extra or {}
-    g = least_squares._geometry_of(recording, geometry)
+    g = regression_data.geometry_of(recording, geometry)
     params = _params(estimate, g)
     friction, shared, damping = loss_family(estimate)
     losses, coef = fitted_losses(estimate)

@@ -38,13 +38,13 @@ difference between 12 rollers (0.9885) and the ideal wheel."""
 
 
 def _columns(recording, spec):
-    from . import conventions, least_squares
+    from . import conventions, regression_data
 
     speeds = conventions.wheel_and_body_speeds(recording, spec)
     if speeds is None:
         return None
     w, v_body, keep = speeds
-    g = least_squares._geometry_of(recording)
+    g = regression_data.geometry_of(recording)
     rho = g["R"] + g["r"]
     w, v_body = w[keep], v_body[keep]
     x = rho / 4.0 * ((w[:, 1] - w[:, 0]) + (w[:, 2] - w[:, 3]))

@@ -96,331 +96,17 @@ from .base_parameters import (
     BaseParameters,
     base_parameters,
     check_geometry,
-    check_model_geometry,
     physical_estimates,
     resolve_fixed,
     substitution,
 )
 from .differentiation import FilterSpec
 from .result import Estimate, ParameterEstimate
+from . import motion_noise as noise_correction, regression_data
+from .motion_noise import compensated_rows  # noqa: F401 (least squares' public API)
+from .regression_data import RegressionData, centre_held_torques, prepare, prepare_arrays  # noqa: F401 (public API)
 
 WEIGHTINGS = ("ols", "per_recording")
-
-
-@dataclasses.dataclass(frozen=True)
-class RegressionData:
-    """One recording's filtered regression problem.
-
-    Attributes:
-        t: (n,) sample times kept [s].
-        y: (n, 4) filtered target torques [N m].
-        W: (n, 4, p) filtered base regressor.
-        W_raw: (n, 4, p) unfiltered regressor (for the Cramer-Rao bound).
-        y_raw: (n, 4) unfiltered target torques.
-        keep: (n,) indices of the kept samples in the recording.
-        n_total: samples in the recording.
-        spec: the filter.
-        noise_gain: ``sum g^2`` of the filter's impulse response.
-        source: where the motion came from.
-        name: a label for reports.
-        counter_spin_ss: ``sum (n . phi_ddot / 2)^2`` over the kept samples
-            (``n = [1, 1, -1, -1]``): the wheels' counter-spin [rad^2/s^4].
-        motion_ss: ``sum |phi_ddot|^2`` over the kept samples [rad^2/s^4].
-        U: (n, 4, m) filtered input columns: the measured torque is ``y + U p``
-            with ``p`` the free input parameters ``input_names``
-            (:mod:`identification.actuation`; ``None``: none).
-        U_raw: (n, 4, m) the same unfiltered.
-        input_names: the free input parameters (e.g. ``("k_v", "b_emf")``).
-        rows_dropped: regression rows left out as missing (inside gaps left by stale rows).
-        rows_low_speed: regression rows left out as low-speed (:mod:`identification.low_speed`).
-        info: what :func:`prepare` did (input kind, zero power, delay, stale rows), for reports.
-        noise_xx: (q, q) second moments that the measured motion's noise adds to the rows
-            ``x = [W | U | y]`` (``q = p + m + 1``; :mod:`identification.motion_noise`), summed over
-            the kept rows and wheels, for the errors-in-variables correction; ``None``: no correction.
-    """
-
-    t: np.ndarray
-    y: np.ndarray
-    W: np.ndarray
-    W_raw: np.ndarray
-    y_raw: np.ndarray
-    keep: np.ndarray
-    n_total: int
-    spec: FilterSpec
-    noise_gain: float
-    source: str
-    name: str = ""
-    counter_spin_ss: float = 0.0
-    motion_ss: float = 0.0
-    U: np.ndarray | None = None
-    U_raw: np.ndarray | None = None
-    input_names: tuple = ()
-    rows_dropped: int = 0
-    rows_low_speed: int = 0
-    info: dict = dataclasses.field(default_factory=dict)
-    noise_xx: np.ndarray | None = None
-
-
-def _geometry_of(recording, geometry=None) -> dict:
-    g = dict(getattr(recording, "geometry", {}) or {})
-    g.update(geometry or {})
-    return check_geometry(g)
-
-
-def prepare(
-    recording,
-    model: str,
-    *,
-    spec: FilterSpec = FilterSpec(),
-    source: str = "auto",
-    sign: str = "smooth",
-    slope=DEFAULT_SLOPE,
-    geometry: Mapping | None = None,
-    trim: int | None = None,
-    name: str = "",
-    hold: str = "auto",
-    friction: str = "rolling",
-    shared_friction: bool = False,
-    damping: str = "none",
-    delay: float = 0.0,
-    zero_power: str | None = None,
-    efficiency: float | None = None,
-    motion: differentiation.WheelMotion | None = None,
-    low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
-    low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
-) -> RegressionData:
-    """Filter, differentiate and build the regression rows of one recording.
-
-    The motion is differentiated on a uniform grid
-    (:func:`~identification.differentiation.wheel_motion`: the sample times
-    of a uniform recording; irregular ones and stale rows are interpolated
-    onto one, and rows inside stale gaps are left out). Input samples held
-    constant between samples (zero-order hold, what logs record) act on
-    average half a sample later than their time stamp, while the
-    differentiated motion at ``t_k`` sees the inputs on both sides of
-    ``t_k``: with ``hold="zoh"`` the input is therefore taken as its exact
-    average over each grid cell (:func:`identification.actuation.held_average`;
-    on a uniform grid ``(tau_k-1 + tau_k) / 2``, :func:`centre_held_torques`);
-    without it the estimates are biased by one to three standard errors at
-    1 kHz. A current or duty input becomes torques through the motor model
-    (:mod:`identification.actuation`): known constants give the torques,
-    unknown ones give the input columns ``U``.
-
-    Args:
-        recording: a :class:`mecjax.recording.Recording` (uniform or irregular sample times).
-        model: ``"rigid"`` or ``"paper"``.
-        spec: the zero-phase filter (:class:`~identification.differentiation.FilterSpec`).
-        source: motion source for :func:`~identification.differentiation.wheel_motion`.
-        sign, slope: the model's friction sign (a string or a sign law, as in
-            :func:`fit_least_squares`).
-        geometry: overrides of the recording's geometry.
-        trim: samples left out at each end (default: the filter's start-up,
-            :func:`~identification.differentiation.edge_samples`).
-        name: label.
-        hold: ``"auto"`` (the recording's ``meta["hold"]``, zero-order hold when it gives none),
-            ``"zoh"`` or ``"linear"`` (inputs used as sampled, interpolated).
-        delay: input delay [s]: the input acting at ``t`` is the one logged at ``t - delay``.
-        zero_power: ``"brake"`` or ``"coast"`` for a duty input (default: the
-            recording's ``motor["zero_power"]``, else ``"brake"``).
-        efficiency: gearbox efficiency of a current input (default: the sidecar's ``motor["efficiency"]``, else 1).
-        motion: the recording's :class:`~identification.differentiation.WheelMotion`
-            if already computed (with ``spec`` and ``source``).
-        low_speed: rows at which any wheel's (filtered) speed is below this [rad/s],
-            or changes sign, are left out after the filter
-            (:func:`identification.low_speed.low_speed_rows`; 0: none, the option off).
-        low_speed_margin: and every row within this many seconds of one [s].
-    """
-    from . import actuation
-
-    g = _geometry_of(recording, geometry)
-    check_model_geometry(model, g)
-    sign, slope = resolve_sign(sign, slope)
-    if hold == "auto":
-        if recording.input_kind == "tau":
-            hold = recording.torque_hold
-        else:
-            h = (recording.meta or {}).get("hold", "zoh")
-            hold = "linear" if h is None else str(h)
-    if hold not in ("zoh", "linear"):
-        raise ValueError(f"hold must be 'auto', 'zoh' or 'linear', got {hold!r}")
-    delay = float(delay)
-    if not math.isfinite(delay):
-        raise ValueError(f"delay must be a finite number of seconds, got {delay!r}")
-    if zero_power is None:
-        zero_power = (recording.motor or {}).get("zero_power") or "brake"
-    if motion is None:
-        motion = differentiation.wheel_motion(recording, spec, source)
-    act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
-    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
-    if act.kind != "tau" and spec.method != "none":
-        # the motion (hence the back-EMF and the regressor) is filtered before the regression filters every
-        # column once more: filter the drive the same, or the two large, nearly cancelling terms of a DC motor
-        # (k_v u V and b_emf phi_dot) see different filters
-        fs = 1.0 / float(np.mean(np.diff(motion.t)))
-        terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}
-    known, cols = actuation.torque_columns(act, terms)
-    low_speed, low_speed_margin = _low_speed.check(low_speed, low_speed_margin)
-    fs = 1.0 / float(np.mean(np.diff(motion.t)))
-    margin = int(round(low_speed_margin * fs))
-    slow = _low_speed.low_speed_rows(motion.phi_dot, low_speed, margin)
-    data = prepare_arrays(
-        motion.t, known, motion.phi_dot, motion.phi_ddot, model, g,
-        spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
-        source=motion.source, name=name, friction=friction, shared_friction=shared_friction, damping=damping,
-        input_columns=cols if act.names else None, input_names=act.names, missing=motion.missing,
-        exclude=slow,
-    )
-    info = {"input": act.describe(), "hold": hold, "delay": delay,
-            "stale_rows": int(motion.stale.size), "resampled": bool(motion.resampled),
-            "rows_dropped": data.rows_dropped,
-            "low_speed": {"threshold": low_speed, "margin_s": low_speed_margin,
-                          "rows_dropped": data.rows_low_speed, "rows_kept": int(data.keep.size)}}
-    if act.kind == "duty":
-        info["zero_power"] = zero_power
-    return dataclasses.replace(data, info=info)
-
-
-def _with_inputs(data: RegressionData, recording, motion, model, spec, delay, zero_power, efficiency) -> RegressionData:
-    """``data`` (from :func:`prepare` with ``motion``) with its input rows redone for another delay and zero power."""
-    from . import actuation
-
-    delay = float(delay)
-    hold = data.info["hold"]
-    act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
-    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
-    fs = 1.0 / float(np.mean(np.diff(motion.t)))
-    if act.kind != "tau" and spec.method != "none":  # as in prepare
-        terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}
-    known, cols = actuation.torque_columns(act, terms)
-    y_raw = regressor.target(model, known)
-    U_raw = (np.stack([regressor.target(model, cols[..., j]) for j in range(cols.shape[2])], axis=-1)
-             if act.names else None)
-    if spec.method != "none":
-        y = differentiation.lowpass(y_raw, fs, spec)
-        U = None if U_raw is None else differentiation.lowpass(U_raw, fs, spec)
-    else:
-        y, U = y_raw, U_raw
-    k = data.keep
-    info = {**data.info, "delay": delay}
-    if act.kind == "duty":
-        info["zero_power"] = zero_power
-    return dataclasses.replace(data, y=y[k], y_raw=y_raw[k], U=None if U is None else U[k],
-                               U_raw=None if U_raw is None else U_raw[k], input_names=act.names if U is not None else (),
-                               info=info)
-
-
-def centre_held_torques(tau) -> np.ndarray:
-    """Zero-order-hold torque samples (N, 4) re-centred on the sample times [N m].
-
-    Sample ``k`` was applied over ``[t_k, t_k+1)``; the motion's derivative at
-    ``t_k`` sees ``tau_k-1`` before and ``tau_k`` after, so the torque that
-    matches it is their mean. The first row is kept as it is (it falls in the
-    trimmed filter start-up).
-
-    Args:
-        tau: (N, 4) wheel torque samples [N m], held constant over each sample interval.
-
-    Returns:
-        (N, 4) float64 torques [N m]: row 0 unchanged, row ``k >= 1`` is
-        ``(tau_{k-1} + tau_k) / 2``.
-    """
-    tau = np.asarray(tau, dtype=np.float64)
-    out = tau.copy()
-    out[1:] = 0.5 * (tau[1:] + tau[:-1])
-    return out
-
-
-def prepare_arrays(
-    t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
-    slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
-    shared_friction: bool = False, damping: str = "none", input_columns=None, input_names=(), missing=None,
-    exclude=None,
-) -> RegressionData:
-    """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
-
-    Args:
-        t: (N,) [s]; tau: (N, 4) [N m]; phi_dot: (N, 4) [rad/s]; phi_ddot: (N, 4) [rad/s^2].
-        model, geometry, sign, slope: as in :func:`prepare`.
-        spec: filter applied in parallel to torques and regressor (default: none).
-        trim: samples left out at each end.
-        friction, shared_friction: the friction family
-            (:func:`identification.regressor.friction_names`): its columns follow
-            the base parameters' in ``W``.
-        damping: ``"none"`` or ``"body"`` (:data:`identification.regressor.DAMPINGS`):
-            the body-frame damping's columns (:func:`identification.regressor.damping_columns`)
-            follow the friction family's.
-        input_columns: (N, 4, m) input columns (the torque is ``tau + input_columns @ p``
-            for the free input parameters ``p`` named ``input_names``), or ``None``.
-        input_names: their names.
-        missing: (N,) bool rows to leave out of the regression (inside stale gaps), or ``None``.
-        exclude: (N,) bool further rows to leave out, counted apart (``rows_low_speed``): the
-            low-speed rows of :func:`identification.low_speed.low_speed_rows`, or ``None``.
-    """
-    t = np.asarray(t, dtype=np.float64)
-    tau = np.asarray(tau, dtype=np.float64)
-    n = t.shape[0]
-    if tau.shape != (n, 4):
-        raise ValueError(f"tau must have shape ({n}, 4) [N m], got {tau.shape}")
-    for label, a in (("phi_dot", phi_dot), ("phi_ddot", phi_ddot)):
-        if np.shape(a) != (n, 4):
-            raise ValueError(f"{label} must have shape ({n}, 4), got {np.shape(a)}")
-    g = check_geometry(geometry)
-    trim = int(trim)
-    if trim < 0:
-        raise ValueError(f"trim must be a non-negative number of samples, got {trim}")
-    if 2 * trim >= n - 1:
-        raise ValueError(
-            f"the recording {name!r} is too short ({n} samples) for the filter's start-up ({trim} samples at each end); "
-            "use a higher cut-off or a longer recording"
-        )
-    W_raw = regressor.base_regressor(model, g, phi_dot, phi_ddot, sign=sign, slope=slope)
-    if friction != "rolling":
-        W_raw = np.concatenate([W_raw, regressor.friction_columns(model, phi_dot, friction, shared=shared_friction,
-                                                                  sign=sign, slope=slope)], axis=2)
-    if damping != "none":
-        W_raw = np.concatenate([W_raw, regressor.damping_columns(g, phi_dot, damping)], axis=2)
-    y_raw = regressor.target(model, tau)
-    U_raw = None
-    if input_columns is not None:
-        cols = np.asarray(input_columns, dtype=np.float64)
-        if cols.shape != (n, 4, len(input_names)):
-            raise ValueError(f"input_columns must have shape ({n}, 4, {len(input_names)}), got {cols.shape}")
-        U_raw = np.stack([regressor.target(model, cols[..., j]) for j in range(cols.shape[2])], axis=-1)
-    if spec.method != "none":
-        fs = 1.0 / float(np.mean(np.diff(t)))
-        W = differentiation.lowpass(W_raw, fs, spec)
-        y = differentiation.lowpass(y_raw, fs, spec)
-        U = None if U_raw is None else differentiation.lowpass(U_raw, fs, spec)
-        gain = differentiation.noise_gain(spec, fs)
-    else:
-        W, y, U, gain = W_raw, y_raw, U_raw, 1.0
-    keep = np.arange(trim, n - trim)
-    dropped = 0
-    if missing is not None:
-        missing = np.asarray(missing, dtype=bool)
-        dropped = int(np.sum(missing[keep]))
-        keep = keep[~missing[keep]]
-    slow = 0
-    if exclude is not None:
-        exclude = np.asarray(exclude, dtype=bool)
-        if exclude.shape != (n,):
-            raise ValueError(f"exclude must have shape ({n},), got {exclude.shape}")
-        slow = int(np.sum(exclude[keep]))
-        if slow and slow == keep.size and np.any(np.abs(W_raw) > 0):  # (no motion at all: _check_excitation says so)
-            raise ValueError(
-                f"the recording {name or 'given'!r}: every one of its {keep.size} rows is a low-speed row (some wheel "
-                "slower than low_speed or reversing), so none is left to fit: lower low_speed (--low-speed), "
-                "e.g. to 0")
-        if slow == keep.size:  # no motion at all: keep the rows, _check_excitation says what is wrong
-            slow = 0
-        else:
-            keep = keep[~exclude[keep]]
-    acc = np.asarray(phi_ddot, dtype=np.float64)[keep]
-    spin = float(np.sum((acc @ np.array([1.0, 1.0, -1.0, -1.0]) / 2.0) ** 2))
-    return RegressionData(t[keep], y[keep], W[keep], W_raw[keep], y_raw[keep], keep, n, spec, gain, source, name,
-                          spin, float(np.sum(acc**2)), None if U is None else U[keep],
-                          None if U_raw is None else U_raw[keep], tuple(input_names) if U is not None else (),
-                          dropped, slow)
 
 
 def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
@@ -441,23 +127,6 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
         return typ_x[n if n in typ_x else "b" if n.startswith("b") else "tau_c"]
 
     return np.array([typical(n) for n in names])
-
-
-def _grid_dt(data: RegressionData) -> float:
-    """The sample interval of the (uniform) grid the rows were taken from [s], also when rows were left out."""
-    if data.t.shape[0] < 2 or data.keep[-1] == data.keep[0]:
-        return 1.0
-    return float((data.t[-1] - data.t[0]) / (data.keep[-1] - data.keep[0]))
-
-
-def _filter_transpose(A_trim, data: RegressionData) -> np.ndarray:
-    """``F^T A`` for the trimmed rows ``A`` (n, 4, k): zero-pad to the full record and filter."""
-    if data.spec.method == "none":
-        return A_trim
-    full = np.zeros((data.n_total,) + A_trim.shape[1:])
-    full[data.keep] = A_trim
-    fs = 1.0 / _grid_dt(data) if data.t.shape[0] > 1 else 1.0
-    return differentiation.lowpass(full, fs, data.spec)
 
 
 # Below this fraction of counter-spin (the part of phi_ddot along n = [1, 1, -1, -1]) the paper
@@ -581,68 +250,6 @@ def _block_scores(a, r, t, block_s, keep=None, shift=None) -> list:
     return out
 
 
-def _noise_moments_z(d: RegressionData, used_cols, M, offset, in_names, n_base_x, k):
-    """The noise moments of one recording's rows ``x = [W | U | y]`` (``d.noise_xx``) mapped to the
-    regression's ``[A | b]``: ``(S_AA (k, k), S_Ab (k,), S_bb)``.
-
-    ``A = [(W diag(used_cols)) M | -U]`` (the input columns in the order ``in_names``) and
-    ``b = y - W diag(used_cols) offset``, a linear map ``[A | b] = x L``, so ``S = L^T S_xx L``.
-    """
-    p = M.shape[0]
-    m = 0 if d.U is None else d.U.shape[2]
-    q = p + m + 1
-    if d.noise_xx.shape != (q, q):
-        raise ValueError(f"prepared data {d.name!r}: noise_xx has shape {d.noise_xx.shape}, the rows [W | U | y] "
-                         f"need ({q}, {q})")
-    L = np.zeros((q, k + 1))
-    L[:p, :n_base_x] = used_cols[:, None] * M
-    L[:p, k] = -used_cols * offset
-    for j, name in enumerate(d.input_names):
-        L[p + j, in_names.index(name) + n_base_x] = -1.0
-    L[q - 1, k] = 1.0
-    S = L.T @ d.noise_xx @ L
-    return S[:k, :k], S[:k, k], float(S[k, k])
-
-
-def compensated_rows(As, bs, S_AA, S_Ab, max_noise_share: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """Rows ``(C, c)`` with ``C^T C = As^T As - S_AA`` and ``C^T c = As^T bs - S_Ab`` (bias-compensated
-    least squares, :mod:`identification.motion_noise`), so ``||C z - c||^2`` is the corrected criterion
-    ``z^T (As^T As - S_AA) z - 2 z^T (As^T bs - S_Ab)`` up to a constant.
-
-    Computed in column-scaled coordinates from the SVD ``As = U s V^T``: in the directions of the
-    generalised eigenproblem ``S_AA v = nu As^T As v`` the correction keeps the share ``1 - nu`` of the
-    information. A direction whose information is more than ``max_noise_share`` noise (``nu`` above it:
-    e.g. a column the motion excites less than its noise) is not determined by the data and is
-    dropped (zero rows), like the directions ``As`` itself leaves undetermined; the identity above
-    then holds on the rest.
-
-    Args:
-        As: (n, k) rows; bs: (n,) targets; S_AA: (k, k) and S_Ab: (k,) the noise moments.
-        max_noise_share: the largest noise share ``nu`` of a direction kept (default 0.5).
-
-    Returns:
-        ``(C (k, k), c (k,))``.
-    """
-    k = As.shape[1]
-    norms = np.linalg.norm(As, axis=0)
-    d_ = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
-    _, s, vt = np.linalg.svd(As * d_[None, :], full_matrices=False)
-    ok = s > 1e-12 * max(float(s[0]) if s.size else 0.0, 1e-300)
-    V, s = vt[ok].T, s[ok]  # (k, r), (r,)
-    N = (V.T @ (d_[:, None] * S_AA * d_[None, :]) @ V) / np.outer(s, s)  # the noise share, whitened by As
-    nu, R = np.linalg.eigh(0.5 * (N + N.T))
-    keep = nu <= max_noise_share
-    B = (s[:, None] * R[:, keep]) * np.sqrt(1.0 - nu[keep])[None, :]  # H_c = V B B^T V^T (scaled)
-    C = np.zeros((k, k))
-    c = np.zeros(k)
-    m = int(keep.sum())
-    C[:m] = (B.T @ V.T) / d_[None, :]
-    g = V.T @ (d_ * (As.T @ bs - S_Ab))  # (r,) the scaled right-hand side in the basis V
-    if m:  # C^T c = V B c: B c = g (exact when nothing is dropped, else on the kept directions)
-        c[:m] = np.linalg.lstsq(B, g, rcond=None)[0]
-    return C, c
-
-
 def _covariance_kind(covariance, n_blocks) -> str:
     if covariance not in COVARIANCES:
         raise ValueError(f"covariance must be one of {COVARIANCES}, got {covariance!r}")
@@ -657,7 +264,7 @@ def _decorrelation_step(d: RegressionData) -> int:
     """Samples between (nearly) independent filtered residuals: ``1 / (2 f_c)``, 1 without a filter."""
     if d.spec.method == "none" or d.t.shape[0] < 2:
         return 1
-    fs = 1.0 / _grid_dt(d)
+    fs = 1.0 / regression_data.grid_dt(d)
     return max(1, int(round(fs / (2.0 * d.spec.cutoff_hz))))
 
 
@@ -769,7 +376,7 @@ def _fit_core(
         recs = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
         if not recs:
             raise ValueError("give at least one recording")
-        geoms = [_geometry_of(r, geometry) for r in recs]
+        geoms = [regression_data.geometry_of(r, geometry) for r in recs]
         g = geoms[0]
         for i, gi in enumerate(geoms[1:], start=1):
             for k in g:
@@ -886,8 +493,8 @@ def _fit_core(
     lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
     lower[[j for j, n in enumerate(z_names) if n == "delay"]] = -np.inf
     # errors in the variables (identification.motion_noise): the moments the motion noise adds to [A | b]
-    eiv = [None if d.noise_xx is None else _noise_moments_z(d, used_cols, M, offset, in_names, n_base_x, k)
-           for d in data]
+    eiv = [None if d.noise_xx is None
+           else noise_correction.noise_moments_z(d, used_cols, M, offset, in_names, n_base_x, k) for d in data]
     has_eiv = any(e is not None for e in eiv)
 
     def eiv_sums(w):
@@ -941,7 +548,7 @@ def _fit_core(
     P, _ = uncertainty.information_pinv(rows_used, cond=cond)  # (A^T A - S_AA)^+ with the correction
     meat = np.zeros((k, k))
     for wi, a, di in zip(w, A, data):
-        fa = _filter_transpose(a, di).reshape(-1, k)
+        fa = regression_data.filter_transpose(a, di).reshape(-1, k)
         meat += wi * (fa.T @ fa)
     cov_white = sigma2 * (P @ meat @ P)
     # cluster-robust sandwich over time blocks (the residuals' correlation within a block is kept)
@@ -1247,7 +854,8 @@ def fit_least_squares(
             A^T b - S_Ab`` with the noise moments ``S`` measured by ``noise_draws`` perturbations of the
             recorded motion through the whole pipeline (the delay profile and the zero-power choice
             use the same corrected residual; nothing is done where the noise is below
-            :data:`EIV_NEGLIGIBLE` of every column's energy); ``"none"``: ordinary least squares; or
+            :data:`identification.motion_noise.EIV_NEGLIGIBLE` of every column's energy); ``"none"``:
+            ordinary least squares; or
             the sds themselves (one number, one per column of the motion group in its units, or a
             sequence of those, one per recording). Reported in ``fit["recordings"][i]["motion_noise"]``.
         noise_draws: perturbations for ``motion_noise`` (default
@@ -1256,9 +864,7 @@ def fit_least_squares(
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
     """
-    from . import motion_noise as _mn
-
-    noise_draws = _mn.DEFAULT_DRAWS if noise_draws is None else int(noise_draws)
+    noise_draws = noise_correction.DEFAULT_DRAWS if noise_draws is None else int(noise_draws)
     if noise_draws < 1:
         raise ValueError(f"noise_draws must be a positive number of perturbations, got {noise_draws!r}")
     common = dict(model=model, fixed=fixed, spec=spec, sign=sign, slope=slope, weighting=weighting,
@@ -1275,7 +881,7 @@ def fit_least_squares(
     recs = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
     if not recs:
         raise ValueError("give at least one recording")
-    geoms = [_geometry_of(r, geometry) for r in recs]
+    geoms = [regression_data.geometry_of(r, geometry) for r in recs]
     g = geoms[0]
     for i, gi in enumerate(geoms[1:], start=1):
         for key in g:
@@ -1297,7 +903,7 @@ def fit_least_squares(
         raise ValueError(f"delay_bounds must be (low, high) seconds with low < high, got {delay_bounds!r}")
     motions = [differentiation.wheel_motion(r, spec, source) for r in recs]
     zp = _zero_power_choices(recs, zero_power)
-    sds = [_motion_noise_sd(r, m, motion_noise, i) for i, (r, m) in enumerate(zip(recs, motions))]
+    sds = [noise_correction.motion_noise_sd(r, m, motion_noise, i) for i, (r, m) in enumerate(zip(recs, motions))]
     moments = {}
 
     base = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
@@ -1313,14 +919,14 @@ def fit_least_squares(
             return data_i
         key = (i, zp_i, d if (final and zp_i == "coast") else None)
         if key not in moments:
-            moments[key] = _noise_xx(recs[i], motions[i], sds[i], noise_draws, model=model, spec=spec, sign=sign,
-                                     slope=slope, geometry=geometry, hold=hold, friction=friction,
-                                     shared_friction=shared_friction, damping=damping, delay=d, zero_power=zp_i,
-                                     efficiency=efficiency, keep=data_i.keep)
+            moments[key] = noise_correction.noise_xx(
+                recs[i], motions[i], sds[i], noise_draws, model=model, spec=spec, sign=sign, slope=slope,
+                geometry=geometry, hold=hold, friction=friction, shared_friction=shared_friction, damping=damping,
+                delay=d, zero_power=zp_i, efficiency=efficiency, keep=data_i.keep)
         return dataclasses.replace(data_i, noise_xx=moments[key])
 
     def prepared(d, zps, final=False):  # the motion's rows are the same at every delay and zero power: redo the inputs
-        return [with_noise(i, _with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency), d,
+        return [with_noise(i, regression_data.with_inputs(b_, r, m, model, spec, d, zps[i] or "brake", efficiency), d,
                            zps[i] or "brake", final)
                 for i, (b_, r, m) in enumerate(zip(base, recs, motions))]
 
@@ -1341,103 +947,8 @@ def fit_least_squares(
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
     est = _fit_core(None, data=data_f, geometry=g, **common)
     est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
-    _report_noise(est, data_f, sds, motions, noise_draws)
+    noise_correction.report_noise(est, data_f, sds, motions, noise_draws)
     return est
-
-
-# Below this share of the noise in every regressor column's energy the errors-in-variables correction is
-# left out (its effect on the estimates is of that order: far below their standard errors).
-EIV_NEGLIGIBLE = 1e-6
-# Above this share in some column the first-order correction may be incomplete: a warning says so.
-EIV_LARGE = 0.3
-MOTION_NOISE = ("auto", "none")
-
-
-def _motion_noise_sd(recording, motion, motion_noise, i):
-    """The noise sd (k,) of the recording's motion group the regression differentiates, or ``None`` (no correction).
-
-    ``motion_noise``: ``"auto"`` (estimated, :func:`identification.motion_noise.white_noise_sd`: the
-    model-free level of :mod:`identification.noise_level`), ``"none"``, or the sds themselves (one number
-    for all channels, or one per channel, or a sequence of those, one per recording).
-    """
-    from . import motion_noise as mn
-
-    values = mn.source_values(recording, motion.source)
-    n_ch = values.shape[1]
-    if isinstance(motion_noise, str):
-        if motion_noise not in MOTION_NOISE:
-            raise ValueError(f"motion_noise must be one of {MOTION_NOISE} or noise sds, got {motion_noise!r}")
-        if motion_noise == "none":
-            return None
-        fresh = np.ones(recording.n, bool)
-        fresh[motion.stale] = False
-        sd = mn.white_noise_sd(recording.t, values, fresh)
-    else:
-        given = motion_noise
-        if isinstance(given, (list, tuple)) and given and isinstance(given[0], (list, tuple, np.ndarray)):
-            given = given[i]
-        sd = np.broadcast_to(np.asarray(given, dtype=np.float64).reshape(-1), (n_ch,)).copy() if np.size(given) in (
-            1, n_ch) else None
-        if sd is None or np.any(~np.isfinite(sd)) or np.any(sd < 0):
-            raise ValueError(f"motion_noise for recording {i}: expected one non-negative sd or {n_ch} (one per "
-                             f"column of {motion.source!r}), got {motion_noise!r}")
-    if not np.any(sd > 0):
-        return None
-    return sd
-
-
-def _noise_xx(recording, motion, sd, n_draws, keep=None, **kw) -> np.ndarray | None:
-    """The moments ``S_xx`` (q, q) the motion noise adds to the rows ``[W | U | y]`` of :func:`prepare`
-    (``kw``: its options), by perturbation (:func:`identification.motion_noise.perturbation_moments`);
-    ``None`` when they are negligible (below :data:`EIV_NEGLIGIBLE` of every column's energy).
-
-    ``keep``: the grid rows the fit uses (the low-speed rows, chosen on the recorded motion, are left
-    out of every draw alike: the draws are prepared without ``low_speed`` and cut to ``keep``).
-    """
-    from . import motion_noise as mn
-
-    kw = {**kw, "low_speed": 0.0}
-
-    def rows(d):
-        parts = [d.W] + ([] if d.U is None else [d.U]) + [d.y[..., None]]
-        x = np.concatenate(parts, axis=2)
-        return x if keep is None else x[np.isin(d.keep, keep)]
-
-    def rows_of(rec):
-        m = differentiation.wheel_motion(rec, motion.spec, motion.source, stale=motion.stale)
-        return rows(prepare(rec, motion=m, source=motion.source, **kw))
-
-    base = rows(prepare(recording, motion=motion, source=motion.source, **kw))
-    S = mn.perturbation_moments(recording, motion.source, sd, rows_of, base, n_draws)
-    energy = np.sum(base.reshape(-1, base.shape[-1]) ** 2, axis=0)
-    share = np.diag(S)[:-1] / np.where(energy[:-1] > 0, energy[:-1], np.inf)
-    if not np.any(share > EIV_NEGLIGIBLE):
-        return None
-    return S
-
-
-def _report_noise(est, data, sds, motions, n_draws) -> None:
-    """``fit["recordings"][i]["motion_noise"]`` and a warning where the correction is large."""
-    for i, (d, sd, m, rep) in enumerate(zip(data, sds, motions, est.fit["recordings"])):
-        if sd is None:
-            rep["motion_noise"] = {"corrected": False, "note": "no motion noise (estimated or given)"}
-            continue
-        entry = {"source": m.source, "sd": [float(x) for x in sd], "draws": int(n_draws),
-                 "corrected": d.noise_xx is not None}
-        if d.noise_xx is not None:
-            xx = d.noise_xx
-            p = d.W.shape[2]
-            energy = np.sum(d.W.reshape(-1, p) ** 2, axis=0)
-            share = np.diag(xx)[:p] / np.where(energy > 0, energy, np.inf)
-            entry["largest_noise_share"] = float(share.max())
-            if share.max() > EIV_LARGE:
-                est.warnings.append(
-                    f"recording {i}: the {m.source} noise (sd {', '.join(f'{x:.3g}' for x in sd)}) is "
-                    f"{share.max():.0%} of a regressor column's energy: the errors-in-variables correction is "
-                    "first order and may be incomplete (a lower filter cut-off or a less noisy motion group helps)")
-        else:
-            entry["note"] = f"the noise is below {EIV_NEGLIGIBLE:g} of every regressor column's energy: not corrected"
-        rep["motion_noise"] = entry
 
 
 def _check_same_motors(recs) -> None:
@@ -1525,7 +1036,7 @@ def _with_delay_column(data, prepared, d_hat, chosen, est0, recs) -> list:
     held inputs' cell averages are piecewise linear in the delay.
     """
     p = {n: float(v) for n, v in zip(est0.extra["free"], est0.extra["z"])}
-    h = min(_grid_dt(d) for d in data) if data else 1e-3
+    h = min(regression_data.grid_dt(d) for d in data) if data else 1e-3
     eps = 0.5 * h
     plus, minus = prepared(d_hat + eps, chosen), prepared(d_hat - eps, chosen)
     out = []
