@@ -110,8 +110,10 @@ class Driven(controls.AbstractFeedback):
 
     Attributes:
         actuator: the :class:`AbstractActuator`.
-        control: a function of time ``u(t)`` or a feedback control ``u(t, state)`` (its output
-            is the actuator's input).
+        control: a function of time ``u(t)``, a feedback control ``u(t, state)`` (its output
+            is the actuator's input), or :class:`~mecjax.controls.Samples` of the input, one row per
+            integration step, held over the step by :func:`mecjax.rollout` (the actuator still
+            at the stage times).
     """
 
     actuator: AbstractActuator
@@ -119,6 +121,11 @@ class Driven(controls.AbstractFeedback):
 
     def __call__(self, t, state):
         """The actuator's torque for the control's output at ``(t, state)``."""
+        if isinstance(self.control, controls.Samples):
+            raise TypeError(
+                "an actuator driven by controls.Samples is held per integration step by mecjax.rollout "
+                "(pass it to rollout directly); it has no value at a time alone"
+            )
         if isinstance(self.control, controls.AbstractFeedback):
             u = self.control(t, state)
         elif callable(self.control):
@@ -133,7 +140,8 @@ def drive(actuator: AbstractActuator, control) -> Driven:
 
     Args:
         actuator: :class:`Torque`, :class:`Current`, :class:`DCMotor` or your own.
-        control: a function of time, a feedback control, or a constant (4,) input.
+        control: a function of time, a feedback control, a constant (4,) input, or
+            :class:`~mecjax.controls.Samples` (one input row per integration step, held over it).
 
     Returns:
         A :class:`Driven` feedback control, evaluated at the integrator's stage times.

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import controls, integrators, kinematics
+from . import actuators, controls, integrators, kinematics
 from ._components import unstack
 from .friction import DEFAULT_SLOPE
 from .friction import resolve as resolve_sign
@@ -48,6 +48,9 @@ class _System(NamedTuple):
     feedback: Callable | None = None
     """``feedback(t, pose, phi, phi_dot) -> tau``, component-first, for a closed loop: then
     ``vdot`` is called with ``tau=None`` at the stages where the policy is evaluated."""
+    actuator: Callable | None = None
+    """``actuator(u, phi_dot) -> tau``, component-first: the per-step samples' input ``u`` (held
+    over the step) through an actuator evaluated at each stage's wheel speeds."""
 
     def qdot(self, q, v):
         v_body = kinematics.body_velocity(self.coefficients.k, self.coefficients.k_beta, v, self.coefficients.k_y)
@@ -62,6 +65,8 @@ class _System(NamedTuple):
     def vdot(self, t, q, v, tau):
         if tau is None:
             tau = self.feedback(t, q[0], q[-1], v)
+        elif self.actuator is not None:
+            tau = self.actuator(tau, v)
         return self.wheel_acceleration(self.coefficients, v, tau, self.sign, self.slope)
 
 
@@ -97,15 +102,15 @@ def _join(batch, other, what):
     return batch or other
 
 
-def _check_array_input(torques, hold, batch):
+def _check_array_input(torques, hold, batch, name="torques", unit=" [N m]"):
     shape = np.shape(torques)
     if len(shape) < 2 or shape[-1] != 4 or (len(shape) > 2 and tuple(shape[:-2]) != batch):
         expected = "(N, 4)" + (f" or {batch + ('N', 4)} (one history per robot)".replace("'", "") if batch else "")
-        raise ValueError(f"torques must have shape {expected} [N m], got {shape}")
+        raise ValueError(f"{name} must have shape {expected}{unit}, got {shape}")
     need = 2 if hold == "linear" else 1
     if shape[-2] < need:
-        raise ValueError(f"torques needs at least {need} row(s) for hold={hold!r}, got {shape[-2]}")
-    _check_finite_array(torques, "torques", ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), inner_axes=1)
+        raise ValueError(f"{name} needs at least {need} row(s) for hold={hold!r}, got {shape[-2]}")
+    _check_finite_array(torques, name, ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), inner_axes=1)
 
 
 _STATE_COLUMNS = {"pose": ("x", "y", "beta"), "phi": ("phi1", "phi2", "phi3", "phi4"),
@@ -357,8 +362,13 @@ def rollout(
             :class:`~mecjax.controls.Feedback` of ``u(t, state, params)``),
             evaluated for each robot at the integrator's stage times
             (``at="stages"``: RK4 stays fourth order) or once per step and
-            held (``at="step"``: first order). For a function or a policy
-            ``n_steps`` is required. A control's arrays are traced: new values
+            held (``at="step"``: first order); or an actuator driven by held
+            samples, ``actuators.drive(actuator, controls.Samples(u, hold))``:
+            the input ``u`` (``(N, 4)``, one row per step, in the actuator's
+            units) held over each step like torque samples, the actuator (e.g.
+            a DC motor's back-EMF) evaluated at the stage times' wheel speeds,
+            so an input switching on a step boundary switches exactly there.
+            For a function or a policy ``n_steps`` is required. A control's arrays are traced: new values
             of the same shapes never recompile; a new function or class
             compiles once.
         dt: step [s].
@@ -447,6 +457,9 @@ def rollout(
     params, dt, t0, slope = _strong((params, dt, t0, slope), dtype)
     if isinstance(torques, controls.Samples):
         torques, hold = torques.values, torques.hold
+    if isinstance(torques, actuators.Driven) and isinstance(torques.control, controls.Samples):
+        return _rollout_driven(params, state0, torques, dt, t0, n_steps, model, integrator, sign, slope,
+                               checkpoint_every, save_every, batch, batch_tile, dtype)
     if isinstance(torques, controls.AbstractFeedback):
         if n_steps is None or int(n_steps) != n_steps or n_steps < 1:
             raise ValueError("n_steps (a positive integer) is required for a feedback control")
@@ -494,6 +507,38 @@ def rollout(
         params, state0, jnp.asarray(torques), dt, t0, model, integrator, hold, sign, slope, checkpoint_every,
         save_every, batch, _check_batch_tile(batch_tile),
     )
+
+
+def _rollout_driven(params, state0, driven, dt, t0, n_steps, model, integrator, sign, slope, checkpoint_every,
+                    save_every, batch, batch_tile, dtype):
+    """:func:`rollout` of an actuator driven by samples (``actuators.drive(actuator, controls.Samples(u))``)."""
+    values, hold = driven.control.values, driven.control.hold
+    _check_array_input(values, hold, batch, "the actuator's input samples (controls.Samples.values)", "")
+    n = np.shape(values)[-2] - (1 if hold == "linear" else 0)
+    if n_steps is not None and n_steps != n:
+        raise ValueError(f"n_steps = {n_steps!r}, but the actuator's {np.shape(values)[-2]} input samples with "
+                         f"hold={hold!r} drive {n} steps (leave n_steps out)")
+    _check_save_every(save_every, n)
+    dynamic, static = controls.split(driven.actuator)
+    return _rollout_driven_samples(
+        params, state0, jnp.asarray(values, dtype), dt, t0, _strong(dynamic, dtype), static, model, integrator, hold,
+        sign, slope, checkpoint_every, save_every, batch, _check_batch_tile(batch_tile),
+    )
+
+
+def _component_first_actuator(actuator, batch):
+    """``actuator.torque(u, phi_dot)`` of one robot on component-first ``(4, *batch)`` arrays
+    (``u`` may have size-1 batch axes: samples shared by the batch)."""
+    if not batch:
+        return lambda u, phi_dot: jnp.asarray(actuator.torque(u, phi_dot), phi_dot.dtype)
+    size = math.prod(batch)
+
+    def f(u, phi_dot):
+        u = jnp.broadcast_to(u, phi_dot.shape).reshape((4, size))
+        out = jax.vmap(actuator.torque, in_axes=-1, out_axes=-1)(u, phi_dot.reshape((4, size)))
+        return jnp.asarray(out, phi_dot.dtype).reshape((4,) + batch)
+
+    return f
 
 
 def _float_dtype(state0):
@@ -613,7 +658,7 @@ def _step_time(t0, dt, k):
 
 
 def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every,
-               batch, batch_tile, torque_fn=None, torque_fn_shared=False, policy=None):
+               batch, batch_tile, torque_fn=None, torque_fn_shared=False, policy=None, actuator=None):
     module = MODULES[model]
     # Parameters shared by the batch are broadcast to it before the coefficients are formed:
     # with scalar coefficients XLA built a slower loop (rigid model, 30 robots: 8x the time).
@@ -651,8 +696,9 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
         coefficients, state, inputs = robots
         feedback = None if policy is None else (_component_first_policy(policy, local_batch),
                                                getattr(policy, "at", "stages"))
+        stage_actuator = None if actuator is None else _component_first_actuator(actuator, local_batch)
         pose, phi, phi_dot = _run(coefficients, state, dt, t0, n, inputs, input_at, module.wheel_acceleration, method,
-                                  sign, slope, checkpoint_every, save_every, torque_fn, feedback)
+                                  sign, slope, checkpoint_every, save_every, torque_fn, feedback, stage_actuator)
         v_body = kinematics.body_velocity(coefficients.k, coefficients.k_beta, jnp.moveaxis(phi_dot, 1, 0), coefficients.k_y)
         return tuple(_batch_last_to_first(x, local_batch) for x in (pose, phi, phi_dot, jnp.moveaxis(v_body, 0, 1)))
 
@@ -668,7 +714,7 @@ def _integrate(params, state0, dt, t0, n, inputs, input_at, model, method, sign,
 
 
 def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, method, sign, slope,
-         checkpoint_every, save_every, torque_fn=None, feedback=None):
+         checkpoint_every, save_every, torque_fn=None, feedback=None, actuator=None):
     """The scan over time, component-first: returns ``pose, phi, phi_dot`` as ``(n // save_every + 1, k, *batch)``.
 
     Inputs are either per-step samples ``inputs`` read by ``input_at(t, dt, u_k, c)``,
@@ -680,6 +726,8 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
     torque history once per robot and stage, 5x the cost of the step).
     Or ``feedback = (f, at)``, ``f(t, pose, phi, phi_dot)`` component-first,
     evaluated at the stage times (``at="stages"``) or at each step's start.
+    With ``actuator(u, phi_dot)`` (component-first) the samples' value is an
+    actuator's input, turned into torques at each stage's wheel speeds.
     """
     integrator = integrators.get(method)
     # A one-stage method evaluates the rotation once a step anyway: it takes it from beta.
@@ -687,7 +735,7 @@ def _run(coefficients, state0, dt, t0, n, inputs, input_at, wheel_acceleration, 
     # sin/cos at every stage.
     carry_rotation = integrator.stages > 1
     policy, feedback_at = (None, None) if feedback is None else feedback
-    system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation, policy)
+    system = _System(coefficients, wheel_acceleration, sign, slope, carry_rotation, policy, actuator)
     pose0, phi0, phi_dot0 = state0
     nodes = integrator.nodes
 
@@ -787,25 +835,41 @@ _STATIC = ("model", "method", "sign", "checkpoint_every", "save_every", "batch",
 @functools.partial(jax.jit, static_argnames=_STATIC + ("hold",))
 def _rollout_samples(params, state0, torques, dt, t0, model, method, hold, sign, slope, checkpoint_every, save_every,
                      batch, batch_tile):
-    torques = _component_first(torques, batch, n_lead=1) if torques.ndim == 2 else jnp.moveaxis(
-        torques, (-2, -1), (0, 1))
+    n, inputs, input_at = _held_samples(torques, hold, batch)
+    return _integrate(
+        params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every, batch,
+        batch_tile,
+    )
+
+
+def _held_samples(values, hold, batch):
+    """``(n, inputs, input_at)``: the samples ``(N, 4)`` or ``(*batch, N, 4)`` as per-step inputs of the
+    loop (component-first) and the hold's value ``input_at(t, dt, u_k, c)`` at the stage ``t + c dt``."""
+    values = _component_first(values, batch, n_lead=1) if values.ndim == 2 else jnp.moveaxis(
+        values, (-2, -1), (0, 1))
     if hold == "zoh":
-        inputs = torques
+        inputs = values
 
         def input_at(t, dt, u_k, c):
             return u_k
 
     else:
-        inputs = (torques[:-1], torques[1:])
+        inputs = (values[:-1], values[1:])
 
         def input_at(t, dt, u_k, c):
             a, b = u_k
             return a + c * (b - a)
 
-    n = torques.shape[0] - (1 if hold == "linear" else 0)
+    return values.shape[0] - (1 if hold == "linear" else 0), inputs, input_at
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC + ("hold", "actuator_static"))
+def _rollout_driven_samples(params, state0, values, dt, t0, actuator_dynamic, actuator_static, model, method, hold,
+                            sign, slope, checkpoint_every, save_every, batch, batch_tile):
+    n, inputs, input_at = _held_samples(values, hold, batch)
     return _integrate(
         params, state0, dt, t0, n, inputs, input_at, model, method, sign, slope, checkpoint_every, save_every, batch,
-        batch_tile,
+        batch_tile, actuator=controls.join(actuator_dynamic, actuator_static),
     )
 
 

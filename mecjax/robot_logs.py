@@ -16,9 +16,9 @@ which lie on that grid:
   ``voltage`` [V]); the driver holds it until the next row (``hold="zoh"``)
   or ramps to it (``"linear"``), and the actuator sees it ``delay`` seconds
   late: ``u(t) = u_k`` for ``t_k + delay <= t < t_k+1 + delay``, and the first
-  row's input before that (:class:`HeldInput`). The actuator
-  (:mod:`mecjax.actuators`) turns it into the wheel torque at the
-  integrator's stage times, with the DC motor's back-EMF in the loop;
+  row's input before that. The actuator (:mod:`mecjax.actuators`) turns it
+  into the wheel torque at the integrator's stage times, with the DC motor's
+  back-EMF in the loop;
 - the commanded inputs follow the scenario's design: the design torques
   ``tau_d(t_k)``, the currents ``tau_d / (G k_t)``, or the duties ``(tau_d R_a
   / (G k_t) + G k_e phi_dot_ref) / V``, with ``phi_dot_ref`` the wheel speeds of
@@ -33,9 +33,17 @@ noise uses ``make_rng(seed)`` as before; the jitter and the stale rows draw
 from their own children of ``numpy.random.SeedSequence(seed)`` (spawn keys
 16 and 17), so changing one never changes another.
 
-RK4 with a held input: a step in which the held input switches sees the
-new value at the stages after the switch, so the switch is resolved to
-a fraction of the step ``h`` (an effective timing error below ``h``).
+The held input switches exactly at ``t_k + delay``: with ``hold="zoh"`` the
+delay must be a whole number of integration steps (checked), so every switch
+lies on a step boundary, and the input is given to the rollout one value per
+step (:func:`step_inputs`, ``actuators.drive(actuator, controls.Samples(...))``),
+held over the step as the rollout holds torque samples, while the actuator's
+torque (the back-EMF through ``phi_dot``) is evaluated at RK4's stage times.
+(Evaluating a step function of time at the stage times instead, as
+:class:`HeldInput` would, lets the last stage of the step that ends at a
+switch see the new value: the input then acts ``h / 6`` early.) A linear
+hold and a design function (``"linear"``, ``"function"``) are continuous and
+are evaluated at the stage times, with any delay.
 """
 
 from __future__ import annotations
@@ -60,7 +68,7 @@ LOG_HOLDS = ("zoh", "linear", "function")
 # noise's channels are its first children, 0..7).
 STREAMS = {"jitter": 16, "stale": 17}
 
-__all__ = ["INPUTS", "LOG_HOLDS", "STREAMS", "random_stream", "HeldInput", "DelayedInput", "log_times",
+__all__ = ["INPUTS", "LOG_HOLDS", "STREAMS", "random_stream", "HeldInput", "DelayedInput", "log_times", "step_inputs",
            "design_inputs", "actuator_for", "mark_stale", "simulate_log"]
 
 
@@ -136,6 +144,10 @@ class HeldInput(controls.AbstractTimeControl):
     ``u(t) = values[k]`` for ``times[k] + delay <= t < times[k+1] + delay`` (``hold="zoh"``),
     or interpolated linearly between the samples (``"linear"``); before the first
     sample (plus delay) the first sample's value, after the last the last's.
+    A pure function of time: at RK4's stage times a zero-order hold switches
+    ``h / 6`` early at a step boundary (the step's last stage sees the next
+    value), so :func:`simulate_log` holds a ``"zoh"`` input per step instead
+    (:func:`step_inputs`) and uses this class for ``"linear"``.
 
     Attributes:
         times: (N,) increasing sample times [s].
@@ -175,6 +187,33 @@ class DelayedInput(controls.AbstractTimeControl):
     def __call__(self, t):
         """The delayed, scaled input (4,) at time ``t`` [s]."""
         return self.scale * self.control(jnp.maximum(t - self.delay, self.t0))
+
+
+def step_inputs(times, values, delay: float, n_steps: int, step: float) -> np.ndarray:
+    """The held, delayed input of each integration step ``[j h, (j + 1) h)``, ``j = 0..n_steps-1``.
+
+    Step ``j`` gets the row ``k`` whose interval ``[t_k + delay, t_k+1 + delay)``
+    holds the step's midpoint ``(j + 1/2) h`` (the first row's before
+    ``t_0 + delay``, the last row's after its time). When the sample times and
+    the delay are whole numbers of steps (as :func:`simulate_log` makes and
+    checks them) the rows' intervals are unions of whole steps, so the input
+    switches exactly at ``t_k + delay``; the midpoint keeps half a step from
+    either end, so no rounding of the times can move a switch.
+
+    Args:
+        times: (N,) increasing sample times [s].
+        values: (N, k) the rows' inputs.
+        delay: input delay [s], ``>= 0``.
+        n_steps: number of integration steps.
+        step: integration step ``h`` [s].
+
+    Returns:
+        (n_steps, k) inputs, one row per step (for ``controls.Samples``, hold ``"zoh"``).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    mid = (np.arange(n_steps) + 0.5) * step - delay
+    row = np.clip(np.searchsorted(times, mid, side="right") - 1, 0, times.size - 1)
+    return np.asarray(values)[row]
 
 
 def _check_motor(motor):
@@ -309,7 +348,7 @@ def simulate_log(
         stops: ``(start, end)`` intervals [s] in which the commanded input is
             exactly zero (rows with ``start <= t_k < end``): the motors brake or
             coast (``zero_power``) instead of following the design. Held inputs only.
-        delay: input delay [s], ``>= 0``.
+        delay: input delay [s], ``>= 0``; with ``hold="zoh"`` a whole number of integration steps.
         hold: ``"zoh"`` (default), ``"linear"``, or ``"function"`` (the design
             function itself, delayed: torque and current only).
         record: motion groups, some of ``phi, phi_dot, pose, twist, yaw_rate``.
@@ -345,6 +384,8 @@ def simulate_log(
         raise ValueError(f"noise must be a SensorNoise or None, got {type(noise).__name__}")
     h = 1.0 / integration_rate
     n = _steps_per(duration, h, f"the duration {duration:g} s")
+    if hold == "zoh" and delay:
+        _steps_per(delay, h, f"the input delay {delay:g} s of a held input (hold 'zoh')")
     idx = log_times(n, rate, h, jitter, random_stream(seed, "jitter"))
     if idx.size < 2:
         raise ValueError(f"the log has {idx.size} sample in {duration:g} s at {rate:g} Hz; it needs at least 2")
@@ -373,6 +414,8 @@ def simulate_log(
     if hold == "function":
         scale = 1.0 if input_kind == "tau" else 1.0 / (motor.gear_ratio * motor.k_t)
         command = DelayedInput(design, jnp.asarray(delay, dtype), jnp.asarray(0.0, dtype), jnp.asarray(scale, dtype))
+    elif hold == "zoh":
+        command = controls.Samples(jnp.asarray(step_inputs(t_log, u, delay, n, h), dtype))
     else:
         command = HeldInput(jnp.asarray(t_log, dtype), jnp.asarray(u, dtype), jnp.asarray(delay, dtype), hold)
     actuator = actuator_for(input_kind, motor, voltage, zero_power)
