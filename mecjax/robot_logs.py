@@ -385,7 +385,7 @@ def simulate_log(
     h = 1.0 / integration_rate
     n = _steps_per(duration, h, f"the duration {duration:g} s")
     if hold == "zoh" and delay:
-        _steps_per(delay, h, f"the input delay {delay:g} s of a held input (hold 'zoh')")
+        _steps_per(delay, h, "the input delay of a zero-order-held input (hold 'zoh')")
     idx = log_times(n, rate, h, jitter, random_stream(seed, "jitter"))
     if idx.size < 2:
         raise ValueError(f"the log has {idx.size} sample in {duration:g} s at {rate:g} Hz; it needs at least 2")

@@ -69,7 +69,7 @@ def test_step_inputs_and_the_checks():
     rows = robot_logs.step_inputs([0.0, 0.003, 0.007], np.array([[1.0], [2.0], [3.0]]), 0.002, 12, H)
     assert rows[:, 0].tolist() == [1, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3]
     p = mecjax.RobotParams.paper()
-    with pytest.raises(ValueError, match=r"input delay 0.0205 s of a held input .* whole number of integration"):
+    with pytest.raises(ValueError, match=r"delay of a zero-order-held input .*\(0.0205 s\) must be a whole number"):
         robot_logs.simulate_log(p, lambda t: jnp.zeros(4), mecjax.State.zeros(), 0.1, delay=0.0205)
     driven = actuators.drive(actuators.Torque(), controls.Samples(jnp.zeros((10, 4))))
     with pytest.raises(ValueError, match="drive 10 steps"):
