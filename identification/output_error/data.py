@@ -25,7 +25,8 @@ GEOMETRY = ("R", "r", "s_x", "s_y", "g", "lateral_gain")
 # Default noise levels [SI] when neither the caller nor the recording's meta
 # gives one (the fit itself does not need them; the covariance is rescaled by
 # the a-posteriori variance factor anyway).
-_DEFAULT_SD = {"phi": 2 * math.pi / 4096 / math.sqrt(12.0), "phi_dot": 1e-2, "pose": (1e-3, 1e-3, 1e-3)}
+_DEFAULT_SD = {"phi": 2 * math.pi / 4096 / math.sqrt(12.0), "phi_dot": 1e-2, "pose": (1e-3, 1e-3, 1e-3),
+               "twist": (1e-2, 1e-2, 1e-2), "yaw_rate": 1e-2}
 
 
 # Segment length of the automatic multiple shooting (segments=None) [s].
@@ -78,8 +79,10 @@ def parse_noise(items) -> dict:
     Args:
         items: strings ``GROUP=SD`` or ``GROUP=SD1,SD2,...`` with ``GROUP`` one of
             ``phi`` (4 wheels) [rad], ``phi_dot`` (4) [rad/s], ``pose`` (``x, y,
-            beta``: 3) [m, m, rad]; one number applies to the whole group. E.g.
-            ``["pose=0.005,0.005,0.01", "phi=4e-4"]``.
+            beta``: 3) [m, m, rad], ``twist`` (odometry's body-frame ``v_x, v_y,
+            beta_dot``: 3) [m/s, m/s, rad/s], ``yaw_rate`` (a gyro: 1) [rad/s]; one
+            number applies to the whole group. E.g.
+            ``["pose=0.005,0.005,0.01", "twist=0.02,0.02,0.05", "phi=4e-4"]``.
 
     Returns:
         dict group -> float or tuple of floats, e.g. ``{"pose": (0.005, 0.005, 0.01), "phi": 0.0004}``.
@@ -124,7 +127,8 @@ def _noise_sd(rec, weights, i) -> dict:
 
 # Channel names of the motion groups, for the notes of the noise levels.
 _CHANNELS = {"phi": ("wheel 1", "wheel 2", "wheel 3", "wheel 4"),
-             "phi_dot": ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), "pose": ("x", "y", "beta")}
+             "phi_dot": ("wheel 1", "wheel 2", "wheel 3", "wheel 4"), "pose": ("x", "y", "beta"),
+             "twist": ("v_x", "v_y", "beta_dot"), "yaw_rate": ("yaw rate",)}
 
 
 def _noise_levels(rec, weights, i):
@@ -132,7 +136,8 @@ def _noise_levels(rec, weights, i):
     came from and how.
 
     Per group, the first of: the caller's ``weights`` (source ``"given"``), the recording's
-    ``meta["noise"]`` (``"sidecar"``: ``encoder_counts``, ``phi_sd``, ``speed_sd``, ``pose_sd``),
+    ``meta["noise"]`` (``"sidecar"``: ``encoder_counts``, ``phi_sd``, ``speed_sd``, ``pose_sd``,
+    ``twist_sd``, ``yaw_rate_sd``: what :func:`mecjax.sensors.apply_noise` and ``mecjax simulate`` write),
     the model-free estimate from the group's own samples (``"data"``,
     :func:`identification.noise_level.recording_noise`), else :data:`_DEFAULT_SD`
     (``"default"``; a group whose estimate failed for some channels only takes the default for
@@ -146,6 +151,9 @@ def _noise_levels(rec, weights, i):
     sd["phi_dot"] = noise.get("speed_sd")
     pose_sd = noise.get("pose_sd")
     sd["pose"] = tuple(pose_sd) if pose_sd is not None and np.any(np.asarray(pose_sd) > 0) else None
+    twist_sd = noise.get("twist_sd")
+    sd["twist"] = tuple(twist_sd) if twist_sd is not None and np.any(np.asarray(twist_sd) > 0) else None
+    sd["yaw_rate"] = noise.get("yaw_rate_sd")
     for k in sd:
         if sd[k] is not None and np.all(np.asarray(sd[k]) == 0):
             sd[k] = None
@@ -204,12 +212,13 @@ def _noise_from_residuals(residuals, recs) -> list:
     """Per recording, the noise sd of its ``"default"`` groups from the residuals at an optimum.
 
     Args:
-        residuals: per recording, the weighted residuals (K, Ls, 11) at the start.
+        residuals: per recording, the weighted residuals (K, Ls, 15) at the start.
         recs: the prepared recordings (:class:`_Rec`) the residuals belong to.
 
     Returns:
         per recording a dict group -> sd: one number for ``phi`` [rad] and ``phi_dot``
-        [rad/s] (pooled over the wheels), three for ``pose`` [m, m, rad]; a group whose
+        [rad/s] (pooled over the wheels) and ``yaw_rate`` [rad/s], three for ``pose``
+        [m, m, rad] and ``twist`` [m/s, m/s, rad/s] (per channel); a group whose
         residuals are all zero keeps its default.
     """
     out = []
@@ -221,7 +230,7 @@ def _noise_from_residuals(residuals, recs) -> list:
                 continue
             e = np.where(w > 0, res[..., sl] / np.where(w > 0, w, 1.0), 0.0).reshape(-1, w.shape[-1])
             m = (w > 0).reshape(-1, w.shape[-1])
-            if name == "pose":
+            if name in ("pose", "twist"):
                 rms = np.sqrt(np.sum(e**2, axis=0) / np.maximum(np.sum(m, axis=0), 1))
                 sd = tuple(float(x) for x in rms) if np.all(rms > 0) and np.all(np.isfinite(rms)) else None
             else:
@@ -282,8 +291,8 @@ class _Rec(NamedTuple):
     """One recording, cut into K equal segments of Ls samples (padded, weight 0)."""
 
     tau: np.ndarray  # (K, Ls, 4)
-    y: np.ndarray  # (K, Ls, 11)
-    w: np.ndarray  # (K, Ls, 11)
+    y: np.ndarray  # (K, Ls, 15)
+    w: np.ndarray  # (K, Ls, 15)
     S0: np.ndarray  # (K, ns)
     free_state: np.ndarray  # (ns,) bool
     wc: np.ndarray  # (ns,) continuity weights
@@ -340,8 +349,9 @@ def _input_hold(rec) -> str:
 def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold="zoh") -> _Rec:
     dt = _sample_steps(rec, i)
     geometry = _geometry(rec, i)
-    if not rec.groups:
-        raise ValueError(f"recording {i}: needs at least one motion group (phi, phi_dot or pose)")
+    if not set(rec.motion_groups) - {"yaw_rate"}:
+        raise ValueError(f"recording {i}: needs at least one motion group that determines the motion (phi, phi_dot, "
+                         "pose or twist; yaw_rate alone gives the heading rate only)")
     N = rec.n
     if segments is None:  # automatic: one segment per AUTO_SEGMENT_S of recording
         K = max(1, int(round((rec.t[-1] - rec.t[0]) / AUTO_SEGMENT_S)))
@@ -358,7 +368,9 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
     y = np.zeros((total, _N_OUT))
     w = np.zeros((total, _N_OUT))
     pose = rec.unwrapped_pose()
-    for name, arr in (("phi", rec.phi), ("phi_dot", rec.phi_dot), ("pose", pose)):
+    yaw = None if rec.yaw_rate is None else np.asarray(rec.yaw_rate, np.float64)[:, None]
+    for name, arr in (("phi", rec.phi), ("phi_dot", rec.phi_dot), ("pose", pose), ("twist", rec.twist),
+                      ("yaw_rate", yaw)):
         if arr is not None:
             y[:N, _GROUPS[name]] = arr
             w[:N, _GROUPS[name]] = 1.0 / sd[name]
@@ -410,7 +422,7 @@ def _prepare(rec, i, model, segments, weights, ref_params, torque_sd=None, hold=
 
 def _check_motion(recs_in):
     for i, rec in enumerate(recs_in):
-        arrays = [a for a in (rec.phi, rec.phi_dot, rec.pose) if a is not None]
+        arrays = [a for a in (rec.phi, rec.phi_dot, rec.pose, rec.twist, rec.yaw_rate) if a is not None]
         moving = any(np.any(np.abs(np.asarray(a) - np.asarray(a)[0]) > 0) for a in arrays)
         if not moving and not np.any(np.asarray(rec.inputs) != 0):
             raise ValueError(

@@ -65,7 +65,7 @@ def _directions(p, S, model):
 
 
 def _tangents(theta_free, S, model, fn):
-    """``fn(theta, S) = (residuals (K, Ls, 11), end states (K, ns))`` and their
+    """``fn(theta, S) = (residuals (K, Ls, 15), end states (K, ns))`` and their
     derivatives along :func:`_directions` (tangent axis last).
 
     Returns:
@@ -90,7 +90,7 @@ def _blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method
     """Per-segment normal-equation blocks by forward mode.
 
     Returns ``A`` (K, P, P), ``g`` (K, P), ``cost`` (K,), ``end`` (K, ns),
-    ``J_end`` (K, ns, P) and the residuals (K, Ls, 11), with ``P = p + ns`` the
+    ``J_end`` (K, ns, P) and the residuals (K, Ls, 15), with ``P = p + ns`` the
     (free physical, state) variables.
     """
     def f(th, s):
@@ -134,6 +134,6 @@ def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model,
 
 @_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
 def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator=None):
-    """Weighted residuals (K, Ls, 11), end states (K, ns) and cost (K,) of all segments."""
+    """Weighted residuals (K, Ls, 15), end states (K, ns) and cost (K,) of all segments."""
     r, end = _segments(theta_free, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)
     return r, end, 0.5 * jnp.sum(r**2, axis=(1, 2))

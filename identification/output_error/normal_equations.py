@@ -58,7 +58,7 @@ class _Eval(NamedTuple):
     cost: float
     A: np.ndarray | None
     g: np.ndarray | None
-    residuals: list  # per recording, the weighted residuals (K, Ls, 11)
+    residuals: list  # per recording, the weighted residuals (K, Ls, 15)
     scores: np.ndarray | None = None  # (segments, n_var) each segment's gradient J_k^T r_k (continuity included)
 
 

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mecjax import kinematics
 from mecjax.core import step as one_step
 from mecjax.fixed_step import rollout
 from mecjax.params import RobotParams, check_model
@@ -78,8 +79,18 @@ def _simulate_micro(params, state0, act, micro, *, model, method, sign, slope) -
                    jnp.concatenate([state0.pose[None], pose]))
 
 
+def _outputs(params, phi, phi_dot, pose):
+    """The output channels (n, 15) of simulated states (:data:`.states._GROUPS`): ``phi`` (n, 4) [rad],
+    ``phi_dot`` (n, 4) [rad/s], ``pose`` (n, 3) [m, m, rad], the body-frame ``twist`` ``[v_x, v_y, beta_dot]``
+    (n, 3) [m/s, m/s, rad/s] of the wheel speeds (:func:`mecjax.kinematics.forward`, eqs. (2.16)-(2.18): what
+    odometry reports, and what :func:`mecjax.simulate_log` records) and the ``yaw_rate`` ``beta_dot`` (n, 1)
+    [rad/s] (a gyro)."""
+    twist = kinematics.forward(params, phi_dot)
+    return jnp.concatenate([phi, phi_dot, pose, twist, twist[:, 2:3]], axis=1)
+
+
 def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh", actuator=None):
-    """Weighted residuals (Ls, 11) of one segment and its end state (native); ``dt``: the step [s],
+    """Weighted residuals (Ls, 15) of one segment and its end state (native); ``dt``: the step [s],
     one number or (Ls,) per step (:func:`_simulate`). With ``actuator`` ``(kind, zero_power)``, ``tau`` is
     ``(micro, (Mm, cm))``: the segment's sub-steps (:class:`.inputs.Micro`, one segment's arrays) and the
     map of the input parameters ``k = Mm exp(z) + cm`` (:mod:`.inputs`); ``dt`` is unused."""
@@ -88,20 +99,20 @@ def _segment(z, s, tau, y, w, geometry, dt, slope, model, method, sign, lin, hol
     if actuator is None:
         traj = _simulate(params, state0, tau, dt, model=model, method=method, hold=hold, sign=sign, slope=slope)
         last = -1
-        pred = jnp.concatenate([traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1]], axis=1)
+        pred = _outputs(params, traj.phi[:-1], traj.phi_dot[:-1], traj.pose[:-1])
     else:
         micro, (Mm, cm) = tau
         act = _inputs.actuator(actuator[0], actuator[1], Mm @ jnp.exp(z) + cm)
         traj = _simulate_micro(params, state0, act, micro, model=model, method=method, sign=sign, slope=slope)
         out, last = micro[3], micro[4]
-        pred = jnp.concatenate([traj.phi[out], traj.phi_dot[out], traj.pose[out]], axis=1)
+        pred = _outputs(params, traj.phi[out], traj.phi_dot[out], traj.pose[out])
     r = (pred - y) * w
     end = _native_from(params, model, traj.phi[last], traj.phi_dot[last], traj.pose[last])
     return r, end
 
 
 def _segments(z, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold="zoh", actuator=None):
-    """Weighted residuals (K, Ls, 11) and end states (K, ns) of a recording's K segments.
+    """Weighted residuals (K, Ls, 15) and end states (K, ns) of a recording's K segments.
 
     ``jax.vmap`` of :func:`_segment` over the segments. (The natively batched
     :func:`mecjax.rollout`, with the segments as its batch, gives the same
@@ -140,8 +151,9 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
             (:mod:`identification.output_error.inputs`); default: the sidecar's.
 
     Returns:
-        dict ``phi`` (N, 4), ``phi_dot`` (N, 4), ``pose`` (N, 3) of the simulation
-        at the recording's sample times.
+        dict ``phi`` (N, 4) [rad], ``phi_dot`` (N, 4) [rad/s], ``pose`` (N, 3) [m, m, rad], ``twist``
+        (N, 3) [m/s, m/s, rad/s] (body frame) and ``yaw_rate`` (N,) [rad/s] of the simulation at the
+        recording's sample times.
 
     Raises:
         ValueError: a current or duty recording whose motor model needs an input parameter that neither
@@ -160,7 +172,7 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
         tau = recording.tau if hold == "linear" else recording.tau[:-1]  # N samples -> N states either way
         traj = _simulate(params, state0, jnp.asarray(tau), dt, model=model, method=method, hold=hold, sign=sign,
                          slope=slope)
-        return {"phi": np.asarray(traj.phi), "phi_dot": np.asarray(traj.phi_dot), "pose": np.asarray(traj.pose)}
+        return _as_groups(params, traj.phi, traj.phi_dot, traj.pose)
     given = {k: getattr(v, "value", v) for k, v in (motor or {}).items() if v is not None}
     constants = {**(recording.motor or {}), **{k: v for k, v in given.items() if k in actuation.MOTOR_CONSTANTS
                                                or k == "zero_power"}}
@@ -183,5 +195,15 @@ def simulate_outputs(params: RobotParams, recording, *, model="rigid", method="r
     traj = jax.jit(_simulate_micro, static_argnames=("model", "method", "sign"))(
         params, state0, act_obj, one, model=model, method=method, sign=sign, slope=slope)
     out = np.asarray(micro.out[0])
-    return {"phi": np.asarray(traj.phi)[out], "phi_dot": np.asarray(traj.phi_dot)[out],
-            "pose": np.asarray(traj.pose)[out]}
+    return _as_groups(params, np.asarray(traj.phi)[out], np.asarray(traj.phi_dot)[out], np.asarray(traj.pose)[out])
+
+
+def _as_groups(params, phi, phi_dot, pose) -> dict:
+    """The motion groups (N, c) of simulated states as NumPy arrays: ``phi``, ``phi_dot``, ``pose``, ``twist``
+    (N, 3), ``yaw_rate`` (N,) (:func:`_outputs`)."""
+    from .states import _GROUPS
+
+    y = np.asarray(_outputs(params, jnp.asarray(phi), jnp.asarray(phi_dot), jnp.asarray(pose)))
+    out = {k: y[:, sl] for k, sl in _GROUPS.items()}
+    out["yaw_rate"] = out["yaw_rate"][:, 0]
+    return out

@@ -2,7 +2,9 @@
 
 A segment's initial state is ``[phi (4), v, pose (3)]`` with ``v`` the body
 velocity (3, rigid model) or the wheel speeds (4, paper model); the outputs
-are ``phi (4), phi_dot (4), pose (3)`` in this order (:data:`_GROUPS`).
+are ``phi (4), phi_dot (4), pose (3)``, the body-frame ``twist`` (3: ``v_x, v_y,
+beta_dot``, what odometry logs) and the gyro's ``yaw_rate`` (1), in this order
+(:data:`_GROUPS`).
 """
 
 from __future__ import annotations
@@ -12,11 +14,12 @@ import numpy as np
 
 from mecjax import kinematics
 
-# Output channels, in this order: phi (4), phi_dot (4), pose (3).
-_GROUPS = {"phi": slice(0, 4), "phi_dot": slice(4, 8), "pose": slice(8, 11)}
+# Output channels, in this order: phi (4), phi_dot (4), pose (3), twist (3: v_x, v_y, beta_dot), yaw_rate (1).
+_GROUPS = {"phi": slice(0, 4), "phi_dot": slice(4, 8), "pose": slice(8, 11), "twist": slice(11, 14),
+           "yaw_rate": slice(14, 15)}
 
 
-_N_OUT = 11
+_N_OUT = 15
 
 
 def _n_state(model: str) -> int:
