@@ -102,3 +102,37 @@ def test_parse_noise_takes_twist_and_yaw_rate():
     assert parse_noise(["twist=0.02,0.02,0.05", "yaw_rate=0.003"]) == {"twist": (0.02, 0.02, 0.05), "yaw_rate": 0.003}
     with pytest.raises(ValueError, match="yaw_rate takes 1 or 1"):
         parse_noise(["yaw_rate=0.1,0.2"])
+
+
+def test_current_noise_counts_as_the_torque_noise_it_drives():
+    """A current log with its current noise ``sd_i`` (sidecar) gives the covariance of the torque log
+    ``tau = k_i i`` with torque noise ``k_i sd_i``: the same sandwich, the one through the actuator's sub-steps
+    (current path), the other through the sample steps (torque path, an independent code path). On a uniform
+    1 kHz log the sub-steps are the sample steps."""
+    n, dt = 241, 1e-3
+    t = np.arange(n) * dt
+    i = 6.0 * _duties(t, seed=3)
+    k_i = float(MOTOR.gear_ratio * MOTOR.k_t)
+    sd_i = 0.05
+    state = mecjax.State(jnp.array([0.1, -0.2, 0.3]), jnp.zeros(4), jnp.zeros(4))
+    traj = mecjax.rollout(P, state, jnp.asarray(k_i * i[:-1]), dt, model="rigid")
+    pose, phi_dot = np.asarray(traj.pose), np.asarray(traj.phi_dot)
+    groups = dict(pose=pose, twist=_hand_twist(phi_dot), geometry=GEOMETRY)
+    cur = Recording(t, current=i, meta={"hold": "zoh", "noise": {"current_sd": sd_i}}, motor=MOTOR.to_sidecar(),
+                    **groups)
+    tau = Recording(t, tau=k_i * i, meta={"hold": "zoh", "noise": {"torque_sd_total": k_i * sd_i}}, **groups)
+    kw = dict(segments=1, init={"m_pc": float(P.m_pc), "I_pc": float(P.I_pc), "I_k": float(P.I_k), "f": float(P.f)},
+              weights={"pose": (1e-4, 1e-4, 1e-4), "twist": (1e-3, 1e-3, 1e-3)}, fixed={"m_pc": float(P.m_pc)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = fit_output_error(cur, **kw), fit_output_error(tau, **kw)
+    assert a.extra["covariance"].startswith("sandwich") and b.extra["covariance"].startswith("sandwich")
+    ca, cb = a.extra["cov_log"], b.extra["cov_log"]
+    np.testing.assert_allclose(ca, cb, rtol=1e-5, atol=1e-9 * np.max(np.abs(cb)))
+    # and the input noise counts: without it, the covariance is the variance factor's (here far smaller)
+    quiet = cur.replace(meta={"hold": "zoh"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c = fit_output_error(quiet, **kw)
+    assert not c.extra["covariance"].startswith("sandwich")
+    assert np.trace(c.extra["cov_log"]) < 1e-2 * np.trace(ca)

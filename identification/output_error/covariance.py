@@ -79,7 +79,7 @@ def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
         Bm = _torque_information(z, S_fit, recs, layout, opts, coords)
         full = A_pinv + A_pinv @ Bm @ A_pinv
         cov_model = proj @ (0.5 * (full[:p, :p] + full[:p, :p].T)) @ proj.T
-        kind = "sandwich (sensor noise + torque noise as process noise)"
+        kind = "sandwich (sensor noise + input noise as process noise)"
     else:
         cov_model = sigma2 * crb
         kind = "Gauss-Newton, scaled by the a-posteriori variance factor"

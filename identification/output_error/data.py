@@ -305,6 +305,8 @@ class _Rec(NamedTuple):
     noise_info: dict | None = None  # per motion group, how a data estimate was found / why it fell back
     actuator: tuple | None = None  # (kind, zero_power) when simulated through sub-steps (tau is then (Micro, motor
     # map), see .inputs); None: the torques above, on the sample steps dt
+    input_noise: tuple | None = None  # with actuator: (Sources, direction) of the input noise (see .inputs.setup);
+    # torque_var is then the variance of one input sample's channel (torque, current) or of the supply voltage
 
 
 def _segment_steps(d, K, Ls) -> np.ndarray:

@@ -115,7 +115,12 @@ def fit_output_error(
             with it known, the covariance is the sandwich
             ``A^-1 (A + sigma_tau^2 G G^T) A^-1`` (``A = J^T J``,
             ``G = J^T dr/dtau``); unknown, it is ``A^-1`` times the
-            a-posteriori variance factor.
+            a-posteriori variance factor. A current or duty recording's input noise
+            counts the same way, through its actuator (``G = J^T dr/du`` of the
+            recorded input ``u``): the sidecar's ``meta["noise"]["current_sd"]`` [A]
+            (``mecjax simulate --current-noise``), or ``voltage_sd`` [V] of the supply
+            voltage reading (``--voltage-noise``; one reading for all wheels: the
+            applied voltages move by ``duty * dV`` together).
         friction: the friction law, as least squares' (``"rolling"``, ``"coulomb"``,
             ``"coulomb-viscous"``): the Coulomb moments ``tau_c,i`` [N m] replace ``N f``
             in the simulated robot (``f`` is then reported as the equivalent

@@ -155,7 +155,29 @@ class Micro(NamedTuple):
     end: np.ndarray
 
 
-def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", h_max: float = MAX_SUBSTEP) -> Micro:
+class Sources(NamedTuple):
+    """Which input samples each sub-step's input comes from (:func:`micro_grid`, ``sources=True``): the input at a
+    sub-step's start is ``(1 - wa) u[ia] + wa u[ia + 1]`` and at its end ``(1 - wb) u[ib] + wb u[ib + 1]``
+    (``w = 0`` for a held input; padding steps point at the last sample, weight 0). All (K, Lm)."""
+
+    ia: np.ndarray
+    wa: np.ndarray
+    ib: np.ndarray
+    wb: np.ndarray
+
+
+def _position(t, s, N, hold):
+    """``(i, w)``: the sample index and the weight of the next sample at the (delay-shifted) times ``s``:
+    the held sample (``w = 0``) or the interpolation between samples ``i`` and ``i + 1`` (as ``np.interp``)."""
+    if hold == "zoh":
+        return np.clip(np.searchsorted(t, s, side="right") - 1, 0, N - 1), np.zeros(s.shape)
+    x = np.interp(s, t, np.arange(N, dtype=np.float64))
+    i = np.clip(np.floor(x).astype(int), 0, N - 2)
+    return i, x - i
+
+
+def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", h_max: float = MAX_SUBSTEP,
+               sources: bool = False):
     """The sub-steps of a recording cut into ``K`` segments of ``Ls`` samples (see the module docstring).
 
     Args:
@@ -165,9 +187,10 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
         delay: input delay [s] (the input logged at ``t_k`` acts from ``t_k + delay``), ``>= 0``.
         hold: ``"zoh"`` or ``"linear"``.
         h_max: the longest sub-step [s].
+        sources: also return which samples feed each sub-step's input.
 
     Returns:
-        :class:`Micro`.
+        :class:`Micro`, or ``(Micro, Sources)`` with ``sources``.
     """
     t = np.asarray(t, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
@@ -188,9 +211,11 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
     if hold == "zoh":
         k = np.clip(np.searchsorted(t, starts + 0.5 * h - delay, side="right") - 1, 0, N - 1)
         ua = ub = u[k]
+        src = (k, np.zeros(k.shape), k, np.zeros(k.shape))
     else:
         ua = np.column_stack([np.interp(starts - delay, t, u[:, j]) for j in range(u.shape[1])])
         ub = np.column_stack([np.interp(ends - delay, t, u[:, j]) for j in range(u.shape[1])])
+        src = _position(t, starts - delay, N, hold) + _position(t, ends - delay, N, hold)
     bounds = np.concatenate([starts, B[-1:]])
     pos = np.searchsorted(bounds, t - 0.5 * tol)  # sample k is boundary pos[k] (the states' index)
     first = pos[np.minimum(np.arange(K) * Ls, N - 1)]
@@ -200,14 +225,19 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
     A = np.repeat(u[-1:][None], K, 0).repeat(Lm, 1)
     Bv = A.copy()
     out = np.zeros((K, Ls), dtype=np.int32)
+    S = [np.full((K, Lm), N - 1, dtype=np.int64), np.zeros((K, Lm)), np.full((K, Lm), N - 1, dtype=np.int64),
+         np.zeros((K, Lm))]
     for j in range(K):
         m = last[j] - first[j]
         H[j, :m] = h[first[j]:last[j]]
         A[j, :m] = ua[first[j]:last[j]]
         Bv[j, :m] = ub[first[j]:last[j]]
+        for dst, a in zip(S, src):
+            dst[j, :m] = a[first[j]:last[j]]
         ks = j * Ls + np.arange(Ls)
         out[j] = np.where(ks < N, pos[np.minimum(ks, N - 1)] - first[j], m)
-    return Micro(H, A, Bv, out, (last - first).astype(np.int32))
+    micro = Micro(H, A, Bv, out, (last - first).astype(np.int32))
+    return (micro, Sources(*S)) if sources else micro
 
 
 def substep(params, model: str, kind: str, k, slope: float) -> float:
@@ -309,6 +339,40 @@ def zero_power_of(rec, i, sources) -> dict:
     return {"value": "brake", "source": "not given: assumed (give motor.zero_power in the sidecar)"}
 
 
+def input_noise(rec, torque_var: float):
+    """The noise of a recording's input samples, for output error's covariance (the simulation is driven by the
+    *recorded* input, so its noise acts as process noise through the actuator's gain).
+
+    Args:
+        rec: a :class:`mecjax.recording.Recording`.
+        torque_var: a torque recording's torque noise variance [N^2 m^2] (:func:`.data._torque_sd` squared).
+
+    Returns:
+        ``(var, direction)``: torques: ``torque_var``, ``None`` (the wheels' noises independent); currents:
+        ``meta["noise"]["current_sd"]`` squared [A^2], ``None``; duty: the supply voltage reading's
+        ``meta["noise"]["voltage_sd"]`` squared [V^2] and the duties (N, 4) (one voltage read for all wheels: the
+        applied voltage ``u V`` moves by ``u dV``; the duties themselves are commanded, exact). ``var`` 0:
+        unknown (``mecjax simulate --current-noise`` / ``--voltage-noise`` write these keys).
+
+    Raises:
+        ValueError: a noise sd that is not a finite non-negative number (naming the key).
+    """
+    kind = rec.input_kind
+    if kind == "tau":
+        return float(torque_var), None
+    noise = rec.meta.get("noise") if isinstance(rec.meta, dict) else None
+    key = "current_sd" if kind == "current" else "voltage_sd"
+    sd = (noise or {}).get(key) if isinstance(noise, dict) else None
+    sd = 0.0 if sd is None else sd
+    try:
+        sd = float(sd)
+    except (TypeError, ValueError):
+        sd = math.nan
+    if not (math.isfinite(sd) and sd >= 0):
+        raise ValueError(f"meta['noise']['{key}'] must be a finite non-negative sd, got {noise[key]!r}")
+    return sd**2, (None if kind == "current" else np.asarray(rec.duty, dtype=np.float64))
+
+
 class Setup(NamedTuple):
     """The coordinates extended by the input parameters, and the recordings with their sub-steps."""
 
@@ -372,11 +436,13 @@ def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref
         h_max = substep(ref, model, rec.input_kind, k0, slope)
         K, Ls = r.y.shape[:2]
         hold = input_hold(rec)
-        micro = micro_grid(rec.t, input_samples(rec), K, Ls, delay=delay, hold=hold, h_max=h_max)
+        micro, src = micro_grid(rec.t, input_samples(rec), K, Ls, delay=delay, hold=hold, h_max=h_max, sources=True)
         entry.update(hold=hold, substep_s=h_max, substeps=int(np.count_nonzero(micro.h)))
         if zp is not None:
             entry["zero_power"] = zp
+        var, direction = input_noise(rec, r.torque_var)
         out.append(r._replace(tau=(tuple(jnp.asarray(a) for a in micro), (jnp.asarray(Mm), jnp.asarray(cm))),
-                              dt=0.0, actuator=(rec.input_kind, zp["value"] if zp else "brake"), torque_var=0.0))
+                              dt=0.0, actuator=(rec.input_kind, zp["value"] if zp else "brake"), torque_var=var,
+                              input_noise=(src, direction)))
         info.append(entry)
     return Setup(tuple(names), M, np.asarray(c, float), z0, report, extras, out, info, origin)

@@ -133,6 +133,60 @@ def _torque_blocks(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model,
 
 
 @_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
+def _input_gradients(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator):
+    """For a recording simulated through its actuator (``tau`` = ``(micro, motor map)``, :func:`.simulate._segment`):
+    ``G_a, G_b`` (P, K, Lm, 4), ``J^T dr/da`` and ``J^T dr/db`` of every segment, with ``a, b`` the actuator's input
+    at each sub-step's start and end (:class:`.inputs.Micro`): how noise on the recorded input (torque, current,
+    applied voltage) moves the normal equations' right-hand side, through the actuator's gain."""
+    (h, a, b, out, end), mlin = tau
+
+    def f(th, s, aa, bb):
+        return _segments(th, s, ((h, aa, bb, out, end), mlin), y, w, geometry, dt, slope, model, method, sign, lin,
+                         hold, actuator)[0]
+
+    _, f_lin = jax.linearize(f, theta_free, S, a, b)
+    computed, d_theta, d_S = _directions(theta_free.shape[0], S, model)
+    za, zb = jnp.zeros_like(a), jnp.zeros_like(b)
+    Jc = jax.vmap(lambda d1, d2: f_lin(d1, d2, za, zb), out_axes=-1)(d_theta, d_S)
+    Jr = _full_residual_jacobian(Jc, computed, w, model, theta_free.shape[0])  # (K, Ls, 15, P)
+    transpose = jax.linear_transpose(lambda da, db: f_lin(jnp.zeros_like(theta_free), jnp.zeros_like(S), da, db), a, b)
+    return jax.vmap(transpose)(jnp.moveaxis(Jr, -1, 0))
+
+
+def _input_noise_blocks(Ga, Gb, sources, var, direction=None) -> np.ndarray:
+    """Per-segment ``sum_s var G_s G_s^T`` (K, P, P) over the recorded input samples ``s``.
+
+    Args:
+        Ga, Gb: (P, K, Lm, 4) from :func:`_input_gradients`.
+        sources: :class:`.inputs.Sources`, the samples feeding each sub-step's input.
+        var: the noise variance of one input sample's channel (white, independent between samples).
+        direction: ``None``: the 4 channels of a sample are independent (torques [N m], currents [A]);
+            else (N, 4): one noise per sample along this direction (a duty log's supply voltage, read once
+            for all wheels: the applied voltage ``u V`` moves by ``u dV``, ``direction`` = the duties).
+
+    Returns:
+        (K, P, P).
+    """
+    Ga, Gb = np.asarray(Ga), np.asarray(Gb)
+    P, K = Ga.shape[:2]
+    out = np.zeros((K, P, P))
+    for k in range(K):
+        idx = np.concatenate([sources.ia[k], sources.ia[k] + 1, sources.ib[k], sources.ib[k] + 1])
+        wts = np.concatenate([1 - sources.wa[k], sources.wa[k], 1 - sources.wb[k], sources.wb[k]])
+        G = np.concatenate([Ga[:, k], Ga[:, k], Gb[:, k], Gb[:, k]], axis=1) * wts[None, :, None]  # (P, 4 Lm, 4)
+        keep = wts != 0
+        uniq, inv = np.unique(idx[keep], return_inverse=True)
+        Gs = np.zeros((uniq.size, P, 4))
+        np.add.at(Gs, inv, np.moveaxis(G[:, keep], 1, 0))
+        if direction is None:
+            out[k] = var * np.einsum("spc,sqc->pq", Gs, Gs)
+        else:
+            g = np.einsum("spc,sc->sp", Gs, np.asarray(direction)[uniq])
+            out[k] = var * g.T @ g
+    return out
+
+
+@_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
 def _residuals(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, model, method, sign, hold, actuator=None):
     """Weighted residuals (K, Ls, 15), end states (K, ns) and cost (K,) of all segments."""
     r, end = _segments(theta_free, S, tau, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .jacobian import _blocks, _residuals, _torque_blocks
+from .jacobian import _blocks, _input_gradients, _input_noise_blocks, _residuals, _torque_blocks
 
 
 class _Layout(NamedTuple):
@@ -119,16 +119,22 @@ def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True
 
 
 def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.ndarray:
-    """``sum_k G_k G_k^T`` over all segments, in the global variable layout
-    (the continuity residuals' dependence on the torques is neglected)."""
+    """``sum_k var G_k G_k^T`` over all segments, in the global variable layout: the recorded input's noise
+    (variance ``r.torque_var``) moving the right-hand side, the torques directly or, for a recording simulated
+    through its actuator, the torque, current or applied voltage samples through the actuator
+    (:func:`.jacobian._input_noise_blocks`); the continuity residuals' dependence on the input is neglected."""
     p, n = layout.p, layout.n_var
     Bm = np.zeros((n, n))
     for r, S, idx in zip(recs, S_list, layout.index):
-        blocks = np.asarray(_torque_blocks(jnp.asarray(theta_free), coords.lin, jnp.asarray(S), r.tau, r.y, r.w,
-                                           r.geometry, r.dt, opts.slope, **opts.static(),
-                                           actuator=r.actuator))
+        args = (jnp.asarray(theta_free), coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope)
+        if r.actuator is None:
+            blocks = np.asarray(_torque_blocks(*args, **opts.static(), actuator=None)) * r.torque_var
+        else:  # the recorded input (torque, current, voltage) through the actuator in the loop
+            Ga, Gb = _input_gradients(*args, **opts.static(), actuator=r.actuator)
+            sources, direction = r.input_noise
+            blocks = _input_noise_blocks(Ga, Gb, sources, r.torque_var, direction)
         cols = np.concatenate([np.arange(p), p + np.flatnonzero(r.free_state)])
         for k in range(S.shape[0]):
             vi = np.concatenate([np.arange(p), idx[k]])
-            Bm[np.ix_(vi, vi)] += blocks[k][np.ix_(cols, cols)] * r.torque_var
+            Bm[np.ix_(vi, vi)] += blocks[k][np.ix_(cols, cols)]
     return Bm
