@@ -43,12 +43,13 @@ def test_noise_level_precedence_and_fallback():
 
     rec = _pose_log(n=200, pose_sd=(0.0, 0.0, 0.0))  # an exact pose
     sd, source, info = _noise_levels(rec, None, 0)
-    assert source == {"phi": "data", "phi_dot": "default", "pose": "default"}  # (no phi_dot recorded)
+    assert source == {"phi": "data", "phi_dot": "default", "pose": "default", "twist": "default",
+                      "yaw_rate": "default"}  # (no phi_dot recorded)
     assert "no noise floor" in info["pose"]["note"] and "default level is used" in info["pose"]["note"]
     np.testing.assert_array_equal(sd["pose"], _DEFAULT_SD["pose"])
     meta = {**rec.meta, "noise": {"encoder_counts": 1000, "pose_sd": [1e-3, 1e-3, 2e-3]}}
     sd, source, _ = _noise_levels(rec.replace(meta=meta), {"phi_dot": 0.05}, 0)
-    assert source == {"phi": "sidecar", "phi_dot": "given", "pose": "sidecar"}
+    assert source == {"phi": "sidecar", "phi_dot": "given", "pose": "sidecar", "twist": "default", "yaw_rate": "default"}
     np.testing.assert_allclose(sd["phi"], 2 * math.pi / 1000 / math.sqrt(12))
 
 

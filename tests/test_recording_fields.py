@@ -208,18 +208,21 @@ def test_competition_preset_and_its_motor_in_the_sidecar(tmp_path):
     assert load(tmp_path / "run.npz").motor == {**m.to_sidecar(), "zero_power": "coast"}
 
 
-def test_estimators_refuse_an_odometry_twist_only_recording_by_name():
-    """``groups`` stays the groups output error reads (phi, phi_dot, pose), so a torque
-    recording with only the new twist group is refused by it as having no motion, not fitted on nothing;
-    least squares differentiates the twist (tests/test_ls_actuators.py)."""
+def test_output_error_reads_an_odometry_twist_only_recording():
+    """``groups`` stays the encoder and motion-capture groups (phi, phi_dot, pose); output error reads the twist
+    and the yaw rate too (tests/test_output_error_twist.py fits them), so a torque recording with only odometry is
+    prepared with weights on those channels; least squares differentiates the twist (tests/test_ls_actuators.py)."""
     from identification import differentiation
-    from identification.output_error import fit_output_error
+    from identification.output_error.data import _prepare
+    from identification.output_error.states import _GROUPS
 
     rec = odometry_log(duty=None, voltage=None, tau=np.ones((40, 4)), pose=None, t=np.arange(40) * 0.02)
     assert rec.groups == () and rec.motion_groups == ("twist", "yaw_rate")
     assert differentiation.wheel_motion(rec).source == "twist"
-    with pytest.raises(ValueError, match=r"phi, phi_dot or pose"):
-        fit_output_error([rec])
+    r = _prepare(rec, 0, "rigid", 1, None, mecjax.RobotParams.competition())
+    w = r.w[0, :40]
+    assert np.all(w[:, _GROUPS["twist"]].any(axis=1) | np.isin(np.arange(40), stale_rows(rec)))
+    assert not w[:, _GROUPS["pose"]].any() and not w[:, _GROUPS["phi"]].any()
 
 
 def test_estimators_refuse_a_duty_recording_by_its_input_kind():

@@ -105,9 +105,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, default=100, help="output error: iteration limit (default: 100)")
     p.add_argument("--noise", nargs="+", action="extend", default=[], metavar="GROUP=SD[,SD...]",
                    help="output error: the sensors' noise sd per motion group, e.g. --noise pose=0.005,0.005,0.01 "
-                        "phi=4e-4 phi_dot=0.02 [rad, rad/s, m, m, rad] (one number for a whole group); 'auto': the "
+                        "phi=4e-4 phi_dot=0.02 twist=0.01,0.01,0.02 yaw_rate=0.005 (phi [rad], phi_dot [rad/s], pose "
+                        "[m, m, rad], twist: odometry's body-frame v_x, v_y, beta_dot [m/s, m/s, rad/s], yaw_rate: a "
+                        "gyro [rad/s]; one number for a whole group); 'auto': the "
                         "groups left at the defaults, from the residuals of a first fit (default: the sidecar's "
-                        "meta[\"noise\"], else the data's own noise floor, else encoder and motion-capture defaults; "
+                        "meta[\"noise\"], else the data's own noise floor, else encoder, motion-capture and odometry defaults; "
                         "result.json's fit.noise says which)")
     p.add_argument("--no-figures", action="store_true", help="write result.json only")
     p.add_argument("--force", action="store_true",
