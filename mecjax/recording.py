@@ -376,16 +376,17 @@ class Recording:
         what a motor controller applies and what logs record.
 
         Only a torque recording has it: for a ``current`` or ``duty``
-        recording this raises ``ValueError`` naming its input kind, which is
-        how the estimators (which ask for it first) refuse such recordings
-        until they model an actuator.
+        recording this raises ``ValueError`` naming its input kind. The
+        estimators take those inputs through their motor model instead
+        (:mod:`identification.actuation`, output error's actuator in the loop),
+        held as ``meta["hold"]`` says.
         """
         if self.tau is None:
             try:
-                self.require("mecjax's estimators (least squares, output error) and the replay of recorded inputs")
+                self.require("the torque hold (Recording.torque_hold)")
             except ValueError as exc:
-                raise ValueError(f"{exc}; current and duty inputs need an actuator model, which mecjax does not "
-                                 "have yet") from None
+                raise ValueError(f"{exc}; current and duty inputs reach the wheels through a motor model "
+                                 "(mecjax.actuators), not a torque hold") from None
         hold = (self.meta or {}).get("hold", "zoh") if isinstance(self.meta, dict) else "zoh"
         return "linear" if hold is None else str(hold)
 

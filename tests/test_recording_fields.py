@@ -225,15 +225,11 @@ def test_output_error_reads_an_odometry_twist_only_recording():
     assert not w[:, _GROUPS["pose"]].any() and not w[:, _GROUPS["phi"]].any()
 
 
-def test_estimators_refuse_a_duty_recording_by_its_input_kind():
-    """Output error asks the recording for its torque hold first; a duty recording has none (least squares
-    takes duty inputs through the motor model: tests/test_ls_actuators.py)."""
-    from identification.output_error import fit_output_error
-
+def test_a_duty_recording_has_no_torque_hold():
+    """A duty recording's torque hold is refused by its input kind: its inputs reach the wheels through a motor
+    model (both estimators take them so: tests/test_ls_actuators.py, tests/test_output_error_actuators.py)."""
     rec = odometry_log(t=np.arange(40) * 0.02, phi=np.zeros((40, 4)))
-    pattern = (r"estimators \(least squares, output error\) .*: supported input kind\(s\) tau \(wheel torques\); "
-               r"this recording's input is duty with voltage .*need an actuator model")
+    pattern = (r"the torque hold .*: supported input kind\(s\) tau \(wheel torques\); "
+               r"this recording's input is duty with voltage .*through a motor model")
     with pytest.raises(ValueError, match=pattern):
         rec.torque_hold
-    with pytest.raises(ValueError, match=pattern):
-        fit_output_error([rec])
