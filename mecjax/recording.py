@@ -828,6 +828,17 @@ def stale_rows(rec: Recording) -> np.ndarray:
     motion carries no information then either, so treating it as missing
     loses nothing.
 
+    Encoders repeat their count too while a slow wheel turns through less
+    than one count per sample (4096 counts at 1 kHz: below 1.5 rad/s). When
+    the only motion group is ``phi`` and its readings are whole multiples of
+    one count ``q`` per wheel (:func:`angle_quantum`), a run of repeated rows
+    is the encoder's resolution, not a stale logger, if at the next fresh row
+    no wheel has moved by more than one count per sample interval since the
+    last fresh one (a wheel that slow reads the same count twice; a logger's
+    repeat of a fast wheel's row is followed by a jump of several counts):
+    those rows are fresh, and so are the repeats that end such a log (no
+    later reading says a count was missed).
+
     Detection only: the recording is not changed (treating the rows as
     missing is the estimators' job).
 
@@ -844,15 +855,51 @@ def stale_rows(rec: Recording) -> np.ndarray:
     velocity = [getattr(rec, g).reshape(rec.n, -1) for g in _VELOCITY_GROUPS if getattr(rec, g) is not None]
     has_position = any(getattr(rec, g) is not None for g in _POSITION_GROUPS)
     moving = np.any(np.column_stack(velocity) != 0, axis=1) if (velocity and has_position) else np.zeros(rec.n, bool)
+    q = angle_quantum(rec.phi) if rec.motion_groups == ("phi",) else None
     out = []
     before_fresh = 0  # the row whose input acted just before the last fresh row
-    for k in range(1, rec.n):
+    last_fresh = 0
+    k = 1
+    while k < rec.n:
         if not same[k - 1]:
-            before_fresh = k - 1
+            before_fresh, last_fresh = k - 1, k
+            k += 1
             continue
-        if moving[k] or np.any(inputs[k - 1] != inputs[before_fresh]):
-            out.append(k)
+        end = k  # the run of repeats of row last_fresh: rows k .. end - 1
+        while end < rec.n and same[end - 1]:
+            end += 1
+        if q is not None and (end == rec.n or np.all(
+                np.abs(motion[end] - motion[last_fresh]) <= q * (end - last_fresh) * (1 + 1e-6))):
+            k = end  # the encoders' resolution: no wheel faster than one count per sample over the run
+            continue
+        for j in range(k, end):
+            if moving[j] or np.any(inputs[j - 1] != inputs[before_fresh]):
+                out.append(j)
+        k = end
     return np.asarray(out, dtype=int)
+
+
+def angle_quantum(phi) -> np.ndarray | None:
+    """The encoder count ``q`` (4,) [rad] of quantised wheel angles, or ``None`` when they are not quantised.
+
+    ``phi`` (N, 4) is quantised when, per wheel, every change between consecutive rows is a whole
+    multiple (to 1e-6 of a count) of its smallest non-zero change, which is then ``q``, and the changes
+    take at least three different multiples (a wheel turning at one or two constant speeds is no evidence).
+    """
+    d = np.abs(np.diff(np.asarray(phi, dtype=np.float64), axis=0))
+    out = np.empty(d.shape[1])
+    for w in range(d.shape[1]):
+        nz = d[:, w][d[:, w] > 0]
+        if nz.size == 0:
+            return None
+        step = nz.min()
+        ratio = nz / step
+        if not np.all(np.abs(ratio - np.round(ratio)) <= 1e-6 * np.maximum(ratio, 1.0)):
+            return None
+        if np.unique(np.round(ratio)).size < 3:  # one or two speeds of smooth angles are no encoder
+            return None
+        out[w] = step
+    return out
 
 
 def describe_rows(rows, what: str = "stale rows", limit: int = 10) -> str:

@@ -233,3 +233,23 @@ def test_a_duty_recording_has_no_torque_hold():
                r"this recording's input is duty with voltage .*through a motor model")
     with pytest.raises(ValueError, match=pattern):
         rec.torque_hold
+
+
+def test_slow_encoders_repeat_their_count_without_being_stale():
+    """4096-count encoders of a wheel slower than one count per sample read the same count on consecutive
+    rows while the torques change: the encoder's resolution, not a stale logger. A logger's repeat of a fast
+    wheel's row (a jump of several counts at the next row) still is stale."""
+    q = 2 * np.pi / 4096
+    t = np.arange(400) * 1e-3
+    speed = np.where(t < 0.2, 0.5, 8.0)  # [rad/s]: 0.33 counts per sample, then 5.2
+    phi = np.floor(np.cumsum(speed * 1e-3)[:, None] * np.array([1.0, -1.0, 1.0, -1.0]) / q) * q
+    tau = np.sin(40 * t)[:, None] * np.ones(4)
+    rec = Recording(t, tau=tau, phi=phi, geometry=dict(R=0.03, r=0.005, s_x=0.1, s_y=0.1))
+    assert stale_rows(rec).size == 0
+    logged = phi.copy()
+    logged[300] = logged[299]  # the logger repeated a row of the fast wheel
+    np.testing.assert_array_equal(stale_rows(rec.replace(phi=logged)), [300])
+    # float angles (no quantisation) repeated while driven stay stale, as before
+    smooth = np.cumsum((speed + np.sin(30 * t)) * 1e-3)[:, None] * np.array([1.0, -1.0, 1.0, -1.0])
+    smooth[100] = smooth[99]
+    np.testing.assert_array_equal(stale_rows(rec.replace(phi=smooth)), [100])
