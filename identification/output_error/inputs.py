@@ -306,12 +306,10 @@ def _start_value(name, sources):
     that has one, and where it came from; else :data:`TYPICAL`."""
     from ..result import Estimate
 
+    from .parameterisation import given_value
+
     for src in sources:
-        v = None
-        if isinstance(src, Estimate) and name in src.parameters:
-            v = src.parameters[name].value
-        elif isinstance(src, dict):
-            v = src.get(name)
+        v = given_value(src, name)
         if v is not None and math.isfinite(float(v)) and float(v) > 0:
             return float(v), ("least squares" if isinstance(src, Estimate) and src.method == "ls" else "init")
     return TYPICAL[name], "typical size (no start given)"

@@ -195,6 +195,16 @@ def _with_losses(names, M, c, z0, extras_start: dict, coulomb: bool, g: float):
     return tuple(names), M15, c15, z, (R @ M15, R @ c15), tuple(extras)
 
 
+def given_value(source, name):
+    """The value of ``name`` that a start ``source`` gives (an :class:`Estimate`'s parameter or a dict's
+    entry), or ``None``."""
+    if isinstance(source, Estimate) and name in source.parameters:
+        return source.parameters[name].value
+    if isinstance(source, dict):
+        return source.get(name)
+    return None
+
+
 def _extra_start(init, names, start, geometry) -> dict:
     """Start values of the loss coefficients ``names``: from ``init`` (an :class:`Estimate` or a dict)
     where it gives a positive value, else a small floor (1 % of a typical size: ``N f`` for ``tau_c``,
@@ -204,11 +214,7 @@ def _extra_start(init, names, start, geometry) -> dict:
     floor = {"tau_c": Nf, "b": Nf / 10.0, "d_x": start["m_pc"], "d_y": start["m_pc"], "d_beta": start["I_pc"]}
     out = {}
     for n in names:
-        v = None
-        if isinstance(init, Estimate) and n in init.parameters:
-            v = init.parameters[n].value
-        elif isinstance(init, dict):
-            v = init.get(n)
+        v = given_value(init, n)
         key = n if n.startswith("d_") else ("b" if n.startswith("b") else "tau_c")
         small = 1e-2 * floor[key]
         out[n] = float(v) if v is not None and np.isfinite(v) and v > small else small
