@@ -325,6 +325,9 @@ def _fit(
             z_h = _unpack(x, recs, S_ref, layout.p)[0]
             structural_h, _ = _structural_holds(model, recs_in, M_r, c_r, z_h, geometry0)
             still = _weak_directions(ev_h, layout.p, 2.0 * ev_h.cost / dof, structural_h)
+            if extra_held.shape[1]:  # poorly determined at the first optimum: stays held (released, it wanders)
+                u, sv, _ = np.linalg.svd(np.concatenate([still, extra_held], axis=1), full_matrices=False)
+                still = u[:, : int(np.sum(sv > 1e-10))]
             if still.shape[1] < held.shape[1]:
                 notes.append(f"{held.shape[1] - still.shape[1]} parameter direction(s) held at the start are determined "
                              "at the optimum: released and refitted from there")
