@@ -82,6 +82,8 @@ class RegressionData:
 
 
 def geometry_of(recording, geometry=None) -> dict:
+    """The recording's known geometry (its sidecar's ``R, r, s_x, s_y`` [m], ``g`` [m/s^2], ``lateral_gain``
+    [-]) updated by ``geometry``, checked (:func:`identification.base_parameters.check_geometry`)."""
     g = dict(getattr(recording, "geometry", {}) or {})
     g.update(geometry or {})
     return check_geometry(g)

@@ -104,7 +104,9 @@ def test_report_of_a_straight_line_recording():
     noisy = rec.replace(phi=np.round((rec.phi + rng.normal(scale=2e-4, size=rec.phi.shape)) / step) * step)
     rep_n = identifiability.analyse(noisy, model="rigid")
     assert not rep_n["parameters"]["m_pc"]["identifiable"] and not rep_n["parameters"]["I_k"]["identifiable"]
-    assert "poorly determined" in rep_n["parameters"]["m_pc"]["note"]
+    # the correction for the errors in the variables finds the Coriolis column to be mostly encoder noise, so
+    # m_pc is not determined at all (not merely "poorly determined", as ordinary least squares said)
+    assert "not determined by this data" in rep_n["parameters"]["m_pc"]["note"]
     assert any({"m_pc", "I_k"} <= set(g) for g in rep_n["not_separable"])
     assert rep_n["base_parameters"]["m_e"]["identifiable"] and not rep_n["base_parameters"]["m_pc"]["identifiable"]
     # with m_pc known, the same data give I_k
