@@ -47,6 +47,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import functools
 import importlib.util
 import json
 import math
@@ -61,7 +62,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 PARAMS = ("m_pc", "I_pc", "I_k", "f")
 ESTIMATORS = ("ls", "oe")
-MUJOCO_EXCITATIONS = ("multisine", "translate_turn", "straight", "feedback")
+MUJOCO_EXCITATIONS = ("multisine", "translate_turn", "straight", "feedback", "d_optimal")
 FAMILIES = ("none", "viscous", "delay", "lateral_gain", "ripple", "friction_per_wheel", "com_offset",
             "correlated_noise")
 RATE = 1000.0  # log rate [Hz]
@@ -96,7 +97,12 @@ MUJOCO_TEXT = {
     "translate_turn": "forward speed and yaw rate with mild multisine variation, no sideways motion, open loop",
     "straight": "back and forth along one straight line (never turning), open loop",
     "feedback": "wheel-speed PI controller tracking a random multisine's wheel speeds (torques from feedback only)",
+    "d_optimal": ("the multisine's form (six harmonics, 10 s period, at rest at both ends, the same bounds) with "
+                  "D-optimal coefficients for the rigid model (identification.design, seed 0), open loop"),
 }
+# The D-optimal excitation (:func:`design_d_optimal`): one period, designed once, saved beside this file.
+D_OPTIMAL_DESIGN = {"n_harmonics": 6, "period": 10.0, "seed": 0, "steps": 400, "criterion": "logdet"}
+D_OPTIMAL_FILE = HERE / "d_optimal_excitation.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,9 +153,56 @@ def mujoco_truth(sim) -> dict:
             "f": float(np.mean(f))}
 
 
+def design_d_optimal():
+    """Design the ``d_optimal`` excitation's Fourier coefficients (deterministic, about 4 s).
+
+    :func:`identification.design.design_excitation` (D-optimal: ``log det`` of the rigid model's
+    Fisher information of its base parameters, for the paper's robot) over one period of
+    :data:`D_OPTIMAL_DESIGN` (six harmonics, 10 s, periodic), started from
+    ``fourier_body_velocity(seed=0)``, within :data:`mecjax.excitation.DEFAULT_BOUNDS`.
+
+    Returns:
+        dict with ``design`` (:data:`D_OPTIMAL_DESIGN`), ``a``, ``b`` ((3, 6) lists), ``offset``
+        ((3,) list; rows and entries ``v_x`` [m/s], ``v_y`` [m/s], ``beta_dot`` [rad/s]),
+        ``logdet`` and ``logdet_initial`` (the criterion of the design and of its start) and
+        ``peaks`` (speed, yaw rate, accelerations of the designed period).
+    """
+    import mecjax
+    import mecjax.excitation as ex
+    from identification import design
+
+    d = D_OPTIMAL_DESIGN
+    init = ex.fourier_body_velocity(d["n_harmonics"], d["period"], duration=d["period"], boundary="periodic",
+                                    seed=d["seed"], **ex.DEFAULT_BOUNDS)
+    res = design.design_excitation(mecjax.RobotParams.paper(), model="rigid", init=init, criterion=d["criterion"],
+                                   steps=d["steps"], bounds=ex.DEFAULT_BOUNDS)
+    e = res.excitation
+    return {"design": dict(d), "a": np.asarray(e.a, float).tolist(), "b": np.asarray(e.b, float).tolist(),
+            "offset": np.asarray(e.offset, float).tolist(), "logdet": res.logdet, "logdet_initial": res.logdet_initial,
+            "peaks": {k: float(v) for k, v in res.peaks.items()}}
+
+
+@functools.lru_cache(maxsize=1)
+def d_optimal_coefficients():
+    """The ``d_optimal`` excitation's coefficients: from :data:`D_OPTIMAL_FILE` when it holds the design of
+    :data:`D_OPTIMAL_DESIGN` (written by ``experiments/excitation_diagnosis.py --write-design``), else
+    designed now (:func:`design_d_optimal`); cached for the process.
+
+    Returns:
+        ``(a, b, offset)``: (3, 6), (3, 6), (3,) float64 arrays, to be used as
+        :func:`mecjax.excitation.fourier_body_velocity`'s ``coefficients`` (scaled onto the bounds there).
+    """
+    saved = json.loads(D_OPTIMAL_FILE.read_text()) if D_OPTIMAL_FILE.exists() else None
+    d = saved if saved is not None and saved.get("design") == D_OPTIMAL_DESIGN else design_d_optimal()
+    return np.asarray(d["a"], float), np.asarray(d["b"], float), np.asarray(d["offset"], float)
+
+
 def _excitation(name, duration):
     import mecjax.excitation as ex
 
+    if name == "d_optimal":  # as default_excitation, with the designed coefficients
+        return ex.fourier_body_velocity(6, min(D_OPTIMAL_DESIGN["period"], duration), duration=duration,
+                                        boundary="rest", coefficients=d_optimal_coefficients(), **ex.DEFAULT_BOUNDS)
     if name == "multisine":
         return ex.default_excitation(duration)
     if name == "straight":
@@ -270,7 +323,8 @@ def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, 
         t0 = time.perf_counter()
         sim = mv.Sim(mecjax.RobotParams.paper())
         clean = mujoco_log(sim, name, setting.mujoco_duration)
-        rec = clean if noise_free else apply_noise(clean, SensorNoise.realistic(), 1000 + i)
+        # the noise seed is the excitation's, so that a run with --only makes the full run's logs
+        rec = clean if noise_free else apply_noise(clean, SensorNoise.realistic(), 1000 + MUJOCO_EXCITATIONS.index(name))
         if progress:
             print(f"[mismatch] MuJoCo {name}: {setting.mujoco_duration:g} s simulated in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
