@@ -6,7 +6,7 @@ Both estimators, at default settings and with the rigid model
 
 1. **MuJoCo** logs of the project's roller model (``experiments/mujoco_validation.py``:
    12 passive ellipsoidal rollers per wheel, soft contacts, sprung wheels, damped
-   roller bearings, 0.5 ms steps), 1 kHz, torques held over each sample, four excitations
+   roller bearings, 0.5 ms steps), 1 kHz, torques held over each sample, five excitations
    (:data:`MUJOCO_EXCITATIONS`), each one 60 s log cut into windows of 30 s
    and 10 s;
 2. the **rigid model plus one unmodelled effect** (:data:`FAMILIES`), 30 s of the
