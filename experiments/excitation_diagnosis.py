@@ -55,7 +55,8 @@ def excitation_information(name, duration=30.0, rate=1000.0):
     """The Cramer-Rao view of one excitation of the mismatch study.
 
     Args:
-        name: a name of ``mismatch_study.MUJOCO_EXCITATIONS`` (open loop: not ``feedback``).
+        name: a name of ``mismatch_study.MUJOCO_EXCITATIONS`` or ``MUJOCO_OPTIONAL`` (open loop: not
+            ``feedback``).
         duration: length [s].
         rate: sample rate [Hz].
 
@@ -144,13 +145,16 @@ def main(argv=None) -> int:
     parser.add_argument("--names", nargs="+", default=["multisine", "d_optimal"])
     parser.add_argument("--window", type=float, default=30.0, help="window length [s]")
     parser.add_argument("--write-design", action="store_true",
-                        help="design the d_optimal excitation afresh and write it to mismatch_study.D_OPTIMAL_FILE")
+                        help="design the D-optimal excitations afresh and write them to mismatch_study.D_OPTIMAL_FILE")
     args = parser.parse_args(argv)
     ms = _study()
     if args.write_design:
-        d = ms.design_d_optimal()
-        ms.D_OPTIMAL_FILE.write_text(json.dumps(d, indent=1) + "\n")
-        print(f"wrote {ms.D_OPTIMAL_FILE}: log det {d['logdet_initial']:.3f} -> {d['logdet']:.3f}, peaks {d['peaks']}")
+        out = {}
+        for name in ms.D_OPTIMAL_DESIGNS:
+            out[name] = d = ms.design_d_optimal(name)
+            print(f"{name}: log det {d['logdet_initial']:.3f} -> {d['logdet']:.3f}, peaks {d['peaks']}")
+        ms.D_OPTIMAL_FILE.write_text(json.dumps(out, indent=1) + "\n")
+        print(f"wrote {ms.D_OPTIMAL_FILE}")
         return 0
     print(f"Excitation only: white torque noise {100 * NOISE_REL:g} % of the RMS torque, {args.window:g} s at 1 kHz\n")
     print("| excitation | RMS torque [N m] | CRB half-width m_pc / I_pc / I_k / f [%] | VIF m_pc / I_pc / I_k / m_pc f "

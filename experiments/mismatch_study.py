@@ -99,9 +99,21 @@ MUJOCO_TEXT = {
     "feedback": "wheel-speed PI controller tracking a random multisine's wheel speeds (torques from feedback only)",
     "d_optimal": ("the multisine's form (six harmonics, 10 s period, at rest at both ends, the same bounds) with "
                   "D-optimal coefficients for the rigid model (identification.design, seed 0), open loop"),
+    "d_optimal_wide": ("as d_optimal, designed for and scaled to WIDE_BOUNDS (1.5 times the default speeds, twice "
+                       "its accelerations), open loop; run only when named by --only"),
 }
-# The D-optimal excitation (:func:`design_d_optimal`): one period, designed once, saved beside this file.
-D_OPTIMAL_DESIGN = {"n_harmonics": 6, "period": 10.0, "seed": 0, "steps": 400, "criterion": "logdet"}
+# MuJoCo excitations run only when named (--only): not part of the default run nor of its quick test.
+MUJOCO_OPTIONAL = ("d_optimal_wide",)
+# Bounds of d_optimal_wide: 0.75 m/s, 2.25 rad/s, 2 m/s^2, 6 rad/s^2 (the MuJoCo robot, mu = 1, follows them
+# without more slip than at the default bounds: docs/identification_study.md, "A designed rich excitation").
+WIDE_BOUNDS = {"v_max": 0.75, "beta_dot_max": 2.25, "a_max": 2.0, "beta_ddot_max": 6.0}
+# The D-optimal excitations (:func:`design_d_optimal`): one period each, designed once, saved beside this file.
+D_OPTIMAL_DESIGNS = {
+    "d_optimal": {"n_harmonics": 6, "period": 10.0, "seed": 0, "steps": 400, "criterion": "logdet",
+                  "bounds": {"v_max": 0.5, "beta_dot_max": 1.5, "a_max": 1.0, "beta_ddot_max": 3.0}},
+    "d_optimal_wide": {"n_harmonics": 6, "period": 10.0, "seed": 0, "steps": 400, "criterion": "logdet",
+                       "bounds": WIDE_BOUNDS},
+}
 D_OPTIMAL_FILE = HERE / "d_optimal_excitation.json"
 
 
@@ -153,16 +165,20 @@ def mujoco_truth(sim) -> dict:
             "f": float(np.mean(f))}
 
 
-def design_d_optimal():
-    """Design the ``d_optimal`` excitation's Fourier coefficients (deterministic, about 4 s).
+def design_d_optimal(name="d_optimal"):
+    """Design a D-optimal excitation's Fourier coefficients (deterministic, about 4 s).
 
     :func:`identification.design.design_excitation` (D-optimal: ``log det`` of the rigid model's
     Fisher information of its base parameters, for the paper's robot) over one period of
-    :data:`D_OPTIMAL_DESIGN` (six harmonics, 10 s, periodic), started from
-    ``fourier_body_velocity(seed=0)``, within :data:`mecjax.excitation.DEFAULT_BOUNDS`.
+    ``D_OPTIMAL_DESIGNS[name]`` (six harmonics, 10 s, periodic), started from
+    ``fourier_body_velocity(seed=0)``, within its bounds (``d_optimal``: the default bounds,
+    :data:`mecjax.excitation.DEFAULT_BOUNDS`; ``d_optimal_wide``: :data:`WIDE_BOUNDS`).
+
+    Args:
+        name: a key of :data:`D_OPTIMAL_DESIGNS`.
 
     Returns:
-        dict with ``design`` (:data:`D_OPTIMAL_DESIGN`), ``a``, ``b`` ((3, 6) lists), ``offset``
+        dict with ``design`` (``D_OPTIMAL_DESIGNS[name]``), ``a``, ``b`` ((3, 6) lists), ``offset``
         ((3,) list; rows and entries ``v_x`` [m/s], ``v_y`` [m/s], ``beta_dot`` [rad/s]),
         ``logdet`` and ``logdet_initial`` (the criterion of the design and of its start) and
         ``peaks`` (speed, yaw rate, accelerations of the designed period).
@@ -171,38 +187,42 @@ def design_d_optimal():
     import mecjax.excitation as ex
     from identification import design
 
-    d = D_OPTIMAL_DESIGN
+    d = D_OPTIMAL_DESIGNS[name]
     init = ex.fourier_body_velocity(d["n_harmonics"], d["period"], duration=d["period"], boundary="periodic",
-                                    seed=d["seed"], **ex.DEFAULT_BOUNDS)
+                                    seed=d["seed"], **d["bounds"])
     res = design.design_excitation(mecjax.RobotParams.paper(), model="rigid", init=init, criterion=d["criterion"],
-                                   steps=d["steps"], bounds=ex.DEFAULT_BOUNDS)
+                                   steps=d["steps"], bounds=d["bounds"])
     e = res.excitation
-    return {"design": dict(d), "a": np.asarray(e.a, float).tolist(), "b": np.asarray(e.b, float).tolist(),
+    return {"design": d, "a": np.asarray(e.a, float).tolist(), "b": np.asarray(e.b, float).tolist(),
             "offset": np.asarray(e.offset, float).tolist(), "logdet": res.logdet, "logdet_initial": res.logdet_initial,
             "peaks": {k: float(v) for k, v in res.peaks.items()}}
 
 
-@functools.lru_cache(maxsize=1)
-def d_optimal_coefficients():
-    """The ``d_optimal`` excitation's coefficients: from :data:`D_OPTIMAL_FILE` when it holds the design of
-    :data:`D_OPTIMAL_DESIGN` (written by ``experiments/excitation_diagnosis.py --write-design``), else
+@functools.lru_cache(maxsize=None)
+def d_optimal_coefficients(name="d_optimal"):
+    """A D-optimal excitation's coefficients: from :data:`D_OPTIMAL_FILE` when it holds the design of
+    ``D_OPTIMAL_DESIGNS[name]`` (written by ``experiments/excitation_diagnosis.py --write-design``), else
     designed now (:func:`design_d_optimal`); cached for the process.
+
+    Args:
+        name: a key of :data:`D_OPTIMAL_DESIGNS`.
 
     Returns:
         ``(a, b, offset)``: (3, 6), (3, 6), (3,) float64 arrays, to be used as
         :func:`mecjax.excitation.fourier_body_velocity`'s ``coefficients`` (scaled onto the bounds there).
     """
-    saved = json.loads(D_OPTIMAL_FILE.read_text()) if D_OPTIMAL_FILE.exists() else None
-    d = saved if saved is not None and saved.get("design") == D_OPTIMAL_DESIGN else design_d_optimal()
+    saved = json.loads(D_OPTIMAL_FILE.read_text()).get(name) if D_OPTIMAL_FILE.exists() else None
+    d = saved if saved is not None and saved.get("design") == D_OPTIMAL_DESIGNS[name] else design_d_optimal(name)
     return np.asarray(d["a"], float), np.asarray(d["b"], float), np.asarray(d["offset"], float)
 
 
 def _excitation(name, duration):
     import mecjax.excitation as ex
 
-    if name == "d_optimal":  # as default_excitation, with the designed coefficients
-        return ex.fourier_body_velocity(6, min(D_OPTIMAL_DESIGN["period"], duration), duration=duration,
-                                        boundary="rest", coefficients=d_optimal_coefficients(), **ex.DEFAULT_BOUNDS)
+    if name in D_OPTIMAL_DESIGNS:  # as default_excitation, with the designed coefficients (and bounds)
+        d = D_OPTIMAL_DESIGNS[name]
+        return ex.fourier_body_velocity(d["n_harmonics"], min(d["period"], duration), duration=duration,
+                                        boundary="rest", coefficients=d_optimal_coefficients(name), **d["bounds"])
     if name == "multisine":
         return ex.default_excitation(duration)
     if name == "straight":
@@ -217,7 +237,7 @@ def _excitation(name, duration):
     if name == "feedback":
         return ex.fourier_body_velocity(6, min(10.0, duration), duration=duration, boundary="rest", seed=1,
                                         **ex.DEFAULT_BOUNDS)
-    raise ValueError(f"unknown excitation {name!r}; choose from {MUJOCO_EXCITATIONS}")
+    raise ValueError(f"unknown excitation {name!r}; choose from {MUJOCO_EXCITATIONS + MUJOCO_OPTIONAL}")
 
 
 def mujoco_log(sim, name, duration):
@@ -225,7 +245,7 @@ def mujoco_log(sim, name, duration):
 
     Args:
         sim: a ``mujoco_validation.Sim`` whose step divides the sample interval 1 / :data:`RATE`.
-        name: one of :data:`MUJOCO_EXCITATIONS`.
+        name: one of :data:`MUJOCO_EXCITATIONS` or :data:`MUJOCO_OPTIONAL`.
         duration: length [s].
 
     Returns:
@@ -324,7 +344,8 @@ def mujoco_recordings(setting, save=None, reuse=None, names=MUJOCO_EXCITATIONS, 
         sim = mv.Sim(mecjax.RobotParams.paper())
         clean = mujoco_log(sim, name, setting.mujoco_duration)
         # the noise seed is the excitation's, so that a run with --only makes the full run's logs
-        rec = clean if noise_free else apply_noise(clean, SensorNoise.realistic(), 1000 + MUJOCO_EXCITATIONS.index(name))
+        rec = clean if noise_free else apply_noise(clean, SensorNoise.realistic(),
+                                                             1000 + (MUJOCO_EXCITATIONS + MUJOCO_OPTIONAL).index(name))
         if progress:
             print(f"[mismatch] MuJoCo {name}: {setting.mujoco_duration:g} s simulated in {time.perf_counter() - t0:.1f} s",
                   file=sys.stderr, flush=True)
@@ -533,7 +554,8 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
         window_s, start_s, seed`` added.
     """
     rows = []
-    mj_names = [n for n in MUJOCO_EXCITATIONS if only is None or n in only]
+    mj_names = [n for n in MUJOCO_EXCITATIONS if only is None or n in only] + [
+        n for n in MUJOCO_OPTIONAL if only is not None and n in only]
     fam_names = [n for n in FAMILIES if only is None or n in only]
 
     def log(row, case):
@@ -768,7 +790,7 @@ def main(argv=None) -> int:
                         help="an earlier run's mismatch_study.json: add a table of the changes against it")
     parser.add_argument("--render-only", action="store_true",
                         help="rewrite the table and figures from --out's mismatch_study.json (with --overwrite to replace them)")
-    parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + FAMILIES,
+    parser.add_argument("--only", nargs="+", default=None, choices=MUJOCO_EXCITATIONS + MUJOCO_OPTIONAL + FAMILIES,
                         help="run only these MuJoCo excitations / synthetic families")
     parser.add_argument("--lateral-gain", default=None, metavar="auto|VALUE",
                         help="the fits' lateral kinematic gain g_y: a number (1: the ideal wheel), or auto: measured "
@@ -803,7 +825,8 @@ def main(argv=None) -> int:
             raise FileNotFoundError(f"--baseline {args.baseline!r} is not a file")
         if args.recordings is not None and not Path(args.recordings).is_dir():
             raise FileNotFoundError(f"--recordings {args.recordings!r} is not a folder")
-        mj_names = [n for n in MUJOCO_EXCITATIONS if args.only is None or n in args.only]
+        mj_names = [n for n in MUJOCO_EXCITATIONS if args.only is None or n in args.only] + [
+            n for n in MUJOCO_OPTIONAL if args.only is not None and n in args.only]
         if mj_names and importlib.util.find_spec("mujoco") is None and args.recordings is None:
             raise ValueError("mujoco is not installed (pip install 'mecjax[validation]'); "
                              f"use --only with some of {FAMILIES}, or --recordings")

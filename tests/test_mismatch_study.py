@@ -191,20 +191,23 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
         assert recs["straight"].n == int(ms.Setting.quick().mujoco_duration * ms.RATE)
 
 
-def test_d_optimal_excitation_is_the_saved_design_within_bounds(ms):
-    """The d_optimal excitation comes from the saved design of D_OPTIMAL_DESIGN, stays within the
-    default bounds, and carries more information than the multisine by the design's own criterion
-    (log det of the rigid model's Fisher information, computed here by identification.design)."""
+@pytest.mark.parametrize("name", ["d_optimal", "d_optimal_wide"])
+def test_d_optimal_excitation_is_the_saved_design_within_bounds(ms, name):
+    """A D-optimal excitation comes from the saved design of D_OPTIMAL_DESIGNS, stays within its
+    bounds (reaching one), and carries more information than the multisine scaled to the same bounds
+    by the design's own criterion (log det of the rigid model's Fisher information, computed here by
+    identification.design)."""
     from identification import design
     from mecjax import excitation as ex
 
-    saved = json.loads(ms.D_OPTIMAL_FILE.read_text())
-    assert saved["design"] == ms.D_OPTIMAL_DESIGN  # the study loads it instead of designing afresh
-    exc = ms._excitation("d_optimal", 20.0)
+    saved = json.loads(ms.D_OPTIMAL_FILE.read_text())[name]
+    assert saved["design"] == ms.D_OPTIMAL_DESIGNS[name]  # the study loads it instead of designing afresh
+    bounds = ms.D_OPTIMAL_DESIGNS[name]["bounds"]
+    exc = ms._excitation(name, 20.0)
     peaks = ex.peaks(exc)
-    for key, bound in ex.DEFAULT_BOUNDS.items():
-        assert peaks[key.removesuffix("_max")] <= bound * (1 + 1e-9)
-    assert max(peaks[k.removesuffix("_max")] / b for k, b in ex.DEFAULT_BOUNDS.items()) == pytest.approx(1.0, abs=1e-6)
+    ratios = [peaks[k.removesuffix("_max")] / b for k, b in bounds.items()]
+    assert max(ratios) == pytest.approx(1.0, abs=1e-6)
     p = mecjax.RobotParams.paper()
     t = jnp.linspace(0.0, 20.0, 801)
-    assert design.design_objective(p, exc, t=t) > design.design_objective(p, ex.default_excitation(20.0), t=t) + 1.0
+    multisine = ex.default_excitation(20.0, bounds=bounds)
+    assert design.design_objective(p, exc, t=t) > design.design_objective(p, multisine, t=t) + 1.0
