@@ -124,3 +124,28 @@ def disagreement(est: dict | None, assumed: float) -> str | None:
             f"({est['level']:.0%} interval {lo:.5f} to {hi:.5f}), but the fit assumes {assumed:.5f}: the rollers' "
             "sideways motion per wheel turn differs from the model's; pass --lateral-gain auto (or the value, or "
             "the roller count n_rollers in the sidecar's geometry)")
+
+
+def assumed_gain(recordings, geometry=None) -> float:
+    """The lateral gain a fit of ``recordings`` assumes: the first one's geometry (updated by ``geometry``),
+    :func:`mecjax.recording.lateral_gain_of` (its ``lateral_gain``, else its ``n_rollers``' formula, else 1)."""
+    from mecjax.recording import lateral_gain_of
+
+    recs = list(recordings) if isinstance(recordings, (list, tuple)) else [recordings]
+    value, _ = lateral_gain_of({**(recs[0].geometry or {}), **(geometry or {})})
+    return float(value)
+
+
+def fit_warning(recordings, spec: FilterSpec = FilterSpec(), geometry=None) -> str | None:
+    """The estimators' warning when the recordings' wheel and platform motion measure a lateral gain that
+    disagrees with the one the fit assumes (:func:`estimate`, :func:`disagreement`, :func:`assumed_gain`).
+
+    Args:
+        recordings: a :class:`mecjax.recording.Recording` or a sequence of them (one robot).
+        spec: the filter of the estimate (least squares': default Butterworth, 5 Hz).
+        geometry: the fit's geometry overrides (e.g. ``{"lateral_gain": 0.99}``).
+
+    Returns:
+        The warning text, or ``None`` (no recording measures the gain, it is not determined, or it agrees).
+    """
+    return disagreement(estimate(recordings, spec), assumed_gain(recordings, geometry))

@@ -90,7 +90,7 @@ import numpy as np
 from mecjax.friction import DEFAULT_SLOPE
 from mecjax.friction import resolve as resolve_sign
 
-from . import differentiation, low_speed as _low_speed, regressor, uncertainty
+from . import differentiation, kinematic_gain, low_speed as _low_speed, regressor, uncertainty
 from .base_parameters import (
     LINEAR,
     BaseParameters,
@@ -281,6 +281,17 @@ def _lag1(r, step=1) -> float:
     return float(np.mean(num[ok] / den[ok])) if np.any(ok) else math.nan
 
 
+def _row_coefficients(d: RegressionData, z, M, offset, used_cols, in_names, n_base_x) -> np.ndarray:
+    """``c`` (q,) with the residual ``b - A z = [W | U | y] @ c`` of one recording's rows.
+
+    ``A = [(W diag(used_cols)) M | -U]`` and ``b = y - W diag(used_cols) offset``, so
+    ``c = [-used_cols (M z_x + offset) ; p ; 1]`` with ``p`` the input parameters in ``d.input_names``' order.
+    """
+    theta = used_cols * (M @ z[:n_base_x] + offset)
+    p = [float(z[n_base_x + in_names.index(n)]) for n in d.input_names]
+    return np.concatenate([-theta, np.asarray(p, dtype=np.float64), [1.0]])
+
+
 def _fit_core(
     recordings,
     *,
@@ -307,6 +318,7 @@ def _fit_core(
     ss_only: bool = False,
     low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
     low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
+    adequacy: bool = True,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -359,6 +371,9 @@ def _fit_core(
             [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
             sideways sliding or turning it competes with the rolling friction.
         low_speed, low_speed_margin: see :func:`fit_least_squares` (recordings only).
+        adequacy: warn on the variance factor computed here (the given ``noise_sd``'s, else the
+            design effect); ``False`` where the caller measures it against the sensors' noise
+            (:func:`fit_least_squares`, :mod:`identification.ls_adequacy`).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -633,6 +648,9 @@ def _fit_core(
         vf_kind = ("design effect: cluster-robust / white-noise variance of the estimates (1 when the residuals "
                    "are white noise through the filter)")
     lag = [_lag1(r, _decorrelation_step(d)) for r, d in zip(residuals, data)]
+    for rep, lag_i in zip(fit["recordings"], lag):
+        rep["lag1_autocorrelation"] = lag_i
+    fit["design_effect"] = design_effect
     fit["variance_factor"] = vf
     fit["variance_factor_meaning"] = vf_kind
     fit["groups"] = {
@@ -646,7 +664,8 @@ def _fit_core(
     fit["covariance"] = (f"cluster-robust sandwich over {n_blocks} blocks of {block_s:g} s" if kind == "cluster"
                          else "sandwich for white torque noise through the filter")
     fit["blocks"] = n_blocks
-    if np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
+    # (fit_least_squares replaces this factor by the one against the sensors' noise, identification.ls_adequacy)
+    if adequacy and np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
         warn.append(uncertainty.model_error_warning(vf, "least squares"))
     fit["filter"] = spec.describe() if data and data[0].spec is spec else data[0].spec.describe()
     fit["target"] = "P tau (range part of the torques)" if model == "rigid" else "tau"
@@ -668,6 +687,12 @@ def _fit_core(
         "slope": float(slope),
         "residual_ss": float(np.sum(w * ss)),
         "dof": dof,
+        "variance_factor": vf,
+        # per recording, c (q,) with residual = [W | U | y] @ c (the rows of its RegressionData: W, U in its
+        # input_names, y): for the noise the sensors put in the residual (identification.ls_adequacy)
+        "row_coefficients": [_row_coefficients(d, z, M, offset, used_cols, in_names, n_base_x) for d in data],
+        "effective_rows": [float(x) for x in n_eff],
+        "dof_share": [float(x) for x in dof_share],
     }
     if noise_sd is not None:
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
@@ -945,10 +970,46 @@ def fit_least_squares(
     if auto:
         est0 = _fit_core(None, data=data_f, geometry=g, **common)
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
-    est = _fit_core(None, data=data_f, geometry=g, **common)
+    est = _fit_core(None, data=data_f, geometry=g, adequacy=False, **common)
     est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
     noise_correction.report_noise(est, data_f, sds, motions, noise_draws)
+
+    def moments_at(i, sd):  # the motion noise's row moments at level sd (the correction's own where the same)
+        d = data_f[i]
+        if d.noise_xx is not None and sds[i] is not None and np.allclose(sd, sds[i], rtol=1e-9, atol=0.0):
+            return d.noise_xx
+        return noise_correction.noise_xx(
+            recs[i], motions[i], sd, noise_draws, model=model, spec=spec, sign=sign, slope=slope, geometry=geometry,
+            hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, delay=d_hat,
+            zero_power=chosen[i] or "brake", efficiency=efficiency, keep=d.keep, min_share=-1.0)
+
+    _adequacy(est, data_f, recs, motions, sds, moments_at, noise_sd=noise_sd, motion_given=not isinstance(
+        motion_noise, str), model=model, spec=spec, delay=d_hat, zero_power=chosen, efficiency=efficiency,
+              n_draws=noise_draws)
+    gain = kinematic_gain.fit_warning(recs, spec, geometry)
+    if gain:
+        est.warnings.append(gain)
     return est
+
+
+def _adequacy(est, data, recs, motions, sds, moments_at, *, noise_sd, motion_given, model, spec, delay, zero_power,
+              efficiency, n_draws) -> None:
+    """The variance factor against the sensors' noise (:mod:`identification.ls_adequacy`), in ``est``."""
+    from . import ls_adequacy
+
+    given = [None] * len(recs) if noise_sd is None else list(np.broadcast_to(np.asarray(noise_sd, float), (len(recs),)))
+    ins, mos, e_in, e_mo, ss = [], [], [], [], []
+    for i, (d, r, m, c) in enumerate(zip(data, recs, motions, est.extra["row_coefficients"])):
+        ins.append(ls_adequacy.input_noise_sd(r, given[i]))
+        mos.append(ls_adequacy.motion_noise_level(r, m, sds[i], motion_given))
+        ss.append(float(np.sum(ls_adequacy._residual(d, *ls_adequacy._split(c, d)) ** 2)))
+        sd_in, sd_mo = ins[i]["sd"], mos[i]["sd"]
+        e_in.append(math.nan if sd_in is None else 0.0 if not np.any(sd_in > 0) else ls_adequacy.input_noise_variance(
+            r, d, m, c, sd_in, ins[i]["group"], model=model, spec=spec, delay=delay,
+            zero_power=zero_power[i] or "brake", efficiency=efficiency, n_draws=n_draws))
+        e_mo.append(math.nan if sd_mo is None else 0.0 if not np.any(sd_mo > 0)
+                    else ls_adequacy.motion_noise_variance(moments_at(i, sd_mo), c, d))
+    ls_adequacy.report(est, ss, ins, mos, e_in, e_mo)
 
 
 def _check_same_motors(recs) -> None:

@@ -220,13 +220,16 @@ def motion_noise_sd(recording, motion, motion_noise, i):
     return sd
 
 
-def noise_xx(recording, motion, sd, n_draws, keep=None, **kw) -> np.ndarray | None:
+def noise_xx(recording, motion, sd, n_draws, keep=None, min_share=EIV_NEGLIGIBLE, **kw) -> np.ndarray | None:
     """The moments ``S_xx`` (q, q) the motion noise adds to the rows ``[W | U | y]`` of :func:`prepare`
     (``kw``: its options), by perturbation (:func:`identification.motion_noise.perturbation_moments`);
     ``None`` when they are negligible (below :data:`EIV_NEGLIGIBLE` of every column's energy).
 
     ``keep``: the grid rows the fit uses (the low-speed rows, chosen on the recorded motion, are left
     out of every draw alike: the draws are prepared without ``low_speed`` and cut to ``keep``).
+    ``min_share``: the moments are returned only where some column's noise share exceeds it (default
+    :data:`EIV_NEGLIGIBLE`; a negative number: always, e.g. for the variance factor,
+    :mod:`identification.ls_adequacy`).
     """
     kw = {**kw, "low_speed": 0.0}
 
@@ -243,7 +246,7 @@ def noise_xx(recording, motion, sd, n_draws, keep=None, **kw) -> np.ndarray | No
     S = perturbation_moments(recording, motion.source, sd, rows_of, base, n_draws)
     energy = np.sum(base.reshape(-1, base.shape[-1]) ** 2, axis=0)
     share = np.diag(S)[:-1] / np.where(energy[:-1] > 0, energy[:-1], np.inf)
-    if not np.any(share > EIV_NEGLIGIBLE):
+    if not np.any(share > min_share):
         return None
     return S
 

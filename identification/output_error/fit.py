@@ -225,6 +225,11 @@ def _fit(
     warn = []
     if jax.dtypes.canonicalize_dtype(jnp.float64) != jnp.float64:
         warn.append("float64 is disabled (jax_enable_x64): the fit runs in float32 and is less accurate")
+    from .. import kinematic_gain
+
+    gain = kinematic_gain.fit_warning(recs_in)  # a measured lateral gain the fit's geometry contradicts
+    if gain:
+        warn.append(gain)
 
     from ..base_parameters import resolve_fixed
 

@@ -206,10 +206,11 @@ def lateral_gain_setup(recs, heldout, choice, spec, model="rigid"):
         model: the model fitted (the paper's takes only g_y = 1).
 
     Returns:
-        ``(recs, heldout, info, warnings)``: the recordings with ``geometry["lateral_gain"]`` set when
+        ``(recs, heldout, info)``: the recordings with ``geometry["lateral_gain"]`` set when
         ``choice`` is a number or ``"auto"``; ``info`` for ``result.json``'s ``lateral_gain`` (``value``
-        used, ``source``, ``estimate``: :func:`identification.kinematic_gain.estimate` or ``None``);
-        the warnings (a measured gain whose interval excludes the one used).
+        used, ``source``, ``estimate``: :func:`identification.kinematic_gain.estimate` or ``None``).
+        A measured gain whose interval excludes the one used is the estimators' own warning
+        (:func:`identification.kinematic_gain.fit_warning`, in ``Estimate.warnings``).
 
     Raises:
         ValueError: ``auto`` without a recording that determines the gain.
@@ -236,12 +237,7 @@ def lateral_gain_setup(recs, heldout, choice, spec, model="rigid"):
     if model == "paper" and value != 1.0:
         raise ValueError(f"the lateral gain {value:.5g} ({source}) needs the rigid model: the paper's model has the ideal "
                          "wheel's kinematics (use --model rigid, or --lateral-gain 1)")
-    warnings = []
-    if choice != "auto":
-        text = kinematic_gain.disagreement(est, value)
-        if text:
-            warnings.append(text)
-    return recs, heldout, {"value": value, "source": source, "estimate": est}, warnings
+    return recs, heldout, {"value": value, "source": source, "estimate": est}
 
 
 def check_conventions(paths, recs, *, model="rigid", spec=None, force=False) -> list[str]:
@@ -568,8 +564,7 @@ def run(args) -> int:
         with stages.stage("checking wheel conventions"):
             convention_warnings = check_conventions([*args.recordings, *args.validate], [*recs, *heldout],
                                                     model=args.model, spec=spec, force=args.force)
-            recs, heldout, gain_info, gain_warnings = lateral_gain_setup(recs, heldout, gain_choice, spec, args.model)
-            convention_warnings += gain_warnings
+            recs, heldout, gain_info = lateral_gain_setup(recs, heldout, gain_choice, spec, args.model)
         truth = report.truth_of((recs[0].meta or {}).get("truth"))
         for m in methods:
             label = "least squares" if m == "ls" else "output error"
