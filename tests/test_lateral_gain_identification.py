@@ -89,7 +89,8 @@ def test_identify_lateral_gain_auto_and_the_warning(tmp_path, capsys):
     assert plain["value"] == 1.0 and plain["source"] == "default (ideal wheel)"
     lo, hi = plain["estimate"]["interval"]
     assert lo <= G <= hi and plain["estimate"]["determined"]
-    assert any("--lateral-gain" in w for w in res["plain"]["warnings"])
+    # warned by the estimator itself (Estimate.warnings), once: not a second time by the command
+    assert sum("--lateral-gain" in w for w in res["plain"]["warnings"]) == 1
     assert auto["value"] == pytest.approx(G, abs=2e-3) and auto["source"].startswith("measured")
     assert not any("--lateral-gain" in w for w in res["auto"]["warnings"])
     assert "lateral kinematic gain g_y = 1.00000" in out.out and "--lateral-gain" in out.err
