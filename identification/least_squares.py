@@ -66,14 +66,29 @@ large as the white-noise one in every direction
 (:func:`~identification.uncertainty.at_least`: with a few dozen blocks the
 robust estimate alone is noisy, measured 0.5-1.8 times the Cramer-Rao bound
 on white-noise data), with Student's t of ``G - 1`` degrees of freedom.
-``fit["variance_factor"]`` is the residual variance over the given torque
-noise variance (``noise_sd``), else the design effect (the robust over the
-white-noise variances, 1 for white residuals); above
-:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4) a warning says
-the intervals describe the best fit of this model, not the truth.
+``fit["variance_factor"]`` (:mod:`identification.ls_adequacy`) is the residual
+variance over the variance the sensors' noise alone gives the residual: the
+input's (torque, current, voltage) and the measured motion's, each carried
+through the regression by perturbation (the machinery of the
+errors-in-variables correction), at the levels of the sidecar's
+``meta["noise"]``, else ``noise_sd`` / ``motion_noise`` where given, else the
+model-free levels of :mod:`identification.noise_level`; where no level is
+established (noise-free data, commanded torques) it is the design effect (the
+robust over the white-noise variances, 1 for white residuals), or with
+prepared ``data`` the residual variance over the given ``noise_sd``'s (the
+meaning is in ``fit["variance_factor_meaning"]``, the design effect always in
+``fit["design_effect"]``). Above
+:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4, output error's
+threshold) a warning says the model does not explain the data to the noise
+level and the intervals describe the best fit of this model, not the truth.
 ``fit["groups"]["torque"]`` has the residuals' RMS, relative RMS, that factor and
 their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
-independent spacing; ~0 for white noise).
+independent spacing; ~0 for white noise); ``fit["noise"]`` the levels used and
+``fit["noise_budget"]`` the input's and the motion's shares of the expected noise.
+
+Lateral gain. Where the recordings have wheel and platform motion, the
+rollers' lateral gain they show (:func:`identification.kinematic_gain.fit_warning`)
+is compared with the one the fit assumes; a disagreement is a warning.
 """
 
 from __future__ import annotations
@@ -978,14 +993,15 @@ def fit_least_squares(
         d = data_f[i]
         if d.noise_xx is not None and sds[i] is not None and np.allclose(sd, sds[i], rtol=1e-9, atol=0.0):
             return d.noise_xx
+        from .ls_adequacy import DRAWS
+
         return noise_correction.noise_xx(
-            recs[i], motions[i], sd, noise_draws, model=model, spec=spec, sign=sign, slope=slope, geometry=geometry,
+            recs[i], motions[i], sd, DRAWS, model=model, spec=spec, sign=sign, slope=slope, geometry=geometry,
             hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, delay=d_hat,
             zero_power=chosen[i] or "brake", efficiency=efficiency, keep=d.keep, min_share=-1.0)
 
     _adequacy(est, data_f, recs, motions, sds, moments_at, noise_sd=noise_sd, motion_given=not isinstance(
-        motion_noise, str), model=model, spec=spec, delay=d_hat, zero_power=chosen, efficiency=efficiency,
-              n_draws=noise_draws)
+        motion_noise, str), model=model, spec=spec, delay=d_hat, zero_power=chosen, efficiency=efficiency)
     gain = kinematic_gain.fit_warning(recs, spec, geometry)
     if gain:
         est.warnings.append(gain)
@@ -993,7 +1009,7 @@ def fit_least_squares(
 
 
 def _adequacy(est, data, recs, motions, sds, moments_at, *, noise_sd, motion_given, model, spec, delay, zero_power,
-              efficiency, n_draws) -> None:
+              efficiency) -> None:
     """The variance factor against the sensors' noise (:mod:`identification.ls_adequacy`), in ``est``."""
     from . import ls_adequacy
 
@@ -1006,7 +1022,7 @@ def _adequacy(est, data, recs, motions, sds, moments_at, *, noise_sd, motion_giv
         sd_in, sd_mo = ins[i]["sd"], mos[i]["sd"]
         e_in.append(math.nan if sd_in is None else 0.0 if not np.any(sd_in > 0) else ls_adequacy.input_noise_variance(
             r, d, m, c, sd_in, ins[i]["group"], model=model, spec=spec, delay=delay,
-            zero_power=zero_power[i] or "brake", efficiency=efficiency, n_draws=n_draws))
+            zero_power=zero_power[i] or "brake", efficiency=efficiency))
         e_mo.append(math.nan if sd_mo is None else 0.0 if not np.any(sd_mo > 0)
                     else ls_adequacy.motion_noise_variance(moments_at(i, sd_mo), c, d))
     ls_adequacy.report(est, ss, ins, mos, e_in, e_mo)

@@ -14,10 +14,10 @@ through the pipeline, and the mean squared change of the residual is the
 variance that noise adds:
 
 * input noise: the input rows redone (:func:`identification.regression_data.with_inputs`)
-  on each perturbed input, ``E ||d r||^2`` (a pass of the filter per draw);
+  on each perturbed input, ``E ||d r||^2`` (a pass of the filter per draw, :data:`DRAWS` draws);
 * motion noise: ``c^T S_xx c`` with ``S_xx`` the moments of the rows
   (:func:`identification.motion_noise.noise_xx`; the correction's own when it
-  was computed at the same level).
+  was computed at the same level, else :data:`DRAWS` draws).
 
 The variance factor is the residual sum of squares over that expectation, less
 the share the fit absorbs (the rank over the effective number of rows),
@@ -70,6 +70,13 @@ import numpy as np
 
 from . import motion_noise, uncertainty
 from .regression_data import with_inputs
+
+# Noise draws of the perturbations made for the variance factor alone (the input noise's, and the motion
+# noise's where the errors-in-variables correction did not measure it at the same level): the expected sum
+# of squares from d draws has a relative sampling error of about sqrt(2 / (d n_eff)), 2.7 % with 4 draws
+# on a 30 s, 1 kHz log at the 5 Hz filter (n_eff ~ 680 independent residuals): negligible against the
+# threshold, at a quarter of the cost of the correction's DEFAULT_DRAWS (each draw is a pass of the pipeline).
+DRAWS = 4
 
 # The input group each input kind's noise enters through (a duty's is the supply voltage's reading).
 INPUT_GROUP = {"tau": "tau", "current": "current", "duty": "voltage"}
@@ -191,7 +198,7 @@ def _residual(d, c_w, c_u, c_y):
 
 
 def input_noise_variance(rec, data, motion, c, sd, group, *, model, spec, delay, zero_power, efficiency,
-                         n_draws=motion_noise.DEFAULT_DRAWS, seed=motion_noise.SEED) -> float:
+                         n_draws=DRAWS, seed=motion_noise.SEED) -> float:
     """``E ||d r||^2``: what white input noise of sd ``sd`` adds to the residual's sum of squares.
 
     Args:

@@ -154,6 +154,10 @@ def fit_output_error(
     the sub-steps; ``fit["input_parameters"]`` where each input parameter's value comes from;
     ``extra["delay"]`` (``result.json``'s ``delay``) the delay and its source.
 
+    Where the recordings have wheel and platform motion and the rollers' lateral gain they show
+    disagrees with the one the recordings' geometry gives the model
+    (:func:`identification.kinematic_gain.fit_warning`), ``warnings`` says so.
+
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
         ``extra`` holds the Cramer-Rao bound, the variance factor, the
