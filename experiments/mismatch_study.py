@@ -663,7 +663,9 @@ def markdown(summary, info) -> str:
         "largest absolute one; `n/a`: no value (not identifiable). Coverage: windows whose 95 % interval contains the "
         "truth. Half-width: median over the windows of the 95 % interval's half-width relative to the truth [%]. "
         "`warned`: windows with a non-empty `Estimate.warnings` (a fit that raised counts as warned and failed); "
-        "`impossible`: windows with m_pc or I_pc <= 0, or I_k or f < 0; `VF`: median variance factor (output error).",
+        "`impossible`: windows with m_pc or I_pc <= 0, or I_k or f < 0; `VF`: median variance factor (output "
+        "error: its weighted residuals; least squares: its residuals against the sensors' noise, "
+        "identification.ls_adequacy).",
         "",
         "| data | T [s] | windows | est | m_pc | I_pc | I_k | f | covered m_pc / I_pc / I_k / f | half-width m_pc / I_pc / I_k / f [%] | warned | impossible | VF |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
