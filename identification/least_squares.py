@@ -66,14 +66,29 @@ large as the white-noise one in every direction
 (:func:`~identification.uncertainty.at_least`: with a few dozen blocks the
 robust estimate alone is noisy, measured 0.5-1.8 times the Cramer-Rao bound
 on white-noise data), with Student's t of ``G - 1`` degrees of freedom.
-``fit["variance_factor"]`` is the residual variance over the given torque
-noise variance (``noise_sd``), else the design effect (the robust over the
-white-noise variances, 1 for white residuals); above
-:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4) a warning says
-the intervals describe the best fit of this model, not the truth.
+``fit["variance_factor"]`` (:mod:`identification.ls_adequacy`) is the residual
+variance over the variance the sensors' noise alone gives the residual: the
+input's (torque, current, voltage) and the measured motion's, each carried
+through the regression by perturbation (the machinery of the
+errors-in-variables correction), at the levels of the sidecar's
+``meta["noise"]``, else ``noise_sd`` / ``motion_noise`` where given, else the
+model-free levels of :mod:`identification.noise_level`; where no level is
+established (noise-free data, commanded torques) it is the design effect (the
+robust over the white-noise variances, 1 for white residuals), or with
+prepared ``data`` the residual variance over the given ``noise_sd``'s (the
+meaning is in ``fit["variance_factor_meaning"]``, the design effect always in
+``fit["design_effect"]``). Above
+:data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4, output error's
+threshold) a warning says the model does not explain the data to the noise
+level and the intervals describe the best fit of this model, not the truth.
 ``fit["groups"]["torque"]`` has the residuals' RMS, relative RMS, that factor and
 their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
-independent spacing; ~0 for white noise).
+independent spacing; ~0 for white noise); ``fit["noise"]`` the levels used and
+``fit["noise_budget"]`` the input's and the motion's shares of the expected noise.
+
+Lateral gain. Where the recordings have wheel and platform motion, the
+rollers' lateral gain they show (:func:`identification.kinematic_gain.fit_warning`)
+is compared with the one the fit assumes; a disagreement is a warning.
 """
 
 from __future__ import annotations
@@ -90,7 +105,7 @@ import numpy as np
 from mecjax.friction import DEFAULT_SLOPE
 from mecjax.friction import resolve as resolve_sign
 
-from . import differentiation, low_speed as _low_speed, regressor, uncertainty
+from . import differentiation, kinematic_gain, low_speed as _low_speed, regressor, uncertainty
 from .base_parameters import (
     LINEAR,
     BaseParameters,
@@ -281,6 +296,17 @@ def _lag1(r, step=1) -> float:
     return float(np.mean(num[ok] / den[ok])) if np.any(ok) else math.nan
 
 
+def _row_coefficients(d: RegressionData, z, M, offset, used_cols, in_names, n_base_x) -> np.ndarray:
+    """``c`` (q,) with the residual ``b - A z = [W | U | y] @ c`` of one recording's rows.
+
+    ``A = [(W diag(used_cols)) M | -U]`` and ``b = y - W diag(used_cols) offset``, so
+    ``c = [-used_cols (M z_x + offset) ; p ; 1]`` with ``p`` the input parameters in ``d.input_names``' order.
+    """
+    theta = used_cols * (M @ z[:n_base_x] + offset)
+    p = [float(z[n_base_x + in_names.index(n)]) for n in d.input_names]
+    return np.concatenate([-theta, np.asarray(p, dtype=np.float64), [1.0]])
+
+
 def _fit_core(
     recordings,
     *,
@@ -307,6 +333,7 @@ def _fit_core(
     ss_only: bool = False,
     low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
     low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
+    adequacy: bool = True,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -359,6 +386,9 @@ def _fit_core(
             [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
             sideways sliding or turning it competes with the rolling friction.
         low_speed, low_speed_margin: see :func:`fit_least_squares` (recordings only).
+        adequacy: warn on the variance factor computed here (the given ``noise_sd``'s, else the
+            design effect); ``False`` where the caller measures it against the sensors' noise
+            (:func:`fit_least_squares`, :mod:`identification.ls_adequacy`).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -633,6 +663,9 @@ def _fit_core(
         vf_kind = ("design effect: cluster-robust / white-noise variance of the estimates (1 when the residuals "
                    "are white noise through the filter)")
     lag = [_lag1(r, _decorrelation_step(d)) for r, d in zip(residuals, data)]
+    for rep, lag_i in zip(fit["recordings"], lag):
+        rep["lag1_autocorrelation"] = lag_i
+    fit["design_effect"] = design_effect
     fit["variance_factor"] = vf
     fit["variance_factor_meaning"] = vf_kind
     fit["groups"] = {
@@ -646,7 +679,8 @@ def _fit_core(
     fit["covariance"] = (f"cluster-robust sandwich over {n_blocks} blocks of {block_s:g} s" if kind == "cluster"
                          else "sandwich for white torque noise through the filter")
     fit["blocks"] = n_blocks
-    if np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
+    # (fit_least_squares replaces this factor by the one against the sensors' noise, identification.ls_adequacy)
+    if adequacy and np.isfinite(vf) and vf > uncertainty.VARIANCE_FACTOR_WARN:
         warn.append(uncertainty.model_error_warning(vf, "least squares"))
     fit["filter"] = spec.describe() if data and data[0].spec is spec else data[0].spec.describe()
     fit["target"] = "P tau (range part of the torques)" if model == "rigid" else "tau"
@@ -668,6 +702,12 @@ def _fit_core(
         "slope": float(slope),
         "residual_ss": float(np.sum(w * ss)),
         "dof": dof,
+        "variance_factor": vf,
+        # per recording, c (q,) with residual = [W | U | y] @ c (the rows of its RegressionData: W, U in its
+        # input_names, y): for the noise the sensors put in the residual (identification.ls_adequacy)
+        "row_coefficients": [_row_coefficients(d, z, M, offset, used_cols, in_names, n_base_x) for d in data],
+        "effective_rows": [float(x) for x in n_eff],
+        "dof_share": [float(x) for x in dof_share],
     }
     if noise_sd is not None:
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
@@ -945,10 +985,47 @@ def fit_least_squares(
     if auto:
         est0 = _fit_core(None, data=data_f, geometry=g, **common)
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
-    est = _fit_core(None, data=data_f, geometry=g, **common)
+    est = _fit_core(None, data=data_f, geometry=g, adequacy=False, **common)
     est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
     noise_correction.report_noise(est, data_f, sds, motions, noise_draws)
+
+    def moments_at(i, sd):  # the motion noise's row moments at level sd (the correction's own where the same)
+        d = data_f[i]
+        if d.noise_xx is not None and sds[i] is not None and np.allclose(sd, sds[i], rtol=1e-9, atol=0.0):
+            return d.noise_xx
+        from .ls_adequacy import DRAWS
+
+        return noise_correction.noise_xx(
+            recs[i], motions[i], sd, DRAWS, model=model, spec=spec, sign=sign, slope=slope, geometry=geometry,
+            hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, delay=d_hat,
+            zero_power=chosen[i] or "brake", efficiency=efficiency, keep=d.keep, min_share=-1.0)
+
+    _adequacy(est, data_f, recs, motions, sds, moments_at, noise_sd=noise_sd, motion_given=not isinstance(
+        motion_noise, str), model=model, spec=spec, delay=d_hat, zero_power=chosen, efficiency=efficiency)
+    gain = kinematic_gain.fit_warning(recs, spec, geometry)
+    if gain:
+        est.warnings.append(gain)
     return est
+
+
+def _adequacy(est, data, recs, motions, sds, moments_at, *, noise_sd, motion_given, model, spec, delay, zero_power,
+              efficiency) -> None:
+    """The variance factor against the sensors' noise (:mod:`identification.ls_adequacy`), in ``est``."""
+    from . import ls_adequacy
+
+    given = [None] * len(recs) if noise_sd is None else list(np.broadcast_to(np.asarray(noise_sd, float), (len(recs),)))
+    ins, mos, e_in, e_mo, ss = [], [], [], [], []
+    for i, (d, r, m, c) in enumerate(zip(data, recs, motions, est.extra["row_coefficients"])):
+        ins.append(ls_adequacy.input_noise_sd(r, given[i]))
+        mos.append(ls_adequacy.motion_noise_level(r, m, sds[i], motion_given))
+        ss.append(float(np.sum(ls_adequacy._residual(d, *ls_adequacy._split(c, d)) ** 2)))
+        sd_in, sd_mo = ins[i]["sd"], mos[i]["sd"]
+        e_in.append(math.nan if sd_in is None else 0.0 if not np.any(sd_in > 0) else ls_adequacy.input_noise_variance(
+            r, d, m, c, sd_in, ins[i]["group"], model=model, spec=spec, delay=delay,
+            zero_power=zero_power[i] or "brake", efficiency=efficiency))
+        e_mo.append(math.nan if sd_mo is None else 0.0 if not np.any(sd_mo > 0)
+                    else ls_adequacy.motion_noise_variance(moments_at(i, sd_mo), c, d))
+    ls_adequacy.report(est, ss, ins, mos, e_in, e_mo)
 
 
 def _check_same_motors(recs) -> None:

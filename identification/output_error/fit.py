@@ -154,6 +154,10 @@ def fit_output_error(
     the sub-steps; ``fit["input_parameters"]`` where each input parameter's value comes from;
     ``extra["delay"]`` (``result.json``'s ``delay``) the delay and its source.
 
+    Where the recordings have wheel and platform motion and the rollers' lateral gain they show
+    disagrees with the one the recordings' geometry gives the model
+    (:func:`identification.kinematic_gain.fit_warning`), ``warnings`` says so.
+
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
         ``extra`` holds the Cramer-Rao bound, the variance factor, the
@@ -225,6 +229,11 @@ def _fit(
     warn = []
     if jax.dtypes.canonicalize_dtype(jnp.float64) != jnp.float64:
         warn.append("float64 is disabled (jax_enable_x64): the fit runs in float32 and is less accurate")
+    from .. import kinematic_gain
+
+    gain = kinematic_gain.fit_warning(recs_in)  # a measured lateral gain the fit's geometry contradicts
+    if gain:
+        warn.append(gain)
 
     from ..base_parameters import resolve_fixed
 
