@@ -12,7 +12,11 @@ flags
   which makes the test conservative where they are positively correlated);
 * an output-error fit that, on a held-out recording, predicts the motion
   worse with its final parameters than with its start (least squares by
-  default): the fit then followed model error in the fitted data.
+  default): the fit then followed model error in the fitted data. Start and
+  end are simulated as the whole fitted system of
+  :func:`identification.fitted.fitted_system` (the robot with its fitted
+  losses, the motor in the loop, the delay), so a fit with losses is judged
+  with them.
 
 Both are model-error signals, not proofs: they say the intervals of at
 least one estimator describe the best fit of its model, not the truth.
@@ -87,14 +91,15 @@ def held_out_motion_error(params, recording, *, model: str, sign: str = "smooth"
     """Mean over the recorded motion groups of the relative RMS simulation error of ``params`` on ``recording``.
 
     Args:
-        params: :class:`mecjax.RobotParams`.
+        params: :class:`mecjax.RobotParams` (its ``losses`` included).
         recording: a held-out :class:`mecjax.recording.Recording` (uniformly sampled).
         model, sign, slope: as in :func:`identification.output_error.fit_output_error`.
         delay, motor: the input delay [s] and the motor model of a current or duty recording
             (:func:`identification.output_error.simulate_outputs`).
 
     Returns:
-        ``mean_g rms(sim_g - rec_g) / rms(rec_g - rec_g[0])`` (dimensionless).
+        ``mean_g rms(sim_g - rec_g) / rms(rec_g - rec_g[0])`` (dimensionless), over the groups
+        ``phi``, ``phi_dot``, ``pose`` the recording has.
     """
     from .output_error import simulate_outputs
 
@@ -110,6 +115,44 @@ def held_out_motion_error(params, recording, *, model: str, sign: str = "smooth"
     return float(np.mean(errs)) if errs else math.nan
 
 
+def system_motion_error(system, recording) -> float:
+    """:func:`held_out_motion_error` of a :class:`~identification.fitted.FittedSystem`: its robot with the
+    fitted losses, its motor in the loop, its delay and sign law."""
+    return held_out_motion_error(system.params, recording, model=system.model, sign=system.sign,
+                                 slope=system.slope, delay=system.delay, motor=system.motor)
+
+
+def start_and_end_errors(oe_estimate: Estimate, held_out) -> list[tuple[float, float]]:
+    """The output-error fit's held-out motion error at its start and at its end.
+
+    Both are simulated with the whole fitted system (:func:`identification.fitted.fitted_system`): the
+    robot with its fitted losses (body damping, the wheel-friction family), the fitted motor in the loop
+    and the delay; the start takes every fitted quantity at its start value (``extra["init"]``).
+
+    Args:
+        oe_estimate: :func:`~identification.output_error.fit_output_error`'s result.
+        held_out: a held-out :class:`~mecjax.recording.Recording` or a sequence of them.
+
+    Returns:
+        list of ``(start, end)`` relative motion errors (:func:`held_out_motion_error`), one per recording.
+
+    Raises:
+        ValueError: the estimate lacks its start (``extra["init"]``), or a quantity the simulation needs.
+    """
+    from .fitted import fitted_system
+
+    recs = held_out if isinstance(held_out, (list, tuple)) else [held_out]
+    init = (oe_estimate.extra or {}).get("init")
+    if init is None:
+        raise ValueError("the output-error estimate lacks extra['init'] (its start)")
+    out = []
+    for rec in recs:
+        start = fitted_system(oe_estimate, rec, values=init)
+        end = fitted_system(oe_estimate, rec)
+        out.append((system_motion_error(start, rec), system_motion_error(end, rec)))
+    return out
+
+
 def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, level: float = 0.95) -> list[str]:
     """Model-error warnings from a least-squares and an output-error fit of the same data.
 
@@ -118,15 +161,14 @@ def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, leve
         oe_estimate: :func:`~identification.output_error.fit_output_error`'s result
             (its ``extra["init"]`` is the start it was run from).
         held_out: optional held-out :class:`~mecjax.recording.Recording` (or a
-            sequence) of the same robot: the output-error fit's final parameters
-            must predict its motion no worse than its start did.
+            sequence) of the same robot: the output-error fit's final system must
+            predict its motion no worse than its start did (:func:`start_and_end_errors`:
+            both with the fitted losses, motor and delay).
         level: confidence level of the combined intervals.
 
     Returns:
         list of ``str`` warnings (empty when no check fires).
     """
-    from .base_parameters import params_from_physical
-
     warn = []
     for d in disagreements(ls_estimate, oe_estimate, level=level):
         warn.append(
@@ -134,26 +176,7 @@ def compare(ls_estimate: Estimate, oe_estimate: Estimate, held_out=None, *, leve
             f"({abs(d['z']):.1f} combined standard errors, beyond the {level:.0%} interval): a model-error signal; "
             "the intervals describe each method's best fit of this model, not the truth")
     if held_out is not None:
-        recs = held_out if isinstance(held_out, (list, tuple)) else [held_out]
-        init = oe_estimate.extra.get("init")
-        values = oe_estimate.extra.get("values")
-        if init is None or values is None:
-            raise ValueError("the output-error estimate lacks extra['init'] / extra['values'] (its start and end)")
-        sign = oe_estimate.extra.get("sign", "smooth")
-        slope = float(oe_estimate.extra.get("slope", 10.0))
-        for i, rec in enumerate(recs):
-            g = dict(rec.geometry)  # R, r, s_x, s_y, g and the lateral gain (or roller count)
-            start = params_from_physical(init, g)
-            end = params_from_physical(values, g)
-            # a current or duty recording: the fit's motor model and delay at the start and the end alike
-            act = {}
-            if rec.input_kind != "tau":
-                from .prediction import identified_motor
-
-                d = (oe_estimate.extra or {}).get("delay") or {}
-                act = dict(motor=identified_motor(oe_estimate, rec), delay=float(d.get("value") or 0.0))
-            e0 = held_out_motion_error(start, rec, model=oe_estimate.model, sign=sign, slope=slope, **act)
-            e1 = held_out_motion_error(end, rec, model=oe_estimate.model, sign=sign, slope=slope, **act)
+        for i, (e0, e1) in enumerate(start_and_end_errors(oe_estimate, held_out)):
             if e1 > e0:
                 warn.append(
                     f"output error ends worse than its start on held-out recording {i + 1}: relative motion error "

@@ -260,7 +260,36 @@ def fitted_delay(estimate) -> float:
     return d
 
 
-def fitted_system(estimate, recording, *, geometry=None) -> FittedSystem:
+PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
+
+
+def _at_values(estimate, values, g):
+    """``estimate`` with its parameters moved to ``values`` (name -> value): ``m_pc, I_pc, I_k, f`` (the
+    base parameters recomputed from them for geometry ``g``) and every loss coefficient and motor
+    quantity the fit reports. Delay, sign law, filter and zero-power mode stay the fit's."""
+    from .base_parameters import base_parameters, params_from_physical
+
+    missing = [n for n in PHYSICAL if values.get(n) is None or not math.isfinite(float(values[n]))]
+    names = set(estimate.parameters)
+    coefficients = [n for n in names if n in ("tau_c", "b", *BODY) or n.startswith(("tau_c_", "b_"))
+                    or n in MOTOR_QUANTITIES]
+    missing += sorted(n for n in coefficients if n not in values and not estimate.parameters[n].fixed)
+    if missing:
+        raise ValueError(f"values: no value for {', '.join(missing)} (the fit's parameters are "
+                         f"{', '.join(sorted(names))})")
+    phys = {n: float(values[n]) for n in PHYSICAL}
+    theta = np.asarray(base_parameters(estimate.model).base_from_physical(params_from_physical(phys, g)), np.float64)
+    parameters = dict(estimate.parameters)
+    for n in (*PHYSICAL, *coefficients):
+        if n in values and n in parameters:
+            parameters[n] = dataclasses.replace(parameters[n], value=float(values[n]))
+    extra = dict(estimate.extra or {})
+    if extra.get("motor"):
+        extra["motor"] = {k: (values[k] if k in values else v) for k, v in extra["motor"].items()}
+    return dataclasses.replace(estimate, parameters=parameters, base_values=theta, extra=extra)
+
+
+def fitted_system(estimate, recording, *, geometry=None, values=None) -> FittedSystem:
     """The system the fit ``estimate`` describes, for ``recording``'s geometry and input.
 
     Args:
@@ -268,19 +297,26 @@ def fitted_system(estimate, recording, *, geometry=None) -> FittedSystem:
         recording: the :class:`mecjax.recording.Recording` to simulate (its geometry, input kind and
             sidecar ``motor``).
         geometry: overrides of the recording's geometry.
+        values: optional name -> value at which to take the system instead of the estimate's values:
+            ``m_pc`` [kg], ``I_pc`` [kg m^2], ``I_k`` [kg m^2], ``f`` [m] and each loss coefficient and
+            motor quantity the fit reports (e.g. output error's start, ``extra["init"]``); the delay, sign
+            law, filter and zero-power mode stay the fit's.
 
     Returns:
         :class:`FittedSystem`.
 
     Raises:
-        ValueError: a quantity the simulation needs is not determined by the fit (named).
+        ValueError: a quantity the simulation needs is not determined by the fit, or missing from
+            ``values`` (named).
     """
     from . import regression_data
     from .base_parameters import base_parameters
     from .validation import _params
 
-    extra = estimate.extra or {}
     g = regression_data.geometry_of(recording, geometry)
+    if values is not None:
+        estimate = _at_values(estimate, values, g)
+    extra = estimate.extra or {}
     params = _params(estimate, g)
     friction, shared, damping = loss_family(estimate)
     losses, coef = fitted_losses(estimate)

@@ -37,6 +37,13 @@ def test_noise_free_recovers_the_losses(lossy_rec):
     assert est.parameters["f"].value == pytest.approx(np.mean(TAU_C) / float(P.N), rel=1e-6)  # the equivalent f
     assert "equivalent" in est.parameters["f"].note
     assert est.extra["converged"]
+    # the start is recorded whole (the losses at their start values), and the fitted system, losses included,
+    # reproduces its own noise-free log where the start does not (identification.adequacy judges both so)
+    assert all(est.extra["init"][k] == pytest.approx(v, rel=1e-12) for k, v in init.items() if k != "f")
+    from identification import adequacy
+
+    (e0, e1), = adequacy.start_and_end_errors(est, lossy_rec)
+    assert e1 < 1e-5 < e0
 
 
 def test_a_loss_the_data_lack_stays_positive_and_is_not_claimed(lossy_rec):

@@ -22,6 +22,7 @@ from mecjax.recording import Recording
 
 P = mecjax.RobotParams.paper()
 PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
+GEOMETRY = {k: float(getattr(P, k)) for k in ("R", "r", "s_x", "s_y")}
 
 
 def _straight(seconds=4.0, dt=4e-3, seed=1):
@@ -155,7 +156,12 @@ def _estimate(values, stderrs, model="rigid", init=None):
             params[name] = ParameterEstimate(v, s, (v - 1.96 * s, v + 1.96 * s), True)
         else:
             params[name] = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False)
-    return Estimate(model, "x", ("m_e", "m_pc", "I_e", "m_pc_f"), np.zeros(4), np.zeros((4, 4)), params, 4, 1.0,
+    names = ("m_e", "m_pc", "I_e", "m_pc_f")
+    theta = np.zeros(4)
+    if all(k in values for k in PHYSICAL):  # the base parameters of the values (what a simulation of the fit takes)
+        assert bp.base_parameters(model).names == names
+        theta = np.asarray(bp.base_parameters(model).base_from_physical(bp.params_from_physical(values, GEOMETRY)))
+    return Estimate(model, "x", names, theta, np.zeros((4, 4)), params, 4, 1.0,
                     extra={"init": init, "values": values, "base_identifiable": np.ones(4, bool)})
 
 

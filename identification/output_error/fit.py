@@ -161,7 +161,10 @@ def fit_output_error(
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
         ``extra`` holds the Cramer-Rao bound, the variance factor, the
-        optimiser's statistics and the estimated initial states.
+        optimiser's statistics and the estimated initial states; ``extra["init"]``
+        the start (``m_pc, I_pc, I_k, f`` and every fitted loss coefficient and input
+        parameter at its start value) and ``extra["values"]`` the same names at the end,
+        which :func:`identification.fitted.fitted_system` turns into the simulated system.
     """
     if isinstance(weights, str):
         if weights != NOISE_AUTO:
@@ -174,8 +177,11 @@ def fit_output_error(
         with warnings.catch_warnings():  # the first fit's warnings concern weights it does not keep
             warnings.simplefilter("ignore")
             first = _fit(recordings, init=init, weights=None, progress=progress, **kw)
-        return _fit(recordings, init=first, weights=first.extra["residual_noise"], progress=progress,
-                    noise_label=NOISE_AUTO_SOURCE, **kw)
+        est = _fit(recordings, init=first, weights=first.extra["residual_noise"], progress=progress,
+                   noise_label=NOISE_AUTO_SOURCE, **kw)
+        # the fit's start is the first fit's (least squares' or the user's), not the first fit's end
+        est.extra.update(init=first.extra["init"], init_source=first.extra["init_source"])
+        return est
     if isinstance(weights, list):
         raise ValueError("weights must be a dict of noise sds per motion group (shared by the recordings), None or "
                          f"{NOISE_AUTO!r}, got a list")
@@ -370,7 +376,7 @@ def _fit(
     est = _make_estimate(
         model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn,
         dict(optimizer=method, iterations=len(trace) - 1, evaluations=n_eval, converged=converged,
-             time_s=elapsed, init=start, init_source=source, segments=[r.S0.shape[0] for r in recs],
+             time_s=elapsed, init={**start, **{name: float(np.exp(z0[j])) for name, j in extras}}, init_source=source, segments=[r.S0.shape[0] for r in recs],
              held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope),
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref,
