@@ -103,6 +103,38 @@ def test_straight_line_output_error_holds_what_it_cannot_determine():
     assert est.base_values[i] == pytest.approx(truth[i], rel=0.02)
 
 
+def test_straight_line_on_roller_data_holds_I_pc_at_a_plausible_value():
+    """MuJoCo straight line (2 s at 50 Hz, encoders only, realistic noise): least squares' I_pc is not
+    determined and implausible (-75 %), so output error starts I_pc at the geometry prior
+    0.5 m_pc (s_x^2 + s_y^2) and holds it there. Plausible here: I_pc within [1/6, 1.5] m_pc (s_x^2 + s_y^2)
+    (half a uniform plate over the wheelbase, 1/3, up to 1.5 times all of the mass at the wheel centres;
+    the truth is 0.60), I_k within
+    (0, m_e rho^2 / 4) (the determined m_e = m_pc + 4 I_k / rho^2 bounds it). Before, I_pc was held at least
+    squares' -75 % (or released and wandered: +640 % median in the mismatch study)."""
+    pytest.importorskip("mujoco")
+    import mismatch_data
+    from mecjax.sensors import SensorNoise, apply_noise
+
+    clean = mismatch_data.mujoco_log("straight", 2.0, rate=50.0)
+    rec = apply_noise(clean, SensorNoise.realistic(), 2).replace(pose=None, phi_dot=None,
+                                                                 geometry={**clean.geometry, "n_rollers": 12})
+    est = fit_output_error(rec, model="rigid")
+    rho2 = float(P.s_x) ** 2 + float(P.s_y) ** 2
+    m_e = float(P.m_pc + 4 * P.I_k / P.rho**2)
+    start = est.extra["init"]
+    assert est.extra["init_source"].startswith("least squares") and "geometry prior" in est.extra["init_source"]
+    assert start["I_pc"] == pytest.approx(0.5 * start["m_pc"] * rho2, rel=1e-12)
+    for name in ("I_pc", "I_k"):
+        pe = est.parameters[name]
+        assert not pe.identifiable and name in est.extra["held_at_start"] and "held at" in pe.note, (name, pe)
+    assert est.extra["held_at_start"]["I_pc"]["source"] == "the geometry prior"
+    I_pc, I_k = est.parameters["I_pc"].value, est.parameters["I_k"].value
+    assert float(P.m_pc) * rho2 / 6 < I_pc < 1.5 * float(P.m_pc) * rho2, I_pc
+    assert I_pc == pytest.approx(start["I_pc"], rel=0.05)
+    assert 0 < I_k < m_e * float(P.rho) ** 2 / 4
+    _physical(est)
+
+
 @pytest.fixture(scope="module")
 def mj_rich():
     pytest.importorskip("mujoco")

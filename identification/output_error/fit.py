@@ -21,7 +21,7 @@ from . import inputs as _inputs
 from .options import METHODS, OutputErrorOptions
 from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _coordinates, _default_init,
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
-                               _structural_holds, _weak_directions, _with_losses, loss_names)
+                               _structural_holds, _weak_directions, _with_losses, loss_names, plausible_start)
 from .states import _GROUPS
 from ..result import Estimate, ParameterEstimate
 
@@ -250,6 +250,10 @@ def _fit(
         raise ValueError(f"fixed f and friction={friction!r} contradict: the Coulomb moments replace N f")
     fixed_v = {k: fixed_all[k] for k in PHYSICAL if k in fixed_all}
     init_v = {k: v for k, v in _physical_values(init, "init").items() if k not in fixed_v}
+    given_i_pc = "I_pc" in init_v and not isinstance(init, Estimate)  # the user's own start value
+    given_from = ("least squares" if isinstance(init, Estimate) and init.method == "ls" else
+                  f"the start estimate ({init.method})" if isinstance(init, Estimate) else "the given start")
+    start_from = {k: given_from for k in init_v}  # where each start value comes from, for the report
     source = "user"
     losses_init = init
     need_extras = extra_names and not (isinstance(init, (Estimate, dict)) and all(
@@ -262,11 +266,24 @@ def _fit(
         if delay_info["value"]:
             family["delay"] = delay_info["value"]
         default, source, ls_est = _default_init(recs_in, model, fixed_all, family)
+        for k in default:
+            if k not in init_v:
+                v = None if ls_est is None else ls_est.parameters[k].value
+                start_from[k] = ("least squares" if v is not None and np.isfinite(v) and v > 0
+                                 else "the paper's robot (generic)")
         init_v = {**default, **init_v}
         if need_extras and ls_est is not None:
             losses_init = ls_est
     start = {k: fixed_v.get(k, init_v.get(k)) for k in PHYSICAL}
     geometry0 = dict(zip(GEOMETRY, _geometry(recs_in[0], 0)))
+    # a least-squares I_pc the data do not determine is the value a held direction keeps: it must be plausible
+    ls_source = (init if isinstance(init, Estimate) and init.method == "ls" else
+                 ls_est if not given_i_pc else None)
+    start, prior_note = plausible_start(start, ls_source, fixed_v, geometry0)
+    if prior_note:
+        warn.append("output error: " + prior_note)
+        source = f"{source}; {prior_note}"
+        start_from["I_pc"] = "the geometry prior"
     from ..base_parameters import check_model_geometry
 
     check_model_geometry(model, geometry0)
@@ -344,13 +361,23 @@ def _fit(
                 u, sv, _ = np.linalg.svd(np.concatenate([still, extra_held], axis=1), full_matrices=False)
                 still = u[:, : int(np.sum(sv > 1e-10))]
             if still.shape[1] < held.shape[1]:
-                notes.append(f"{held.shape[1] - still.shape[1]} parameter direction(s) held at the start are determined "
-                             "at the optimum: released and refitted from there")
+                before = (x, ev_h, held, coords, converged)
+                n_released = held.shape[1] - still.shape[1]
                 held = still
                 coords = dataclasses.replace(coords, free_dirs=_complement(held, layout.p))
                 x, ev, trace2, converged, n_eval2 = _levenberg_marquardt(x, recs, layout, opts, coords, S_ref, ev_h)
                 trace = trace + trace2[1:]
                 n_eval += n_eval2
+                # released, they must be determined by the (robust) covariance the report gives; else they
+                # wander along what the data do not fix (I_pc +3500 % on a MuJoCo straight line): undone
+                cov_rel = _covariance(ev, recs, layout, opts, coords, x, S_ref, dof)[0]
+                if _imprecise_directions(cov_rel, coords.free_dirs).shape[1]:
+                    x, ev, held, coords, converged = before
+                    notes.append(f"{n_released} parameter direction(s) held at the start looked determined at the "
+                                 "optimum but were not once released: kept held at the start values")
+                else:
+                    notes.append(f"{n_released} parameter direction(s) held at the start are determined at the "
+                                 "optimum: released and refitted from there")
     else:
         x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, coords, S_ref)
     elapsed = time.perf_counter() - t_start
@@ -381,7 +408,37 @@ def _fit(
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref,
     )
-    return _with_inputs_report(_at_zero(est, start), act, delay_info)
+    est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
+    return _with_inputs_report(est, act, delay_info)
+
+
+# A parameter whose log coordinate lies more than this much (norm of its projection) in the held directions
+# is held at its start value.
+HELD_SHARE = 0.5
+
+
+def _held_at_start(est, start, start_from, held, names):
+    """``est`` with each of ``m_pc, I_pc, I_k, f`` that is not identifiable and that the fit held at its start
+    (its log coordinate ``log name`` lies mostly, more than :data:`HELD_SHARE`, in the held directions
+    ``held`` (p, h) of the coordinates ``names``) marked so in its note and listed in ``extra["held_at_start"]``:
+    name -> ``{"start": value, "source": where the start came from}`` (least squares, the geometry prior of
+    ``I_pc``, the paper's robot or the given start)."""
+    out = {}
+    H = np.linalg.qr(np.asarray(held, dtype=np.float64))[0] if np.shape(held)[1] else None
+    for name in PHYSICAL:
+        pe = est.parameters.get(name)
+        coord = "log m_pc_f" if name == "f" else f"log {name}"
+        if H is None or pe is None or pe.fixed or pe.identifiable or coord not in names:
+            continue
+        if np.linalg.norm(H[names.index(coord)]) <= HELD_SHARE:
+            continue
+        src = start_from.get(name, "the start")
+        out[name] = {"start": float(start[name]), "source": src}
+        note = (f"not determined by this data: held at (through a determined combination, near) its start value "
+                f"{start[name]:.4g} from {src}")
+        est.parameters[name] = dataclasses.replace(pe, note=note + (f"; {pe.note}" if pe.note else ""))
+    est.extra["held_at_start"] = out
+    return est
 
 
 # A fitted parameter below this fraction of its start has been driven to its bound 0 (its log coordinate towards

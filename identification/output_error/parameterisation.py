@@ -252,6 +252,53 @@ def _physical_values(init, what) -> dict:
     return {k: float(v) for k, v in out.items()}
 
 
+# The start of a yaw inertia the data do not determine (issue 12: a straight line reports plausible values):
+# the platform's mass spread over the wheelbase, half-way between a uniform plate (m rho^2 / 3) and all of it
+# at the wheel centres (m rho^2), rho^2 = s_x^2 + s_y^2. The paper's robot has I_pc = 0.60 m_pc rho^2, the
+# competition preset 0.59. A not-identifiable I_pc outside [I_PC_PLAUSIBLE] x m_pc rho^2 is no start.
+I_PC_PRIOR = 0.5
+I_PC_PLAUSIBLE = (1.0 / 6.0, 1.5)
+
+
+def i_pc_prior(m_pc, geometry) -> float:
+    """The geometry-based yaw inertia ``I_PC_PRIOR m_pc (s_x^2 + s_y^2)`` [kg m^2].
+
+    Args:
+        m_pc: total mass [kg]; geometry: ``s_x, s_y`` [m] (half the wheelbase and track).
+    """
+    return I_PC_PRIOR * float(m_pc) * (float(geometry["s_x"]) ** 2 + float(geometry["s_y"]) ** 2)
+
+
+def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str | None]:
+    """``start`` with a least-squares ``I_pc`` that the data do not determine and that is implausible
+    (outside ``I_PC_PLAUSIBLE`` times ``m_pc (s_x^2 + s_y^2)``) replaced by :func:`i_pc_prior`.
+
+    Args:
+        start: the start values ``m_pc, I_pc, I_k, f`` (SI).
+        source_estimate: the least-squares :class:`~identification.result.Estimate` the start came from
+            (``None``: a start the user gave, kept as it is).
+        fixed: the fixed values (a fixed ``I_pc`` is kept).
+        geometry: ``s_x, s_y`` [m].
+
+    Returns:
+        ``(start, note)``: ``note`` says what was replaced (``None`` when nothing was).
+    """
+    if source_estimate is None or "I_pc" in fixed:
+        return start, None
+    pe = source_estimate.parameters.get("I_pc")
+    if pe is None or pe.identifiable:
+        return start, None
+    rho2 = float(geometry["s_x"]) ** 2 + float(geometry["s_y"]) ** 2
+    ratio = start["I_pc"] / (start["m_pc"] * rho2)
+    if I_PC_PLAUSIBLE[0] <= ratio <= I_PC_PLAUSIBLE[1]:
+        return start, None
+    prior = i_pc_prior(start["m_pc"], geometry)
+    note = (f"I_pc started at the geometry prior {prior:.4g} kg m^2 ({I_PC_PRIOR:g} m_pc (s_x^2 + s_y^2)): least "
+            f"squares' {start['I_pc']:.4g} is not determined and implausible ({ratio:.3g} m_pc (s_x^2 + s_y^2), "
+            f"outside [{I_PC_PLAUSIBLE[0]:.3g}, {I_PC_PLAUSIBLE[1]:.3g}])")
+    return {**start, "I_pc": prior}, note
+
+
 def _default_init(recordings, model, fixed, losses=None):
     """Start values: least squares (fast, and close for any reasonable excitation)
     where it determines a positive value, else the paper's robot.
