@@ -128,6 +128,9 @@ def test_straight_line_on_roller_data_holds_I_pc_at_a_plausible_value():
         pe = est.parameters[name]
         assert not pe.identifiable and name in est.extra["held_at_start"] and "held at" in pe.note, (name, pe)
     assert est.extra["held_at_start"]["I_pc"]["source"] == "the geometry prior"
+    # m_pc (and f = m_pc f / m_pc) only through m_e with I_k held: not identifiable either (least squares agrees)
+    for name in ("m_pc", "f"):
+        assert not est.parameters[name].identifiable, (name, est.parameters[name])
     I_pc, I_k = est.parameters["I_pc"].value, est.parameters["I_k"].value
     assert float(P.m_pc) * rho2 / 6 < I_pc < 1.5 * float(P.m_pc) * rho2, I_pc
     assert I_pc == pytest.approx(start["I_pc"], rel=0.05)

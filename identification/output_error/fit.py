@@ -409,7 +409,46 @@ def _fit(
         opts, coords, x, S_ref,
     )
     est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
+    est = _determined_only_given_held(est, ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
     return _with_inputs_report(est, act, delay_info)
+
+
+def _determined_only_given_held(est, ev, p, s2, held, names):
+    """``est`` with each of ``m_pc, I_pc, I_k, f`` reported identifiable only because the fit held other
+    directions (e.g. ``m_pc`` from ``m_e = m_pc + 4 I_k / rho^2`` with ``I_k`` held on a straight line)
+    reported as not identifiable: with every direction free, the information ``ev.A`` (at the variance factor
+    ``s2``) must determine its logarithm to :data:`REL_SD_MAX` (a 95 % interval narrower than the value)."""
+    import math
+
+    from .parameterisation import INFO_RTOL, _marginal_information
+
+    if not np.shape(held)[1] or ev.A is None:
+        return est
+    F = _marginal_information(np.asarray(ev.A, dtype=np.float64), p)
+    e, V = np.linalg.eigh(0.5 * (F + F.T))
+    ok = e > INFO_RTOL * max(float(e.max()), 1e-300)
+    Vo = V[:, ok]
+    for name in PHYSICAL:
+        pe = est.parameters.get(name)
+        if pe is None or pe.fixed or not pe.identifiable:
+            continue
+        g = np.zeros(p)
+        parts = (("log m_pc_f", 1.0), ("log m_pc", -1.0)) if name == "f" else ((f"log {name}", 1.0),)
+        for coord, w in parts:
+            if coord in names:
+                g[names.index(coord)] = w
+        if not g.any():
+            continue
+        coef = Vo.T @ g
+        outside = np.linalg.norm(g - Vo @ coef) > 1e-6 * np.linalg.norm(g)
+        sd = math.inf if outside else math.sqrt(max(s2, 0.0) * float(np.sum(coef**2 / e[ok])))
+        if sd <= REL_SD_MAX:
+            continue
+        note = ("not determined by this data on its own: determined only given the directions held at the start "
+                f"(relative standard deviation {sd:.3g} with them free)")
+        est.parameters[name] = dataclasses.replace(pe, identifiable=False, note=note + (f"; {pe.note}" if pe.note
+                                                                                      else ""))
+    return est
 
 
 # A parameter whose log coordinate lies more than this much (norm of its projection) in the held directions
