@@ -472,7 +472,8 @@ def lateral_gain_for(rec, choice):
         value, source = est["value"], "measured"
     elif choice not in (None, "auto"):
         value, source = float(choice), "given"
-    geometry = {**rec.geometry, "lateral_gain": value}
+    # a gain nothing gave stays unsaid (the estimators then include its uncertainty: identification.assumed_constants)
+    geometry = dict(rec.geometry) if source.startswith("default") else {**rec.geometry, "lateral_gain": value}
     fit_rec = rec.replace(pose=None, geometry=geometry) if rec.pose is not None else rec.replace(geometry=geometry)
     return fit_rec, {"value": value, "source": source, "measured": measured}
 
@@ -522,7 +523,11 @@ def fit_one(estimator, rec, truth):
             "covered": bool(lo <= tr <= hi),  # False for a nan interval
             "half_width_rel": (0.5 * (hi - lo) / abs(tr)) if np.isfinite(hi - lo) else None,
         }
-    row.update(warned=bool(est.warnings), warnings=list(est.warnings), params=params,
+    from identification.assumed_constants import NOTE_PREFIX
+
+    # warned: a warning about the fit (model error, conditioning, bounds); the note of an assumed constant is not one
+    warned = any(not w.startswith(NOTE_PREFIX) for w in est.warnings)
+    row.update(warned=warned, warnings=list(est.warnings), params=params,
                variance_factor=_num(est.extra.get("variance_factor")), iterations=est.extra.get("iterations"),
                noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")))
     return row

@@ -105,7 +105,7 @@ import numpy as np
 from mecjax.friction import DEFAULT_SLOPE
 from mecjax.friction import resolve as resolve_sign
 
-from . import differentiation, kinematic_gain, low_speed as _low_speed, regressor, uncertainty
+from . import assumed_constants, differentiation, kinematic_gain, low_speed as _low_speed, regressor, uncertainty
 from .base_parameters import (
     LINEAR,
     BaseParameters,
@@ -334,6 +334,7 @@ def _fit_core(
     low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
     low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
     adequacy: bool = True,
+    assumed=None,
 ) -> Estimate:
     """Identify the base parameters of one robot from one or more recordings by least squares.
 
@@ -389,6 +390,10 @@ def _fit_core(
         adequacy: warn on the variance factor computed here (the given ``noise_sd``'s, else the
             design effect); ``False`` where the caller measures it against the sensors' noise
             (:func:`fit_least_squares`, :mod:`identification.ls_adequacy`).
+        assumed: ``None``, or an assumed constant and the data prepared at its two
+            perturbed values, ``(constant, data_plus, data_minus, geometry_plus,
+            geometry_minus)`` (:func:`_assumed_gain_data`): the intervals then include its
+            uncertainty (:mod:`identification.assumed_constants`, :func:`_constant_sensitivity`).
 
     Returns:
         :class:`~identification.result.Estimate` with ``method="ls"``.
@@ -597,6 +602,26 @@ def _fit_core(
         cov_z = cov_white
         dof = int(dof_total) if dof_total >= 1 else None
     design_effect = uncertainty.design_effect(cov_cluster, cov_white, cond) if cov_cluster is not None else math.nan
+    cov_stat, dz_dc = cov_z, None
+    if assumed is not None:  # an assumed model constant: its systematic uncertainty joins the covariance
+        constant, data_p, data_m, g_p, g_m = assumed
+        u_in = [a[..., n_base_x:] for a in A]  # the input columns do not depend on the geometry
+
+        def gradient_at(data_c, geom):  # sum_i w_i A_i^T (A_i z - b_i) at the data and geometry of a constant
+            T_c = structure.transform(geom)
+            M_c = M.copy()
+            M_c[: structure.size, : len(base_free)] = T_c @ sub.S[:, keep_cols]
+            off_c = np.concatenate([T_c @ sub.c, np.zeros(n_x)])
+            out = np.zeros(k)
+            for wi, d, u_ in zip(w, data_c, u_in):
+                w_ = d.W * used_cols
+                a = np.concatenate([w_ @ M_c, u_], axis=2).reshape(-1, k)
+                out += wi * a.T @ (a @ z - (d.y - w_ @ off_c).reshape(-1))
+            return out
+
+        dG = (gradient_at(data_p, g_p) - gradient_at(data_m, g_m)) / (g_p[constant.name] - g_m[constant.name])
+        dz_dc = _constant_sensitivity(rows_used, cond, active, dG, rtol)
+        cov_z = assumed_constants.widen(cov_z, dz_dc, constant)
 
     active_named = {n: bool(a) for n, a in zip(z_names, active)}
     bound_active = {"m_pc": active_named.get("m_pc", False), "I_pc": active_named.get("I_pc", False),
@@ -618,6 +643,11 @@ def _fit_core(
     warn = list(structural)
     if cond.warning:
         warn.append(cond.warning)
+    if dz_dc is not None:
+        stat, _ = physical_estimates(structure, g, z, cov_stat, cond, linear_fn, fixed=fixed, dof=dof, level=level,
+                                     max_rel_stderr=max_rel_stderr, bound_active=bound_active)
+        record = assumed_constants.physical_report(constant, z, dz_dc, linear_fn, parameters, stat, fixed)
+        warn.append(record["note"])
     for name in bound_active:
         if parameters[name].bound_active and name not in fixed:  # (only determined parameters are marked)
             warn.append(f"{name} is at its physical bound ({parameters[name].value:.3g}): the data alone would put it "
@@ -709,6 +739,9 @@ def _fit_core(
         "effective_rows": [float(x) for x in n_eff],
         "dof_share": [float(x) for x in dof_share],
     }
+    if dz_dc is not None:
+        extra["assumed_constants"] = {constant.name: record}
+        extra["cov_z_statistical"] = cov_stat
     if noise_sd is not None:
         sds = np.broadcast_to(np.asarray(noise_sd, dtype=np.float64), (n_rec,))
         if np.any(~np.isfinite(sds)) or np.any(sds <= 0):
@@ -745,6 +778,71 @@ def _fit_core(
         warnings=warn,
         extra=extra,
     )
+
+
+def _constant_sensitivity(rows, cond, active, dG, rtol) -> np.ndarray:
+    """``dz/dc`` (k,) of the solution of the normal equations ``H z = A^T b`` to a constant ``c``.
+
+    Implicit differentiation: the gradient ``G(z, c) = A(c)^T (A(c) z - b(c))`` is 0
+    at the solution, so ``dz/dc = -H^+ dG/dc``, with ``H`` the (bias-compensated)
+    normal matrix ``rows^T rows`` on the determined subspace of ``cond`` (undetermined
+    directions do not move), and coordinates on an active bound held there.
+
+    Args:
+        rows: (n, k) the weighted (compensated) rows the solution was found from.
+        cond: their :class:`~identification.uncertainty.Conditioning`.
+        active: (k,) bools, the bounds active at the solution.
+        dG: (k,) ``dG/dc`` at the solution.
+        rtol: the rank tolerance (column-scaled singular values).
+
+    Returns:
+        (k,) ``dz/dc`` (SI per unit of ``c``).
+    """
+    active = np.asarray(active, bool)
+    if not active.any():
+        P, _ = uncertainty.information_pinv(rows, cond=cond)
+        return -P @ dG
+    free = ~active
+    d_ = cond.column_scale
+    a_s = rows * d_[None, :]
+    a_s[:, list(cond.zero_columns)] = 0.0
+    a_s = a_s[:, free]
+    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+    r = int(np.sum(s > rtol * (s[0] if s.size else 0.0))) if s.size else 0
+    h_pinv = (vt[:r].T / s[:r] ** 2) @ vt[:r]
+    out = np.zeros(rows.shape[1])
+    out[free] = -d_[free] * (h_pinv @ (d_[free] * dG[free]))
+    return out
+
+
+def _assumed_gain_data(recs, data, motions, model, geometry, prepare_kw, d_hat, chosen):
+    """The lateral gain's prior when it is assumed, and the data at ``g_y = 1 +- delta``.
+
+    The prepared ``data`` with their regressor ``W`` (and ``W_raw``) rebuilt at the perturbed
+    gains (the torques, input and delay columns and the motion noise's moments kept: the
+    torque target ``P tau`` does not depend on the gain, the noise moments only at second order).
+
+    Returns:
+        ``None`` (the gain is given, or the paper's model), or ``(constant, data_plus, data_minus,
+        geometry_plus, geometry_minus)`` for :func:`_fit_core`'s ``assumed``.
+    """
+    from . import assumed_constants
+
+    constant = assumed_constants.assumed_lateral_gain(
+        [{**(r.geometry or {}), **(geometry or {})} for r in recs], model)
+    if constant is None:
+        return None
+    out, geoms = [], []
+    for c in (constant.value + constant.delta, constant.value - constant.delta):
+        geom_c = {**(geometry or {}), constant.name: c}
+        moved = []
+        for i, (r, d, m) in enumerate(zip(recs, data, motions)):
+            p = prepare(r, model, geometry=geom_c, name=d.name, motion=m, delay=d_hat,
+                        zero_power=chosen[i] or "brake", **prepare_kw)
+            moved.append(dataclasses.replace(d, W=p.W, W_raw=p.W_raw))
+        out.append(moved)
+        geoms.append(regression_data.geometry_of(recs[0], geom_c))
+    return constant, out[0], out[1], geoms[0], geoms[1]
 
 
 def _confounded_message(names) -> str:
@@ -985,7 +1083,11 @@ def fit_least_squares(
     if auto:
         est0 = _fit_core(None, data=data_f, geometry=g, **common)
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
-    est = _fit_core(None, data=data_f, geometry=g, adequacy=False, **common)
+    assumed = _assumed_gain_data(recs, data_f, motions, model, geometry,
+                                 dict(spec=spec, source=source, sign=sign, slope=slope, hold=hold, friction=friction,
+                                      shared_friction=shared_friction, damping=damping, efficiency=efficiency,
+                                      low_speed=low_speed, low_speed_margin=low_speed_margin), d_hat, chosen)
+    est = _fit_core(None, data=data_f, geometry=g, adequacy=False, assumed=assumed, **common)
     est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
     noise_correction.report_noise(est, data_f, sds, motions, noise_draws)
 

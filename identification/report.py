@@ -167,7 +167,9 @@ def result_dict(estimate: Estimate, *, validation: dict | None = None, recording
         ``recordings``, ``parameters``, ``base_parameters`` (expression, value,
         stderr, ci95, identifiable), ``base_covariance``, ``identifiability``
         (:func:`identification.identifiability.from_estimate`), ``fit``,
-        ``trace`` and ``warnings``, values in SI units.
+        ``trace`` and ``warnings``, values in SI units; ``assumed_constants`` when a model
+        constant was assumed (:func:`identification.assumed_constants.report`: per constant its
+        prior, the standard errors with and without it and its ``variance_share`` per parameter).
     """
     base = {}
     ident = (estimate.extra or {}).get("base_identifiable")
@@ -197,6 +199,8 @@ def result_dict(estimate: Estimate, *, validation: dict | None = None, recording
         "trace": estimate.trace,
         "warnings": list(estimate.warnings),
     }
+    if (estimate.extra or {}).get("assumed_constants"):  # identification.assumed_constants: e.g. the lateral gain
+        out["assumed_constants"] = estimate.extra["assumed_constants"]
     if "delay" in (estimate.extra or {}):  # least squares: the input delay [s] (identification.least_squares)
         out["delay"] = estimate.extra["delay"]
     if validation is not None:

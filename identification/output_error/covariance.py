@@ -25,33 +25,23 @@ def _surrogate_jacobian(F):
     return np.sqrt(np.clip(e, 0.0, None))[:, None] * V.T
 
 
-def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
-    """Covariance of the log-parameters at the optimum ``ev``.
-
-    The information of the log-parameters (initial states marginalised) is
-    projected on the free directions ``coords.free_dirs`` (held directions
-    carry none). The model-based covariance is the Cramer-Rao bound at the
-    given noise levels times the variance factor ``2 cost / dof`` (or, with
-    the torque noise known, the torque sandwich); with at least
-    :data:`~identification.uncertainty.MIN_CLUSTERS` segments the reported
-    covariance is the cluster-robust sandwich over the segments
-    ``A^+ (sum_k g_k g_k^T) A^+`` (``g_k`` the segment's gradient), taken
-    at least as large as the model-based one in every direction
-    (:func:`identification.uncertainty.at_least`).
+def _normal_pinv(ev, layout, coords):
+    """The pieces of the covariance at ``ev`` on the free directions ``coords.free_dirs``.
 
     Returns:
-        ``(cov_log, kind, crb, cond, sigma2, n_clusters)``.
+        ``(cond, crb, proj, Efull, A_pinv)``: the conditioning of the free directions' information
+        (initial states marginalised), its pseudo-inverse (the Cramer-Rao bound at unit noise), the
+        projection (p, p) on its determined subspace, the projection (n_var, n_var) of all variables on
+        the free ones and the Jacobi-scaled generalised inverse (n_var, n_var) of the normal matrix.
     """
     from .. import uncertainty as unc
 
     p = layout.p
-    z, S_fit = _unpack(x, recs, S_ref, p)
     E = coords.free_dirs
     Pi = np.eye(p) if E is None else E @ E.T
     Er = np.eye(p) if E is None else E
     # B (r, p) with B^T B the information on the free directions: exactly rank <= r
     B = _surrogate_jacobian(Er.T @ _marginal_information(ev.A, p) @ Er) @ Er.T
-    sigma2 = 2.0 * ev.cost / dof
     free_names = coords.names or tuple(f"z{j}" for j in range(p))
     cond = unc.conditioning(B, names=free_names, scale=np.ones(p), rtol=math.sqrt(INFO_RTOL))
     crb, _ = unc.information_pinv(B, cond=cond)
@@ -74,6 +64,32 @@ def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
     e, V = np.linalg.eigh(As)
     keep = e > 1e-13 * e.max()
     A_pinv = ((V[:, keep] / e[keep]) @ V[:, keep].T) / dA[:, None] / dA[None, :]
+    return cond, crb, proj, Efull, A_pinv
+
+
+def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
+    """Covariance of the log-parameters at the optimum ``ev``.
+
+    The information of the log-parameters (initial states marginalised) is
+    projected on the free directions ``coords.free_dirs`` (held directions
+    carry none). The model-based covariance is the Cramer-Rao bound at the
+    given noise levels times the variance factor ``2 cost / dof`` (or, with
+    the torque noise known, the torque sandwich); with at least
+    :data:`~identification.uncertainty.MIN_CLUSTERS` segments the reported
+    covariance is the cluster-robust sandwich over the segments
+    ``A^+ (sum_k g_k g_k^T) A^+`` (``g_k`` the segment's gradient), taken
+    at least as large as the model-based one in every direction
+    (:func:`identification.uncertainty.at_least`).
+
+    Returns:
+        ``(cov_log, kind, crb, cond, sigma2, n_clusters)``.
+    """
+    from .. import uncertainty as unc
+
+    p = layout.p
+    z, S_fit = _unpack(x, recs, S_ref, p)
+    cond, crb, proj, Efull, A_pinv = _normal_pinv(ev, layout, coords)
+    sigma2 = 2.0 * ev.cost / dof
     torque_known = torque and all(r.torque_var > 0 for r in recs)
     if torque_known:
         Bm = _torque_information(z, S_fit, recs, layout, opts, coords)
@@ -93,6 +109,28 @@ def _covariance(ev, recs, layout, opts, coords, x, S_ref, dof, torque=True):
     else:
         cov = cov_model
     return cov, kind, crb, cond, sigma2, G
+
+
+def _constant_sensitivity(ev, dgrad, layout, coords) -> np.ndarray:
+    """``dz/dc`` (p,) of the log-parameters at the optimum ``ev`` to a model constant ``c``.
+
+    The implicit function theorem: at the optimum the gradient ``g(x, c) = J^T r``
+    of the cost is 0 in the free directions, so ``dx/dc = -A^+ dg/dc`` with ``A``
+    the Gauss-Newton normal matrix on the free variables (initial states
+    included: they move with ``c`` too), projected on the determined subspace
+    of the log-parameters (held directions do not move).
+
+    Args:
+        ev: the evaluation at the optimum (with its normal matrix).
+        dgrad: (n_var,) ``dg/dc``, the change of the cost's gradient per unit of ``c``.
+        layout, coords: the fit's variable layout and coordinates.
+
+    Returns:
+        (p,) ``dz/dc``.
+    """
+    _, _, proj, Efull, A_pinv = _normal_pinv(ev, layout, coords)
+    dx = -A_pinv @ (Efull @ np.asarray(dgrad, dtype=np.float64))
+    return proj @ dx[: layout.p]
 
 
 def _group_statistics(ev, recs, dof_share):

@@ -23,6 +23,7 @@ from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
                                _structural_holds, _weak_directions, _with_losses, loss_names, plausible_start)
 from .states import _GROUPS
+from .. import assumed_constants
 from ..result import Estimate, ParameterEstimate
 
 __all__ = ["fit_output_error"]
@@ -406,7 +407,7 @@ def _fit(
              time_s=elapsed, init={**start, **{name: float(np.exp(z0[j])) for name, j in extras}}, init_source=source, segments=[r.S0.shape[0] for r in recs],
              held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope),
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
-        opts, coords, x, S_ref,
+        opts, coords, x, S_ref, constant=assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model),
     )
     est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
     est = _determined_only_given_held(est, ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
@@ -524,9 +525,11 @@ def _with_inputs_report(est, act, delay_info):
 
 
 def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts, coords, x,
-                   S_ref):
+                   S_ref, constant=None):
     """The :class:`~identification.Estimate` of a fit ending at ``x`` (log-parameters ``z``, initial states
-    ``S_fit``): covariance, physical and base-parameter estimates, warnings and statistics."""
+    ``S_fit``): covariance, physical and base-parameter estimates, warnings and statistics; with an assumed
+    model ``constant`` (:class:`identification.assumed_constants.AssumedConstant`) the covariance includes its
+    uncertainty (:func:`_assumed_sensitivity`)."""
     from .. import base_parameters as bp
     from .. import uncertainty as unc
 
@@ -535,6 +538,10 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     geometry = dict(zip(GEOMETRY, (float(g) for g in recs[0].geometry)))
     cov_z, cov_kind, P, cond, sigma2, n_clusters = _covariance(ev, recs, layout, opts, coords, x, S_ref, dof)
     t_dof = n_clusters - 1 if n_clusters >= unc.MIN_CLUSTERS else None
+    cov_stat, dz_dc = cov_z, None
+    if constant is not None:
+        dz_dc = _assumed_sensitivity(constant, ev, recs, layout, opts, coords, x, S_ref)
+        cov_z = assumed_constants.widen(cov_z, dz_dc, constant)
 
     def linear_fn(zz):  # log-coordinates -> [m_pc, I_pc, I_k, m_pc f]
         return _linear_jit(zz, coords.report_lin)
@@ -556,6 +563,11 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
         warn.append(unc.model_error_warning(sigma2, "output error"))
     for w in warn:
         warnings.warn(w, stacklevel=3)
+    record = None
+    if dz_dc is not None:  # (a note, not a Python warning: it changes nothing in the fit)
+        stat, _ = bp.physical_estimates(structure, geometry, z, cov_stat, cond, linear_fn, fixed=fixed_all, dof=t_dof)
+        record = assumed_constants.physical_report(constant, z, dz_dc, linear_fn, parameters, stat, fixed_all)
+        warn.append(record["note"])
     extra = dict(info)
     extra.update(
         variance_factor=sigma2,
@@ -575,6 +587,8 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
         values=dict(values),
         quantile=q,
     )
+    if record is not None:
+        extra.update(assumed_constants={constant.name: record}, cov_log_statistical=cov_stat)
     fit = _group_statistics(ev, recs, layout.n_var / max(n_obs, 1))
     groups = {k: {kk: v[kk] for kk in ("rms", "relative_rms", "variance_factor", "lag1_autocorrelation")}
               for k, v in fit.items()}
@@ -598,6 +612,33 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
         warnings=warn,
         extra=extra,
     )
+
+
+def _assumed_sensitivity(constant, ev, recs, layout, opts, coords, x, S_ref) -> np.ndarray:
+    """``dz/dc`` (p,) of the log-parameters at the optimum ``x`` to an assumed model constant ``c``.
+
+    The implicit function theorem (:func:`.covariance._constant_sensitivity`) with the
+    change of the cost's gradient ``J^T r`` (segments and continuity) in ``c`` by central
+    differences through the simulation at ``c_0 +- delta`` (the recordings' geometry moved,
+    everything else held: the same compiled blocks, so no new compilation; a documented
+    alternative to a JVP in ``c``, which would compile the rollout once more).
+    """
+    from .covariance import _constant_sensitivity
+
+    j = GEOMETRY.index(constant.name)
+    delta = constant.delta if jax.dtypes.canonicalize_dtype(jnp.float64) == jnp.float64 else 30.0 * constant.delta
+    theta, S_list = _unpack(x, recs, S_ref, layout.p)
+
+    def gradient_at(c):
+        moved = []
+        for r in recs:
+            geo = np.array(r.geometry, dtype=np.float64)
+            geo[j] = c
+            moved.append(r._replace(geometry=geo))
+        return _evaluate(theta, S_list, moved, layout, opts, coords).g
+
+    dg = (gradient_at(constant.value + delta) - gradient_at(constant.value - delta)) / (2.0 * delta)
+    return _constant_sensitivity(ev, dg, layout, coords)
 
 
 def _loss_estimates(coords, z, cov_z, q, held=None) -> dict:
