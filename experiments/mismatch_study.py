@@ -426,6 +426,8 @@ def synthetic_recording(family, duration, seed, noise_free=False):
                           meta=meta)
         if family == "friction_per_wheel":
             truth["f"] = float(p.f) * float(np.mean(FRICTION_SCALE))
+    # tau and phi only, no roller count: the simulation's lateral_gain (1, or the delay family's) is not the log's
+    clean = clean.replace(geometry=geometry)
     if family == "correlated_noise":
         rec = apply_noise(clean, SensorNoise(encoder_counts=4096), seed)
         sd = SensorNoise.realistic().torque_sd_for(clean.tau)

@@ -246,8 +246,10 @@ def simulate_recording(
     }
     info.update(meta or {})
     geometry = {k: truth[k] for k in ("R", "r", "s_x", "s_y", "g")}
-    if float(params.lateral_gain) != 1.0:  # the kinematics the log was made with (ideal wheel: not written)
-        geometry["lateral_gain"] = float(params.lateral_gain)
+    # the kinematics the log was made with, the ideal wheel's 1 included: a simulated log knows its rollers (a real
+    # log without lateral_gain or n_rollers has the estimators assume 1 and widen their intervals for it,
+    # identification.assumed_constants)
+    geometry["lateral_gain"] = float(params.lateral_gain)
     rec = Recording(t[keep], tau[keep], geometry=geometry, meta=info, **groups)
     if noise is not None:
         rec = apply_noise(rec, noise, seed)
