@@ -81,6 +81,17 @@ meaning is in ``fit["variance_factor_meaning"]``, the design effect always in
 :data:`~identification.uncertainty.VARIANCE_FACTOR_WARN` (4, output error's
 threshold) a warning says the model does not explain the data to the noise
 level and the intervals describe the best fit of this model, not the truth.
+
+An assumed lateral gain. When no recording's geometry gives the rollers'
+lateral gain (``lateral_gain`` or ``n_rollers``; the rigid model, recordings
+rather than prepared data) the fit keeps ``g_y = 1`` and adds the gain's
+uncertainty, ``cov z += s s^T E[(g_y - 1)^2]``
+(:mod:`identification.assumed_constants`), with ``s = dz/dg_y`` by implicit
+differentiation of the normal equations: ``G(z, g) = A(g)^T (A(g) z - b(g)) = 0``
+gives ``s = -H^+ dG/dg`` (:func:`_constant_sensitivity`), ``dG/dg`` by central
+differences of the regressor rebuilt at ``1 +- 1e-4``; the identifiability
+decisions use the widened covariance, ``extra["assumed_constants"]`` reports it.
+
 ``fit["groups"]["torque"]`` has the residuals' RMS, relative RMS, that factor and
 their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
 independent spacing; ~0 for white noise); ``fit["noise"]`` the levels used and

@@ -159,6 +159,15 @@ def fit_output_error(
     disagrees with the one the recordings' geometry gives the model
     (:func:`identification.kinematic_gain.fit_warning`), ``warnings`` says so.
 
+    An assumed lateral gain: when no recording's geometry gives the rollers' lateral gain
+    (``lateral_gain`` or ``n_rollers``; rigid model) the fit keeps ``g_y = 1`` and its
+    covariance includes the gain's uncertainty (:mod:`identification.assumed_constants`):
+    ``s = dz/dg_y = -A^+ dg/dg_y`` at the optimum (the implicit function theorem, ``A`` the
+    Gauss-Newton normal matrix with the initial states, ``dg/dg_y`` the change of the cost's
+    gradient by central differences through the simulation); reported in
+    ``extra["assumed_constants"]`` and a note in ``warnings``; the identifiability of the
+    reported parameters uses the widened covariance.
+
     Returns:
         :class:`~identification.Estimate` with ``method="output-error"``; its
         ``extra`` holds the Cramer-Rao bound, the variance factor, the
@@ -177,7 +186,7 @@ def fit_output_error(
                   delay=delay)
         with warnings.catch_warnings():  # the first fit's warnings concern weights it does not keep
             warnings.simplefilter("ignore")
-            first = _fit(recordings, init=init, weights=None, progress=progress, **kw)
+            first = _fit(recordings, init=init, weights=None, progress=progress, with_assumed=False, **kw)
         est = _fit(recordings, init=first, weights=first.extra["residual_noise"], progress=progress,
                    noise_label=NOISE_AUTO_SOURCE, **kw)
         # the fit's start is the first fit's (least squares' or the user's), not the first fit's end
@@ -215,9 +224,11 @@ def _fit(
     damping: str = "none",
     delay=None,
     noise_label: str | None = None,
+    with_assumed: bool = True,
 ) -> Estimate:
     """The fit of :func:`fit_output_error`; ``weights``: one dict for all recordings or a list, one per
-    recording; ``noise_label``: the source reported for the groups those lists set."""
+    recording; ``noise_label``: the source reported for the groups those lists set; ``with_assumed``: widen the
+    covariance for an assumed lateral gain (off for a first fit that only gives the noise levels)."""
     check_model(model)
     sign, slope = resolve_sign(sign, slope)  # a sign law (SmoothSign(slope), ExactSign()) or its alias
     if method not in METHODS:
@@ -407,7 +418,8 @@ def _fit(
              time_s=elapsed, init={**start, **{name: float(np.exp(z0[j])) for name, j in extras}}, init_source=source, segments=[r.S0.shape[0] for r in recs],
              held_directions=held, start_cost=ev0.cost, sign=sign, slope=float(slope),
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
-        opts, coords, x, S_ref, constant=assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model),
+        opts, coords, x, S_ref, constant=(assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model)
+                                     if with_assumed else None),
     )
     est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
     est = _determined_only_given_held(est, ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
