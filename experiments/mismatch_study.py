@@ -490,7 +490,9 @@ def fit_one(estimator, rec, truth):
 
     Returns:
         A JSON-ready dict: ``params[k]`` with ``truth, value, stderr, ci95, identifiable,
-        rel_error, covered, half_width_rel`` (``None`` for non-finite numbers), ``warned``,
+        rel_error, covered, half_width_rel, statistical_only`` (``None`` for non-finite numbers; the last: the
+        interval without an assumed lateral gain's part, ``covered``, ``half_width_rel``, ``gain_variance_share``,
+        or ``None`` when nothing was assumed), ``warned``,
         ``warnings``, ``error`` (a raised exception's text, else ``None``), ``seconds``,
         ``variance_factor``, ``iterations``, ``python_warnings``.
     """
@@ -513,10 +515,16 @@ def fit_one(estimator, rec, truth):
         row.update(warned=True, warnings=[error], params={})
         return row
     params = {}
+    assumed = (est.extra.get("assumed_constants") or {}).get("lateral_gain")
     for k in PARAMS:
         pe = est.parameters[k]
         v, lo, hi = float(pe.value), float(pe.ci95[0]), float(pe.ci95[1])
         tr = float(truth[k])
+        stat = None
+        if assumed is not None and np.isfinite(hi - lo) and pe.stderr > 0:  # the interval without the assumed gain
+            half = 0.5 * (hi - lo) * assumed["stderr_statistical"][k] / float(pe.stderr)
+            stat = {"covered": bool(v - half <= tr <= v + half), "half_width_rel": half / abs(tr),
+                    "gain_variance_share": assumed["variance_share"][k]}
         params[k] = {
             "truth": tr, "value": v if np.isfinite(v) else None, "stderr": float(pe.stderr) if np.isfinite(pe.stderr) else None,
             "ci95": [lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None],
@@ -524,6 +532,7 @@ def fit_one(estimator, rec, truth):
             "rel_error": (v / tr - 1.0) if np.isfinite(v) else None,
             "covered": bool(lo <= tr <= hi),  # False for a nan interval
             "half_width_rel": (0.5 * (hi - lo) / abs(tr)) if np.isfinite(hi - lo) else None,
+            "statistical_only": stat,  # the same without the assumed gain's part (None: nothing assumed)
         }
     from identification.assumed_constants import NOTE_PREFIX
 

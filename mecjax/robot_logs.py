@@ -454,6 +454,8 @@ def simulate_log(
         info["voltage"] = float(voltage)
     info.update(meta or {})
     geometry = {k: truth[k] for k in ("R", "r", "s_x", "s_y", "g")}
+    # the kinematics the log was made with (as mecjax.simulation.simulate_recording: no assumed gain)
+    geometry["lateral_gain"] = float(params.lateral_gain)
     rec = Recording(t_log, geometry=geometry, meta=info, motor=motor_entry, **inputs, **groups)
     if noise is not None and not noise.is_zero:
         rec = apply_noise(rec, noise, int(seed))

@@ -24,7 +24,9 @@ from tests.test_output_error_actuators import DELAY, MOTOR, P, _duties, _times, 
 
 jax.config.update("jax_enable_x64", True)
 
-GEOMETRY = dict(R=float(P.R), r=float(P.r), s_x=float(P.s_x), s_y=float(P.s_y), g=float(P.g))
+# the data are made by the model with the ideal wheel: the geometry says so (no assumed lateral gain)
+GEOMETRY = dict(R=float(P.R), r=float(P.r), s_x=float(P.s_x), s_y=float(P.s_y), g=float(P.g),
+                lateral_gain=float(P.lateral_gain))
 
 
 def _hand_twist(phi_dot):
