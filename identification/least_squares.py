@@ -837,8 +837,6 @@ def _assumed_gain_data(recs, data, motions, model, geometry, prepare_kw, d_hat, 
         ``None`` (the gain is given, or the paper's model), or ``(constant, data_plus, data_minus,
         geometry_plus, geometry_minus)`` for :func:`_fit_core`'s ``assumed``.
     """
-    from . import assumed_constants
-
     constant = assumed_constants.assumed_lateral_gain(
         [{**(r.geometry or {}), **(geometry or {})} for r in recs], model)
     if constant is None:
