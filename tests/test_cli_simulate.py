@@ -27,7 +27,7 @@ def test_writes_a_recording_with_truth_and_noise(tmp_path, capsys):
     assert rec.n == 301 and rec.sample_rate == pytest.approx(100.0)
     assert rec.groups == ("phi", "phi_dot", "pose")
     p = mecjax.RobotParams.paper()
-    assert rec.geometry == dict(R=p.R, r=p.r, s_x=p.s_x, s_y=p.s_y, g=p.g)
+    assert rec.geometry == dict(R=p.R, r=p.r, s_x=p.s_x, s_y=p.s_y, g=p.g, lateral_gain=1.0)  # the ideal wheel, stated
     assert set(rec.meta["truth"]) == set(FIELDS)
     assert rec.meta["model"] == "rigid" and rec.meta["scenario"] == "excitation"
     assert rec.meta["noise"]["torque_sd_rel"] == 0.02 and rec.meta["noise_seed"] == 5

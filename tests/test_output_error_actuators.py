@@ -72,7 +72,9 @@ def _duties(t, seed=1, stops=False):
 
 
 def _recording(t, u, states, kind="duty", motor=None):
-    geometry = dict(R=float(P.R), r=float(P.r), s_x=float(P.s_x), s_y=float(P.s_y), g=float(P.g))
+    # made by the model with the ideal wheel: the geometry says so (no assumed lateral gain)
+    geometry = dict(R=float(P.R), r=float(P.r), s_x=float(P.s_x), s_y=float(P.s_y), g=float(P.g),
+                    lateral_gain=float(P.lateral_gain))
     body = np.array(jax.vmap(lambda w: mecjax.kinematics.forward(P, w))(jnp.asarray(states[:, 4:8])))
     inputs = dict(duty=u, voltage=np.full(t.shape, 12.0)) if kind == "duty" else dict(current=u)
     return Recording(t, pose=states[:, 8:], twist=body, geometry=geometry, meta={"hold": "zoh"},

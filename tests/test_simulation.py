@@ -41,7 +41,7 @@ def test_constant_torque_matches_the_hand_solution():
     np.testing.assert_allclose(rec.phi, np.repeat(x[:, None] / p.rho, 4, axis=1), rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(rec.phi_dot[:, 0], 4 * c * t / (p.rho**2 * m_e(p)), rtol=1e-10, atol=1e-13)
     # Geometry and truth from the parameters.
-    assert rec.geometry == dict(R=p.R, r=p.r, s_x=p.s_x, s_y=p.s_y, g=p.g)
+    assert rec.geometry == dict(R=p.R, r=p.r, s_x=p.s_x, s_y=p.s_y, g=p.g, lateral_gain=1.0)  # the ideal wheel, stated
     assert set(rec.meta["truth"]) == set(FIELDS)
     assert rec.meta["truth"]["m_k"] == p.m_k
     assert rec.meta["model"] == model and rec.meta["dt"] == DT and rec.meta["noise"] is None
