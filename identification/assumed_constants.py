@@ -99,7 +99,8 @@ def lateral_gain_prior(value: float = 1.0) -> AssumedConstant:
     return AssumedConstant(
         name="lateral_gain", value=float(value), low=low, high=1.0,
         prior=f"g_y uniform on [{low:.3f}, 1] (a wheel of {MIN_ROLLERS} or more rollers)",
-        remedy="give n_rollers (or lateral_gain) in the sidecar's geometry, or measure it (--lateral-gain auto)")
+        remedy="give n_rollers (or lateral_gain) in the sidecar's geometry, or measure it from a pose (identify's "
+               "lateral gain auto)")
 
 
 def assumed_lateral_gain(geometries: Sequence[Mapping], model: str) -> AssumedConstant | None:
