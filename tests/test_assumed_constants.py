@@ -7,6 +7,7 @@ refits of the whole fit at a given gain 1 +- h (h twenty times the estimators' o
 every stage of the pipeline), and the truth against the intervals.
 """
 
+import json
 import math
 
 import jax
@@ -15,6 +16,7 @@ import pytest
 
 import mecjax
 from identification import assumed_constants, fit_least_squares, fit_output_error
+from identification.report import result_dict
 from mecjax import excitation, simulation
 from mecjax.recording import Recording
 from mecjax.sensors import SensorNoise, apply_noise
@@ -83,6 +85,9 @@ def test_least_squares_added_variance_equals_refits(rec):
         assert est.extra["assumed_constants"]["lateral_gain"]["sensitivity"][n] == pytest.approx(slopes[n], rel=0.01)
         assert est.extra["assumed_constants"]["lateral_gain"]["variance_share"][n] > 0.5
     _check_coverage(est)
+    # result.json carries it under assumed_constants (JSON-ready)
+    out = json.loads(json.dumps(result_dict(est), allow_nan=False))
+    assert set(out["assumed_constants"]["lateral_gain"]["variance_share"]) == set(NAMES)
     # the roller count given: the gain is known, nothing is added
     known = fit(rec.replace(geometry={**rec.geometry, "n_rollers": 12}))
     assert "assumed_constants" not in known.extra
