@@ -426,6 +426,8 @@ def synthetic_recording(family, duration, seed, noise_free=False):
                           meta=meta)
         if family == "friction_per_wheel":
             truth["f"] = float(p.f) * float(np.mean(FRICTION_SCALE))
+    # tau and phi only, no roller count: the simulation's lateral_gain (1, or the delay family's) is not the log's
+    clean = clean.replace(geometry=geometry)
     if family == "correlated_noise":
         rec = apply_noise(clean, SensorNoise(encoder_counts=4096), seed)
         sd = SensorNoise.realistic().torque_sd_for(clean.tau)
@@ -472,7 +474,8 @@ def lateral_gain_for(rec, choice):
         value, source = est["value"], "measured"
     elif choice not in (None, "auto"):
         value, source = float(choice), "given"
-    geometry = {**rec.geometry, "lateral_gain": value}
+    # a gain nothing gave stays unsaid (the estimators then include its uncertainty: identification.assumed_constants)
+    geometry = dict(rec.geometry) if source.startswith("default") else {**rec.geometry, "lateral_gain": value}
     fit_rec = rec.replace(pose=None, geometry=geometry) if rec.pose is not None else rec.replace(geometry=geometry)
     return fit_rec, {"value": value, "source": source, "measured": measured}
 
@@ -487,7 +490,9 @@ def fit_one(estimator, rec, truth):
 
     Returns:
         A JSON-ready dict: ``params[k]`` with ``truth, value, stderr, ci95, identifiable,
-        rel_error, covered, half_width_rel`` (``None`` for non-finite numbers), ``warned``,
+        rel_error, covered, half_width_rel, statistical_only`` (``None`` for non-finite numbers; the last: the
+        interval without an assumed lateral gain's part, ``covered``, ``half_width_rel``, ``gain_variance_share``,
+        or ``None`` when nothing was assumed), ``warned``,
         ``warnings``, ``error`` (a raised exception's text, else ``None``), ``seconds``,
         ``variance_factor``, ``iterations``, ``python_warnings``.
     """
@@ -510,10 +515,16 @@ def fit_one(estimator, rec, truth):
         row.update(warned=True, warnings=[error], params={})
         return row
     params = {}
+    assumed = (est.extra.get("assumed_constants") or {}).get("lateral_gain")
     for k in PARAMS:
         pe = est.parameters[k]
         v, lo, hi = float(pe.value), float(pe.ci95[0]), float(pe.ci95[1])
         tr = float(truth[k])
+        stat = None
+        if assumed is not None and np.isfinite(hi - lo) and pe.stderr > 0:  # the interval without the assumed gain
+            half = 0.5 * (hi - lo) * assumed["stderr_statistical"][k] / float(pe.stderr)
+            stat = {"covered": bool(v - half <= tr <= v + half), "half_width_rel": half / abs(tr),
+                    "gain_variance_share": assumed["variance_share"][k]}
         params[k] = {
             "truth": tr, "value": v if np.isfinite(v) else None, "stderr": float(pe.stderr) if np.isfinite(pe.stderr) else None,
             "ci95": [lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None],
@@ -521,8 +532,13 @@ def fit_one(estimator, rec, truth):
             "rel_error": (v / tr - 1.0) if np.isfinite(v) else None,
             "covered": bool(lo <= tr <= hi),  # False for a nan interval
             "half_width_rel": (0.5 * (hi - lo) / abs(tr)) if np.isfinite(hi - lo) else None,
+            "statistical_only": stat,  # the same without the assumed gain's part (None: nothing assumed)
         }
-    row.update(warned=bool(est.warnings), warnings=list(est.warnings), params=params,
+    from identification.assumed_constants import NOTE_PREFIX
+
+    # warned: a warning about the fit (model error, conditioning, bounds); the note of an assumed constant is not one
+    warned = any(not w.startswith(NOTE_PREFIX) for w in est.warnings)
+    row.update(warned=warned, warnings=list(est.warnings), params=params,
                variance_factor=_num(est.extra.get("variance_factor")), iterations=est.extra.get("iterations"),
                noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")))
     return row
