@@ -172,7 +172,8 @@ def test_current_log_with_coulomb_and_viscous_friction_fitted_exactly():
     assert est.fit["recordings"][0]["input"]["kind"] == "current"
 
 
-def test_cli_output_error_takes_a_fixed_delay_and_refuses_auto(tmp_path):
+def test_cli_output_error_takes_a_fixed_delay(tmp_path):
+    """--delay SECONDS is held as given (--delay auto, estimated: tests/test_output_error_delay.py)."""
     from mecjax.cli import main
 
     t = _times(n=121)
@@ -182,9 +183,6 @@ def test_cli_output_error_takes_a_fixed_delay_and_refuses_auto(tmp_path):
     from mecjax.recording import save
 
     save(rec, path)
-    rc = main(["identify", str(path), "--method", "output-error", "--delay", "auto", "--out", str(tmp_path / "a"),
-               "--quiet"])
-    assert rc == 2
     rc = main(["identify", str(path), "--method", "output-error", "--delay", str(DELAY), "--out",
                str(tmp_path / "b"), "--no-figures", "--segments", "2", "--quiet"])
     assert rc == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import warnings
 
@@ -64,7 +65,7 @@ def fit_output_error(
             with geometry ``R, r, s_x, s_y, g``; irregular sample times are
             integrated as recorded, one step per sample interval.
         model: ``"rigid"`` or ``"paper"``.
-        init: start values, a dict with some of ``m_pc, I_pc, I_k, f`` (SI), a
+        init: start values, a dict with some of ``m_pc, I_pc, I_k, f`` (SI) and ``delay`` [s], a
             :class:`~mecjax.RobotParams` or an :class:`Estimate` (e.g. from
             least squares). Missing values come from least squares when it is
             available, else the paper's robot.
@@ -136,8 +137,17 @@ def fit_output_error(
             like the friction family.
         delay: the input delay [s], held fixed (the input logged at ``t_k`` acts from
             ``t_k + delay``); ``None`` (default): ``init``'s when it is an estimate with one
-            (least squares' with ``delay="auto"``: ``mecjax identify --method both``), else 0.
-            ``"auto"`` is refused: output error does not estimate the delay.
+            (least squares' with ``delay="auto"``), held fixed, else 0. ``"auto"``: estimated
+            by output error (:mod:`identification.output_error.delay_profile`: the profile of
+            the cost over the delay, minimised by SciPy's bounded scalar search, each inner fit
+            warm-started), started from ``init``'s delay when it has one (``mecjax identify
+            --method both --delay auto``: least squares' estimate, the range searched centred on
+            it and as wide as its 95 % interval on each side), else from least squares' own
+            ``delay="auto"`` (when least squares gives the start values), else over
+            ``[0, max(4 sample intervals, 0.05 s)]``; never below 0. Its interval is
+            ``sigma^2 / C''`` of the profile's curvature (the variance factor ``sigma^2``), and
+            its variance is added to the other parameters' covariance through the slope of their
+            optimum in the delay (``extra["delay"]["method"]`` says so).
 
     Current and duty recordings are simulated through their actuator
     (:mod:`identification.output_error.inputs`): ``tau = k_i i`` or the DC
@@ -275,7 +285,9 @@ def _fit(
     ls_est = None
     if any(k not in init_v and k not in fixed_v for k in PHYSICAL) or need_extras or need_inputs:
         family = dict(friction=friction, shared_friction=bool(shared_friction), damping=damping)
-        if delay_info["value"]:
+        if delay_info.get("auto") and delay_info["value"] is None:
+            family["delay"] = "auto"  # least squares' estimate starts output error's
+        elif delay_info["value"]:
             family["delay"] = delay_info["value"]
         default, source, ls_est = _default_init(recs_in, model, fixed_all, family)
         for k in default:
@@ -308,11 +320,21 @@ def _fit(
         raise ValueError("fixed: every parameter is fixed, nothing is left to fit")
     ref = _robot(_geometry(recs_in[0], 0), np.array(M @ np.exp(z0) + c))
     hold = _resolve_hold(recs_in, hold)
+    delay_range = None
+    if delay_info.get("auto"):
+        if delay_info["value"] is None and ls_est is not None and (ls_est.extra or {}).get("delay"):
+            found = ls_est.extra["delay"]
+            delay_info["start"] = {"value": float(found["value"]), "ci95": found.get("ci95"),
+                                   "source": "least squares' estimate (the start values' fit)"}
+        bracket, d_start = _inputs.delay_bracket(delay_info.get("start"), recs_in)
+        width = bracket[1] - bracket[0]
+        delay_range = (max(0.0, bracket[0] - width), bracket[1] + width)  # room to move the range once
+        delay_info.update(value=d_start, bounds=list(bracket))
     per_rec = weights if isinstance(weights, list) else [weights] * len(recs_in)
     recs = [_prepare(r, i, model, segments, per_rec[i], ref, torque_sd, hold) for i, r in enumerate(recs_in)]
     # the actuators (current, duty) and the delay: sub-steps, and the free input parameters' coordinates
     act = _inputs.setup(recs_in, recs, names, M, c, z0, report, extras, sources=[init, ls_est],
-                        delay=delay_info["value"], ref=ref, model=model, slope=float(slope))
+                        delay=delay_info["value"], ref=ref, model=model, slope=float(slope), delay_range=delay_range)
     names, M, c, z0, report, extras, recs = act.names, act.M, act.c, act.z0, act.report, act.extras, act.recs
     if noise_label:  # the levels a first fit's residuals gave
         recs = [r._replace(noise_source={k: noise_label if k in (w or {}) else v for k, v in r.noise_source.items()})
@@ -392,6 +414,11 @@ def _fit(
                                  "optimum: released and refitted from there")
     else:
         x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, coords, S_ref)
+    prof = None
+    if delay_range is not None:  # the delay: the profile of the cost, the other variables refitted at each
+        prof, recs, x, ev, n_more = _profile_delay(x, ev, x0, recs_in, recs, act.grids, delay_info, delay_range,
+                                                   layout, opts, coords, S_ref, method)
+        n_eval += n_more
     elapsed = time.perf_counter() - t_start
     if not converged:
         warn.append(f"the {method} optimiser stopped after {len(trace) - 1} iterations without meeting the tolerances")
@@ -420,7 +447,10 @@ def _fit(
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref, constant=(assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model)
                                      if with_assumed else None),
+        delay_slope=None if prof is None else (prof.slope[: layout.p], prof.curvature, prof.segment_slopes),
     )
+    if prof is not None:
+        delay_info = _delay_report(delay_info, prof, est)
     est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
     est = _determined_only_given_held(est, ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
     return _with_inputs_report(est, act, delay_info)
@@ -493,6 +523,84 @@ def _held_at_start(est, start, start_from, held, names):
     return est
 
 
+# An inner fit of the delay's profile this far [s] from every delay evaluated before is also started from the fit's
+# own start, and the lower optimum kept: a warm start from a delay far off can sit in another basin (on a 40 Hz
+# log, started from least squares' delay 5 ms off, the fit at the true delay stopped 18 cost units above the
+# optimum the start values reach).
+FAR_DELAY = 2e-3
+
+
+def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts, coords, S_ref, method):
+    """The delay's profile (:func:`.delay_profile.profile`) from the fit ``(x, ev)`` at the start delay (``x0`` the
+    fit's start).
+
+    Returns:
+        ``(profile, recs, x, ev, evaluations)`` at the delay found (the recordings' sub-steps at it).
+    """
+    from . import delay_profile
+
+    d0 = float(delay_info["value"])
+    count = [0]
+
+    def run(xw, recs_d):
+        ev_w = _evaluate(*_unpack(xw, recs_d, S_ref, layout.p), recs_d, layout, opts, coords)
+        if method == "lm":
+            x_d, ev_d, _, _, n = _levenberg_marquardt(xw, recs_d, layout, opts, coords, S_ref, ev_w)
+        else:
+            x_d, ev_d, _, _, n = _optax_fit(xw, recs_d, layout, opts, coords, S_ref)
+        count[0] += n + 1
+        return x_d, ev_d
+
+    def inner(d, x_warm, distance):
+        if d == d0 and x_warm is None:  # the fit done at the start delay
+            return ev.cost, x, ev.segment_costs, ev, recs
+        recs_d = _inputs.regrid(recs_in, recs, grids, d)
+        x_d, ev_d = run(x if x_warm is None else x_warm, recs_d)
+        if distance > FAR_DELAY:
+            x_s, ev_s = run(x0, recs_d)
+            if ev_s.cost < ev_d.cost:
+                x_d, ev_d = x_s, ev_s
+        return ev_d.cost, x_d, ev_d.segment_costs, ev_d, recs_d
+
+    prof = delay_profile.profile(inner, delay_info["bounds"], d0, delay_range)
+    _, x_b, _, ev_b, recs_b = prof.best
+    return prof, recs_b, x_b, ev_b, count[0]
+
+
+def _delay_report(delay_info, prof, est):
+    """``result.json``'s ``delay`` of an estimated delay (the keys of least squares' ``delay="auto"``), and the
+    warnings of a delay at the end of the range searched or not determined."""
+    from .delay_profile import delay_variance
+
+    var = est.extra.get("delay_variance", math.nan)
+    q = float(est.extra.get("quantile", 1.959964))
+    d = prof.value
+    ok = math.isfinite(var)
+    se = math.sqrt(var) if ok else math.nan
+    out = {k: v for k, v in delay_info.items() if k not in ("auto",)}
+    out.update(
+        value=d, stderr=se, ci95=[max(0.0, d - q * se), d + q * se] if ok else [math.nan, math.nan], fixed=False,
+        identifiable=ok,
+        method=("output error: profile of the cost over the delay (the other parameters and the initial states "
+                "refitted at each delay), minimised by a bounded scalar search (scipy.optimize.minimize_scalar, "
+                f"Brent); variance: {est.extra.get('delay_variance_kind', 'not determined')}; the delay's variance is "
+                "propagated into the other parameters' covariance through the slope of their optimum in the delay"),
+        bounds=list(prof.bounds),
+        profile={"delays": list(prof.delays), "cost": list(prof.costs), "curvature": prof.curvature},
+    )
+    n_warn = len(est.warnings)
+    if not ok:
+        est.warnings.append("output error: the delay is not determined by this data (the cost's profile over the "
+                            "delay has no positive curvature at its minimum): its interval is not given")
+    if prof.at_limit:
+        est.warnings.append(f"output error: the delay estimate {d:.4g} s is at the end of the range searched "
+                            f"{[round(b, 6) for b in prof.bounds]}: it may lie outside (give another start, e.g. "
+                            "least squares' --delay auto)")
+    for w in est.warnings[n_warn:]:
+        warnings.warn(w, stacklevel=4)
+    return out
+
+
 # A fitted parameter below this fraction of its start has been driven to its bound 0 (its log coordinate towards
 # -inf, where the data's information on it vanishes).
 AT_ZERO_REL = 1e-6
@@ -528,7 +636,14 @@ def _with_inputs_report(est, act, delay_info):
         if pe is not None and not pe.fixed:
             note = "input parameter " + how + (f"; {pe.note}" if pe.note else "")
             est.parameters[name] = dataclasses.replace(pe, note=note)
-    if delay_info["value"]:
+    if not delay_info.get("fixed", True):  # estimated (delay="auto")
+        ci = delay_info["ci95"]
+        est.parameters["delay"] = ParameterEstimate(
+            float(delay_info["value"]), float(delay_info["stderr"]), (float(ci[0]), float(ci[1])),
+            bool(delay_info.get("identifiable", True)), fixed=False,
+            note="input delay [s] (the input logged at t - delay acts at t), estimated by output error: profile of "
+                 "the cost over the delay, interval from its curvature")
+    elif delay_info["value"]:
         ci = delay_info.get("ci95") or [delay_info["value"]] * 2
         est.parameters["delay"] = ParameterEstimate(
             float(delay_info["value"]), float(delay_info.get("stderr") or 0.0), (float(ci[0]), float(ci[1])), True,
@@ -537,11 +652,16 @@ def _with_inputs_report(est, act, delay_info):
 
 
 def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, trace, warn, info, opts, coords, x,
-                   S_ref, constant=None):
+                   S_ref, constant=None, delay_slope=None):
     """The :class:`~identification.Estimate` of a fit ending at ``x`` (log-parameters ``z``, initial states
     ``S_fit``): covariance, physical and base-parameter estimates, warnings and statistics; with an assumed
     model ``constant`` (:class:`identification.assumed_constants.AssumedConstant`) the covariance includes its
-    uncertainty (:func:`_assumed_sensitivity`)."""
+    uncertainty (:func:`_assumed_sensitivity`).
+
+    ``delay_slope``: for an estimated delay, ``(dz*/dd (p,) [1/s], C'' [1/s^2], dC_k/dd (segments,))`` of its
+    profile (:mod:`.delay_profile`): the delay's variance (:func:`.delay_profile.delay_variance`,
+    ``extra["delay_variance"]``) is added to the log-parameters' covariance as ``(dz*/dd) var(d) (dz*/dd)^T``
+    (before an assumed constant's share: the delay's is statistical)."""
     from .. import base_parameters as bp
     from .. import uncertainty as unc
 
@@ -550,6 +670,19 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     geometry = dict(zip(GEOMETRY, (float(g) for g in recs[0].geometry)))
     cov_z, cov_kind, P, cond, sigma2, n_clusters = _covariance(ev, recs, layout, opts, coords, x, S_ref, dof)
     t_dof = n_clusters - 1 if n_clusters >= unc.MIN_CLUSTERS else None
+    delay_var = None
+    if delay_slope is not None:
+        from .delay_profile import delay_variance
+
+        dz, curvature, seg = delay_slope
+        delay_var, delay_kind = delay_variance(curvature, sigma2, seg)
+        if np.isfinite(delay_var):
+            dz = np.asarray(dz, dtype=np.float64)
+            E = coords.free_dirs
+            if E is not None:  # the held directions stay held
+                dz = E @ (E.T @ dz)
+            cov_z = cov_z + delay_var * np.outer(dz, dz)
+            cov_kind += "; plus the estimated delay's variance through the slope of the optimum in the delay"
     cov_stat, dz_dc = cov_z, None
     if constant is not None:
         dz_dc = _assumed_sensitivity(constant, ev, recs, layout, opts, coords, x, S_ref)
@@ -601,6 +734,9 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     )
     if record is not None:
         extra.update(assumed_constants={constant.name: record}, cov_log_statistical=cov_stat)
+    if delay_var is not None:
+        extra["delay_variance"] = delay_var
+        extra["delay_variance_kind"] = delay_kind
     fit = _group_statistics(ev, recs, layout.n_var / max(n_obs, 1))
     groups = {k: {kk: v[kk] for kk in ("rms", "relative_rms", "variance_factor", "lag1_autocorrelation")}
               for k, v in fit.items()}

@@ -177,7 +177,7 @@ def _position(t, s, N, hold):
 
 
 def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", h_max: float = MAX_SUBSTEP,
-               sources: bool = False):
+               sources: bool = False, width: int | None = None):
     """The sub-steps of a recording cut into ``K`` segments of ``Ls`` samples (see the module docstring).
 
     Args:
@@ -188,9 +188,14 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
         hold: ``"zoh"`` or ``"linear"``.
         h_max: the longest sub-step [s].
         sources: also return which samples feed each sub-step's input.
+        width: pad every segment to this many sub-steps (``Lm``; at least the grid's own), so that grids of
+            different delays have one shape (:func:`micro_width`) and one compiled fit serves them all.
 
     Returns:
         :class:`Micro`, or ``(Micro, Sources)`` with ``sources``.
+
+    Raises:
+        ValueError: ``width`` smaller than the grid needs.
     """
     t = np.asarray(t, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
@@ -221,6 +226,11 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
     first = pos[np.minimum(np.arange(K) * Ls, N - 1)]
     last = pos[np.minimum((np.arange(K) + 1) * Ls, N - 1)]
     Lm = max(1, int(np.max(last - first)))
+    if width is not None:
+        if int(width) < Lm:
+            raise ValueError(f"micro_grid: width {width} is less than the {Lm} sub-steps a segment needs at "
+                             f"delay {delay!r} s")
+        Lm = int(width)
     H = np.zeros((K, Lm))
     A = np.repeat(u[-1:][None], K, 0).repeat(Lm, 1)
     Bv = A.copy()
@@ -240,6 +250,35 @@ def micro_grid(t, u, K: int, Ls: int, *, delay: float = 0.0, hold: str = "zoh", 
     return (micro, Sources(*S)) if sources else micro
 
 
+def micro_width(t, K: int, Ls: int, bounds, h_max: float = MAX_SUBSTEP) -> int:
+    """The most sub-steps a segment of :func:`micro_grid` can need at any delay in ``bounds``.
+
+    A delayed input time inside a sample interval cuts it in two, adding at most one sub-step
+    (``ceil(a / h) + ceil(b / h) <= ceil((a + b) / h) + 1``), so a segment needs at most its
+    sub-steps without delay plus the number of delayed input times that can fall in it: the samples
+    in ``[T_start - high, T_end - low]`` for the segment's span ``[T_start, T_end]``.
+
+    Args:
+        t: (N,) sample times [s]; K, Ls: segments and samples per segment.
+        bounds: ``(low, high)`` [s], the delays (``0 <= low <= high``).
+        h_max: the longest sub-step [s].
+
+    Returns:
+        ``Lm`` for :func:`micro_grid`'s ``width``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    N = t.shape[0]
+    lo, hi = (float(b) for b in bounds)
+    n = np.maximum(1, np.ceil(np.diff(t) / h_max - 1e-9)).astype(int)
+    csum = np.concatenate([[0], np.cumsum(n)])
+    width = 1
+    for j in range(K):
+        a, b = min(j * Ls, N - 1), min((j + 1) * Ls, N - 1)
+        cuts = np.searchsorted(t, t[b] - lo, side="right") - np.searchsorted(t, t[a] - hi, side="left")
+        width = max(width, int(csum[b] - csum[a]) + int(cuts))
+    return width
+
+
 def substep(params, model: str, kind: str, k, slope: float) -> float:
     """The longest sub-step [s]: :data:`MAX_SUBSTEP`, and at most :data:`STEPS_PER_DAMPING_TIME` per fastest
     damping time of ``params`` with the actuator of ``k`` (:func:`identification.prediction.damping_rate`)."""
@@ -250,45 +289,93 @@ def substep(params, model: str, kind: str, k, slope: float) -> float:
     return min(MAX_SUBSTEP, STEPS_PER_DAMPING_TIME / rate if rate > 0 and math.isfinite(rate) else math.inf)
 
 
+# delay="auto" without a start estimate: the profile's range [0, max(DELAY_PERIODS median sample intervals,
+# DELAY_SPAN_MIN)] [s]
+DELAY_PERIODS = 4
+DELAY_SPAN_MIN = 0.05
+
+
 def resolve_delay(delay, init) -> dict:
-    """Output error's input delay: fixed, given or least squares'.
+    """Output error's input delay: fixed, given, least squares', or ``"auto"`` (estimated).
 
     Args:
-        delay: a number of seconds (``>= 0``), ``None`` (default: the delay of ``init`` when it is an
-            estimate that has one, least squares' with ``--method both``, else 0) or ``"auto"`` (refused:
-            output error does not estimate the delay).
+        delay: a number of seconds (``>= 0``), ``None`` (default: the delay of ``init`` when it has one,
+            an estimate's (least squares' with ``--method both``) or a dict's ``"delay"``, held fixed, else 0) or ``"auto"``:
+            output error estimates it (:mod:`.delay_profile`), started from ``init``'s delay when it has one
+            (an estimate's ``extra["delay"]``, or a dict's ``"delay"`` [s]).
         init: the fit's ``init``.
 
     Returns:
         ``result.json``'s ``delay``: ``value`` [s], ``stderr``, ``ci95`` (those of least squares' estimate
         when it came from there, else 0 and ``[value, value]``), ``fixed: True`` (output error holds it),
-        ``source``.
+        ``source``. With ``"auto"``: ``auto: True``, ``fixed: False`` and the start ``value`` (``None``
+        without one) with ``start``, the estimate it came from (its ``value``, ``ci95``, ``source``) or
+        ``None``.
 
     Raises:
-        ValueError: ``"auto"``, or not a non-negative finite number.
+        ValueError: a string other than ``"auto"``, or not a non-negative finite number.
     """
     from ..result import Estimate
 
+    found = (init.extra or {}).get("delay") if isinstance(init, Estimate) else None
+    found = found if isinstance(found, dict) and found.get("value") is not None else None
     if isinstance(delay, str):
-        raise ValueError(f"delay={delay!r}: output error takes a fixed input delay (seconds); least squares estimates "
-                         "it (fit_least_squares(delay='auto'), or `mecjax identify --method both --delay auto`, whose "
-                         "output error then uses least squares' estimate)")
+        if delay != "auto":
+            raise ValueError(f"delay must be a number of seconds, None or 'auto', got {delay!r}")
+        start = None
+        if isinstance(init, dict) and init.get("delay") is not None:  # a start value given with the others
+            v = float(init["delay"])
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"init['delay'] must be a non-negative number of seconds, got {init['delay']!r}")
+            return {"value": v, "auto": True, "fixed": False, "start": {"value": v, "ci95": None, "source": "init"},
+                    "source": "estimated by output error"}
+        if found is not None:
+            what = ("output error's estimate" if found.get("source") and not found.get("fixed")
+                    else "the start's delay" if found.get("source") else
+                    "the delay given to least squares" if found.get("fixed") else "least squares' estimate")
+            start = {"value": float(found["value"]), "ci95": found.get("ci95"), "source": what}
+        return {"value": None if start is None else start["value"], "auto": True, "fixed": False, "start": start,
+                "source": "estimated by output error"}
     if delay is None:
-        found = (init.extra or {}).get("delay") if isinstance(init, Estimate) else None
-        if isinstance(found, dict) and found.get("value") is not None:
-            if found.get("source"):  # an output-error start: its delay as it was
+        if isinstance(init, dict) and init.get("delay") is not None:
+            delay, src = init["delay"], "init"
+        elif found is not None:
+            if found.get("source") and found.get("fixed", True):  # an output-error start's fixed delay, as it was
                 return dict(found)
+            if found.get("source"):  # an output-error start's estimate: held now
+                return {**{k: v for k, v in found.items() if k != "profile"}, "fixed": True,
+                        "source": "output error's estimate of the start, held fixed"}
             what = "given to least squares" if found.get("fixed") else "least squares' estimate"
             return {**{k: v for k, v in found.items() if k != "profile"}, "fixed": True,
                     "source": f"{what}, held fixed by output error"}
-        delay = 0.0
-        src = "default (no delay)"
+        else:
+            delay = 0.0
+            src = "default (no delay)"
     else:
         src = "given"
     d = float(delay)
     if not (math.isfinite(d) and d >= 0):
         raise ValueError(f"delay must be a non-negative number of seconds, got {delay!r}")
     return {"value": d, "stderr": 0.0, "ci95": [d, d], "fixed": True, "source": src}
+
+
+def delay_bracket(start, recs_in) -> tuple:
+    """The range ``(low, high)`` [s] output error's delay profile searches, and its start [s].
+
+    With a start estimate (least squares' ``--delay auto``): centred on it, half as wide as the full
+    width of its 95 % interval on each side (about four standard errors), at least a tenth of the median
+    sample interval and 1 ms; without: ``[0, max(DELAY_PERIODS median intervals, DELAY_SPAN_MIN)]``
+    from its middle. ``low >= 0`` (a delay is not negative).
+    """
+    dt = float(np.median(np.concatenate([np.diff(np.asarray(r.t, dtype=np.float64)) for r in recs_in])))
+    if start is None or start.get("value") is None or not math.isfinite(float(start["value"])):
+        hi = max(DELAY_PERIODS * dt, DELAY_SPAN_MIN)
+        return (0.0, hi), 0.5 * hi
+    v = max(float(start["value"]), 0.0)
+    ci = start.get("ci95")
+    width = float(ci[1]) - float(ci[0]) if ci and None not in ci and all(map(math.isfinite, map(float, ci))) else 0.0
+    half = max(width, 0.1 * dt, 1e-3)
+    return (max(0.0, v - half), v + half), v
 
 
 def free_input_parameters(recs_in) -> tuple:
@@ -383,9 +470,11 @@ class Setup(NamedTuple):
     recs: list
     info: list  # per recording: fit["recordings"][i] (input, zero_power, sub-steps)
     sources: dict  # input parameter -> where its value comes from
+    grids: list | None = None  # with delay_range: per recording (h_max, width, hold) for :func:`regrid`
 
 
-def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref, model, slope) -> Setup:
+def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref, model, slope,
+          delay_range=None) -> Setup:
     """Add the free input parameters to the coordinates and give each actuated (or delayed) recording its sub-steps.
 
     Args:
@@ -395,6 +484,9 @@ def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref
         delay: the input delay [s] (:func:`resolve_delay`'s ``value``).
         ref: the robot at the start values (:class:`mecjax.RobotParams`), for the sub-step.
         model: ``"rigid"`` or ``"paper"``; slope: the smooth sign's slope [s/rad].
+        delay_range: ``(low, high)`` [s] the delay will take (an estimated delay, :func:`regrid`): every
+            recording gets sub-steps, padded to the width any delay there needs (:func:`micro_width`), so
+            the grids of all those delays have one shape.
 
     Returns:
         :class:`Setup`: the torque recordings without delay keep their sample steps (``actuator`` None).
@@ -418,15 +510,16 @@ def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref
         report = (np.concatenate([report[0], np.zeros((report[0].shape[0], len(free)))], axis=1), report[1])
     extras = tuple(extras) + tuple((name, columns[name]) for name in free)
     z0 = np.concatenate([z0, np.asarray(starts, float)])
-    out, info = [], []
+    out, info, grids = [], [], []
     for i, (rec, r) in enumerate(zip(recs_in, recs)):
         act = actuation.actuation(rec.input_kind, rec.motor)
         for name, v in act.known.items():
             origin.setdefault(name, "known from the recording's motor constants")
         entry = {"input": act.describe()}
-        if rec.input_kind == "tau" and delay == 0.0:
+        if rec.input_kind == "tau" and delay == 0.0 and delay_range is None:
             out.append(r)
             info.append(entry)
+            grids.append(None)
             continue
         zp = zero_power_of(rec, i, sources) if rec.input_kind == "duty" else None
         Mm, cm = motor_map(act, columns, p)
@@ -434,7 +527,10 @@ def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref
         h_max = substep(ref, model, rec.input_kind, k0, slope)
         K, Ls = r.y.shape[:2]
         hold = input_hold(rec)
-        micro, src = micro_grid(rec.t, input_samples(rec), K, Ls, delay=delay, hold=hold, h_max=h_max, sources=True)
+        width = None if delay_range is None else micro_width(rec.t, K, Ls, delay_range, h_max)
+        grids.append((h_max, width, hold))
+        micro, src = micro_grid(rec.t, input_samples(rec), K, Ls, delay=delay, hold=hold, h_max=h_max, sources=True,
+                                width=width)
         entry.update(hold=hold, substep_s=h_max, substeps=int(np.count_nonzero(micro.h)))
         if zp is not None:
             entry["zero_power"] = zp
@@ -443,4 +539,26 @@ def setup(recs_in, recs, names, M, c, z0, report, extras, *, sources, delay, ref
                               dt=0.0, actuator=(rec.input_kind, zp["value"] if zp else "brake"), torque_var=var,
                               input_noise=(src, direction)))
         info.append(entry)
-    return Setup(tuple(names), M, np.asarray(c, float), z0, report, extras, out, info, origin)
+    return Setup(tuple(names), M, np.asarray(c, float), z0, report, extras, out, info, origin,
+                 grids if delay_range is not None else None)
+
+
+def regrid(recs_in, recs, grids, delay: float) -> list:
+    """The prepared recordings ``recs`` (of :func:`setup` with ``delay_range``) with the sub-steps of another
+    ``delay`` [s]: the same shapes (``grids``' widths), so the compiled fit runs them without recompiling.
+
+    Args:
+        recs_in: the recordings; recs: :attr:`Setup.recs`; grids: :attr:`Setup.grids`.
+        delay: the input delay [s], inside the ``delay_range`` given to :func:`setup`.
+
+    Returns:
+        list of :class:`.data._Rec`, their ``tau`` (sub-steps) and input-noise sources replaced.
+    """
+    out = []
+    for rec, r, (h_max, width, hold) in zip(recs_in, recs, grids):
+        K, Ls = r.y.shape[:2]
+        micro, src = micro_grid(rec.t, input_samples(rec), K, Ls, delay=float(delay), hold=hold, h_max=h_max,
+                                sources=True, width=width)
+        out.append(r._replace(tau=(tuple(jnp.asarray(a) for a in micro), r.tau[1]),
+                              input_noise=(src, r.input_noise[1])))
+    return out

@@ -60,6 +60,7 @@ class _Eval(NamedTuple):
     g: np.ndarray | None
     residuals: list  # per recording, the weighted residuals (K, Ls, 15)
     scores: np.ndarray | None = None  # (segments, n_var) each segment's gradient J_k^T r_k (continuity included)
+    segment_costs: np.ndarray | None = None  # (segments,) each segment's cost (with its continuity to the next)
 
 
 def _continuity(end, S, r):
@@ -74,14 +75,16 @@ def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True
     A = np.zeros((n, n)) if with_jacobian else None
     g = np.zeros(n) if with_jacobian else None
     cost, residuals = 0.0, []
-    scores = []
+    scores, seg_costs = [], []
     th = jnp.asarray(theta_free)
     for r, S, idx in zip(recs, S_list, layout.index):
         args = (th, coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope)
         if not with_jacobian:
             res, end, ck = (np.asarray(a) for a in _residuals(*args, **opts.static(), actuator=r.actuator))
             residuals.append(res)
-            cost += float(np.sum(ck)) + 0.5 * float(np.sum(_continuity(end, S, r) ** 2))
+            cc = 0.5 * np.sum(_continuity(end, S, r) ** 2, axis=1)
+            cost += float(np.sum(ck)) + float(np.sum(cc))
+            seg_costs.append(np.asarray(ck, dtype=np.float64) + np.append(cc, 0.0))
             continue
         Ak, gk, ck, end, Je, res = (np.asarray(a) for a in _blocks(*args, **opts.static(), actuator=r.actuator))
         residuals.append(res)
@@ -100,6 +103,7 @@ def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True
         # continuity between segment k (its theta and state) and the next state
         c = _continuity(end, S, r)
         cost += 0.5 * float(np.sum(c**2))
+        seg_costs.append(np.asarray(ck, dtype=np.float64) + np.append(0.5 * np.sum(c**2, axis=1), 0.0))
         for k in range(K - 1):
             Jc_own = (r.wc[:, None] * Je[k])[fs][:, cols]  # (nf, p + nf)
             Jc_next = -np.diag(r.wc)[fs][:, fs]  # (nf, nf)
@@ -115,7 +119,7 @@ def _evaluate(theta_free, S_list, recs, layout, opts, coords, with_jacobian=True
             g[vj] += Jc_next.T @ ck_
             scores[first + k][vi] += Jc_own.T @ ck_
             scores[first + k][vj] += Jc_next.T @ ck_
-    return _Eval(cost, A, g, residuals, np.array(scores) if with_jacobian else None)
+    return _Eval(cost, A, g, residuals, np.array(scores) if with_jacobian else None, np.concatenate(seg_costs))
 
 
 def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.ndarray:

@@ -241,7 +241,8 @@ def _physical_values(init, what) -> dict:
     for k in ("m_p", "m_k", "I_pzp", "I_kzp"):
         out.pop(k, None)
     # loss coefficients (see _extra_start) and input parameters k_i, k_v, b_emf (see .inputs)
-    for k in [k for k in out if k.startswith(("tau_c", "b", "d_")) or k in ("k_i", "k_v")]:
+    # and the input delay (see .inputs.resolve_delay)
+    for k in [k for k in out if k.startswith(("tau_c", "b", "d_")) or k in ("k_i", "k_v", "delay")]:
         out.pop(k)
     unknown = set(out) - set(PHYSICAL)
     if unknown:

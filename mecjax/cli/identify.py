@@ -90,9 +90,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--motion", choices=("auto", "phi", "phi_dot", "twist", "pose"), default="auto",
                    help="motion group least squares differentiates (default: phi, else phi_dot, else twist, else pose)")
     p.add_argument("--delay", default="0", metavar="SECONDS|auto",
-                   help="the input delay [s] (the input acting at t is the one logged at t - delay), or auto: "
-                        "least squares estimates it with its interval from 0 to 0.2 s, and with --method both "
-                        "output error holds that estimate fixed (output error alone takes only SECONDS; default: 0)")
+                   help="the input delay [s] (the input acting at t is the one logged at t - delay), held fixed, or "
+                        "auto: estimated with its interval, by least squares from 0 to 0.2 s and by output error from "
+                        "the profile of its cost over the delay (with --method both output error refines least "
+                        "squares' estimate, searching around it; alone it starts from its least-squares start's "
+                        "estimate) (default: 0)")
     p.add_argument("--low-speed", type=_non_negative("--low-speed", "rad/s"), default=None, metavar="RAD_S",
                    help="least squares: leave out the samples at which some wheel turns slower than this or reverses "
                         "(there the friction law tanh(5 phi_dot) (4.2) does not hold: a slow or sticking wheel's "
@@ -317,9 +319,10 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
                                                low_speed_margin=low_speed.DEFAULT_MARGIN_S if margin is None else margin)
     from identification.output_error import fit_output_error
 
-    # the input delay: given (--delay SECONDS), or with an init (least squares' of --method both) the init's
+    # the input delay: estimated (--delay auto: output error's profile, started from the init's estimate, least
+    # squares' of --method both), given (--delay SECONDS), or with an init the init's (the same number)
     delay = parse_delay(getattr(args, "delay", "0"))
-    delay = None if init is not None or delay == "auto" else delay
+    delay = "auto" if delay == "auto" else (None if init is not None else delay)
     return fit_output_error(recs, model=args.model, fixed=fixed, segments=args.segments, init=init, delay=delay,
                             max_iter=args.max_iter, progress=progress, friction=friction,
                             shared_friction=getattr(args, "shared_friction", False),
@@ -536,9 +539,6 @@ def run(args) -> int:
     stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
     gain_choice = parse_lateral_gain(getattr(args, "lateral_gain", None))
-    if args.method == "output-error" and parse_delay(getattr(args, "delay", "0")) == "auto":
-        raise UsageError("--delay auto: output error takes a fixed delay (--delay SECONDS); least squares estimates "
-                         "it: use --method both (output error then holds least squares' estimate) or --method ls")
     if getattr(args, "noise", None):
         if args.method == "ls":
             raise UsageError("--noise sets output error's noise levels; least squares does not use them "
