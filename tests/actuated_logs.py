@@ -4,8 +4,11 @@ The truth is mecjax's own rigid-body rollout (``RobotParams.competition()``)
 with a :class:`mecjax.actuators.DCMotor` (``MotorParams.gobilda_5203_312rpm()``)
 or a :class:`~mecjax.actuators.Current` actuator in the loop, integrated by
 RK4 at 1 ms; the logged duty (or current) is held from its (jittered) sample
-time until the next one and acts ``delay`` seconds later. Sample times are
-whole milliseconds, so the logged motion is the rollout's state there.
+time until the next one and acts ``delay`` seconds later, switching exactly at
+``t_k + delay`` as ``mecjax simulate`` does (:func:`mecjax.robot_logs.step_inputs`:
+one held value per integration step, ``actuators.drive(act, controls.Samples(u))``,
+the motor's back-EMF still evaluated at RK4's stage times). Sample times and the
+delay are whole milliseconds, so the logged motion is the rollout's state there.
 """
 
 from __future__ import annotations
@@ -20,19 +23,9 @@ import mecjax
 from mecjax import actuators, controls
 from mecjax.params import MotorParams
 from mecjax.recording import Recording
+from mecjax.robot_logs import step_inputs
 
 DT = 1e-3  # simulation step [s]
-
-
-class Held(controls.AbstractTimeControl):
-    """Samples ``values[k]`` acting over ``[times[k], times[k+1])`` (zero-order hold)."""
-
-    times: jax.Array
-    values: jax.Array
-
-    def __call__(self, t):
-        k = jnp.clip(jnp.searchsorted(self.times, t + 0.25 * DT, side="right") - 1, 0, self.values.shape[0] - 1)
-        return self.values[k]
 
 
 def sample_times(duration, rate, jitter, rng) -> np.ndarray:
@@ -60,13 +53,14 @@ def excitation(t, rng, amplitude=0.6, zero_fraction=0.15) -> np.ndarray:
 
 
 @functools.partial(jax.jit, static_argnames=("n_steps", "zero_power", "kind"))
-def _simulate(params, times, values, motor_vals, n_steps, zero_power, kind):
+def _simulate(params, steps, motor_vals, n_steps, zero_power, kind):
+    """The rollout with the actuator driven by ``steps`` (n_steps, 4), one held input per integration step."""
     if kind == "duty":
         G, kt, ke, Ra, V = motor_vals
         act = actuators.DCMotor(G=G, k_t=kt, k_e=ke, R_a=Ra, V=V, zero_power=zero_power)
     else:
         act = actuators.Current(G=motor_vals[0], k_t=motor_vals[1])
-    ctrl = actuators.drive(act, Held(times, values))
+    ctrl = actuators.drive(act, controls.Samples(steps))
     return mecjax.rollout(params, mecjax.State.zeros(), ctrl, DT, n_steps=n_steps, model="rigid")
 
 
@@ -97,12 +91,12 @@ def log(seed=0, *, kind="duty", rate=40.0, jitter=0.2, stale=0.02, delay=0.02, d
     t = ms * DT
     u = excitation(t, rng, amplitude=0.6 if kind == "duty" else 3.0)
     n_steps = int(round(duration / DT))
-    times = jnp.asarray(t + delay)
+    steps = jnp.asarray(step_inputs(t, u, delay, n_steps, DT))
     if kind == "duty":
         vals = (mp.gear_ratio, mp.k_t, mp.k_e, mp.resistance, voltage)
     else:
         vals = (mp.gear_ratio, mp.k_t, 0.0, 1.0, 1.0)
-    traj = _simulate(p, times, jnp.asarray(u), tuple(float(v) for v in vals), n_steps, zero_power, kind)
+    traj = _simulate(p, steps, tuple(float(v) for v in vals), n_steps, zero_power, kind)
     pose = np.array(traj.pose)[ms]
     phi_dot = np.asarray(traj.phi_dot)[ms]
     body = np.array(jax.vmap(lambda w: _body_twist(p, w))(jnp.asarray(phi_dot)))
@@ -137,4 +131,4 @@ def _body_twist(p, phi_dot):
     return mecjax.kinematics.forward(p, phi_dot)
 
 
-__all__ = ["log", "Held", "sample_times", "excitation"]
+__all__ = ["log", "sample_times", "excitation"]
