@@ -31,13 +31,33 @@ m_pc=...``) or a known motor constant sets it. Viscous friction
 motors through the same column: only their sum is determined then.
 
 Time. A logged input is held from its sample time until the next one
-(zero-order hold). The regression evaluates it on the (uniform) grid the
-motion is differentiated on, as the exact average of the held signal over
-each grid cell ``[t_g - h/2, t_g + h/2]`` (:func:`held_average`), delayed by
-``delay`` [s] (the input acting at ``t`` is the one logged at ``t - delay``).
-On a uniform grid without delay this is ``(u_{k-1} + u_k) / 2``, the
-re-centring of :func:`identification.least_squares.centre_held_torques`; it
-is continuous and piecewise linear in the delay, so the delay can be
+(zero-order hold), delayed by ``delay`` [s] (the input acting at ``t`` is the
+one logged at ``t - delay``). The regression's acceleration on the grid is a
+difference of the measured motion (:mod:`identification.differentiation`:
+the central difference ``(phi_dot_{g+1} - phi_dot_{g-1}) / (2 h)``, or the
+five-point one below 100 times the filter's cut-off), and a difference of
+speed samples is *exactly* an average of the acceleration over a window:
+``(phi_dot_{g+1} - phi_dot_{g-1}) / (2 h)`` is the mean of ``phi_ddot`` over
+``[t_g - h, t_g + h]``; the five-point stencil is ``4/3`` of that mean minus
+``1/3`` of the mean over ``[t_g - 2h, t_g + 2h]``. So the input that matches
+the acceleration row is the held input seen through the same stencil: the
+stencil applied to the exact integral of the held, delayed input at the grid
+times (twice, to its double integral, when the acceleration is a second
+difference of angles or poses): :func:`stencil_average`. The motion's
+speed terms (back-EMF, friction) stay point values, which the five-point
+stencil matches to ``(2 pi f h)^4 / 30`` (1.3e-2 at 5 Hz and 40 Hz).
+
+Why. The average over the grid cell ``[t_g - h/2, t_g + h/2]``
+(:func:`held_average`, the re-centring ``(u_{k-1} + u_k) / 2`` of
+:func:`identification.least_squares.centre_held_torques`) is centred as
+well, but it weights the band the filter passes differently from the
+acceleration's stencil (``1 - (2 pi f h)^2 / 24`` against ``1 - (2 pi f
+h)^4 / 30``: 2.6 % less at 5 Hz and 40 Hz); with a motor whose back-EMF
+damps the motion within a few samples (a mechanical time constant of tens
+of milliseconds) the fit absorbed that mismatch partly in the delay: a
+noise-free 40 Hz log read a 20 ms delay as 20.5 ms (20.06 ms with the
+stencil average; docs/identification_study.md, issue 13). Both averages
+are continuous and piecewise linear in the delay, so the delay can be
 estimated by a 1-D search. Inputs sampled from a smooth function
 (``hold="linear"``) are interpolated linearly instead.
 """
@@ -157,6 +177,60 @@ def held_average(t, values, t_grid, delay: float = 0.0) -> np.ndarray:
     return out.reshape((tg.shape[0],) + v.shape[1:])
 
 
+def _held_integrals(t, values, s, n: int):
+    """The ``n``-fold integral from ``t_0`` (``n`` = 1 or 2) of the held samples at the times ``s``."""
+    dt = np.diff(t)
+    c1 = np.concatenate([np.zeros((1, values.shape[1])), np.cumsum(values[:-1] * dt[:, None], axis=0)])
+    k = np.clip(np.searchsorted(t, s, side="right") - 1, 0, t.shape[0] - 1)
+    x = (s - t[k])[:, None]  # before t_0 (k = 0): values[0] held back in time
+    if n == 1:
+        return c1[k] + values[k] * x
+    c2 = np.concatenate([np.zeros((1, values.shape[1])),
+                         np.cumsum(c1[:-1] * dt[:, None] + 0.5 * values[:-1] * dt[:, None] ** 2, axis=0)])
+    return c2[k] + c1[k] * x + 0.5 * values[k] * x**2
+
+
+def stencil_average(t, values, t_grid, delay: float = 0.0, stencil: str = "central", n_differences: int = 1):
+    """The held, delayed samples ``values`` seen through the acceleration's difference stencil.
+
+    The held signal (as in :func:`held_average`) is integrated exactly
+    ``n_differences`` times and sampled at the grid times minus ``delay``;
+    the stencil that differentiated the motion
+    (:data:`identification.differentiation.STENCILS`: ``"central"`` or
+    ``"five_point"``), applied ``n_differences`` times, gives back the
+    input averaged over exactly the window over which the motion's
+    difference averages the acceleration (see the module docstring: on a
+    uniform grid, for ``"central"`` and one difference, the mean over
+    ``[t_g - h, t_g + h]``).
+
+    Args:
+        t: (N,) sample times [s], increasing.
+        values: (N, ...) samples held between them.
+        t_grid: (M,) uniform grid times [s] (at least 5 for ``"five_point"``).
+        delay: input delay [s].
+        stencil: ``"central"`` or ``"five_point"``.
+        n_differences: 1 (accelerations from speeds) or 2 (from angles or poses).
+
+    Returns:
+        (M, ...) float64 averages (the stencil's own end rows at the first and last samples).
+    """
+    from .differentiation import STENCILS
+
+    if stencil not in STENCILS:
+        raise ValueError(f"stencil must be one of {tuple(STENCILS)}, got {stencil!r}")
+    if n_differences not in (1, 2):
+        raise ValueError(f"n_differences must be 1 or 2, got {n_differences!r}")
+    t = np.asarray(t, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    tg = np.asarray(t_grid, dtype=np.float64)
+    flat = v.reshape(v.shape[0], -1)
+    h = float(np.mean(np.diff(tg)))
+    out = _held_integrals(t, flat, tg - delay, n_differences)
+    for _ in range(n_differences):
+        out = STENCILS[stencil](out, h)
+    return out.reshape((tg.shape[0],) + v.shape[1:])
+
+
 def interpolated(t, values, t_grid, delay: float = 0.0) -> np.ndarray:
     """Samples of a smooth input, linearly interpolated at ``t_grid - delay`` (held constant beyond the ends).
 
@@ -174,7 +248,7 @@ def interpolated(t, values, t_grid, delay: float = 0.0) -> np.ndarray:
 
 
 def input_terms(recording, t_grid, phi_dot, *, delay: float = 0.0, zero_power: str = "brake",
-                hold: str = "zoh") -> dict:
+                hold: str = "zoh", stencil: tuple | None = None) -> dict:
     """The input signals the torque is linear in, on the grid (before the model's projection).
 
     Args:
@@ -183,7 +257,12 @@ def input_terms(recording, t_grid, phi_dot, *, delay: float = 0.0, zero_power: s
         phi_dot: (M, 4) wheel speeds on the grid [rad/s] (the back-EMF acts without delay).
         delay: input delay [s].
         zero_power: ``"brake"`` or ``"coast"`` (duty input).
-        hold: ``"zoh"`` (:func:`held_average`) or ``"linear"`` (:func:`interpolated`).
+        hold: ``"zoh"`` (:func:`stencil_average` with ``stencil``, else
+            :func:`held_average`) or ``"linear"`` (:func:`interpolated`).
+        stencil: ``(name, n_differences)`` of the motion's acceleration
+            (:class:`identification.differentiation.WheelMotion` ``stencil``,
+            ``n_differences``), for the held inputs; ``None``: the cell average.
+            (The coasting mask of the back-EMF, which multiplies a point speed, stays a cell average.)
 
     Returns:
         ``{"tau": (M, 4)}`` [N m], ``{"i": (M, 4)}`` [A], or for duty
@@ -192,7 +271,13 @@ def input_terms(recording, t_grid, phi_dot, *, delay: float = 0.0, zero_power: s
     """
     if zero_power not in ZERO_POWER:
         raise ValueError(f"zero_power must be one of {ZERO_POWER}, got {zero_power!r}")
-    sample = held_average if hold == "zoh" else interpolated
+    if hold != "zoh":
+        sample = interpolated
+    elif stencil is not None:
+        def sample(t_, v_, g_, d_):
+            return stencil_average(t_, v_, g_, d_, stencil[0], int(stencil[1]))
+    else:
+        sample = held_average
     t = recording.t
     kind = recording.input_kind
     if kind == "tau":
@@ -203,7 +288,7 @@ def input_terms(recording, t_grid, phi_dot, *, delay: float = 0.0, zero_power: s
     emf = -np.asarray(phi_dot, dtype=np.float64)
     if zero_power == "coast":
         on = (np.asarray(recording.duty) != 0).astype(np.float64)
-        emf = emf * sample(t, on, t_grid, delay)
+        emf = emf * (held_average if hold == "zoh" else interpolated)(t, on, t_grid, delay)
     return {"uV": sample(t, uv, t_grid, delay), "emf": emf}
 
 

@@ -265,6 +265,12 @@ class WheelMotion:
         missing: (M,) bool, grid rows inside gaps left by stale rows (``None``: none).
         stale: the recording's stale rows (0-based sample indices).
         resampled: whether the motion was interpolated onto a new grid.
+        stencil: the difference that gave the accelerations: ``"central"``
+            (:func:`derivative`) or ``"five_point"`` (:func:`derivative4`).
+        n_differences: how many times it was applied to the measured signal
+            (1 for ``phi_dot`` and ``twist``, 2 for ``phi`` and ``pose``). The
+            inputs are seen through the same stencil
+            (:func:`identification.actuation.stencil_average`).
     """
 
     t: np.ndarray
@@ -276,7 +282,11 @@ class WheelMotion:
     missing: np.ndarray | None = None
     stale: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, int))
     resampled: bool = False
+    stencil: str = "central"
+    n_differences: int = 1
 
+
+STENCILS = {"central": derivative, "five_point": derivative4}
 
 MOTION_SOURCES = ("phi", "phi_dot", "pose", "twist")
 
@@ -434,7 +444,8 @@ def wheel_motion(recording, spec: FilterSpec = FilterSpec(), source: str = "auto
     phi_ddot = diff(phi_dot, dt)
     edge = edge_samples(fs, spec) + (1 if source == "phi" else 0)
     return WheelMotion(tg, phi_dot, phi_ddot, source, spec, edge, missing if (missing is not None and missing.any())
-                       else None, stale, resampled)
+                       else None, stale, resampled, stencil="five_point" if diff is derivative4 else "central",
+                       n_differences=2 if source in ("phi", "pose") else 1)
 
 
 def ripple_frequency(phi_dot, n_rollers: int = DEFAULT_N_ROLLERS) -> np.ndarray:

@@ -120,10 +120,12 @@ def prepare(
     constant between samples (zero-order hold, what logs record) act on
     average half a sample later than their time stamp, while the
     differentiated motion at ``t_k`` sees the inputs on both sides of
-    ``t_k``: with ``hold="zoh"`` the input is therefore taken as its exact
-    average over each grid cell (:func:`identification.actuation.held_average`;
-    on a uniform grid ``(tau_k-1 + tau_k) / 2``, :func:`centre_held_torques`);
-    without it the estimates are biased by one to three standard errors at
+    ``t_k``: with ``hold="zoh"`` the input is therefore seen through the
+    difference stencil that gave the accelerations (a difference of speeds
+    is exactly the acceleration's average over the stencil's window:
+    :func:`identification.actuation.stencil_average`, whose module
+    docstring gives the reason and the numbers); without a centred average
+    the estimates are biased by one to three standard errors at
     1 kHz. A current or duty input becomes torques through the motor model
     (:mod:`identification.actuation`): known constants give the torques,
     unknown ones give the input columns ``U``.
@@ -173,7 +175,8 @@ def prepare(
     if motion is None:
         motion = differentiation.wheel_motion(recording, spec, source)
     act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
-    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
+    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold,
+                                  stencil=(motion.stencil, motion.n_differences))
     if act.kind != "tau" and spec.method != "none":
         # the motion (hence the back-EMF and the regressor) is filtered before the regression filters every
         # column once more: filter the drive the same, or the two large, nearly cancelling terms of a DC motor
@@ -209,7 +212,8 @@ def with_inputs(data: RegressionData, recording, motion, model, spec, delay, zer
     delay = float(delay)
     hold = data.info["hold"]
     act = actuation.actuation(recording.input_kind, recording.motor, efficiency)
-    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold)
+    terms = actuation.input_terms(recording, motion.t, motion.phi_dot, delay=delay, zero_power=zero_power, hold=hold,
+                                  stencil=(motion.stencil, motion.n_differences))
     fs = 1.0 / float(np.mean(np.diff(motion.t)))
     if act.kind != "tau" and spec.method != "none":  # as in prepare
         terms = {k: (differentiation.lowpass(v, fs, spec) if k in ("uV", "i") else v) for k, v in terms.items()}

@@ -224,4 +224,15 @@ def test_torque_recording_is_the_motor_model():
     hand = np.asarray(jax.vmap(motor.torque)(jnp.asarray(rec.duty[k]), w))
     inner = slice(40, -40)
     err = np.sqrt(np.mean((tr.tau - hand)[inner] ** 2)) / np.sqrt(np.mean(hand[inner] ** 2))
-    assert err < 0.05  # the back-EMF from the filtered speeds
+    # the back-EMF is taken from the fit's 5 Hz zero-phase filtered speeds: against the motor at the true
+    # speeds filtered by SciPy's forward-backward Butterworth directly, the recording is exact ...
+    from scipy import signal
+
+    w_f = signal.sosfiltfilt(signal.butter(4, 5.0, fs=40.0, output="sos"), np.asarray(w), axis=0)
+    hand_f = np.asarray(jax.vmap(motor.torque)(jnp.asarray(rec.duty[k]), jnp.asarray(w_f)))
+    err_f = np.sqrt(np.mean((tr.tau - hand_f)[inner] ** 2)) / np.sqrt(np.mean(hand_f[inner] ** 2))
+    assert err_f < 1e-6
+    # ... and against the true speeds it is off by no more than the filter's rounding of the braking stops
+    # (0.0500006 on this log, where the held duty switches exactly at t_k + delay)
+    filt = np.sqrt(np.mean((hand_f - hand)[inner] ** 2)) / np.sqrt(np.mean(hand[inner] ** 2))
+    assert err < filt + 1e-6 and filt < 0.06
