@@ -46,6 +46,35 @@ def test_held_average_against_quadrature():
         np.testing.assert_allclose(out[g], u[k].mean(axis=0), rtol=0, atol=2e-4)
 
 
+def test_stencil_average_against_quadrature():
+    """The held input through the acceleration's stencil: the window means a difference of speeds is."""
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.02, 0.03, 40))
+    u = rng.normal(size=(40, 2))
+    h = 0.025
+    grid = t[0] + h * np.arange(int((t[-1] - t[0]) / h))
+    d = 0.0137
+
+    def held(s):
+        return u[np.clip(np.searchsorted(t, s - d, side="right") - 1, 0, 39)]
+
+    def mean(g, a, b, n=200001):  # the held, delayed input's mean over [grid[g] + a, grid[g] + b], fine quadrature
+        return held(np.linspace(grid[g] + a, grid[g] + b, n)).mean(axis=0)
+
+    c = actuation.stencil_average(t, u, grid, d, "central", 1)
+    f = actuation.stencil_average(t, u, grid, d, "five_point", 1)
+    c2 = actuation.stencil_average(t, u, grid, d, "central", 2)
+    for g in (5, 17, 30):
+        np.testing.assert_allclose(c[g], mean(g, -h, h), atol=2e-4)
+        np.testing.assert_allclose(f[g], 4 / 3 * mean(g, -h, h) - 1 / 3 * mean(g, -2 * h, 2 * h), atol=2e-4)
+        # two central differences: the triangle of half-width 2h (the mean of the means over [s - h, s + h])
+        s = np.linspace(grid[g] - h, grid[g] + h, 2001)
+        tri = np.mean([held(np.linspace(x - h, x + h, 2001)).mean(axis=0) for x in s], axis=0)
+        np.testing.assert_allclose(c2[g], tri, atol=2e-3)
+    with pytest.raises(ValueError, match="stencil must be one of"):
+        actuation.stencil_average(t, u, grid, d, "spline", 1)
+
+
 def test_actuation_cases_and_derived_constants():
     G, kt, ke, Ra = 19.2, 0.0135, 0.0186, 1.3
     full = dict(gear_ratio=G, k_t=kt, k_e=ke, resistance=Ra)
