@@ -46,6 +46,35 @@ def test_held_average_against_quadrature():
         np.testing.assert_allclose(out[g], u[k].mean(axis=0), rtol=0, atol=2e-4)
 
 
+def test_stencil_average_against_quadrature():
+    """The held input through the acceleration's stencil: the window means a difference of speeds is."""
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.02, 0.03, 40))
+    u = rng.normal(size=(40, 2))
+    h = 0.025
+    grid = t[0] + h * np.arange(int((t[-1] - t[0]) / h))
+    d = 0.0137
+
+    def held(s):
+        return u[np.clip(np.searchsorted(t, s - d, side="right") - 1, 0, 39)]
+
+    def mean(g, a, b, n=200001):  # the held, delayed input's mean over [grid[g] + a, grid[g] + b], fine quadrature
+        return held(np.linspace(grid[g] + a, grid[g] + b, n)).mean(axis=0)
+
+    c = actuation.stencil_average(t, u, grid, d, "central", 1)
+    f = actuation.stencil_average(t, u, grid, d, "five_point", 1)
+    c2 = actuation.stencil_average(t, u, grid, d, "central", 2)
+    for g in (5, 17, 30):
+        np.testing.assert_allclose(c[g], mean(g, -h, h), atol=2e-4)
+        np.testing.assert_allclose(f[g], 4 / 3 * mean(g, -h, h) - 1 / 3 * mean(g, -2 * h, 2 * h), atol=2e-4)
+        # two central differences: the triangle of half-width 2h (the mean of the means over [s - h, s + h])
+        s = np.linspace(grid[g] - h, grid[g] + h, 2001)
+        tri = np.mean([held(np.linspace(x - h, x + h, 2001)).mean(axis=0) for x in s], axis=0)
+        np.testing.assert_allclose(c2[g], tri, atol=2e-3)
+    with pytest.raises(ValueError, match="stencil must be one of"):
+        actuation.stencil_average(t, u, grid, d, "spline", 1)
+
+
 def test_actuation_cases_and_derived_constants():
     G, kt, ke, Ra = 19.2, 0.0135, 0.0186, 1.3
     full = dict(gear_ratio=G, k_t=kt, k_e=ke, resistance=Ra)
@@ -224,4 +253,15 @@ def test_torque_recording_is_the_motor_model():
     hand = np.asarray(jax.vmap(motor.torque)(jnp.asarray(rec.duty[k]), w))
     inner = slice(40, -40)
     err = np.sqrt(np.mean((tr.tau - hand)[inner] ** 2)) / np.sqrt(np.mean(hand[inner] ** 2))
-    assert err < 0.05  # the back-EMF from the filtered speeds
+    # the back-EMF is taken from the fit's 5 Hz zero-phase filtered speeds: against the motor at the true
+    # speeds filtered by SciPy's forward-backward Butterworth directly, the recording is exact ...
+    from scipy import signal
+
+    w_f = signal.sosfiltfilt(signal.butter(4, 5.0, fs=40.0, output="sos"), np.asarray(w), axis=0)
+    hand_f = np.asarray(jax.vmap(motor.torque)(jnp.asarray(rec.duty[k]), jnp.asarray(w_f)))
+    err_f = np.sqrt(np.mean((tr.tau - hand_f)[inner] ** 2)) / np.sqrt(np.mean(hand_f[inner] ** 2))
+    assert err_f < 1e-6
+    # ... and against the true speeds it is off by no more than the filter's rounding of the braking stops
+    # (0.0500006 on this log, where the held duty switches exactly at t_k + delay)
+    filt = np.sqrt(np.mean((hand_f - hand)[inner] ** 2)) / np.sqrt(np.mean(hand[inner] ** 2))
+    assert err < filt + 1e-6 and filt < 0.06
