@@ -68,6 +68,8 @@ import math
 
 import numpy as np
 
+from mecjax.sensors import SensorNoise
+
 from . import motion_noise, uncertainty
 from .regression_data import with_inputs
 
@@ -133,8 +135,8 @@ def input_noise_sd(rec, given=None) -> dict:
         if noise.get("torque_sd_total") is not None:
             sd = float(noise["torque_sd_total"])
         elif noise.get("torque_sd") is not None or noise.get("torque_sd_rel") is not None:
-            rms = float(np.sqrt(np.mean(values**2)))
-            sd = math.hypot(float(noise.get("torque_sd") or 0.0), float(noise.get("torque_sd_rel") or 0.0) * rms)
+            sd = SensorNoise(torque_sd=float(noise.get("torque_sd") or 0.0),
+                             torque_sd_rel=float(noise.get("torque_sd_rel") or 0.0)).torque_sd_for(values)
         else:
             sd = None
     else:

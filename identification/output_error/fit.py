@@ -570,8 +570,6 @@ def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, lay
 def _delay_report(delay_info, prof, est):
     """``result.json``'s ``delay`` of an estimated delay (the keys of least squares' ``delay="auto"``), and the
     warnings of a delay at the end of the range searched or not determined."""
-    from .delay_profile import delay_variance
-
     var = est.extra.get("delay_variance", math.nan)
     q = float(est.extra.get("quantile", 1.959964))
     d = prof.value
