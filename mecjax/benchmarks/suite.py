@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -477,6 +478,7 @@ def section_equal_accuracy(settings) -> list:
                           compile_s=measured[dt]["compile_s"], runs=measured[dt]["runs"]) for dt, err in scan]
         at_1ms = measured.get(workload.DT)
         batched = {}
+        adaptive = _adaptive_compiled(model, t1)
         for rtol, sp in scipy.items():
             dt = choose_dt(scan, sp["error"], diverged=scale)
             row = dict(model=model, t1=t1, rtol=rtol, method=f"DOP853 rtol={rtol:g}", reference_tol=REFERENCE_TOL,
@@ -501,7 +503,7 @@ def section_equal_accuracy(settings) -> list:
             if at_1ms is not None:
                 row.update(mecjax_1ms_error=at_1ms["error"], mecjax_1ms_s=at_1ms["median_s"],
                            speedup_fixed_1ms=sp["median_s"] / at_1ms["median_s"])
-            row.update(_adaptive_at_equal_accuracy(model, rtol, t1, ref, sp, settings))
+            row.update(_adaptive_at_equal_accuracy(model, rtol, t1, ref, sp, settings, adaptive))
             _log(f"equal accuracy {model} rtol={rtol:g}: SciPy error {sp['error']:.2e} in {sp['median_s']:.3f} s; "
                  + (f"RK4 dt={dt * 1e3:g} ms error {row['mecjax_error']:.2e}: x{row['speedup_equal_accuracy']:.1f}"
                     if dt is not None else "no RK4 step reaches it")
@@ -516,28 +518,41 @@ ADAPTIVE_RTOL_FACTORS = (1.0, 1 / 3, 1 / 10, 1 / 30, 1 / 100)
 """The tolerances :func:`_adaptive_at_equal_accuracy` tries, as fractions of SciPy's ``rtol``."""
 
 
-def _adaptive_at_equal_accuracy(model, rtol, t1, ref, scipy_row, settings) -> dict:
-    """mecjax's adaptive Dormand-Prince 5(4) (:func:`mecjax.adaptive.solve`) on the same trajectory:
-    the loosest tolerance of ``rtol * ADAPTIVE_RTOL_FACTORS`` (atol = tolerance / 100, as SciPy's)
-    that is at least as accurate as SciPy, timed like the RK4 rows (batch 1, float64)."""
+def _adaptive_compiled(model, t1) -> dict:
+    """mecjax's adaptive Dormand-Prince 5(4) (:func:`mecjax.adaptive.solve`) on robot 0 over ``t1``, compiled
+    once with the tolerance as data (``fn(params, tol)``, atol = tol / 100): :func:`compile_timed`'s dict."""
     from ..adaptive import solve
     from ..state import State
 
-    p = _robot0()
     s0 = State.zeros(jnp.float64)
+
+    def fn(p, tol):
+        sol = solve(p, s0, workload.torque, t1, model=model, rtol=tol, atol=tol * 1e-2)
+        return sol.state, sol.n_steps, sol.n_rejected, sol.success
+
+    return compile_timed(fn, _robot0(), jnp.asarray(1e-6, jnp.float64))
+
+
+def _adaptive_at_equal_accuracy(model, rtol, t1, ref, scipy_row, settings, compiled=None) -> dict:
+    """mecjax's adaptive Dormand-Prince 5(4) (:func:`mecjax.adaptive.solve`) on the same trajectory:
+    the loosest tolerance of ``rtol * ADAPTIVE_RTOL_FACTORS`` (atol = tolerance / 100, as SciPy's)
+    that is at least as accurate as SciPy, timed like the RK4 rows (batch 1, float64).
+
+    ``compiled`` is :func:`_adaptive_compiled`'s dict for this model and ``t1`` (compiled here when
+    ``None``): the tolerance is data, so every tolerance runs the one executable, and
+    ``adaptive_compile_s`` is that one compilation."""
+    if compiled is None:
+        compiled = _adaptive_compiled(model, t1)
+    p = _robot0()
     out = dict(adaptive_reached=False)
     for factor in ADAPTIVE_RTOL_FACTORS:
-        tol = rtol * factor
-
-        def fn(p, tol=tol):
-            sol = solve(p, s0, workload.torque, t1, model=model, rtol=tol, atol=tol * 1e-2)
-            return sol.state, sol.n_steps, sol.n_rejected, sol.success
-
-        r = compile_and_time(fn, p, budget_s=settings.budget_s)
-        state, n_steps, n_rejected, success = r["compiled"](p)
+        tol = jnp.asarray(rtol * factor, jnp.float64)
+        call = functools.partial(compiled["compiled"], p, tol)
+        r = time_calls(call, budget_s=settings.budget_s)
+        state, n_steps, n_rejected, success = call()
         error = float(np.abs(_state_vector(jax.tree_util.tree_map(lambda x: x[None], state)) - ref).max())
-        out.update(adaptive_rtol=tol, adaptive_error=error, adaptive_s=r["median_s"],
-                   adaptive_cpu_s=r["median_cpu_s"], adaptive_compile_s=r["compile_s"],
+        out.update(adaptive_rtol=rtol * factor, adaptive_error=error, adaptive_s=r["median_s"],
+                   adaptive_cpu_s=r["median_cpu_s"], adaptive_compile_s=compiled["compile_s"],
                    adaptive_steps=int(n_steps), adaptive_rejected=int(n_rejected), adaptive_success=bool(success))
         if bool(success) and error <= scipy_row["error"]:
             out.update(adaptive_reached=True, speedup_equal_accuracy_adaptive=scipy_row["median_s"] / r["median_s"],
