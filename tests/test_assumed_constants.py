@@ -21,6 +21,9 @@ from mecjax import excitation, simulation
 from mecjax.recording import Recording
 from mecjax.sensors import SensorNoise, apply_noise
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("assumed_constants")
+
 jax.config.update("jax_enable_x64", True)
 
 G = 0.99

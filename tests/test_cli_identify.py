@@ -10,6 +10,9 @@ import mecjax
 from mecjax import excitation, recording, sensors, simulation
 from mecjax.cli import main
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("cli_identify")
+
 P = mecjax.RobotParams.paper()
 GEOM = dict(R=0.035, r=0.015, s_x=0.095, s_y=0.158, g=9.81)
 

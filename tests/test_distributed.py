@@ -21,6 +21,9 @@ import pytest
 
 import distributed_worker as worker
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("distributed")
+
 HERE = Path(__file__).resolve().parent
 TIMEOUT_S = 240
 """The workers' wall-clock limit (they take ~10 s on an idle 2-core machine; slack for a loaded one)."""

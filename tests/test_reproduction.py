@@ -16,6 +16,9 @@ from mecjax.cli import main as cli_main
 from mecjax.trajectories import StraightLine
 from experiment_loader import load_experiment
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("reproduction")
+
 SUMMARY_KEYS = ("max_position_error_m", "max_angle_error_rad", "max_velocity_error_m_s", "peak_torques_Nm")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

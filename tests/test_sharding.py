@@ -19,6 +19,9 @@ import pytest
 import mecjax
 from mecjax import sharding
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("sharding")
+
 SCRIPT = textwrap.dedent(
     """
     import json

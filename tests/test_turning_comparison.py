@@ -10,6 +10,9 @@ import pytest
 import mecjax
 from experiment_loader import load_experiment
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("turning_comparison")
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
