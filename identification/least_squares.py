@@ -97,6 +97,17 @@ their lag-1 autocorrelation, taken every ``1/(2 f_c)`` (the filter's
 independent spacing; ~0 for white noise); ``fit["noise"]`` the levels used and
 ``fit["noise_budget"]`` the input's and the motion's shares of the expected noise.
 
+Plausible values. A parameter the data do not determine can come out at any
+value its wide interval allows (``I_pc`` -75 % on a short MuJoCo straight
+line). The rule of :mod:`identification.plausible`, shared with output
+error's start, reports a not-identifiable ``I_pc`` outside ``[1/6, 1.5]
+m_pc (s_x^2 + s_y^2)`` at the geometry prior ``0.5 m_pc (s_x^2 + s_y^2)``:
+still not identifiable, with the data's standard error and the data's
+interval widened to the plausible band, a note, a warning and
+``extra["held_at_start"]["I_pc"]`` (``start``: the prior, ``source``,
+``estimate``: least squares' own value, ``band``). The base parameters, the
+covariance and the fitted system stay the regression's own.
+
 Lateral gain. Where the recordings have wheel and platform motion, the
 rollers' lateral gain they show (:func:`identification.kinematic_gain.fit_warning`)
 is compared with the one the fit assumes; a disagreement is a warning.
@@ -116,7 +127,7 @@ import numpy as np
 from mecjax.friction import DEFAULT_SLOPE
 from mecjax.friction import resolve as resolve_sign
 
-from . import assumed_constants, differentiation, kinematic_gain, low_speed as _low_speed, regressor, uncertainty
+from . import assumed_constants, differentiation, kinematic_gain, low_speed as _low_speed, plausible, regressor, uncertainty
 from .base_parameters import (
     LINEAR,
     BaseParameters,
@@ -1009,7 +1020,9 @@ def fit_least_squares(
             :data:`identification.motion_noise.DEFAULT_DRAWS`).
 
     Returns:
-        :class:`~identification.result.Estimate` with ``method="ls"``.
+        :class:`~identification.result.Estimate` with ``method="ls"``; a not-identifiable, implausible ``I_pc``
+        reported at its geometry prior (:func:`identification.plausible.report_plausible`,
+        ``extra["held_at_start"]``).
     """
     noise_draws = noise_correction.DEFAULT_DRAWS if noise_draws is None else int(noise_draws)
     if noise_draws < 1:
@@ -1022,7 +1035,7 @@ def fit_least_squares(
         if (isinstance(delay, str) or delay != 0.0) or zero_power is not None:
             raise ValueError("delay and zero_power apply to recordings, not to prepared data")
         est = _fit_core(None, data=data, geometry=geometry, source=source, hold=hold, **common)
-        return est
+        return plausible.report_plausible(est, est.extra["geometry"])
     if recordings is None:
         raise ValueError("give recordings or prepared data")
     recs = [recordings] if not isinstance(recordings, (list, tuple)) else list(recordings)
@@ -1116,7 +1129,8 @@ def fit_least_squares(
     gain = kinematic_gain.fit_warning(recs, spec, geometry)
     if gain:
         est.warnings.append(gain)
-    return est
+    # an undetermined, implausible value is reported at its prior (identification.plausible)
+    return plausible.report_plausible(est, g)
 
 
 def _adequacy(est, data, recs, motions, sds, moments_at, *, noise_sd, motion_given, model, spec, delay, zero_power,

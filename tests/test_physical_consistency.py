@@ -103,7 +103,49 @@ def test_straight_line_output_error_holds_what_it_cannot_determine():
     assert est.base_values[i] == pytest.approx(truth[i], rel=0.02)
 
 
-def test_straight_line_on_roller_data_holds_I_pc_at_a_plausible_value():
+@pytest.fixture(scope="module")
+def mj_straight():
+    """MuJoCo straight line, 2 s at 50 Hz, encoders only, realistic noise (seed 2), 12 rollers per wheel."""
+    pytest.importorskip("mujoco")
+    import mismatch_data
+    from mecjax.sensors import SensorNoise, apply_noise
+
+    clean = mismatch_data.mujoco_log("straight", 2.0, rate=50.0)
+    return apply_noise(clean, SensorNoise.realistic(), 2).replace(pose=None, phi_dot=None,
+                                                                  geometry={**clean.geometry, "n_rollers": 12})
+
+
+def test_straight_line_on_roller_data_least_squares_reports_I_pc_at_its_prior(mj_straight):
+    """The same MuJoCo straight line, least squares: its own I_pc is not determined and implausible
+    (measured 0.0185 kg m^2, -75 %, with I_k on its bound 0, so it is the base parameter
+    I_e = I_pc + 4 I_k L^2/rho^2 itself). Reported instead: the geometry prior 0.5 m_pc (s_x^2 + s_y^2)
+    (by hand from the paper's s_x = 0.095 m, s_y = 0.158 m and the reported m_pc), still not identifiable,
+    its interval at least the plausible band [1/6, 1.5] m_pc (s_x^2 + s_y^2) (never narrow around the
+    prior) and covering the truth; marked as output error marks held values (note, warning,
+    extra["held_at_start"]), also in result.json."""
+    from identification.report import result_dict
+
+    est = ls.fit_least_squares(mj_straight, model="rigid")
+    d2 = 0.095**2 + 0.158**2
+    m_pc = est.parameters["m_pc"].value
+    pe = est.parameters["I_pc"]
+    assert pe.value == pytest.approx(0.5 * m_pc * d2, rel=1e-12)
+    assert not pe.identifiable and not pe.bound_active and "geometry prior" in pe.note
+    assert pe.ci95[0] <= m_pc * d2 / 6 and pe.ci95[1] >= 1.5 * m_pc * d2  # no narrow interval
+    assert pe.ci95[0] <= float(P.I_pc) <= pe.ci95[1]
+    held = est.extra["held_at_start"]["I_pc"]
+    assert held["source"] == "the geometry prior" and held["start"] == pe.value
+    raw = held["estimate"]  # the regression's own value: I_e with I_k at 0
+    assert est.parameters["I_k"].value == 0.0
+    assert raw == pytest.approx(est.base_values[est.base_names.index("I_e")], rel=1e-9)
+    assert not m_pc * d2 / 6 <= raw <= 1.5 * m_pc * d2
+    assert any(w.startswith("I_pc: least squares' value") and "geometry prior" in w for w in est.warnings)
+    js = result_dict(est)["parameters"]["I_pc"]
+    assert js["value"] == pytest.approx(pe.value) and js["identifiable"] is False and "geometry prior" in js["note"]
+    _physical(est)
+
+
+def test_straight_line_on_roller_data_holds_I_pc_at_a_plausible_value(mj_straight):
     """MuJoCo straight line (2 s at 50 Hz, encoders only, realistic noise): least squares' I_pc is not
     determined and implausible (-75 %), so output error starts I_pc at the geometry prior
     0.5 m_pc (s_x^2 + s_y^2) and holds it there. Plausible here: I_pc within [1/6, 1.5] m_pc (s_x^2 + s_y^2)
@@ -111,14 +153,7 @@ def test_straight_line_on_roller_data_holds_I_pc_at_a_plausible_value():
     the truth is 0.60), I_k within
     (0, m_e rho^2 / 4) (the determined m_e = m_pc + 4 I_k / rho^2 bounds it). Before, I_pc was held at least
     squares' -75 % (or released and wandered: +640 % median in the mismatch study)."""
-    pytest.importorskip("mujoco")
-    import mismatch_data
-    from mecjax.sensors import SensorNoise, apply_noise
-
-    clean = mismatch_data.mujoco_log("straight", 2.0, rate=50.0)
-    rec = apply_noise(clean, SensorNoise.realistic(), 2).replace(pose=None, phi_dot=None,
-                                                                 geometry={**clean.geometry, "n_rollers": 12})
-    est = fit_output_error(rec, model="rigid")
+    est = fit_output_error(mj_straight, model="rigid")
     rho2 = float(P.s_x) ** 2 + float(P.s_y) ** 2
     m_e = float(P.m_pc + 4 * P.I_k / P.rho**2)
     start = est.extra["init"]

@@ -24,7 +24,7 @@ from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
                                _structural_holds, _weak_directions, _with_losses, loss_names, plausible_start)
 from .states import _GROUPS
-from .. import assumed_constants
+from .. import assumed_constants, plausible
 from ..result import Estimate, ParameterEstimate
 
 __all__ = ["fit_output_error"]
@@ -307,7 +307,7 @@ def _fit(
     if prior_note:
         warn.append("output error: " + prior_note)
         source = f"{source}; {prior_note}"
-        start_from["I_pc"] = "the geometry prior"
+        start_from["I_pc"] = plausible.PRIOR_SOURCE
     from ..base_parameters import check_model_geometry
 
     check_model_geometry(model, geometry0)
@@ -570,8 +570,11 @@ def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, lay
 def _delay_report(delay_info, prof, est):
     """``result.json``'s ``delay`` of an estimated delay (the keys of least squares' ``delay="auto"``), and the
     warnings of a delay at the end of the range searched or not determined."""
+    from .. import uncertainty as unc
+
     var = est.extra.get("delay_variance", math.nan)
-    q = float(est.extra.get("quantile", 1.959964))
+    q = est.extra.get("quantile")  # the fit's (Student's t of the clusters, else normal)
+    q = float(q) if q is not None else unc.quantile(0.95)
     d = prof.value
     ok = math.isfinite(var)
     se = math.sqrt(var) if ok else math.nan

@@ -24,8 +24,10 @@ import numpy as np
 from mecjax.losses import Losses
 from mecjax.params import RobotParams, with_losses
 
+from .. import plausible
 from ..lumped import LumpedParams
 from ..result import Estimate
+from ..uncertainty import quantile
 
 # The physical quantities the models depend on (besides the known geometry).
 PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
@@ -37,7 +39,7 @@ COUNTER_SPIN_MIN = 0.05
 
 # A direction of the log-parameters whose standard deviation exceeds this is not determined: its 95 %
 # interval (+-1.96 sd, relative) is wider than the value itself (2 x 1.96 x sd > 1).
-REL_SD_MAX = 1.0 / (2.0 * 1.959964)
+REL_SD_MAX = 1.0 / (2.0 * quantile(0.95))
 
 
 # Numerical rank of the information of the log-parameters: eigenvalues below this times the largest.
@@ -253,26 +255,15 @@ def _physical_values(init, what) -> dict:
     return {k: float(v) for k, v in out.items()}
 
 
-# The start of a yaw inertia the data do not determine (issue 12: a straight line reports plausible values):
-# the platform's mass spread over the wheelbase, half-way between a uniform plate (m rho^2 / 3) and all of it
-# at the wheel centres (m rho^2), rho^2 = s_x^2 + s_y^2. The paper's robot has I_pc = 0.60 m_pc rho^2, the
-# competition preset 0.59. A not-identifiable I_pc outside [I_PC_PLAUSIBLE] x m_pc rho^2 is no start.
-I_PC_PRIOR = 0.5
-I_PC_PLAUSIBLE = (1.0 / 6.0, 1.5)
-
-
-def i_pc_prior(m_pc, geometry) -> float:
-    """The geometry-based yaw inertia ``I_PC_PRIOR m_pc (s_x^2 + s_y^2)`` [kg m^2].
-
-    Args:
-        m_pc: total mass [kg]; geometry: ``s_x, s_y`` [m] (half the wheelbase and track).
-    """
-    return I_PC_PRIOR * float(m_pc) * (float(geometry["s_x"]) ** 2 + float(geometry["s_y"]) ** 2)
-
-
 def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str | None]:
     """``start`` with a least-squares ``I_pc`` that the data do not determine and that is implausible
-    (outside ``I_PC_PLAUSIBLE`` times ``m_pc (s_x^2 + s_y^2)``) replaced by :func:`i_pc_prior`.
+    replaced by its geometry prior: the shared rule of :mod:`identification.plausible`
+    (:func:`~identification.plausible.plausible_values`, the band ``I_PC_PLAUSIBLE`` times
+    ``m_pc (s_x^2 + s_y^2)``), applied with the start's ``m_pc``.
+
+    Least squares applies the same rule to what it reports (``extra["held_at_start"]``): where the start's
+    ``I_pc`` is that reported prior, the value checked here is least squares' own estimate, so the start is
+    the prior of the start's ``m_pc`` either way.
 
     Args:
         start: the start values ``m_pc, I_pc, I_k, f`` (SI).
@@ -289,15 +280,15 @@ def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str 
     pe = source_estimate.parameters.get("I_pc")
     if pe is None or pe.identifiable:
         return start, None
-    rho2 = float(geometry["s_x"]) ** 2 + float(geometry["s_y"]) ** 2
-    ratio = start["I_pc"] / (start["m_pc"] * rho2)
-    if I_PC_PLAUSIBLE[0] <= ratio <= I_PC_PLAUSIBLE[1]:
-        return start, None
-    prior = i_pc_prior(start["m_pc"], geometry)
-    note = (f"I_pc started at the geometry prior {prior:.4g} kg m^2 ({I_PC_PRIOR:g} m_pc (s_x^2 + s_y^2)): least "
-            f"squares' {start['I_pc']:.4g} is not determined and implausible ({ratio:.3g} m_pc (s_x^2 + s_y^2), "
-            f"outside [{I_PC_PLAUSIBLE[0]:.3g}, {I_PC_PLAUSIBLE[1]:.3g}])")
-    return {**start, "I_pc": prior}, note
+    value = start["I_pc"]
+    reported = (source_estimate.extra or {}).get("held_at_start", {}).get("I_pc")
+    if reported and reported.get("source") == plausible.PRIOR_SOURCE and value == reported.get("start"):
+        value = reported["estimate"]  # least squares reported its prior: check its own value
+    values, replaced = plausible.plausible_values({"m_pc": start["m_pc"], "I_pc": value}, {"I_pc": False}, geometry,
+                                                  who="least squares' value")
+    if "I_pc" not in replaced:
+        return {**start, "I_pc": value}, None
+    return {**start, "I_pc": values["I_pc"]}, "I_pc start: " + replaced["I_pc"].note
 
 
 def _default_init(recordings, model, fixed, losses=None):
