@@ -15,6 +15,13 @@ documented prior (not the prior's variance about its own mean: the estimate
 stays at ``c_0``, so that the model's own data, made with ``c_0``, still fit
 exactly).
 
+A measured constant is known only to its standard error ``sd``: the same
+widening with ``E[(c - c_0)^2] = sd^2`` (a normal prior about the measured
+value). ``--lateral-gain auto`` measures ``g_y`` from the recordings' wheel and
+platform motion (:func:`identification.kinematic_gain.estimate`) and gives the
+estimators both (geometry ``lateral_gain`` and ``lateral_gain_sd``); a sidecar may
+give them too.
+
 This module holds the priors (:class:`AssumedConstant`), the decision whether
 a constant is assumed (:func:`assumed_lateral_gain`), the widening
 (:func:`widen`) and the report (:func:`report`, :func:`note`); the estimators
@@ -58,6 +65,8 @@ class AssumedConstant:
         low, high: the prior's support (uniform on ``[low, high]``).
         prior: the prior in words.
         remedy: what the user gives to remove the uncertainty.
+        sd: for a measured constant, the measurement's standard error (SI): the prior is then normal,
+            ``N(value, sd^2)`` (``low``, ``high``: its 95 % interval), not uniform; ``None`` for an assumed one.
     """
 
     name: str
@@ -66,10 +75,19 @@ class AssumedConstant:
     high: float
     prior: str
     remedy: str
+    sd: float | None = None
+
+    @property
+    def measured(self) -> bool:
+        """Whether the value was measured (a normal prior of sd :attr:`sd`), not assumed."""
+        return self.sd is not None
 
     @property
     def mean_square(self) -> float:
-        """``E[(c - value)^2]`` under the uniform prior on ``[low, high]`` (SI squared)."""
+        """``E[(c - value)^2]`` (SI squared): ``sd^2`` for a measured constant, else under the uniform
+        prior on ``[low, high]``."""
+        if self.sd is not None:
+            return float(self.sd) ** 2
         a, b = self.low - self.value, self.high - self.value
         return (a * a + a * b + b * b) / 3.0
 
@@ -103,11 +121,37 @@ def lateral_gain_prior(value: float = 1.0) -> AssumedConstant:
                "lateral gain auto)")
 
 
-def assumed_lateral_gain(geometries: Sequence[Mapping], model: str) -> AssumedConstant | None:
-    """The lateral gain's prior when no recording's geometry gives it, else ``None``.
+def measured_lateral_gain(value: float, sd: float) -> AssumedConstant:
+    """A lateral gain measured to a standard error ``sd`` (``--lateral-gain auto``, or a sidecar's
+    ``lateral_gain`` with ``lateral_gain_sd``): a normal prior ``N(value, sd^2)``.
 
-    The gain is known when a geometry has ``lateral_gain`` (given, or measured and
-    set by ``--lateral-gain``) or ``n_rollers`` (:func:`mecjax.recording.lateral_gain_of`).
+    Args:
+        value: the measured gain ``g_y`` [-].
+        sd: its standard error [-] (positive).
+
+    Returns:
+        :class:`AssumedConstant` with :attr:`~AssumedConstant.sd` set (mean square deviation ``sd^2``).
+    """
+    from .uncertainty import quantile
+
+    value, sd = float(value), float(sd)
+    if not (math.isfinite(sd) and sd > 0):
+        raise ValueError(f"lateral_gain_sd must be a positive number, got {sd!r}")
+    z = quantile(0.95)
+    return AssumedConstant(
+        name="lateral_gain", value=value, low=value - z * sd, high=value + z * sd,
+        prior=f"g_y measured {value:.5g} +- {sd:.2g} (1 sd, normal)",
+        remedy="give n_rollers (or an exact lateral_gain without lateral_gain_sd) in the sidecar's geometry",
+        sd=sd)
+
+
+def assumed_lateral_gain(geometries: Sequence[Mapping], model: str) -> AssumedConstant | None:
+    """The lateral gain's prior when no recording's geometry gives it exactly, else ``None``.
+
+    The gain is known when a geometry has ``lateral_gain`` (given, or set by
+    ``--lateral-gain VALUE``) or ``n_rollers`` (:func:`mecjax.recording.lateral_gain_of`).
+    A ``lateral_gain`` with ``lateral_gain_sd`` (measured: ``--lateral-gain auto``
+    writes both) is known only to that standard error: :func:`measured_lateral_gain`.
     The paper's model has the ideal wheel's kinematics by definition (no gain to
     be uncertain about): ``None`` for it.
 
@@ -116,12 +160,25 @@ def assumed_lateral_gain(geometries: Sequence[Mapping], model: str) -> AssumedCo
         model: ``"rigid"`` or ``"paper"``.
 
     Returns:
-        :func:`lateral_gain_prior` or ``None``.
+        :func:`lateral_gain_prior`, :func:`measured_lateral_gain` or ``None``.
+
+    Raises:
+        ValueError: recordings that give a measured gain disagree on it (one robot has one gain; the
+            estimators move it for all recordings at once).
     """
     from mecjax.recording import lateral_gain_of
 
     if model != "rigid" or not geometries:
         return None
+    measured = [(float(g["lateral_gain"]), float(g["lateral_gain_sd"])) for g in geometries
+                if g.get("lateral_gain_sd") is not None and g.get("lateral_gain") is not None]
+    if measured:
+        if any(lateral_gain_of(g) != lateral_gain_of(geometries[0]) for g in geometries) or len(set(measured)) > 1:
+            raise ValueError("the recordings give different lateral gains or lateral_gain_sd "
+                             f"({sorted({lateral_gain_of(g)[0] for g in geometries})}): one robot has one gain; "
+                             "give the same lateral_gain (and lateral_gain_sd) in every sidecar")
+        value, sd = measured[0]
+        return measured_lateral_gain(value, sd) if sd > 0 else None
     if any(lateral_gain_of(g)[1] != "default (ideal wheel)" for g in geometries):
         return None
     return lateral_gain_prior(1.0)
@@ -145,6 +202,9 @@ def widen(cov, s, constant: AssumedConstant) -> np.ndarray:
 def note(constant: AssumedConstant) -> str:
     """The note of a fit whose intervals include the constant's uncertainty (for ``Estimate.warnings``)."""
     what = {"lateral_gain": "the rollers' lateral gain g_y"}.get(constant.name, constant.name)
+    if constant.measured:
+        return (f"{NOTE_PREFIX}: {what} was measured, not known exactly: {constant.value:.5g} +- {constant.sd:.2g} "
+                f"(1 sd); the intervals include its uncertainty; {constant.remedy} to remove it")
     given = {"lateral_gain": "(n_rollers or lateral_gain)"}.get(constant.name, "")
     return (f"{NOTE_PREFIX}: {what} was not given {given} nor measured: assumed {constant.value:g}; the intervals "
             f"include its uncertainty ({constant.prior}, rms deviation {constant.rms:.4f}); {constant.remedy} "
@@ -162,7 +222,7 @@ def report(constant: AssumedConstant, stat_stderr: Mapping[str, float], total_st
         sensitivity: parameter -> ``d(parameter)/d(constant)`` at the solution (SI per unit of the constant).
 
     Returns:
-        dict with ``value``, ``prior``, ``low``, ``high``, ``rms_deviation``, ``stderr_statistical``,
+        dict with ``value``, ``prior``, ``low``, ``high``, ``measured``, ``rms_deviation``, ``stderr_statistical``,
         ``stderr_total``, ``variance_share`` (parameter -> the constant's share of the total variance,
         in [0, 1]), ``sensitivity`` and ``note``.
     """
@@ -172,7 +232,7 @@ def report(constant: AssumedConstant, stat_stderr: Mapping[str, float], total_st
         ok = math.isfinite(tot) and math.isfinite(st) and tot > 0
         share[k] = max(0.0, 1.0 - (st * st) / (tot * tot)) if ok else math.nan
     return {"value": constant.value, "prior": constant.prior, "low": constant.low, "high": constant.high,
-            "rms_deviation": constant.rms, "stderr_statistical": dict(stat_stderr),
+            "measured": constant.measured, "rms_deviation": constant.rms, "stderr_statistical": dict(stat_stderr),
             "stderr_total": dict(total_stderr), "variance_share": share,
             "sensitivity": dict(sensitivity or {}), "note": note(constant)}
 

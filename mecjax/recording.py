@@ -96,8 +96,9 @@ __all__ = [
 
 GEOMETRY_KEYS = ("R", "r", "s_x", "s_y", "g")
 # Optional geometry of the rollers' kinematics: the lateral gain g_y [-] or the roller count it follows from
-# (lateral_gain_of); accepted in Recording.geometry and the sidecar beside GEOMETRY_KEYS.
-KINEMATIC_KEYS = ("lateral_gain", "n_rollers")
+# (lateral_gain_of), and a measured gain's standard error; accepted in Recording.geometry and the sidecar
+# beside GEOMETRY_KEYS.
+KINEMATIC_KEYS = ("lateral_gain", "n_rollers", "lateral_gain_sd")
 # The motion groups of wheel encoders and motion capture (what the estimators read today).
 MOTION_GROUPS = ("phi", "phi_dot", "pose")
 # Odometry and gyro groups: body-frame twist [v_x, v_y, beta_dot] and the yaw rate.
@@ -136,6 +137,7 @@ UNITS = {
     "g": "m/s^2",
     "lateral_gain": "-",
     "n_rollers": "-",
+    "lateral_gain_sd": "-",
 }
 # CSV column names of each array (in the order written).
 CSV_COLUMNS = {
@@ -509,6 +511,12 @@ def _check_geometry(geometry: dict) -> None:
             if value < 3 or not float(value).is_integer():
                 raise ValueError(f"Recording.geometry['n_rollers'] (rollers per wheel) must be an integer >= 3, "
                                  f"got {value}")
+            continue
+        if key == "lateral_gain_sd":
+            if value <= 0 or value > 0.5 or geometry.get("lateral_gain") is None:
+                raise ValueError(f"Recording.geometry['lateral_gain_sd'] (the standard error of a measured lateral "
+                                 f"gain, dimensionless) must lie in (0, 0.5] beside a 'lateral_gain', got {value}"
+                                 + ("" if geometry.get("lateral_gain") is not None else " without 'lateral_gain'"))
             continue
         if key == "lateral_gain":
             if not 0.5 <= value <= 1.5:
@@ -993,7 +1001,8 @@ def _read_sidecar(path: Path) -> tuple[dict, dict, dict]:
     if unknown:
         raise ValueError(
             f"{side}: unknown key(s) {unknown}; expected {GEOMETRY_KEYS} (or 'rolling_radius' for R and r), "
-            f"optionally {KINEMATIC_KEYS} (the rollers' lateral gain, or their count per wheel), 'motor' and 'meta'"
+            f"optionally {KINEMATIC_KEYS} (the rollers' lateral gain, or their count per wheel, and a measured gain's "
+            "standard error), 'motor' and 'meta'"
         )
     for key, value in content.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -98,6 +98,28 @@ def test_least_squares_added_variance_equals_refits(rec):
     assert known.parameters["m_pc"].stderr < 0.2 * est.parameters["m_pc"].stderr
 
 
+def test_a_measured_gain_adds_its_own_variance(rec):
+    """A gain measured to sd (geometry lateral_gain + lateral_gain_sd): the added variance is sd^2 s^2, with
+    the sensitivity s from refits at the measured value +- H; without the sd the gain is exact."""
+    sd, geometry = 0.004, {"lateral_gain": G}
+
+    def fit(r, geom=None):
+        return fit_least_squares(r, model="rigid", geometry={**geometry, **(geom or {})})
+
+    est = fit(rec, {"lateral_gain_sd": sd})
+    rec_ = est.extra["assumed_constants"]["lateral_gain"]
+    assert rec_["measured"] and rec_["value"] == G and rec_["rms_deviation"] == pytest.approx(sd)
+    assert any("was measured, not known exactly" in w for w in est.warnings)
+    plus, minus = fit(rec, {"lateral_gain": G + H}), fit(rec, {"lateral_gain": G - H})
+    assert "assumed_constants" not in plus.extra  # an exact gain: nothing added
+    for n in NAMES:
+        slope = (plus.parameters[n].value - minus.parameters[n].value) / (2 * H)
+        assert _added_variance(est)[n] == pytest.approx(sd ** 2 * slope ** 2, rel=0.02), n
+    with pytest.raises(ValueError, match="one robot has one gain"):
+        assumed_constants.assumed_lateral_gain([{"lateral_gain": G, "lateral_gain_sd": sd},
+                                                {"lateral_gain": 0.98, "lateral_gain_sd": sd}], "rigid")
+
+
 def test_output_error_added_variance_equals_refits(rec):
     def fit(r, geometry=None):
         r = r if geometry is None else r.replace(geometry={**r.geometry, **geometry})

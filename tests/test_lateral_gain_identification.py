@@ -68,6 +68,10 @@ def test_gain_from_roller_count_and_the_paper_model_refuses_it(rec):
         rec.replace(geometry={**g, "n_rollers": 2.5})
     with pytest.raises(ValueError, match=r"geometry\['lateral_gain'\].*\[0\.5, 1\.5\]"):
         rec.replace(geometry={**g, "lateral_gain": 0.2})
+    for bad in ({"lateral_gain_sd": 0.01}, {"lateral_gain": 0.99, "lateral_gain_sd": -0.01},
+                {"lateral_gain": 0.99, "lateral_gain_sd": 0.0}):
+        with pytest.raises(ValueError, match=r"geometry\['lateral_gain_sd'\].*\(0, 0\.5\]"):
+            rec.replace(geometry={**g, **bad})
 
 
 def test_identify_lateral_gain_auto_and_the_warning(tmp_path, capsys):
@@ -93,6 +97,12 @@ def test_identify_lateral_gain_auto_and_the_warning(tmp_path, capsys):
     assert sum("--lateral-gain" in w for w in res["plain"]["warnings"]) == 1
     assert auto["value"] == pytest.approx(G, abs=2e-3) and auto["source"].startswith("measured")
     assert not any("--lateral-gain" in w for w in res["auto"]["warnings"])
+    # the measured gain is known to its standard error, which the intervals include; the assumed one to its prior
+    measured, assumed = res["auto"]["assumed_constants"]["lateral_gain"], res["plain"]["assumed_constants"]["lateral_gain"]
+    assert measured["measured"] and not assumed["measured"]
+    assert measured["value"] == auto["value"] and measured["rms_deviation"] == pytest.approx(auto["estimate"]["stderr"])
+    assert 0 < measured["rms_deviation"] < 0.2 * assumed["rms_deviation"]
+    assert any("was measured, not known exactly" in w for w in res["auto"]["warnings"])
     assert "lateral kinematic gain g_y = 1.00000" in out.out and "--lateral-gain" in out.err
     err = {k: abs(res[k]["parameters"]["I_k"]["value"] / TRUTH["I_k"] - 1) for k in res}
     assert err["auto"] < err["plain"]

@@ -209,7 +209,8 @@ def lateral_gain_setup(recs, heldout, choice, spec, model="rigid"):
 
     Returns:
         ``(recs, heldout, info)``: the recordings with ``geometry["lateral_gain"]`` set when
-        ``choice`` is a number or ``"auto"``; ``info`` for ``result.json``'s ``lateral_gain`` (``value``
+        ``choice`` is a number or ``"auto"`` (``auto`` also sets ``lateral_gain_sd``, the measurement's
+        standard error, which both estimators add to their intervals; a number is exact and drops it); ``info`` for ``result.json``'s ``lateral_gain`` (``value``
         used, ``source``, ``estimate``: :func:`identification.kinematic_gain.estimate` or ``None``).
         A measured gain whose interval excludes the one used is the estimators' own warning
         (:func:`identification.kinematic_gain.fit_warning`, in ``Estimate.warnings``).
@@ -233,9 +234,14 @@ def lateral_gain_setup(recs, heldout, choice, spec, model="rigid"):
         value, source = float(choice), "--lateral-gain"
     else:
         value, source = lateral_gain_of(recs[0].geometry)
-    if choice is not None:
-        recs = [r.replace(geometry={**r.geometry, "lateral_gain": value}) for r in recs]
-        heldout = [r.replace(geometry={**r.geometry, "lateral_gain": value}) for r in heldout]
+    if choice is not None:  # measured: known to its standard error (the estimators widen by it); given: exact
+        given = {"lateral_gain": value, "lateral_gain_sd": est["stderr"] if choice == "auto" else None}
+
+        def with_gain(r):
+            geometry = {k: v for k, v in {**r.geometry, **given}.items() if v is not None}
+            return r.replace(geometry=geometry)
+
+        recs, heldout = [with_gain(r) for r in recs], [with_gain(r) for r in heldout]
     if model == "paper" and value != 1.0:
         raise ValueError(f"the lateral gain {value:.5g} ({source}) needs the rigid model: the paper's model has the ideal "
                          "wheel's kinematics (use --model rigid, or --lateral-gain 1)")
