@@ -11,7 +11,6 @@ import json
 import math
 
 import jax
-import numpy as np
 import pytest
 
 import mecjax
