@@ -67,6 +67,7 @@ them out of the regression and reports how many.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -155,6 +156,17 @@ def _check_increasing(t) -> None:
         raise ValueError(f"t must be strictly increasing: row {row + 1} ({t[row]}) follows {t[row - 1]}")
 
 
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, cutoff_hz: float, sample_rate: float) -> np.ndarray:
+    """SciPy's Butterworth low-pass design in second-order sections (read-only: callers copy it; shared by every call with
+    these settings; a least-squares fit filters with one design some 80 times)."""
+    from scipy import signal
+
+    sos = signal.butter(order, cutoff_hz, btype="low", fs=sample_rate, output="sos")
+    sos.setflags(write=False)
+    return sos
+
+
 def lowpass(x, sample_rate: float, spec: FilterSpec = FilterSpec(), axis: int = 0) -> np.ndarray:
     """Zero-phase low-pass of ``x`` along ``axis`` (samples at ``sample_rate`` [Hz]).
 
@@ -174,7 +186,7 @@ def lowpass(x, sample_rate: float, spec: FilterSpec = FilterSpec(), axis: int = 
     spec.check_rate(sample_rate)
     n = x.shape[axis]
     if spec.method == "butterworth":
-        sos = signal.butter(spec.order, spec.cutoff_hz, btype="low", fs=sample_rate, output="sos")
+        sos = _butter_sos(int(spec.order), float(spec.cutoff_hz), float(sample_rate)).copy()  # (SciPy writes to it)
         padlen = min(n - 1, edge_samples(sample_rate, spec))
         return signal.sosfiltfilt(sos, x, axis=axis, padtype="odd", padlen=padlen)
     w = spec.savgol_window(sample_rate)
