@@ -25,7 +25,7 @@ Usage::
 
     python experiments/mismatch_study.py --out DIR [--quick] [--overwrite]
         [--recordings OLD/recordings] [--estimators ls oe] [--only NAME ...]
-        [--windows 30 10] [--seeds 4] [--render-only]
+        [--windows 30 10] [--seeds 4] [--render-only] [--friction rolling|coulomb|coulomb-viscous]
 
     # after an estimator change: the same data, fits only (about 17 min on 2 busy cores)
     python experiments/mismatch_study.py --out new --recordings old/recordings
@@ -51,6 +51,7 @@ import functools
 import importlib.util
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -480,13 +481,18 @@ def lateral_gain_for(rec, choice):
     return fit_rec, {"value": value, "source": source, "measured": measured}
 
 
-def fit_one(estimator, rec, truth):
-    """One fit at default settings, rigid model.
+def fit_one(estimator, rec, truth, friction="rolling"):
+    """One fit at default settings (but for the friction law), rigid model.
 
     Args:
         estimator: ``"ls"`` (``fit_least_squares``) or ``"oe"`` (``fit_output_error``).
         rec: the recording (its geometry's lateral gain is the fits': :func:`lateral_gain_for`).
         truth: ``{m_pc, I_pc, I_k, f}`` (SI).
+        friction: the fits' friction law (:data:`mecjax.friction.FRICTION_FAMILIES`; default
+            ``"rolling"``, the estimators' default). With ``"coulomb"`` or ``"coulomb-viscous"`` the
+            estimators report ``f`` as the equivalent rolling coefficient ``mean(tau_c) / N``, which is
+            the truth's ``f`` of every family (the mean of the per-wheel ones, and the loads of
+            ``com_offset`` sum to ``m g``).
 
     Returns:
         A JSON-ready dict: ``params[k]`` with ``truth, value, stderr, ci95, identifiable,
@@ -494,7 +500,9 @@ def fit_one(estimator, rec, truth):
         interval without an assumed lateral gain's part, ``covered``, ``half_width_rel``, ``gain_variance_share``,
         or ``None`` when nothing was assumed), ``warned``,
         ``warnings``, ``error`` (a raised exception's text, else ``None``), ``seconds``,
-        ``variance_factor``, ``iterations``, ``python_warnings``.
+        ``variance_factor``, ``iterations``, ``python_warnings``, ``friction`` (the law) and
+        ``friction_coefficients`` (``{name: {value, stderr}}`` of ``tau_c_1..4`` [N m] and ``b_1..4``
+        [N m s/rad], or the shared ``tau_c``, ``b``; empty with ``"rolling"``).
     """
     from identification import fit_least_squares, fit_output_error
 
@@ -503,13 +511,13 @@ def fit_one(estimator, rec, truth):
         warnings.simplefilter("always")
         try:
             if estimator == "ls":
-                est = fit_least_squares(rec, model="rigid")
+                est = fit_least_squares(rec, model="rigid", friction=friction)
             else:
-                est = fit_output_error(rec, model="rigid")
+                est = fit_output_error(rec, model="rigid", friction=friction)
             error = None
         except Exception as exc:  # a failure is a result of the study, not a crash of it
             est, error = None, f"{type(exc).__name__}: {exc}"
-    row = {"estimator": estimator, "seconds": time.perf_counter() - t0, "error": error,
+    row = {"estimator": estimator, "friction": friction, "seconds": time.perf_counter() - t0, "error": error,
            "python_warnings": [str(w.message) for w in caught]}
     if est is None:
         row.update(warned=True, warnings=[error], params={})
@@ -540,8 +548,14 @@ def fit_one(estimator, rec, truth):
     warned = any(not w.startswith(NOTE_PREFIX) for w in est.warnings)
     row.update(warned=warned, warnings=list(est.warnings), params=params,
                variance_factor=_num(est.extra.get("variance_factor")), iterations=est.extra.get("iterations"),
-               noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")))
+               noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")),
+               # the friction family's coefficients (none with "rolling"): tau_c [N m], b [N m s/rad], shared or per wheel
+               friction_coefficients={k: {"value": _num(pe.value), "stderr": _num(pe.stderr)}
+                                      for k, pe in est.parameters.items() if _FRICTION_NAME.fullmatch(k)})
     return row
+
+
+_FRICTION_NAME = re.compile(r"(tau_c|b)(_[1-4])?")  # the friction family's parameters (not b_emf)
 
 
 def _num(x):
@@ -553,7 +567,7 @@ def _num(x):
 
 
 def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progress=True, lateral_gain=None,
-        noise_free=False):
+        noise_free=False, friction="rolling"):
     """All fits of the study.
 
     Args:
@@ -564,6 +578,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
         progress: one line per fit on stderr.
         lateral_gain: the fits' lateral gain, :func:`lateral_gain_for`'s ``choice``.
         noise_free: logs without sensor noise.
+        friction: the fits' friction law (:func:`fit_one`).
 
     Returns:
         The list of :func:`fit_one` rows (one per window and estimator) with ``source, case,
@@ -589,7 +604,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
             for T, start, win in windows(recs[name], setting.windows):
                 win, gain = lateral_gain_for(win, lateral_gain)
                 for est in estimators:
-                    row = fit_one(est, win, truth)
+                    row = fit_one(est, win, truth, friction)
                     row.update(source="mujoco", case=name, window_s=T, start_s=start, seed=None, lateral_gain=gain)
                     rows.append(row)
                     log(row, f"mujoco/{name} {T:g}s@{start:g}")
@@ -598,7 +613,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
             rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed, noise_free)
             rec, gain = lateral_gain_for(rec, lateral_gain)
             for est in estimators:
-                row = fit_one(est, rec, truth)
+                row = fit_one(est, rec, truth, friction)
                 row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed,
                            lateral_gain=gain)
                 rows.append(row)
@@ -675,7 +690,7 @@ def markdown(summary, info) -> str:
     name = lambda s: f"MuJoCo {s['case']}" if s["source"] == "mujoco" else f"rigid + {s['case']}"
     lines = [
         f"Generated by `experiments/mismatch_study.py` ({info['mode']} run, {info['date']}, commit `{info['commit']}`, "
-        f"{info['runtime_s'] / 60:.1f} min). Errors: median relative error over the windows [%] and, in brackets, the "
+        f"{info['runtime_s'] / 60:.1f} min{_friction_note(info)}). Errors: median relative error over the windows [%] and, in brackets, the "
         "largest absolute one; `n/a`: no value (not identifiable). Coverage: windows whose 95 % interval contains the "
         "truth. Half-width: median over the windows of the 95 % interval's half-width relative to the truth [%]. "
         "`warned`: windows with a non-empty `Estimate.warnings` (a fit that raised counts as warned and failed); "
@@ -699,6 +714,11 @@ def markdown(summary, info) -> str:
         lines.append(f"- {key}: {t['covered']}/{t['pairs']} ({100 * t['covered'] / max(t['pairs'], 1):.0f} %), "
                      f"warned in {t['warned']}/{t['windows']} windows, a physically impossible value in {t['impossible']}")
     return "\n".join(lines) + "\n"
+
+
+def _friction_note(info) -> str:
+    law = info.get("friction", "rolling")
+    return "" if law == "rolling" else f", fits with `friction={law!r}`"
 
 
 def comparison(summary, baseline_summary) -> str:
@@ -815,6 +835,10 @@ def main(argv=None) -> int:
                              "from each log's wheel and platform motion where it determines it (default: each log's "
                              "geometry: the MuJoCo logs' n_rollers, else 1)")
     parser.add_argument("--noise-free", action="store_true", help="logs without sensor noise")
+    parser.add_argument("--friction", default="rolling", choices=("rolling", "coulomb", "coulomb-viscous"),
+                        help="the fits' friction law (default rolling, the estimators' default): coulomb models "
+                             "per-wheel friction (the friction_per_wheel family, com_offset's shifted loads), "
+                             "coulomb-viscous also the viscous family")
     args = parser.parse_args(argv)
     from mecjax.cli import exit_status
     from mecjax.outputs import Outputs, in_folder
@@ -863,13 +887,13 @@ def main(argv=None) -> int:
                 if not 0.5 <= gain <= 1.5:
                     raise ValueError(f"--lateral-gain must be 'auto' or a number in [0.5, 1.5], got {gain}")
             rows = run(setting, save, tuple(args.estimators), args.recordings, args.only, lateral_gain=gain,
-                       noise_free=args.noise_free)
+                       noise_free=args.noise_free, friction=args.friction)
             runtime = time.perf_counter() - t0
             summary = summarise(rows)
             info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
                     "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
                     "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
-                    "lateral_gain": args.lateral_gain or "geometry", "noise_free": args.noise_free,
+                    "lateral_gain": args.lateral_gain or "geometry", "noise_free": args.noise_free, "friction": args.friction,
                     "recordings": args.recordings or str(out / RECORDINGS)}
             text = markdown(summary, info) + _changes(summary, args.baseline)
             outs.path(out / OUTPUTS[1]).write_text(text)

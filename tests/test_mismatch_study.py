@@ -191,6 +191,27 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
         assert recs["straight"].n == int(ms.Setting.quick().mujoco_duration * ms.RATE)
 
 
+def test_friction_law_reaches_the_fits(ms):
+    """--friction coulomb: the fits identify per-wheel Coulomb coefficients, and on the per-wheel family
+    they find the simulator's own factors (FRICTION_SCALE on N f, each within 3 standard errors); the
+    law is named in the rows and in the table's header. (After the quick run: its compiled pieces serve.)"""
+    rows = ms.run(ms.Setting.quick(), estimators=("ls",), only=["friction_per_wheel"], progress=False,
+                  friction="coulomb")
+    (row,) = rows
+    assert row["friction"] == "coulomb" and row["error"] is None
+    p = mecjax.RobotParams.paper()
+    Nf = float(p.N) * float(p.f)
+    got = row["friction_coefficients"]
+    assert sorted(got) == [f"tau_c_{i}" for i in range(1, 5)]
+    for i, scale in enumerate(ms.FRICTION_SCALE, start=1):
+        c = got[f"tau_c_{i}"]
+        assert 0 < c["stderr"] < 0.1 * Nf
+        assert abs(c["value"] - scale * Nf) < 3 * c["stderr"], (i, c["value"] / Nf, scale)
+    info = {"mode": "quick", "date": "today", "commit": "x", "runtime_s": 1.0, "friction": "coulomb"}
+    assert "fits with `friction='coulomb'`" in ms.markdown(ms.summarise(rows), info)
+    assert "friction=" not in ms.markdown(ms.summarise(rows), {**info, "friction": "rolling"})
+
+
 @pytest.mark.parametrize("name", ["d_optimal", "d_optimal_wide"])
 def test_d_optimal_excitation_is_the_saved_design_within_bounds(ms, name):
     """A D-optimal excitation comes from the saved design of D_OPTIMAL_DESIGNS, stays within its
