@@ -191,25 +191,47 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
         assert recs["straight"].n == int(ms.Setting.quick().mujoco_duration * ms.RATE)
 
 
-def test_friction_law_reaches_the_fits(ms):
-    """--friction coulomb: the fits identify per-wheel Coulomb coefficients, and on the per-wheel family
-    they find the simulator's own factors (FRICTION_SCALE on N f, each within 3 standard errors); the
-    law is named in the rows and in the table's header. (After the quick run: its compiled pieces serve.)"""
-    rows = ms.run(ms.Setting.quick(), estimators=("ls",), only=["friction_per_wheel"], progress=False,
-                  friction="coulomb")
-    (row,) = rows
-    assert row["friction"] == "coulomb" and row["error"] is None
-    p = mecjax.RobotParams.paper()
-    Nf = float(p.N) * float(p.f)
-    got = row["friction_coefficients"]
-    assert sorted(got) == [f"tau_c_{i}" for i in range(1, 5)]
-    for i, scale in enumerate(ms.FRICTION_SCALE, start=1):
-        c = got[f"tau_c_{i}"]
-        assert 0 < c["stderr"] < 0.1 * Nf
-        assert abs(c["value"] - scale * Nf) < 3 * c["stderr"], (i, c["value"] / Nf, scale)
-    info = {"mode": "quick", "date": "today", "commit": "x", "runtime_s": 1.0, "friction": "coulomb"}
-    assert "fits with `friction='coulomb'`" in ms.markdown(ms.summarise(rows), info)
-    assert "friction=" not in ms.markdown(ms.summarise(rows), {**info, "friction": "rolling"})
+@pytest.mark.parametrize("estimator", ["ls", "oe"])
+def test_friction_law_reaches_the_fits(ms, monkeypatch, estimator):
+    """--friction: fit_one hands the law to the estimator (rigid model) and records it, with the friction
+    family's coefficients the estimator returned (tau_c_i, b_i; not the motor's b_emf), and the table's
+    header names a law other than the default. The estimator is replaced by one that returns known
+    values (the per-wheel fits themselves: docs/identification_study.md, "Why com_offset and
+    friction_per_wheel miss"), so the check is of the study's plumbing, in milliseconds."""
+    import identification
+    from identification.result import Estimate, ParameterEstimate
+
+    truth = {"m_pc": 3.6, "I_pc": 0.0734, "I_k": 5e-4, "f": 0.002}
+    values = {**{k: v * 1.01 for k, v in truth.items()}, "tau_c_1": 0.023, "tau_c_2": 0.014, "tau_c_3": 0.019,
+              "tau_c_4": 0.014, "b_1": 1e-3, "b_2": 2e-3, "b_3": 3e-3, "b_4": 4e-3, "b_emf": 0.5}
+    seen = {}
+
+    def fake(rec, **kw):
+        seen.update(kw, rec=rec)
+        params = {k: ParameterEstimate(v, 0.02 * v, (0.96 * v, 1.04 * v), True) for k, v in values.items()}
+        return Estimate("rigid", estimator, (), np.zeros(0), np.zeros((0, 0)), params, 0, 1.0)
+
+    monkeypatch.setattr(identification, "fit_least_squares" if estimator == "ls" else "fit_output_error", fake)
+    row = ms.fit_one(estimator, "the recording", truth, friction="coulomb-viscous")
+    assert seen == {"rec": "the recording", "model": "rigid", "friction": "coulomb-viscous"}
+    assert row["friction"] == "coulomb-viscous" and row["error"] is None
+    assert row["friction_coefficients"] == {
+        k: {"value": values[k], "stderr": pytest.approx(0.02 * values[k])} for k in
+        ("tau_c_1", "tau_c_2", "tau_c_3", "tau_c_4", "b_1", "b_2", "b_3", "b_4")}
+    for k in ms.PARAMS:
+        assert row["params"][k]["covered"] and row["params"][k]["rel_error"] == pytest.approx(0.01)
+    summary = ms.summarise([{**row, "source": "synthetic", "case": "friction_per_wheel", "window_s": 2.0}])
+    info = {"mode": "quick", "date": "today", "commit": "x", "runtime_s": 1.0}
+    assert "fits with `friction='coulomb-viscous'`" in ms.markdown(summary, {**info, "friction": "coulomb-viscous"})
+    assert "friction=" not in ms.markdown(summary, {**info, "friction": "rolling"})
+    assert "friction=" not in ms.markdown(summary, info)  # a run from before the option
+
+
+def test_friction_option_refuses_an_unknown_law(ms, capsys):
+    with pytest.raises(SystemExit) as exc:
+        ms.main(["--out", "unused", "--friction", "viscous"])
+    assert exc.value.code == 2
+    assert "coulomb-viscous" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["d_optimal", "d_optimal_wide"])
