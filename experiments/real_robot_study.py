@@ -180,8 +180,11 @@ def score_delay(result: dict) -> dict | None:
     ci = d.get("ci95") if isinstance(d, dict) else None
     if value is None:
         return None
+    stderr = d.get("stderr") if isinstance(d, dict) else None
     return {"value": float(value), "error": float(value) - TRUE_DELAY,
-            "covered": None if not ci or None in ci else bool(ci[0] <= TRUE_DELAY <= ci[1])}
+            "covered": None if not ci or None in ci else bool(ci[0] <= TRUE_DELAY <= ci[1]),
+            "ci95": None if not ci or None in ci else [float(ci[0]), float(ci[1])],
+            "stderr": None if stderr is None else float(stderr)}
 
 
 def true_prediction(held: Path, truth_sidecar: dict) -> float | None:
@@ -259,6 +262,10 @@ def run_seed(variant: str, seed: int, work: Path, *, duration: float, held_durat
     for m in methods:
         result = json.loads((out / (f"{m}/" if method == "both" else "") / "result.json").read_text())
         scored = {"status": "ok", "parameters": score_parameters(result, truth), "delay": score_delay(result)}
+        # the delay as result.json reports it (its profile, variance kind) and the fit's variance factor, for
+        # diagnosing the delay's interval from the JSON
+        scored["delay_report"] = result.get("delay")
+        scored["variance_factor"] = (result.get("fit") or {}).get("variance_factor")
         stages = (result.get("provenance") or {}).get("stages_s") or {}
         label = "least squares" if m == "ls" else "output error"
         scored["fit_s"] = sum(v for k, v in stages.items() if k.startswith(f"fitting ({label}"))

@@ -63,6 +63,8 @@ class DelayProfile(NamedTuple):
         delays, costs: every delay evaluated [s] (sorted) and its profile value.
         bounds: the range searched last [s].
         at_limit: the minimum lies at an end of ``limits`` (not determined inside them).
+        points: the three delays [s] the curvature comes from and what ``inner`` returned at each (empty where
+            they give no curvature), for further slopes along the profile (:func:`profile_slope`).
     """
 
     value: float
@@ -75,6 +77,7 @@ class DelayProfile(NamedTuple):
     costs: list
     bounds: tuple
     at_limit: bool
+    points: tuple = ()
 
 
 def profile(inner: Callable, bounds, start: float, limits, *, xatol: float = XATOL,
@@ -137,19 +140,43 @@ def profile(inner: Callable, bounds, start: float, limits, *, xatol: float = XAT
         if all(memo[p][2] is not None for p in pts):
             seg_slopes = np.linalg.solve(V, np.array([np.asarray(memo[p][2], dtype=np.float64) for p in pts]))[1]
     delays = sorted(memo)
+    points = tuple((p, memo[p]) for p in pts) if len(set(pts)) == 3 else ()
     return DelayProfile(float(d), float(memo[d][0]), curvature, slope, seg_slopes, memo[d], delays,
-                        [float(memo[e][0]) for e in delays], (lo, hi), bool(at_limit))
+                        [float(memo[e][0]) for e in delays], (lo, hi), bool(at_limit), points)
 
 
-def delay_variance(curvature: float, sigma2: float, segment_slopes=None) -> tuple:
+def profile_slope(prof: DelayProfile, arrays) -> np.ndarray:
+    """The slope at ``prof.value`` [per s] of a quantity along the profile, from its values at the three
+    curvature points (the parabola through them, as the profile's own slope ``dx*/dd``).
+
+    Args:
+        prof: a :class:`DelayProfile` with its three ``points``.
+        arrays: the quantity at each of ``prof.points``, in their order (three arrays of one shape).
+
+    Returns:
+        the slope, of that shape.
+    """
+    if len(prof.points) != 3:
+        raise ValueError("the profile has no three curvature points (no curvature): no slope along it")
+    V = np.vander(np.array([p for p, _ in prof.points]) - prof.value, 3)
+    a = np.stack([np.asarray(x, dtype=np.float64) for x in arrays])
+    return np.linalg.solve(V, a.reshape(3, -1))[1].reshape(a.shape[1:])
+
+
+def delay_variance(curvature: float, sigma2: float, segment_slopes=None, input_score_var=None) -> tuple:
     """The delay's variance [s^2] (see the module docstring) and how it was found.
 
     Args:
         curvature: the profile's ``C''`` [1/s^2]; sigma2: the variance factor.
         segment_slopes: ``dC_k/dd`` (segments,) along the profile, or ``None``.
+        input_score_var: the variance [1/s^2] the recorded input's known noise gives the profile's slope
+            ``dC/dd = r^T dr/dd`` (``sum_s var_u ((dr/dd)^T dr/du_s)^2``,
+            :func:`~identification.output_error.normal_equations._input_score_variance`), or ``None`` (unknown).
 
     Returns:
-        ``(var, kind)``: ``sigma^2 / C''``, or with at least
+        ``(var, kind)``: the model-based ``sigma^2 / C''`` (plus ``input_score_var / C''^2``: the
+        input's noise acts as process noise, which the residuals' variance factor hardly shows but the
+        delay, read from the input's changes, feels), or with at least
         :data:`~identification.uncertainty.MIN_CLUSTERS` segments the larger of it and the
         cluster-robust ``sum_k (dC_k/dd)^2 / C''^2``; ``nan`` where the profile has no positive
         curvature (the delay is not determined).
@@ -159,9 +186,12 @@ def delay_variance(curvature: float, sigma2: float, segment_slopes=None) -> tupl
     if not (math.isfinite(curvature) and curvature > 0 and math.isfinite(sigma2)):
         return math.nan, "not determined"
     model = float(sigma2 / curvature)
+    what = "profile curvature times the variance factor"
+    if input_score_var is not None and math.isfinite(input_score_var) and input_score_var > 0:
+        model += float(input_score_var / curvature**2)
+        what += ", plus the recorded input's noise through the residuals' slope in the delay"
     if segment_slopes is None or len(segment_slopes) < unc.MIN_CLUSTERS:
-        return model, "profile curvature times the variance factor"
+        return model, what
     g = np.asarray(segment_slopes, dtype=np.float64)
     robust = float(np.sum(g**2) / curvature**2)
-    return max(robust, model), (f"cluster-robust sandwich over {g.size} segments along the profile (at least the "
-                                "profile curvature times the variance factor)")
+    return max(robust, model), f"cluster-robust sandwich over {g.size} segments along the profile (at least the {what})"

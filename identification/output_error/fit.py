@@ -416,8 +416,8 @@ def _fit(
         x, ev, trace, converged, n_eval = _optax_fit(x0, recs, layout, opts, coords, S_ref)
     prof = None
     if delay_range is not None:  # the delay: the profile of the cost, the other variables refitted at each
-        prof, recs, x, ev, n_more = _profile_delay(x, ev, x0, recs_in, recs, act.grids, delay_info, delay_range,
-                                                   layout, opts, coords, S_ref, method)
+        prof, recs, x, ev, n_more, input_var = _profile_delay(x, ev, x0, recs_in, recs, act.grids, delay_info,
+                                                              delay_range, layout, opts, coords, S_ref, method)
         n_eval += n_more
     elapsed = time.perf_counter() - t_start
     if not converged:
@@ -447,7 +447,8 @@ def _fit(
              residual_noise=_noise_from_residuals(ev.residuals, recs)),
         opts, coords, x, S_ref, constant=(assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model)
                                      if with_assumed else None),
-        delay_slope=None if prof is None else (prof.slope[: layout.p], prof.curvature, prof.segment_slopes),
+        delay_slope=None if prof is None else (prof.slope[: layout.p], prof.curvature, prof.segment_slopes,
+                                               input_var),
     )
     if prof is not None:
         delay_info = _delay_report(delay_info, prof, est)
@@ -564,7 +565,24 @@ def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, lay
 
     prof = delay_profile.profile(inner, delay_info["bounds"], d0, delay_range)
     _, x_b, _, ev_b, recs_b = prof.best
-    return prof, recs_b, x_b, ev_b, count[0]
+    return prof, recs_b, x_b, ev_b, count[0], _delay_input_variance(prof, x_b, recs_b, layout, opts, coords, S_ref)
+
+
+def _delay_input_variance(prof, x, recs, layout, opts, coords, S_ref):
+    """The variance [1/s^2] the recorded input's known noise gives the profile's slope ``dC/dd = r^T dr/dd`` at
+    the delay found (``x`` the optimum there, ``recs`` its sub-steps): ``dr/dd`` is the residuals' slope along
+    the profile (the other variables following their optimum; the parabola through the three curvature points),
+    pulled back through the input (:func:`.normal_equations._input_score_variance`). ``None`` where an input
+    noise is unknown or the profile has no curvature points."""
+    from . import delay_profile
+    from .normal_equations import _input_score_variance
+
+    if len(prof.points) != 3 or not all(r.torque_var > 0 for r in recs):
+        return None
+    cot = [delay_profile.profile_slope(prof, [res[i] for res in (pt[3].residuals for _, pt in prof.points)])
+           for i in range(len(recs))]
+    z, S_list = _unpack(x, recs, S_ref, layout.p)
+    return _input_score_variance(z, S_list, recs, opts, coords, cot)
 
 
 def _delay_report(delay_info, prof, est):
@@ -659,8 +677,9 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     model ``constant`` (:class:`identification.assumed_constants.AssumedConstant`) the covariance includes its
     uncertainty (:func:`_assumed_sensitivity`).
 
-    ``delay_slope``: for an estimated delay, ``(dz*/dd (p,) [1/s], C'' [1/s^2], dC_k/dd (segments,))`` of its
-    profile (:mod:`.delay_profile`): the delay's variance (:func:`.delay_profile.delay_variance`,
+    ``delay_slope``: for an estimated delay, ``(dz*/dd (p,) [1/s], C'' [1/s^2], dC_k/dd (segments,), the input
+    noise's variance of dC/dd [1/s^2] or None)`` of its profile (:mod:`.delay_profile`): the delay's variance
+    (:func:`.delay_profile.delay_variance`,
     ``extra["delay_variance"]``) is added to the log-parameters' covariance as ``(dz*/dd) var(d) (dz*/dd)^T``
     (before an assumed constant's share: the delay's is statistical)."""
     from .. import base_parameters as bp
@@ -675,8 +694,9 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     if delay_slope is not None:
         from .delay_profile import delay_variance
 
-        dz, curvature, seg = delay_slope
-        delay_var, delay_kind = delay_variance(curvature, sigma2, seg)
+        dz, curvature, seg, input_var = delay_slope
+        delay_var, delay_kind = delay_variance(curvature, sigma2, seg, input_var)
+        info = dict(info, delay_input_score_variance=input_var)
         if np.isfinite(delay_var):
             dz = np.asarray(dz, dtype=np.float64)
             E = coords.free_dirs

@@ -153,6 +153,29 @@ def _input_gradients(theta_free, lin, S, tau, y, w, geometry, dt, slope, *, mode
     return jax.vmap(transpose)(jnp.moveaxis(Jr, -1, 0))
 
 
+@_jit(static_argnames=("model", "method", "sign", "hold", "actuator"))
+def _input_vjp(theta_free, lin, S, tau, y, w, geometry, dt, slope, cot, *, model, method, sign, hold, actuator=None):
+    """``(dr/du)^T cot``: how the recorded input moves the residuals' projection on one cotangent ``cot``
+    (K, Ls, 15) (for the delay: the residuals' slope along its profile).
+
+    Returns:
+        a torque recording: (K, Ls, 4) like ``tau``; one simulated through its actuator: ``(g_a, g_b)``, each
+        (K, Lm, 4) like the sub-steps' start and end inputs ``a, b`` (:class:`.inputs.Micro`).
+    """
+    if actuator is None:
+        def f_tau(tq):
+            return _segments(theta_free, S, tq, y, w, geometry, dt, slope, model, method, sign, lin, hold, actuator)[0]
+
+        return jax.vjp(f_tau, tau)[1](cot)[0]
+    (h, a, b, out, end), mlin = tau
+
+    def f(aa, bb):
+        return _segments(theta_free, S, ((h, aa, bb, out, end), mlin), y, w, geometry, dt, slope, model, method, sign,
+                         lin, hold, actuator)[0]
+
+    return jax.vjp(f, a, b)[1](cot)
+
+
 def _input_noise_blocks(Ga, Gb, sources, var, direction=None) -> np.ndarray:
     """Per-segment ``sum_s var G_s G_s^T`` (K, P, P) over the recorded input samples ``s``.
 

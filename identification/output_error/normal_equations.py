@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .jacobian import _blocks, _input_gradients, _input_noise_blocks, _residuals, _torque_blocks
+from .jacobian import _blocks, _input_gradients, _input_noise_blocks, _input_vjp, _residuals, _torque_blocks
 
 
 class _Layout(NamedTuple):
@@ -142,3 +142,27 @@ def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.nd
             vi = np.concatenate([np.arange(p), idx[k]])
             Bm[np.ix_(vi, vi)] += blocks[k][np.ix_(cols, cols)]
     return Bm
+
+
+def _input_score_variance(theta_free, S_list, recs, opts, coords, cotangents):
+    """``sum_s var (c^T dr/du_s)^2`` over every recorded input sample ``u_s`` (channel by channel, or along a
+    duty log's supply-voltage direction) of every recording: the variance that white noise on the recorded
+    input (variance ``r.torque_var``, as :func:`_torque_information`) gives the projection of the residuals on
+    the cotangents ``c`` (one (K, Ls, 15) array per recording); ``None`` unless every recording's input noise
+    is known. The continuity residuals' dependence on the input is neglected, as in :func:`_torque_information`.
+    """
+    if not recs or not all(r.torque_var > 0 for r in recs):
+        return None
+    total = 0.0
+    th = jnp.asarray(theta_free)
+    for r, S, cot in zip(recs, S_list, cotangents):
+        args = (th, coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope, jnp.asarray(cot))
+        if r.actuator is None:
+            g = np.asarray(_input_vjp(*args, **opts.static(), actuator=None))
+            total += r.torque_var * float(np.sum(g**2))
+        else:
+            ga, gb = _input_vjp(*args, **opts.static(), actuator=r.actuator)
+            sources, direction = r.input_noise
+            blocks = _input_noise_blocks(np.asarray(ga)[None], np.asarray(gb)[None], sources, r.torque_var, direction)
+            total += float(np.sum(blocks))
+    return total
