@@ -15,7 +15,7 @@ import jax
 import numpy as np
 import pytest
 
-from identification.output_error import fit_output_error, inputs
+from identification.output_error import delay_profile, fit, fit_output_error, inputs, jacobian, normal_equations
 from identification.output_error import simulate as oe_simulate
 from test_output_error_actuators import DELAY, P, _duties, _recording, _times, reference
 
@@ -60,8 +60,28 @@ START = {"m_pc": 14.0, "I_pc": 0.2, "I_k": 3.3e-4, "f": 2.3e-3, "delay": 0.012}
 
 
 @pytest.fixture(scope="module")
-def auto(logs, traces):
-    return _fit(logs[1], POSE_SD, delay="auto", init=START)
+def captured():
+    """What the fits of this module passed to the delay's input-noise variance (the last call)."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def auto(logs, traces, captured):
+    original, original_regrid = fit._delay_input_variance, inputs.regrid
+
+    def capture(*args):
+        captured["args"] = args
+        return original(*args)
+
+    def capture_regrid(recs_in, recs, grids, d):
+        captured["grids"] = grids
+        return original_regrid(recs_in, recs, grids, d)
+
+    fit._delay_input_variance, inputs.regrid = capture, capture_regrid
+    try:
+        return _fit(logs[1], POSE_SD, delay="auto", init=START)
+    finally:
+        fit._delay_input_variance, inputs.regrid = original, original_regrid
 
 
 def test_auto_delay_interval_covers_the_truth(auto):
@@ -139,3 +159,57 @@ def test_cli_output_error_and_both_estimate_the_delay(logs, tmp_path):
             ls = json.loads((out / "ls" / "result.json").read_text())["delay"]
             assert d["start"]["value"] == pytest.approx(ls["value"]) and "least squares" in d["start"]["source"]
             assert abs(d["value"] - DELAY) < abs(ls["value"] - DELAY)
+
+
+def test_delay_variance_adds_the_input_noise_share():
+    """Hand values: sigma^2 / C'' plus input / C''^2; the cluster-robust one where it is larger."""
+    var, kind = delay_profile.delay_variance(4.0, 2.0, None, 8.0)
+    assert var == pytest.approx(2.0 / 4.0 + 8.0 / 16.0) and "input's noise" in kind
+    var, kind = delay_profile.delay_variance(4.0, 2.0, None, None)
+    assert var == pytest.approx(0.5) and "input" not in kind
+    g = np.full(12, 3.0)  # 12 segments: cluster-robust 12 * 9 / 16 = 6.75 > 1
+    assert delay_profile.delay_variance(4.0, 2.0, g, 8.0)[0] == pytest.approx(6.75)
+
+
+def test_profile_slope_is_the_parabola_slope():
+    """The slope at the minimum of a quantity known at three points: exact for a quadratic."""
+    d, pts = 0.02, (0.0195, 0.02, 0.0205)
+    prof = delay_profile.DelayProfile(d, 0.0, 1.0, np.zeros(1), None, None, [], [], (0, 1), False,
+                                      tuple((p, None) for p in pts))
+    q = [np.array([3.0 + 5.0 * (p - d) + 7.0 * (p - d) ** 2, -2.0 * (p - d)]) for p in pts]
+    np.testing.assert_allclose(delay_profile.profile_slope(prof, q), [5.0, -2.0], rtol=1e-9)
+
+
+VOLTAGE_SD = 0.05  # [V]
+
+
+def test_input_noise_of_the_delay_matches_finite_differences_of_the_input(logs, auto, captured):
+    """The recorded input's noise is process noise to output error: the delay's variance adds
+    ``sum_s var ((dr/dd)^T dr/du_s)^2 / C''^2``. Its sum (by one VJP through the sub-steps), for a supply-voltage
+    reading with noise sd 0.05 V (one reading for the four wheels): each sample's gradient against central
+    finite differences along random directions of the recorded voltage, the log re-gridded and simulated again
+    at the optimum, the change of the residuals' projection on the profile's residual slope ``dr/dd``. Without a
+    known input noise the fit adds nothing."""
+    assert auto.extra["delay_input_score_variance"] is None and "input" not in auto.extra["delay"]["method"]
+    prof, x, recs, layout, opts, coords, S_ref = captured["args"]
+    noisy = [r._replace(torque_var=VOLTAGE_SD**2) for r in recs]
+    value = fit._delay_input_variance(prof, x, noisy, layout, opts, coords, S_ref)
+    cot = np.asarray(delay_profile.profile_slope(prof, [pt[3].residuals[0] for _, pt in prof.points]))
+    z, S_list = normal_equations._unpack(x, recs, S_ref, layout.p)
+    rec, r = logs[1], recs[0]
+
+    def projection(voltage):
+        rp = inputs.regrid([rec.replace(voltage=voltage)], recs, captured["grids"], prof.value)[0]
+        res = jacobian._residuals(z, coords.lin, S_list[0], rp.tau, r.y, r.w, r.geometry, r.dt, opts.slope,
+                                  **opts.static(), actuator=r.actuator)[0]
+        return float(np.sum(cot * np.asarray(res)))
+
+    g = normal_equations._input_sample_gradients(z, S_list, recs, opts, coords, [cot])[0]  # (N,) per voltage sample
+    assert g.shape == rec.voltage.shape and value == pytest.approx(VOLTAGE_SD**2 * float(np.sum(g**2)), rel=1e-12)
+    v0 = np.asarray(rec.voltage, dtype=np.float64)
+    eps = 1e-4  # [V]
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # the voltage moved along random directions: the change is g . direction
+        e = rng.normal(size=v0.shape)
+        fd = (projection(v0 + eps * e) - projection(v0 - eps * e)) / (2 * eps)
+        assert fd == pytest.approx(float(g @ e), rel=1e-4)

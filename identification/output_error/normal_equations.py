@@ -144,25 +144,47 @@ def _torque_information(theta_free, S_list, recs, layout, opts, coords) -> np.nd
     return Bm
 
 
-def _input_score_variance(theta_free, S_list, recs, opts, coords, cotangents):
-    """``sum_s var (c^T dr/du_s)^2`` over every recorded input sample ``u_s`` (channel by channel, or along a
-    duty log's supply-voltage direction) of every recording: the variance that white noise on the recorded
-    input (variance ``r.torque_var``, as :func:`_torque_information`) gives the projection of the residuals on
-    the cotangents ``c`` (one (K, Ls, 15) array per recording); ``None`` unless every recording's input noise
-    is known. The continuity residuals' dependence on the input is neglected, as in :func:`_torque_information`.
+
+def _input_sample_gradients(theta_free, S_list, recs, opts, coords, cotangents) -> list:
+    """``(dr/du_s)^T c`` for every recorded input sample ``u_s`` of every recording: how each sample moves the
+    residuals' projection on the cotangent ``c`` (one (K, Ls, 15) array per recording).
+
+    Returns:
+        per recording: (N, 4) for a torque or current recording (N samples, 4 channels), (N,) along a duty
+        log's supply-voltage direction (one reading for all wheels: the applied voltage ``u V`` moves by
+        ``u dV``); a torque recording without an actuator: (K, Ls, 4), its segments' samples.
     """
-    if not recs or not all(r.torque_var > 0 for r in recs):
-        return None
-    total = 0.0
+    out = []
     th = jnp.asarray(theta_free)
     for r, S, cot in zip(recs, S_list, cotangents):
         args = (th, coords.lin, jnp.asarray(S), r.tau, r.y, r.w, r.geometry, r.dt, opts.slope, jnp.asarray(cot))
         if r.actuator is None:
-            g = np.asarray(_input_vjp(*args, **opts.static(), actuator=None))
-            total += r.torque_var * float(np.sum(g**2))
-        else:
-            ga, gb = _input_vjp(*args, **opts.static(), actuator=r.actuator)
-            sources, direction = r.input_noise
-            blocks = _input_noise_blocks(np.asarray(ga)[None], np.asarray(gb)[None], sources, r.torque_var, direction)
-            total += float(np.sum(blocks))
-    return total
+            out.append(np.asarray(_input_vjp(*args, **opts.static(), actuator=None)))
+            continue
+        ga, gb = (np.asarray(g) for g in _input_vjp(*args, **opts.static(), actuator=r.actuator))
+        src, direction = r.input_noise
+        n = int(max(src.ia.max(), src.ib.max())) + 1  # the samples the sub-steps take (padding: the last)
+        g = np.zeros((n + 1, 4))
+        for gg, ii, ww in ((ga, src.ia, src.wa), (gb, src.ib, src.wb)):
+            w = ww.reshape(-1, 1)
+            np.add.at(g, ii.ravel(), (1.0 - w) * gg.reshape(-1, 4))
+            np.add.at(g, ii.ravel() + 1, w * gg.reshape(-1, 4))  # w = 0 past the last sample
+        g = g[:n]
+        if direction is not None:
+            d = np.asarray(direction, dtype=np.float64)
+            g = np.einsum("sc,sc->s", np.pad(g, ((0, d.shape[0] - n), (0, 0))), d)
+        out.append(g)
+    return out
+
+
+def _input_score_variance(theta_free, S_list, recs, opts, coords, cotangents):
+    """``sum_s var (c^T dr/du_s)^2`` over every recorded input sample ``u_s`` (channel by channel, or along a
+    duty log's supply-voltage direction) of every recording (:func:`_input_sample_gradients`): the variance
+    that white noise on the recorded input (variance ``r.torque_var``, as :func:`_torque_information`) gives
+    the projection of the residuals on the cotangents ``c``; ``None`` unless every recording's input noise is
+    known. The continuity residuals' dependence on the input is neglected, as in :func:`_torque_information`.
+    """
+    if not recs or not all(r.torque_var > 0 for r in recs):
+        return None
+    grads = _input_sample_gradients(theta_free, S_list, recs, opts, coords, cotangents)
+    return float(sum(r.torque_var * np.sum(g**2) for r, g in zip(recs, grads)))
