@@ -19,6 +19,9 @@ from identification.output_error import delay_profile, fit, fit_output_error, in
 from identification.output_error import simulate as oe_simulate
 from test_output_error_actuators import DELAY, P, _duties, _recording, _times, reference
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("output_error_delay")
+
 jax.config.update("jax_enable_x64", True)
 
 POSE_SD = 1e-4  # [m, m, rad] white noise of the noisy log

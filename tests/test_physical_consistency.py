@@ -20,6 +20,9 @@ from identification.result import Estimate, ParameterEstimate
 from mecjax import sensors, simulation
 from mecjax.recording import Recording
 
+# The module's fixtures are built once: its tests run on one worker (pytest -n 2 --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("physical_consistency")
+
 P = mecjax.RobotParams.paper()
 PHYSICAL = ("m_pc", "I_pc", "I_k", "f")
 GEOMETRY = {k: float(getattr(P, k)) for k in ("R", "r", "s_x", "s_y")}
