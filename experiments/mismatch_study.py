@@ -51,7 +51,6 @@ import functools
 import importlib.util
 import json
 import math
-import re
 import subprocess
 import sys
 import time
@@ -504,7 +503,7 @@ def fit_one(estimator, rec, truth, friction="rolling"):
         ``friction_coefficients`` (``{name: {value, stderr}}`` of ``tau_c_1..4`` [N m] and ``b_1..4``
         [N m s/rad], or the shared ``tau_c``, ``b``; empty with ``"rolling"``).
     """
-    from identification import fit_least_squares, fit_output_error
+    from identification import fit_least_squares, fit_output_error, regressor
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -550,12 +549,10 @@ def fit_one(estimator, rec, truth, friction="rolling"):
                variance_factor=_num(est.extra.get("variance_factor")), iterations=est.extra.get("iterations"),
                noise_sd_estimate=_num(est.fit.get("noise_sd_estimate")),
                # the friction family's coefficients (none with "rolling"): tau_c [N m], b [N m s/rad], shared or per wheel
-               friction_coefficients={k: {"value": _num(pe.value), "stderr": _num(pe.stderr)}
-                                      for k, pe in est.parameters.items() if _FRICTION_NAME.fullmatch(k)})
+               friction_coefficients={k: {"value": _num(est.parameters[k].value),
+                                          "stderr": _num(est.parameters[k].stderr)}
+                                      for k in regressor.friction_names(friction) if k in est.parameters})
     return row
-
-
-_FRICTION_NAME = re.compile(r"(tau_c|b)(_[1-4])?")  # the friction family's parameters (not b_emf)
 
 
 def _num(x):
