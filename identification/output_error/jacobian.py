@@ -176,6 +176,27 @@ def _input_vjp(theta_free, lin, S, tau, y, w, geometry, dt, slope, cot, *, model
     return jax.vjp(f, a, b)[1](cot)
 
 
+def _on_samples(ga, gb, ia, ib, wa, wb):
+    """Gradients with respect to the sub-steps' start and end inputs ``a, b`` summed onto the recorded samples
+    they interpolate (:class:`.inputs.Sources`: ``a = (1 - wa) u[ia] + wa u[ia + 1]``, ``b`` likewise).
+
+    Args:
+        ga, gb: (M, ...) the gradients of M sub-steps' ``a`` and ``b``.
+        ia, ib: (M,) the samples before each; wa, wb: (M,) the weights of the sample after.
+
+    Returns:
+        ``(samples, G)``: the (S,) sample indices with a non-zero weight, sorted, and (S, ...) their gradients.
+    """
+    idx = np.concatenate([ia, ia + 1, ib, ib + 1])
+    wts = np.concatenate([1 - wa, wa, 1 - wb, wb])
+    G = np.concatenate([ga, ga, gb, gb]) * wts.reshape((-1,) + (1,) * (ga.ndim - 1))
+    keep = wts != 0
+    samples, inv = np.unique(idx[keep], return_inverse=True)
+    Gs = np.zeros((samples.size,) + ga.shape[1:])
+    np.add.at(Gs, inv, G[keep])
+    return samples, Gs
+
+
 def _input_noise_blocks(Ga, Gb, sources, var, direction=None) -> np.ndarray:
     """Per-segment ``sum_s var G_s G_s^T`` (K, P, P) over the recorded input samples ``s``.
 
@@ -194,13 +215,8 @@ def _input_noise_blocks(Ga, Gb, sources, var, direction=None) -> np.ndarray:
     P, K = Ga.shape[:2]
     out = np.zeros((K, P, P))
     for k in range(K):
-        idx = np.concatenate([sources.ia[k], sources.ia[k] + 1, sources.ib[k], sources.ib[k] + 1])
-        wts = np.concatenate([1 - sources.wa[k], sources.wa[k], 1 - sources.wb[k], sources.wb[k]])
-        G = np.concatenate([Ga[:, k], Ga[:, k], Gb[:, k], Gb[:, k]], axis=1) * wts[None, :, None]  # (P, 4 Lm, 4)
-        keep = wts != 0
-        uniq, inv = np.unique(idx[keep], return_inverse=True)
-        Gs = np.zeros((uniq.size, P, 4))
-        np.add.at(Gs, inv, np.moveaxis(G[:, keep], 1, 0))
+        uniq, Gs = _on_samples(np.moveaxis(Ga[:, k], 0, 1), np.moveaxis(Gb[:, k], 0, 1), sources.ia[k], sources.ib[k],
+                               sources.wa[k], sources.wb[k])  # (S, P, 4)
         if direction is None:
             out[k] = var * np.einsum("spc,sqc->pq", Gs, Gs)
         else:

@@ -14,7 +14,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .jacobian import _blocks, _input_gradients, _input_noise_blocks, _input_vjp, _residuals, _torque_blocks
+from .jacobian import (_blocks, _input_gradients, _input_noise_blocks, _input_vjp, _on_samples, _residuals,
+                       _torque_blocks)
 
 
 class _Layout(NamedTuple):
@@ -164,12 +165,10 @@ def _input_sample_gradients(theta_free, S_list, recs, opts, coords, cotangents) 
         ga, gb = (np.asarray(g) for g in _input_vjp(*args, **opts.static(), actuator=r.actuator))
         src, direction = r.input_noise
         n = int(max(src.ia.max(), src.ib.max())) + 1  # the samples the sub-steps take (padding: the last)
-        g = np.zeros((n + 1, 4))
-        for gg, ii, ww in ((ga, src.ia, src.wa), (gb, src.ib, src.wb)):
-            w = ww.reshape(-1, 1)
-            np.add.at(g, ii.ravel(), (1.0 - w) * gg.reshape(-1, 4))
-            np.add.at(g, ii.ravel() + 1, w * gg.reshape(-1, 4))  # w = 0 past the last sample
-        g = g[:n]
+        samples, gs = _on_samples(ga.reshape(-1, 4), gb.reshape(-1, 4), src.ia.ravel(), src.ib.ravel(),
+                                  src.wa.ravel(), src.wb.ravel())  # (w = 0 past the last sample)
+        g = np.zeros((n, 4))
+        g[samples] = gs
         if direction is not None:
             d = np.asarray(direction, dtype=np.float64)
             g = np.einsum("sc,sc->s", np.pad(g, ((0, d.shape[0] - n), (0, 0))), d)
