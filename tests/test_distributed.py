@@ -40,7 +40,9 @@ def _run_two_processes():
     address = f"127.0.0.1:{_free_port()}"
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES="2",
                PYTHONPATH=os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")]))
-    env.pop("XLA_FLAGS", None)  # no forced device count: JAX_NUM_CPU_DEVICES says it
+    # no forced device count (JAX_NUM_CPU_DEVICES says it); the other flags (tests/conftest.py) stay
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                                if not f.startswith("--xla_force_host_platform_device_count"))
     for key in [k for k in env if k.lower().endswith("_proxy")]:
         del env[key]  # gRPC would send the workers' connection to 127.0.0.1 through a proxy (JAX warns of hangs)
     procs = [subprocess.Popen([sys.executable, str(HERE / "distributed_worker.py"), address, "2", str(i)],

@@ -147,13 +147,30 @@ def test_refuses_to_replace_its_outputs(ms, tmp_path, capsys):
     assert (tmp_path / "mismatch_study.md").read_text() == "mine"
 
 
+# The quick run fits a sample of the cases (both synthetic code paths: the delayed input and the
+# Newton-Euler helper's effects; two MuJoCo excitations, open loop and feedback): every case costs
+# two fits of the same kind. That every family makes its data is checked without fits below.
+QUICK_FAMILIES = ("delay", "com_offset")
+QUICK_MUJOCO = ("straight", "feedback")
+
+
+def test_every_family_makes_finite_data_that_differs_from_none(ms):
+    base, _ = ms.synthetic_recording("none", 0.5, 0, noise_free=True)
+    for fam in ms.FAMILIES:
+        rec, truth = ms.synthetic_recording(fam, 0.5, 0, noise_free=fam != "correlated_noise")
+        assert rec.n == base.n and np.isfinite(rec.phi).all() and np.isfinite(rec.tau).all(), fam
+        assert all(math.isfinite(v) and v > 0 for v in truth.values()), fam
+        if fam != "none":
+            assert np.abs(rec.phi - base.phi).max() + np.abs(rec.tau - base.tau).max() > 1e-6, fam
+
+
 def test_quick_run_table_has_every_case(ms, tmp_path):
     (tmp_path / "keep.txt").write_text("not the study's")
-    only = [] if _has_mujoco() else ["--only", *ms.FAMILIES]
-    assert ms.main(["--out", str(tmp_path), "--quick", *only]) == 0
+    only = [*QUICK_FAMILIES, *(QUICK_MUJOCO if _has_mujoco() else ())]
+    assert ms.main(["--out", str(tmp_path), "--quick", "--only", *only]) == 0
     assert (tmp_path / "keep.txt").read_text() == "not the study's"
     data = json.loads((tmp_path / "mismatch_study.json").read_text())
-    cases = set(ms.FAMILIES) | (set(ms.MUJOCO_EXCITATIONS) if _has_mujoco() else set())
+    cases = set(only)
     got = {(s["case"], s["estimator"]) for s in data["summary"]}
     assert got == {(c, e) for c in cases for e in ms.ESTIMATORS}
     table = (tmp_path / "mismatch_study.md").read_text()
@@ -186,8 +203,8 @@ def test_quick_run_table_has_every_case(ms, tmp_path):
         assert (tmp_path / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if _has_mujoco():  # the MuJoCo logs are saved, and a second run can reuse them
         rec_dir = tmp_path / ms.RECORDINGS
-        assert sorted(p.name for p in rec_dir.iterdir()) == sorted(ms.recording_files())
-        recs = ms.mujoco_recordings(ms.Setting.quick(), reuse=rec_dir, progress=False)
+        assert sorted(p.name for p in rec_dir.iterdir()) == sorted(ms.recording_files(QUICK_MUJOCO))
+        recs = ms.mujoco_recordings(ms.Setting.quick(), reuse=rec_dir, names=QUICK_MUJOCO, progress=False)
         assert recs["straight"].n == int(ms.Setting.quick().mujoco_duration * ms.RATE)
 
 
