@@ -821,10 +821,13 @@ def stale_rows(rec: Recording) -> np.ndarray:
     """The rows a logger repeated: motion unchanged while the robot was driven.
 
     Row ``k`` repeats the motion if every motion group present has exactly
-    the values of row ``k - 1`` (bit for bit: a sensor's fresh reading of a
-    moving robot never does). Within a run of such rows, starting after the
-    last fresh row ``j``, row ``k`` is *stale* if the input that acted just
-    before it (row ``k - 1``'s: an input sample acts until the next one)
+    the values of row ``k - 1`` (bit for bit: a logger that repeats a row
+    repeats all of it, and a sensor's fresh reading of a moving robot never
+    does; a row where one group repeats while another changes, e.g. a pose
+    that moves while the wheel encoders read the same count, holds fresh
+    readings and is never stale). Within a run of such rows, starting after
+    the last fresh row ``j``, row ``k`` is *stale* if the input that acted
+    just before it (row ``k - 1``'s: an input sample acts until the next one)
     differs from the one that acted before row ``j`` (row ``j - 1``'s; row
     0's for ``j = 0``): the robot was driven differently, but nothing was
     measured. It is stale too if a position group (``phi`` or ``pose``) is
@@ -836,16 +839,23 @@ def stale_rows(rec: Recording) -> np.ndarray:
     motion carries no information then either, so treating it as missing
     loses nothing.
 
-    Encoders repeat their count too while a slow wheel turns through less
-    than one count per sample (4096 counts at 1 kHz: below 1.5 rad/s). When
-    the only motion group is ``phi`` and its readings are whole multiples of
-    one count ``q`` per wheel (:func:`angle_quantum`), a run of repeated rows
-    is the encoder's resolution, not a stale logger, if at the next fresh row
-    no wheel has moved by more than one count per sample interval since the
-    last fresh one (a wheel that slow reads the same count twice; a logger's
-    repeat of a fast wheel's row is followed by a jump of several counts):
-    those rows are fresh, and so are the repeats that end such a log (no
-    later reading says a count was missed).
+    Quantised sensors repeat their reading too while the motion over a
+    sample is below their resolution: a 4096-count encoder at 1 kHz reads
+    the same count on consecutive rows below 1.5 rad/s (on the project's
+    MuJoCo roller logs, 16 of 17 rows where the wheels turn 1-5 rad in
+    10 s). So each column of every motion group has its quantum ``q``
+    (:func:`reading_quantum`: the step of a sensor whose readings move by
+    whole multiples of one step; 0 for a column that is not quantised), and
+    a run of repeated rows is the sensors' resolution, not a stale logger,
+    if the motion expected over it is within one quantum per sample in
+    every column: at the next fresh row no column has moved by more than
+    ``q`` per sample interval since the last fresh one (a column that slow
+    reads the same value twice; a logger's repeat of a fast wheel's row is
+    followed by a jump of several counts, and a column that is not
+    quantised, ``q = 0``, e.g. a motion-capture pose, may not have moved at
+    all). Those rows are fresh, and so are the repeats that end a log all of
+    whose moving columns are quantised (no later reading says a count was
+    missed).
 
     Detection only: the recording is not changed (treating the rows as
     missing is the estimators' job).
@@ -857,13 +867,19 @@ def stale_rows(rec: Recording) -> np.ndarray:
         The stale rows' 0-based sample indices (K,) int, increasing
         (``describe_rows`` names them 1-based for people).
     """
-    motion = np.column_stack([getattr(rec, g).reshape(rec.n, -1) for g in rec.motion_groups])
+    groups = rec.motion_groups
+    raw = np.column_stack([getattr(rec, g).reshape(rec.n, -1) for g in groups])
+    # the heading unwrapped for the motion a run spans (a wrap is no motion); repeats are bit for bit of the raw rows
+    motion = np.column_stack([(rec.unwrapped_pose() if g == "pose" else getattr(rec, g)).reshape(rec.n, -1)
+                              for g in groups]).astype(np.float64)
     inputs = rec.inputs
-    same = np.all(motion[1:] == motion[:-1], axis=1)  # row k+1 repeats row k
+    same = np.all(raw[1:] == raw[:-1], axis=1)  # row k+1 repeats row k
     velocity = [getattr(rec, g).reshape(rec.n, -1) for g in _VELOCITY_GROUPS if getattr(rec, g) is not None]
     has_position = any(getattr(rec, g) is not None for g in _POSITION_GROUPS)
     moving = np.any(np.column_stack(velocity) != 0, axis=1) if (velocity and has_position) else np.zeros(rec.n, bool)
-    q = angle_quantum(rec.phi) if rec.motion_groups == ("phi",) else None
+    q = np.array([reading_quantum(motion[:, c]) for c in range(motion.shape[1])]) if same.any() else None
+    # a run that ends the log is the resolution only if every column that moves at all is quantised
+    end_ok = q is not None and bool(np.all((q > 0) | np.all(motion == motion[:1], axis=0)))
     out = []
     before_fresh = 0  # the row whose input acted just before the last fresh row
     last_fresh = 0
@@ -876,9 +892,9 @@ def stale_rows(rec: Recording) -> np.ndarray:
         end = k  # the run of repeats of row last_fresh: rows k .. end - 1
         while end < rec.n and same[end - 1]:
             end += 1
-        if q is not None and (end == rec.n or np.all(
+        if (end == rec.n and end_ok) or (end < rec.n and np.all(
                 np.abs(motion[end] - motion[last_fresh]) <= q * (end - last_fresh) * (1 + 1e-6))):
-            k = end  # the encoders' resolution: no wheel faster than one count per sample over the run
+            k = end  # the sensors' resolution: no column faster than one quantum per sample over the run
             continue
         for j in range(k, end):
             if moving[j] or np.any(inputs[j - 1] != inputs[before_fresh]):
@@ -887,27 +903,49 @@ def stale_rows(rec: Recording) -> np.ndarray:
     return np.asarray(out, dtype=int)
 
 
+def reading_quantum(x) -> float:
+    """The step ``q`` of a quantised reading (one column of a motion group), 0 when it is not quantised.
+
+    A column ``x`` (N,) is quantised when every change between consecutive rows is a whole multiple (to
+    1e-6 of a step) of its smallest non-zero change, which is then ``q``, and there is evidence of a sensor
+    rather than of a smooth signal that happens to change evenly: the changes that do not follow a repeated
+    reading take at least three different multiples (a sensor of a varying speed; the change after a
+    repeat is left out, since a logger's repeat of a smooth signal at a constant speed is followed by a
+    double step), or the column repeats its reading and at least one such repeat ends with a change of
+    exactly one step (a sensor moving slower than one step per sample: a 4096-count encoder of a slow
+    wheel reads 0, 0, 1, 0, 1 counts of change; a smooth signal at a constant speed whose row a logger
+    repeated reads 1, 0, 2, 1: every repeat is followed by a multiple step).
+
+    Args:
+        x: the readings (N,) in their unit (e.g. rad).
+
+    Returns:
+        ``q`` in the unit of ``x`` (0.0: not quantised, or never changing).
+    """
+    d = np.abs(np.diff(np.asarray(x, dtype=np.float64)))
+    nz = d[d > 0]
+    if nz.size == 0:
+        return 0.0
+    step = nz.min()
+    ratio = d / step
+    whole = np.round(ratio)
+    if not np.all(np.abs(ratio - whole) <= 1e-6 * np.maximum(ratio, 1.0)):
+        return 0.0
+    after_repeat = np.concatenate([[False], whole[:-1] == 0])  # a change that follows a repeated reading
+    if np.unique(whole[(whole > 0) & ~after_repeat]).size >= 3:
+        return float(step)
+    return float(step) if np.any(whole[after_repeat] == 1) else 0.0
+
+
 def angle_quantum(phi) -> np.ndarray | None:
     """The encoder count ``q`` (4,) [rad] of quantised wheel angles, or ``None`` when they are not quantised.
 
-    ``phi`` (N, 4) is quantised when, per wheel, every change between consecutive rows is a whole
-    multiple (to 1e-6 of a count) of its smallest non-zero change, which is then ``q``, and the changes
-    take at least three different multiples (a wheel turning at one or two constant speeds is no evidence).
+    ``phi`` (N, 4) is quantised when every wheel's column is (:func:`reading_quantum`: changes in whole
+    multiples of its smallest one, with three different multiples or a repeat ended by one step).
     """
-    d = np.abs(np.diff(np.asarray(phi, dtype=np.float64), axis=0))
-    out = np.empty(d.shape[1])
-    for w in range(d.shape[1]):
-        nz = d[:, w][d[:, w] > 0]
-        if nz.size == 0:
-            return None
-        step = nz.min()
-        ratio = nz / step
-        if not np.all(np.abs(ratio - np.round(ratio)) <= 1e-6 * np.maximum(ratio, 1.0)):
-            return None
-        if np.unique(np.round(ratio)).size < 3:  # one or two speeds of smooth angles are no encoder
-            return None
-        out[w] = step
-    return out
+    phi = np.asarray(phi, dtype=np.float64)
+    out = np.array([reading_quantum(phi[:, w]) for w in range(phi.shape[1])])
+    return out if np.all(out > 0) else None
 
 
 def describe_rows(rows, what: str = "stale rows", limit: int = 10) -> str:

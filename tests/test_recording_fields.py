@@ -253,3 +253,32 @@ def test_slow_encoders_repeat_their_count_without_being_stale():
     smooth = np.cumsum((speed + np.sin(30 * t)) * 1e-3)[:, None] * np.array([1.0, -1.0, 1.0, -1.0])
     smooth[100] = smooth[99]
     np.testing.assert_array_equal(stale_rows(rec.replace(phi=smooth)), [100])
+
+
+def test_slow_encoders_beside_motion_capture_are_not_stale():
+    """The project's MuJoCo roller logs: 4096-count encoders at 1 kHz of wheels turning 0.5-1.3 rad/s (at most
+    one count per sample, so each wheel's change is 0 or 1 count and its count repeats on most rows) beside a
+    motion-capture pose, torques changing every row. No row is a logger's repeat (none was made), so none may
+    be stale: not with the pose (moving while the counts repeat), not without it (the only motion group, the
+    counts repeat on whole rows), and not with a quantised pose (0.5 mm, 5e-4 rad) whose readings repeat on
+    whole rows too. A logger's repeat of a whole row in the same recording still is stale: the pose, not
+    quantised, moved over it."""
+    q = 2 * np.pi / 4096
+    t = np.arange(600) * 1e-3
+    speed = 0.9 + 0.4 * np.sin(2 * np.pi * 3 * t)[:, None] * np.array([1.0, -0.5, 0.8, 0.3])  # [rad/s]
+    phi = np.floor((np.cumsum(speed * 1e-3, axis=0) + 0.3) / q) * q
+    assert set(np.unique(np.round(np.abs(np.diff(phi, axis=0)) / q))) == {0.0, 1.0}
+    pose = np.column_stack([0.05 * t + 0.01 * np.sin(5 * t), 0.02 * np.sin(3 * t), 0.1 * t])
+    tau = 0.05 * np.sin(40 * t)[:, None] * np.ones(4)
+    geometry = dict(R=0.035, r=0.015, s_x=0.095, s_y=0.158)
+    rec = Recording(t, tau=tau, phi=phi, pose=pose, geometry=geometry)
+    assert stale_rows(rec).size == 0
+    assert stale_rows(rec.replace(pose=None)).size == 0
+    coarse = np.round(pose / 5e-4) * 5e-4
+    whole = rec.replace(pose=coarse)
+    repeated = np.all(phi[1:] == phi[:-1], axis=1) & np.all(coarse[1:] == coarse[:-1], axis=1)
+    assert repeated.sum() >= 10  # whole rows repeated by the sensors' resolution
+    assert stale_rows(whole).size == 0
+    logged_phi, logged_pose = phi.copy(), pose.copy()
+    logged_phi[300], logged_pose[300] = phi[299], pose[299]  # the logger repeated row 300 (1-based) as row 301
+    np.testing.assert_array_equal(stale_rows(rec.replace(phi=logged_phi, pose=logged_pose)), [300])
