@@ -97,7 +97,8 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
     lines = [f"model {estimate.model}, method {estimate.method}", head, "-" * len(head)]
     for name in REPORTED:
         pe = estimate.parameters[name]
-        ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
+        ci = (f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]"
+              if np.isfinite(pe.value) and np.isfinite(pe.ci95).any() else "-")
         flag = "fixed" if pe.fixed else ("yes" if pe.identifiable else "no")
         if getattr(pe, "bound_active", False):
             flag += " (at bound)"
@@ -134,6 +135,12 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
         "condition number (column-scaled) "
         f"{'inf' if not np.isfinite(cond) else f'{cond:.3g}'}"
     )
+    missing = [n for n in ("m_pc", "I_pc", "I_k", "f") if n in estimate.parameters
+               and not np.isfinite(estimate.parameters[n].value)]
+    if missing:  # the one-line reason for the dashes in the table (the notes below give each its own)
+        n_free = len((estimate.extra or {}).get("free", estimate.base_names))
+        lines.append(f"no value for {', '.join(missing)}: the data determine {estimate.rank} of {n_free} parameter "
+                     f"combinations, and not {'this one' if len(missing) == 1 else 'these'} (the notes below say why)")
     slow = (estimate.fit or {}).get("low_speed")
     if slow and slow.get("threshold", 0.0) > 0.0:  # least squares (identification.low_speed)
         total = slow["rows_dropped"] + slow["rows_kept"]

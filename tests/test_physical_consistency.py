@@ -41,8 +41,8 @@ def _physical(est):
         assert math.isnan(pe.value) or pe.value >= 0, (est.method, name, pe.value)
         if name in ("m_pc", "I_pc") and not math.isnan(pe.value):
             assert pe.value > 0
-        if not math.isnan(pe.value):
-            assert pe.ci95[0] >= 0, (name, pe.ci95)
+        if not math.isnan(pe.value):  # (a value held without an interval has none: NaN)
+            assert not pe.ci95[0] < 0, (name, pe.ci95)
 
 
 def test_weighed_mass_fixed_too_heavy_puts_I_k_on_its_bound():
@@ -295,3 +295,35 @@ def test_all_translation_log_determines_only_m_e_and_m_pc_f():
         _physical(est)
         assert est.extra["base_identifiable"][i]
         assert est.base_values[i] == pytest.approx(truth[i], rel=0.03), est.method
+
+
+def test_held_parameters_are_printed_at_their_value_and_a_missing_one_says_why():
+    """The last 10 s of the MuJoCo multisine (slow wheels), output error: rank 2-3 of 4, m_pc, I_pc, I_k held at
+    their least-squares start, their directions numerically null at the optimum, so the report's information
+    gave them no value (NaN) and the table printed none at all. A held parameter is reported at the fit's value
+    (positive, near its start), not identifiable, without an interval; one neither determined nor held (f here)
+    keeps no value, and one line under the table says so."""
+    from identification.output_error.fit import _held_at_start
+
+    nan = math.nan
+    blank = {n: ParameterEstimate(nan, nan, (nan, nan), False, note="not determined by this data")
+             for n in ("m_pc", "I_pc", "I_k", "f", "m_p", "m_k", "I_pzp", "I_kzp")}
+    fitted = {"m_pc": 1e-9, "I_pc": 0.0643, "I_k": 0.00262, "f": 8.4e6}
+    est = Estimate("rigid", "output-error", ("m_e", "m_pc", "I_e", "m_pc_f"), np.array([4.2, 1e-9, 0.34, 0.0084]),
+                   np.eye(4), blank, 3, 1.0, extra={"values": fitted, "free": ["log m_pc", "log I_pc", "log I_k",
+                                                                                 "log m_pc_f"]})
+    names = ["log m_pc", "log I_pc", "log I_k", "log m_pc_f"]
+    held = np.eye(4)[:, :3]  # m_pc, I_pc, I_k held; log m_pc_f free
+    start = {"m_pc": 1e-9, "I_pc": 0.0640, "I_k": 0.00252, "f": 9.2e6}
+    est = _held_at_start(est, start, {k: "least squares" for k in start}, held, names)
+    assert set(est.extra["held_at_start"]) == {"m_pc", "I_pc", "I_k"}
+    for name in ("m_pc", "I_pc", "I_k"):
+        pe = est.parameters[name]
+        assert pe.value == fitted[name] and not pe.identifiable and math.isnan(pe.stderr)
+        assert "held at" in pe.note and "from least squares" in pe.note
+    assert math.isnan(est.parameters["f"].value)
+    text = table(est, show_warnings=False)
+    rows = {line.split()[0]: line for line in text.splitlines() if line.split()}
+    assert "0.0643" in rows["I_pc"] and "1e-09" in rows["m_pc"]
+    assert rows["I_pc"].split()[2:4] == ["-", "-"]  # no standard error, no interval
+    assert "no value for f: the data determine 3 of 4 parameter combinations" in text

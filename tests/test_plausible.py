@@ -70,3 +70,34 @@ def test_report_keeps_the_interval_honest():
     assert held["I_pc"]["source"] == "the geometry prior"
     assert held["I_pc"]["band"] == pytest.approx([0.0203934, 0.1835406], rel=1e-6)
     assert len(est.warnings) == 1 and est.warnings[0].startswith("I_pc: least squares' value 0.01")
+
+
+def test_the_band_needs_a_determined_mass():
+    """The MuJoCo multisine's last 10 s (slow wheels): least squares put m_pc on its bound 1e-9 kg, not
+    determined, and neither is m_e; scaled by that m_pc the band was [5.7e-12, 5.1e-11] kg m^2 and least squares'
+    I_pc of 0.064 became 1.7e-11. With no determined mass there is no scale: nothing is replaced, by either
+    entry point. An undetermined m_pc (not on its bound) beside a determined m_e = 4.4 kg: the scale is m_e,
+    band [1/6, 1.5] x 4.4 x 0.033989 = [0.02492527, 0.2243274] kg m^2, prior 0.0747758 (by hand). A fixed m_pc
+    is a scale even where the fit calls it identifiable or not."""
+    values = {"m_pc": 1e-9, "m_e": 4.04, "I_pc": 0.064}
+    ident = {"m_pc": False, "m_e": False, "I_pc": False}
+    assert plausible.plausible_values(values, ident, PAPER, at_bound=("m_pc",)) == (values, {})
+    assert plausible.plausible_values(values, {**ident, "m_pc": True}, PAPER, at_bound=("m_pc",)) == (values, {})
+    assert plausible.mass_scale(values, ident) is None
+    # the same through an Estimate, as least squares reports it
+    params = {"m_pc": ParameterEstimate(1e-9, 21.0, (1e-9, 42.0), False, bound_active=True),
+              "I_pc": ParameterEstimate(0.064, 1.4, (0.0, 2.8), False)}
+    est = Estimate("rigid", "ls", ("m_e", "m_pc", "I_e", "m_pc_f"), np.array([4.04, 1e-9, 0.32, 0.009]),
+                   np.eye(4), params, 4, 1.0, extra={"base_identifiable": np.array([False, False, False, True])})
+    plausible.report_plausible(est, PAPER)
+    assert est.parameters["I_pc"].value == 0.064 and est.warnings == [] and "held_at_start" not in est.extra
+    # m_e determined: it is the scale
+    out, rep = plausible.plausible_values({"m_pc": 2.0, "m_e": 4.4, "I_pc": 0.01},
+                                          {"m_pc": False, "m_e": True, "I_pc": False}, PAPER)
+    assert rep["I_pc"].scale == "m_e" and rep["I_pc"].band == pytest.approx((0.02492527, 0.2243274), rel=1e-6)
+    assert out["I_pc"] == pytest.approx(0.0747758, rel=1e-6) and "m_e (s_x^2 + s_y^2)" in rep["I_pc"].note
+    est.extra["base_identifiable"] = np.array([True, False, False, True])
+    est.base_values[0] = 4.4
+    plausible.report_plausible(est, PAPER)  # m_pc on its bound: the scale is m_e
+    assert est.parameters["I_pc"].value == 0.064  # 0.064 lies inside m_e's band [0.0249, 0.224]: kept
+    assert plausible.mass_scale({"m_pc": 3.6}, {"m_pc": False}, fixed=("m_pc",)) == (3.6, "m_pc")

@@ -276,7 +276,7 @@ def _fit(
     given_from = ("least squares" if isinstance(init, Estimate) and init.method == "ls" else
                   f"the start estimate ({init.method})" if isinstance(init, Estimate) else "the given start")
     start_from = {k: given_from for k in init_v}  # where each start value comes from, for the report
-    source = "user"
+    source = given_from  # (replaced by the default start's own when there is none)
     losses_init = init
     need_extras = extra_names and not (isinstance(init, (Estimate, dict)) and all(
         n in (init.parameters if isinstance(init, Estimate) else init) for n in extra_names))
@@ -505,8 +505,16 @@ def _held_at_start(est, start, start_from, held, names):
     (its log coordinate ``log name`` lies mostly, more than :data:`HELD_SHARE`, in the held directions
     ``held`` (p, h) of the coordinates ``names``) marked so in its note and listed in ``extra["held_at_start"]``:
     name -> ``{"start": value, "source": where the start came from}`` (least squares, the geometry prior of
-    ``I_pc``, the paper's robot or the given start)."""
+    ``I_pc``, the paper's robot or the given start).
+
+    A held parameter has a value even where the report's information leaves it undetermined (its direction
+    numerically null at the optimum: :func:`identification.base_parameters.physical_estimates` gives it no
+    value then): the fit's own, ``extra["values"][name]`` (positive by the log-parameterisation, near its start
+    through the determined combinations), reported without an interval and not identifiable. Without it a
+    log whose every parameter is held printed no value at all (the last 10 s of the MuJoCo multisine, rank
+    2 of 4)."""
     out = {}
+    fitted = (est.extra or {}).get("values", {})
     H = np.linalg.qr(np.asarray(held, dtype=np.float64))[0] if np.shape(held)[1] else None
     for name in PHYSICAL:
         pe = est.parameters.get(name)
@@ -519,7 +527,11 @@ def _held_at_start(est, start, start_from, held, names):
         out[name] = {"start": float(start[name]), "source": src}
         note = (f"not determined by this data: held at (through a determined combination, near) its start value "
                 f"{start[name]:.4g} from {src}")
-        est.parameters[name] = dataclasses.replace(pe, note=note + (f"; {pe.note}" if pe.note else ""))
+        value = {}
+        if not math.isfinite(pe.value) and math.isfinite(float(fitted.get(name, math.nan))):
+            value = dict(value=float(fitted[name]), stderr=math.nan, ci95=(math.nan, math.nan))
+            note += "; shown without an interval"
+        est.parameters[name] = dataclasses.replace(pe, note=note + (f"; {pe.note}" if pe.note else ""), **value)
     est.extra["held_at_start"] = out
     return est
 

@@ -259,7 +259,9 @@ def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str 
     """``start`` with a least-squares ``I_pc`` that the data do not determine and that is implausible
     replaced by its geometry prior: the shared rule of :mod:`identification.plausible`
     (:func:`~identification.plausible.plausible_values`, the band ``I_PC_PLAUSIBLE`` times
-    ``m_pc (s_x^2 + s_y^2)``), applied with the start's ``m_pc``.
+    ``m (s_x^2 + s_y^2)``), applied with the start's ``m_pc`` as ``m`` where least squares determines it
+    (identifiable and off its bound) or it is fixed, else least squares' determined effective mass
+    ``m_e``, else not at all (:func:`~identification.plausible.mass_scale`).
 
     Least squares applies the same rule to what it reports (``extra["held_at_start"]``): where the start's
     ``I_pc`` is that reported prior, the value checked here is least squares' own estimate, so the start is
@@ -284,8 +286,12 @@ def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str 
     reported = (source_estimate.extra or {}).get("held_at_start", {}).get("I_pc")
     if reported and reported.get("source") == plausible.PRIOR_SOURCE and value == reported.get("start"):
         value = reported["estimate"]  # least squares reported its prior: check its own value
-    values, replaced = plausible.plausible_values({"m_pc": start["m_pc"], "I_pc": value}, {"I_pc": False}, geometry,
-                                                  who="least squares' value")
+    masses, ident, at_bound, fixed_mass = plausible.masses_of(source_estimate)
+    if "m_pc" in fixed:
+        fixed_mass = fixed_mass | {"m_pc"}
+    values, replaced = plausible.plausible_values({**masses, "m_pc": start["m_pc"], "I_pc": value},
+                                                  {**ident, "I_pc": False}, geometry, fixed=fixed_mass,
+                                                  at_bound=at_bound, who="least squares' value")
     if "I_pc" not in replaced:
         return {**start, "I_pc": value}, None
     return {**start, "I_pc": values["I_pc"]}, "I_pc start: " + replaced["I_pc"].note
