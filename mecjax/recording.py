@@ -91,6 +91,7 @@ __all__ = [
     "MOTOR_KEYS",
     "ZERO_POWER",
     "stale_rows",
+    "reading_quantum",
     "describe_rows",
 ]
 
