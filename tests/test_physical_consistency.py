@@ -327,3 +327,19 @@ def test_held_parameters_are_printed_at_their_value_and_a_missing_one_says_why()
     assert "0.0643" in rows["I_pc"] and "1e-09" in rows["m_pc"]
     assert rows["I_pc"].split()[2:4] == ["-", "-"]  # no standard error, no interval
     assert "no value for f: the data determine 3 of 4 parameter combinations" in text
+
+
+def test_a_least_squares_value_on_its_bound_does_not_start_output_error():
+    """Least squares' m_pc on its bound (1e-9 kg, where the constrained solver stopped on a window that does
+    not determine it) is no start: output error would hold it there. The default start's value is used
+    instead, as for least squares' I_k = 0; a positive value off its bound is used as it is."""
+    from identification.output_error.parameterisation import _GENERIC, _physical_values
+
+    nan = math.nan
+    params = {"m_pc": ParameterEstimate(1e-9, nan, (0.0, 5.0), False, bound_active=True),
+              "I_pc": ParameterEstimate(0.064, 0.01, (0.04, 0.08), True),
+              "I_k": ParameterEstimate(0.0, nan, (0.0, 1e-3), False, bound_active=True),
+              "f": ParameterEstimate(0.002, 1e-4, (0.0018, 0.0022), True)}
+    ls = Estimate("rigid", "ls", (), np.zeros(0), np.zeros((0, 0)), params, 0, 1.0)
+    assert _physical_values(ls, "init") == {"I_pc": 0.064, "f": 0.002}
+    assert _GENERIC["m_pc"] > 1.0  # what replaces it: the paper's robot

@@ -22,7 +22,8 @@ from . import inputs as _inputs
 from .options import METHODS, OutputErrorOptions
 from .parameterisation import (PHYSICAL, REL_SD_MAX, Coordinates, _complement, _coordinates, _default_init,
                                _extra_start, _imprecise_directions, _linear_jit, _physical_values, _robot,
-                               _structural_holds, _weak_directions, _with_losses, loss_names, plausible_start)
+                               _structural_holds, _weak_directions, _with_losses, loss_names, plausible_start,
+                               usable_start)
 from .states import _GROUPS
 from .. import assumed_constants, plausible
 from ..result import Estimate, ParameterEstimate
@@ -292,8 +293,7 @@ def _fit(
         default, source, ls_est = _default_init(recs_in, model, fixed_all, family)
         for k in default:
             if k not in init_v:
-                v = None if ls_est is None else ls_est.parameters[k].value
-                start_from[k] = ("least squares" if v is not None and np.isfinite(v) and v > 0
+                start_from[k] = ("least squares" if ls_est is not None and usable_start(ls_est.parameters[k])
                                  else "the paper's robot (generic)")
         init_v = {**default, **init_v}
         if need_extras and ls_est is not None:

@@ -229,9 +229,9 @@ def _physical_values(init, what) -> dict:
     if isinstance(init, RobotParams):
         return {"m_pc": float(init.m_pc), "I_pc": float(init.I_pc), "I_k": float(init.I_k), "f": float(init.f)}
     if isinstance(init, Estimate):
-        # a value on (or beyond) its bound, e.g. least squares' I_k = 0, is no start for a log coordinate
-        return {k: float(init.parameters[k].value) for k in PHYSICAL
-                if np.isfinite(init.parameters[k].value) and init.parameters[k].value > 0}
+        # a value on (or beyond) its bound, e.g. least squares' I_k = 0 or m_pc = 1e-9, is no start for a
+        # log coordinate (the default start's value replaces it)
+        return {k: float(init.parameters[k].value) for k in PHYSICAL if usable_start(init.parameters[k])}
     if not isinstance(init, dict):
         raise ValueError(f"{what} must be a dict of {PHYSICAL}, a RobotParams or an Estimate, got {type(init).__name__}")
     out = dict(init)
@@ -297,9 +297,20 @@ def plausible_start(start, source_estimate, fixed, geometry) -> tuple[dict, str 
     return {**start, "I_pc": values["I_pc"]}, "I_pc start: " + replaced["I_pc"].note
 
 
+def usable_start(pe) -> bool:
+    """Whether a least-squares :class:`~identification.result.ParameterEstimate` can start output error:
+    a finite, positive value that is not on its bound."""
+    v = pe.value
+    return bool(np.isfinite(v) and v > 0 and not getattr(pe, "bound_active", False))
+
+
 def _default_init(recordings, model, fixed, losses=None):
     """Start values: least squares (fast, and close for any reasonable excitation)
-    where it determines a positive value, else the paper's robot.
+    where it determines a positive value off its bound, else the paper's robot.
+
+    A least-squares value on its bound (``bound_active``: e.g. ``m_pc`` at 1e-9 kg on a slow window
+    that does not determine it) is where the constrained solver stopped, not an estimate: started
+    there, output error would hold it there (its log-coordinate has no information to leave it).
 
     ``losses``: ``dict(friction=..., shared_friction=..., damping=...)`` to fit least squares with
     (then its estimate is returned too, for the loss coefficients' start), or ``None``.
@@ -317,8 +328,8 @@ def _default_init(recordings, model, fixed, losses=None):
             est = fit_least_squares(recordings, model=model, fixed=fixed or None, **(losses or {}))
         used = []
         for k in PHYSICAL:
-            v = est.parameters[k].value
-            if np.isfinite(v) and v > 0:
+            if usable_start(est.parameters[k]):
+                v = est.parameters[k].value
                 start[k] = float(v)
                 used.append(k)
         if used:
