@@ -21,9 +21,13 @@ import numpy as np
 from .losses import check_losses
 
 FIELDS = ("R", "r", "s_x", "s_y", "m_p", "m_k", "I_k", "I_pzp", "I_kzp", "f", "g")
-# Fields beyond the paper's: the rollers' lateral kinematic gain (1 = the paper's ideal wheel).
-# Not in FIELDS (the paper's eleven, which e.g. ``meta["truth"]`` lists); a pytree leaf after them.
-EXTRA_FIELDS = ("lateral_gain",)
+# Fields beyond the paper's: the rollers' lateral kinematic gain (1 = the paper's ideal wheel) and the
+# centre of mass's offset from S in the body frame (None = at S, no offset terms in the model).
+# Not in FIELDS (the paper's eleven, which e.g. ``meta["truth"]`` lists); pytree leaves after them
+# (``c_x``, ``c_y`` of None are no leaves: the pytree of a robot without offset is unchanged).
+EXTRA_FIELDS = ("lateral_gain", "c_x", "c_y")
+# Signed fields (any finite value, or None): the centre-of-mass offset.
+_SIGNED = ("c_x", "c_y")
 
 # Fields that must be strictly positive for the physics to make sense; every
 # other field must be finite and non-negative. I_k may be zero for the
@@ -44,8 +48,19 @@ def _is_ideal_wheel(lateral_gain: Any) -> bool:
     return _is_concrete(lateral_gain) and bool(np.all(np.asarray(lateral_gain) == 1.0))
 
 
+def has_com_offset(params) -> bool:
+    """Whether ``params`` carries a centre-of-mass offset (``c_x`` or ``c_y`` not ``None``; a traced or
+    zero value counts: the model then has the offset terms, exactly zero for a zero offset)."""
+    return params.c_x is not None or params.c_y is not None
+
+
+def com_offset(params):
+    """``(c_x, c_y)`` [m] of ``params``, ``0.0`` for a field that is ``None``."""
+    return (0.0 if params.c_x is None else params.c_x), (0.0 if params.c_y is None else params.c_y)
+
+
 def _validate_field(name: str, value: Any) -> None:
-    if not _is_concrete(value):
+    if not _is_concrete(value) or (value is None and name in _SIGNED):
         return
     arr = np.asarray(value)
     if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
@@ -55,7 +70,7 @@ def _validate_field(name: str, value: Any) -> None:
     for i, v in enumerate(flat):
         if not np.isfinite(v):
             raise ValueError(f"RobotParams.{name} must be finite, got {v}{where(i)}")
-        if v < 0:
+        if v < 0 and name not in _SIGNED:
             raise ValueError(
                 f"RobotParams.{name} must be non-negative, got {v}{where(i)}"
             )
@@ -103,6 +118,21 @@ class RobotParams:
             value), though finite rollers give ``g_y < 1``. Only the rigid
             model supports ``g_y != 1``; the paper's model refuses it
             (:func:`check_for_model`).
+        c_x, c_y: the whole robot's centre of mass (platform and wheels)
+            from the platform centre S, in the body frame (``x`` forward,
+            ``y`` to the left) [m]; ``None`` (default) puts it at S as the
+            paper does, and the model then has no offset terms at all (every
+            result is the one without these fields, bit for bit). A number
+            (``0.0`` included, e.g. to differentiate with respect to it) adds
+            the first moments ``m_pc c_x``, ``m_pc c_y`` to the rigid model's
+            kinetic energy (``docs/rigid_body_model.md``); ``I_pc`` stays the
+            yaw inertia about S. Any sign; the centre of mass must lie inside
+            the wheel base (``|c_x| < s_x``, ``|c_y| < s_y``), else the robot
+            tips. The normal loads stay ``N = m_pc g / 4`` on every wheel (on
+            four wheels they are statically indeterminate; per-wheel friction
+            differences are the friction family's, ``--friction coulomb``).
+            Only the rigid model supports an offset; the paper's model refuses
+            a non-zero one (:func:`check_for_model`).
 
     Constructing from concrete values validates them: a non-finite or
     negative value, or a zero where the physics needs a positive value
@@ -130,11 +160,24 @@ class RobotParams:
     g: Any = 9.81
     losses: Any = None
     lateral_gain: Any = 1.0
+    c_x: Any = None
+    c_y: Any = None
 
     def __post_init__(self):
         for name in FIELDS + EXTRA_FIELDS:
             _validate_field(name, getattr(self, name))
         check_losses(self.losses)
+        for name, half in (("c_x", "s_x"), ("c_y", "s_y")):
+            c, s = getattr(self, name), getattr(self, half)
+            if c is None or not (_is_concrete(c) and _is_concrete(s)):
+                continue
+            outside = np.abs(np.asarray(c, float)) >= np.asarray(s, float)
+            if np.any(outside):
+                i = int(np.argmax(np.reshape(outside, -1)))
+                where = f" (robot {i} of the batch)" if np.ndim(outside) else ""
+                raise ValueError(f"RobotParams.{name} = {np.reshape(np.asarray(c), -1)[i] if np.ndim(c) else c} m"
+                                 f"{where} puts the centre of mass outside the wheel base: |{name}| must be below "
+                                 f"{half} = {np.reshape(np.asarray(s), -1)[i] if np.ndim(s) else s} m")
 
     # ------------------------------------------------------------------
     # Constructors
@@ -220,11 +263,14 @@ class RobotParams:
 
     def to_dict(self) -> dict:
         """Field name -> value (as stored) of the scalar fields :data:`FIELDS` (``losses`` is not among them),
-        and ``lateral_gain`` unless it is the ideal wheel's ``1.0`` (so a paper robot's dict is the paper's eleven
+        ``lateral_gain`` unless it is the ideal wheel's ``1.0`` and ``c_x``, ``c_y`` unless ``None`` (so a paper robot's dict is the paper's eleven
         fields, and ``RobotParams(**p.to_dict())`` rebuilds ``p`` but for its losses)."""
         out = {name: getattr(self, name) for name in FIELDS}
         if not _is_ideal_wheel(self.lateral_gain):
             out["lateral_gain"] = self.lateral_gain
+        for name in ("c_x", "c_y"):  # the centre-of-mass offset, where given
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
         return out
 
     # ------------------------------------------------------------------
@@ -325,7 +371,8 @@ def check_for_model(params: RobotParams, model: str) -> None:
     The paper's model needs ``I_k > 0``: with ``I_k = 0`` its mass matrix
     (3.27) has the null vector ``n = [1, 1, -1, -1]`` and (3.30) divides by
     ``C = I_k``. It is the paper's, with the paper's kinematics (2.1)-(2.4):
-    a ``lateral_gain`` other than 1 is refused (use ``model="rigid"``).
+    a ``lateral_gain`` other than 1 and a non-zero centre-of-mass offset
+    ``c_x``, ``c_y`` are refused (use ``model="rigid"``).
     Traced values are not checked.
     """
     check_model(model)
@@ -353,6 +400,18 @@ def check_for_model(params: RobotParams, model: str) -> None:
                     f"RobotParams.lateral_gain = {v}{where}: model='paper' is the paper's, with the ideal "
                     "wheel's kinematics (2.1)-(2.4) (lateral_gain = 1); use model='rigid' for a lateral gain"
                 )
+    if model == "paper":
+        for name in ("c_x", "c_y"):
+            c = getattr(params, name)
+            if c is None or not _is_concrete(c):
+                continue
+            flat = np.asarray(c).reshape(-1)
+            for i, v in enumerate(flat):
+                if v != 0.0:
+                    where = f" (robot {i} of the batch)" if np.ndim(c) else ""
+                    raise ValueError(
+                        f"RobotParams.{name} = {v} m{where}: model='paper' is the paper's, with the centre of mass "
+                        "at S (3.7)-(3.8); use model='rigid' for a centre-of-mass offset")
 
 
 def broadcast(params: RobotParams, n: int) -> RobotParams:

@@ -23,6 +23,22 @@ J_g^T J_g = diag(m_pc + 4 I_k/rho^2, m_pc + 4 I_k/(g_y rho)^2, I_pc + 4 I_k
 L_g^2/rho^2)``, the same velocity product (the wheels' spin carries no
 ``omega x v`` term), and ``J_g^T Q = [(Q1+Q2+Q3+Q4)/rho, (-Q1+Q2+Q3-Q4)/(g_y
 rho), L_g (-Q1+Q2-Q3+Q4)/rho]``. ``g_y = 1`` is the model above.
+
+Centre-of-mass offset. With ``RobotParams.c_x, c_y`` (the whole robot's
+centre of mass from S in the body frame; ``None``: at S, none of the terms
+below) and the first moments ``h = m_pc c``, the centre of mass moves with
+``v + beta_dot x c`` and, ``I_pc`` being the yaw inertia about S,
+
+    T = 1/2 m_pc |v|^2 + beta_dot (h_x v_y - h_y v_x) + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2,
+
+so the inertia gains off-diagonal entries and the velocity products two terms
+(Lagrange in the quasi-velocities ``V``, derivation in ``docs/rigid_body_model.md``):
+
+    M_V = [[m_e, 0, -h_y], [0, m_ey, h_x], [-h_y, h_x, I_e]],
+    bias = m_pc beta_dot [-v_y, v_x, 0] + [-beta_dot^2 h_x, -beta_dot^2 h_y, beta_dot (h_x v_x + h_y v_y)],
+
+``M_V dV/dt + bias = J^T Q``: Newton-Euler about S for a body whose centre of
+mass is not at S. The normal loads stay ``N = m_pc g / 4``.
 """
 
 from __future__ import annotations
@@ -36,7 +52,7 @@ from .. import kinematics
 from .. import losses as _losses
 from .._components import unstack
 from ..friction import DEFAULT_SLOPE, rolling_friction_moment
-from ..params import RobotParams
+from ..params import RobotParams, com_offset, has_com_offset
 from ._common import body_mass_diagonal, matvec, reduced_torques, wheel_forces
 
 
@@ -46,14 +62,35 @@ def mass_matrix(params: RobotParams) -> jax.Array:
     (``m_e`` for the ideal wheel ``g_y = 1``), ``I_e = I_pc + 4 I_k L_g^2/rho^2`` [kg m^2].
 
     Equal to ``J^T M J`` of the paper's wheel-space ``M`` (3.27) for ``g_y = 1``.
+    With a centre-of-mass offset (``params.c_x, c_y`` not ``None``) the first
+    moments ``h = m_pc c`` [kg m] fill the off-diagonal entries
+    ``M[0, 2] = M[2, 0] = -h_y``, ``M[1, 2] = M[2, 1] = h_x``.
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
 
     Returns:
-        (3, 3) diagonal ``M_V``.
+        (3, 3) ``M_V`` (diagonal without an offset).
     """
-    return jnp.diag(body_mass_diagonal(params))
+    M = jnp.diag(body_mass_diagonal(params))
+    if not has_com_offset(params):
+        return M
+    h_x, h_y = first_moments(params)
+    return M + jnp.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], M.dtype) * h_y \
+        + jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]], M.dtype) * h_x
+
+
+def first_moments(params: RobotParams):
+    """The first moments of mass about S, ``(m_pc c_x, m_pc c_y)`` [kg m] (zeros for ``c = None``).
+
+    Args:
+        params: robot parameters.
+
+    Returns:
+        ``(h_x, h_y)`` [kg m].
+    """
+    c_x, c_y = com_offset(params)
+    return params.m_pc * c_x, params.m_pc * c_y
 
 
 def coriolis(params: RobotParams, v_body) -> jax.Array:
@@ -61,7 +98,10 @@ def coriolis(params: RobotParams, v_body) -> jax.Array:
 
     The term the paper's model lacks: ``m_pc`` times the body-frame
     components of ``omega x v``. Only the platform's (and the wheels' carried)
-    mass appears, not the wheel spin inertia.
+    mass appears, not the wheel spin inertia. With a centre-of-mass offset
+    (first moments ``h = m_pc c``) it gains ``[-beta_dot^2 h_x, -beta_dot^2 h_y,
+    beta_dot (h_x v_x + h_y v_y)]`` (the centripetal force on the offset mass
+    and the moment of the Coriolis force about S).
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
@@ -72,7 +112,12 @@ def coriolis(params: RobotParams, v_body) -> jax.Array:
     """
     v_x, v_y, beta_dot = v_body[0], v_body[1], v_body[2]
     m = params.m_pc
-    return jnp.stack([-m * beta_dot * v_y, m * beta_dot * v_x, jnp.zeros_like(v_x)])
+    out = jnp.stack([-m * beta_dot * v_y, m * beta_dot * v_x, jnp.zeros_like(v_x)])
+    if not has_com_offset(params):
+        return out
+    h_x, h_y = first_moments(params)
+    w2 = beta_dot * beta_dot
+    return out + jnp.stack([-w2 * h_x, -w2 * h_y, beta_dot * (h_x * v_x + h_y * v_y)])
 
 
 def generalized_forces(params, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
@@ -130,6 +175,10 @@ class Coefficients(NamedTuple):
             ``g_y = 1``.
         tau_c, b, d: the losses (:mod:`mecjax.losses`) component-first, ``(4, ...)``,
             ``(4, ...)``, ``(3, ...)``, or ``None`` (no losses: nothing of them in the loop).
+        com: ``None`` (no centre-of-mass offset: nothing of it in the loop), or the offset's
+            constants ``(h_x, h_y, 1/m_e, 1/m_ey, 1/I_s, 1/rho, 1/(g_y rho), L_g/rho)`` with the
+            first moments ``h = m_pc c`` [kg m] and ``I_s = I_e - h_y^2/m_e - h_x^2/m_ey`` [kg m^2]
+            (the Schur complement of ``M_V``); ``yaw`` and ``spin`` then hold ``I_s`` for ``I_e``.
     """
 
     force: jax.Array
@@ -149,6 +198,7 @@ class Coefficients(NamedTuple):
     tau_c: jax.Array | None = None
     b: jax.Array | None = None
     d: jax.Array | None = None
+    com: tuple | None = None
 
 
 def coefficients(params: RobotParams) -> Coefficients:
@@ -168,11 +218,16 @@ def coefficients(params: RobotParams) -> Coefficients:
     c_x, c_y = 1.0 / (rho**2 * m_e), 1.0 / ((g_y**2 * rho**2) * m_ey)
     cor = params.m_pc * rho / (8.0 * L * m_e)
     ratio = m_e / (g_y * m_ey)
+    com = None
+    if has_com_offset(params):  # the yaw row's Schur complement I_s replaces I_e (module docstring)
+        h_x, h_y = first_moments(params)
+        I_e = I_e - h_y * h_y / m_e - h_x * h_x / m_ey
+        com = (h_x, h_y, 1.0 / m_e, 1.0 / m_ey, 1.0 / I_e, 1.0 / rho, 1.0 / (g_y * rho), L / rho)
     return Coefficients(1.0 / (rho * m_e), params.m_pc / m_e, L / (rho * I_e), params.N * params.f, k, k_beta,
                         c_x + c_y, L**2 / (rho**2 * I_e), cor * ((g_y + ratio) * 0.5),
                         1.0 / ((g_y * rho) * m_ey), params.m_pc / m_ey, kinematics.lateral_coefficient(params),
                         c_x - c_y, cor * ((ratio - g_y) * 0.5),
-                        *_losses.coefficients(params.losses))
+                        *_losses.coefficients(params.losses), com)
 
 
 def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
@@ -180,13 +235,18 @@ def _body_acceleration(c: Coefficients, v_body, phi_dot, tau, sign, slope):
     Q = reduced_torques(c, phi_dot, tau, sign, slope)
     Q1, Q2, Q3, Q4 = unstack(Q)
     v_x, v_y, beta_dot = unstack(v_body)
-    return jnp.stack(
-        [
-            c.force * ((Q1 + Q2) + (Q3 + Q4)) + c.coriolis * beta_dot * v_y,
-            c.force_y * ((Q2 - Q1) + (Q3 - Q4)) - c.coriolis_y * beta_dot * v_x,
-            c.yaw * ((Q2 - Q1) + (Q4 - Q3)),  # in pairs: exactly 0 for mirror-symmetric forces
-        ]
-    )
+    a_x = c.force * ((Q1 + Q2) + (Q3 + Q4)) + c.coriolis * beta_dot * v_y
+    a_y = c.force_y * ((Q2 - Q1) + (Q3 - Q4)) - c.coriolis_y * beta_dot * v_x
+    yaw = c.yaw * ((Q2 - Q1) + (Q4 - Q3))  # in pairs: exactly 0 for mirror-symmetric forces
+    if c.com is None:
+        return jnp.stack([a_x, a_y, yaw])
+    # the offset: block elimination of M_V dV/dt = J^T Q - bias (module docstring), from the accelerations
+    # a_x, a_y the model without offset gives and the yaw row's Schur complement I_s (in c.yaw)
+    h_x, h_y, inv_m, inv_my, inv_I = c.com[:5]
+    w2 = beta_dot * beta_dot
+    yaw = yaw + inv_I * (h_y * a_x - h_x * a_y + w2 * (h_x * h_y) * (inv_m - inv_my)
+                         - beta_dot * (h_x * v_x + h_y * v_y))
+    return jnp.stack([a_x + inv_m * (h_x * w2 + h_y * yaw), a_y + inv_my * (h_y * w2 - h_x * yaw), yaw])
 
 
 def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAULT_SLOPE):
@@ -226,6 +286,12 @@ def wheel_acceleration(c: Coefficients, phi_dot, tau, sign="smooth", slope=DEFAU
     coriolis_cross w (p2 + p3)`` (both 0 for ``g_y = 1``), with ``w`` the yaw
     rate times ``4 L_g / rho``.
     """
+    if c.com is not None:  # a centre-of-mass offset: J dV/dt from the body accelerations
+        a_x, a_y, yaw = unstack(_body_acceleration(c, kinematics.body_velocity(c.k, c.k_beta, phi_dot, c.k_y),
+                                                   phi_dot, tau, sign, slope))
+        j_x, j_y, j_b = c.com[5:]
+        t_x, t_y, t_b = j_x * a_x, j_y * a_y, j_b * yaw
+        return jnp.stack([t_x - t_y - t_b, t_x + t_y + t_b, t_x + t_y - t_b, t_x - t_y + t_b])
     Q1, Q2, Q3, Q4 = unstack(reduced_torques(c, phi_dot, tau, sign, slope))
     p1, p2, p3, p4 = unstack(phi_dot)
     w = (p2 - p1) + (p4 - p3)  # in pairs: exactly 0 for mirror-symmetric wheel speeds
@@ -255,6 +321,9 @@ def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAU
     """
     phi_dot = kinematics.inverse(params, v_body)
     F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
+    if has_com_offset(params):  # the off-diagonal inertia of the first moments (mass_matrix)
+        h_x, h_y = first_moments(params)
+        F = F + jnp.stack([-h_y * v_body_dot[2], h_x * v_body_dot[2], h_x * v_body_dot[1] - h_y * v_body_dot[0]])
     fr = rolling_friction_moment(params, phi_dot, sign, slope)
     if params.losses is not None:  # tau_loss; its body damping part J_od^T D V lies in range(J)
         fr = fr + _losses.loss_moments(params, phi_dot, sign, slope)
@@ -326,7 +395,8 @@ def platform_acceleration_world(params, beta, v_world, tau, sign="smooth", slope
 
 def kinetic_energy(params, phi_dot):
     """``1/2 m_pc |v|^2 + 1/2 I_pc beta_dot^2 + 1/2 I_k |J V|^2`` [J] with ``V = J_od phi_dot``
-    (``J``, ``J_od`` with the lateral gain).
+    (``J``, ``J_od`` with the lateral gain), plus ``beta_dot (h_x v_y - h_y v_x)`` with a
+    centre-of-mass offset (first moments ``h = m_pc c``, :func:`first_moments`).
 
     Args:
         params: robot parameters (a single robot; ``vmap`` for a batch).
@@ -337,4 +407,8 @@ def kinetic_energy(params, phi_dot):
     """
     v = kinematics.J_od(params) @ phi_dot
     w = kinematics.J(params) @ v
-    return 0.5 * params.m_pc * (v[0] ** 2 + v[1] ** 2) + 0.5 * params.I_pc * v[2] ** 2 + 0.5 * params.I_k * (w @ w)
+    T = 0.5 * params.m_pc * (v[0] ** 2 + v[1] ** 2) + 0.5 * params.I_pc * v[2] ** 2 + 0.5 * params.I_k * (w @ w)
+    if not has_com_offset(params):
+        return T
+    h_x, h_y = first_moments(params)
+    return T + v[2] * (h_x * v[1] - h_y * v[0])
