@@ -154,7 +154,9 @@ def _typical_scale(structure: BaseParameters, names, geometry) -> np.ndarray:
     # friction family (unit-mass robot): Coulomb moments like N f, viscous ones that at 10 rad/s
     typ_x = {"tau_c": g / 4 * rho / 20.0, "b": g / 4 * rho / 20.0 / 10.0,
              # body damping: a time constant of 1 s for the unit mass (d_x, d_y [N s/m]) and inertia L^2 (d_beta)
-             "d_x": 1.0, "d_y": 1.0, "d_beta": L**2}
+             "d_x": 1.0, "d_y": 1.0, "d_beta": L**2,
+             # first moments of a unit mass a tenth of the lever off S [kg m]
+             "m_pc_c_x": L / 10.0, "m_pc_c_y": L / 10.0}
     # input parameters (identification.actuation): a unit-mass robot's torques per amp, per volt, per rad/s
     typ.update({"k_i": 0.05, "k_v": 0.01, "b_emf": 0.005, "delay": 0.01})
 
@@ -200,6 +202,48 @@ def _direct_estimates(names, z, cov_z, cond, active, first, dof, level, max_rel_
             note = (note + "; " if note else "") + "at its physical bound 0: the interval is one-sided"
             lo = v
         out[name] = ParameterEstimate(v, se, (max(lo, 0.0), max(hi, 0.0)), ok, note=note, bound_active=at_bound)
+    return out
+
+
+# A first moment m_pc c is "identifiable" when its 95 % half-width is at most this share of m_pc (s_x + s_y):
+# the offset c known to within 5 % of the lever (1.3 cm on the paper's robot). Not a relative rule: c may be 0.
+COM_PRECISION_REL = 0.05
+
+
+def _com_estimates(z, cov_z, cond, first, linear_fn, fixed, g, dof, level) -> dict:
+    """:class:`ParameterEstimate` of the first moments ``m_pc_c_x, m_pc_c_y`` [kg m] (free coordinates
+    ``first``, ``first + 1``) and of the offset ``c_x, c_y = m_pc_c / m_pc`` [m] (delta method through
+    ``m_pc = linear_fn(z)[0]``; not determined where ``m_pc`` is not)."""
+    out = {}
+    q = uncertainty.quantile(level, dof)
+    L = g["s_x"] + g["s_y"]
+    zj = jnp.asarray(z)
+    m_fn = lambda zz: linear_fn(zz)[0]  # noqa: E731
+    m_pc = float(m_fn(zj))
+    gm = np.asarray(jax.grad(m_fn)(zj))
+    m_determined = "m_pc" in fixed or (m_pc > 0 and uncertainty.is_determined(gm, cond))
+    for j, (h_name, c_name) in enumerate(zip(regressor.COM_NAMES, ("c_x", "c_y")), start=first):
+        grad = np.zeros(z.shape[0])
+        grad[j] = 1.0
+        if not uncertainty.is_determined(grad, cond):
+            nd = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False, note="not determined by this data")
+            out[h_name], out[c_name] = nd, nd
+            continue
+        v, se = float(z[j]), math.sqrt(max(float(cov_z[j, j]), 0.0))
+        ok = q * se <= COM_PRECISION_REL * max(m_pc, 0.0) * L
+        note = "" if ok else (f"poorly determined by this data: 95 % half-width {q * se:.3g} kg m above "
+                              f"{COM_PRECISION_REL:g} m_pc (s_x + s_y)")
+        out[h_name] = ParameterEstimate(v, se, (v - q * se, v + q * se), ok, note=note)
+        if not m_determined:
+            out[c_name] = ParameterEstimate(math.nan, math.nan, (math.nan, math.nan), False,
+                                            note=f"{h_name} / m_pc: m_pc is not determined by this data")
+            continue
+        gc = (grad - v / m_pc * gm) / m_pc  # d(h / m_pc)/dz
+        se_c = math.sqrt(max(float(gc @ cov_z @ gc), 0.0))
+        vc = v / m_pc
+        out[c_name] = ParameterEstimate(vc, se_c, (vc - q * se_c, vc + q * se_c), ok and q * se_c <= COM_PRECISION_REL * L,
+                                        note=note.replace("kg m above", "kg m (of m_pc c) above") if note else
+                                        f"{h_name} / m_pc")
     return out
 
 
@@ -352,6 +396,7 @@ def _fit_core(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    com_offset: bool = False,
     ss_only: bool = False,
     low_speed: float = _low_speed.DEFAULT_LOW_SPEED,
     low_speed_margin: float = _low_speed.DEFAULT_MARGIN_S,
@@ -408,6 +453,7 @@ def _fit_core(
             linear, bounded at 0 and reported in ``parameters`` (``d_x``, ``d_y``
             [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
             sideways sliding or turning it competes with the rolling friction.
+        com_offset: see :func:`fit_least_squares`.
         low_speed, low_speed_margin: see :func:`fit_least_squares` (recordings only).
         adequacy: warn on the variance factor computed here (the given ``noise_sd``'s, else the
             design effect); ``False`` where the caller measures it against the sensors' noise
@@ -445,7 +491,7 @@ def _fit_core(
         data = [
             prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
                     name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
-                    damping=damping, low_speed=low_speed, low_speed_margin=low_speed_margin)
+                    damping=damping, com_offset=com_offset, low_speed=low_speed, low_speed_margin=low_speed_margin)
             for i, r in enumerate(recs)
         ]
     else:
@@ -459,7 +505,11 @@ def _fit_core(
     # theta = T q: the physical bounds are bounds on z itself
     T = structure.transform(g)
     sub = substitution(fixed)
-    extra_names = regressor.friction_names(friction, shared_friction) + regressor.damping_names(damping)
+    if com_offset and model != "rigid":
+        raise ValueError("the centre-of-mass offset (com_offset, --com-offset) needs the rigid model: the paper's "
+                         "model has the centre of mass at S (fit model='rigid')")
+    com = regressor.com_names(com_offset)
+    extra_names = regressor.friction_names(friction, shared_friction) + regressor.damping_names(damping) + com
     n_x = len(extra_names)
     coulomb = friction != "rolling"
     base_free = sub.free
@@ -492,9 +542,9 @@ def _fit_core(
     for d in data:
         _check_excitation(d)
         if d.W.shape[2] != structure.size + n_x:
-            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r} and "
-                             f"damping={damping!r} need {structure.size + n_x}: prepare them with the same friction "
-                             "and damping")
+            raise ValueError(f"prepared data {d.name!r} have {d.W.shape[2]} columns, friction={friction!r}, "
+                             f"damping={damping!r} and com_offset={com_offset!r} need {structure.size + n_x}: prepare "
+                             "them with the same friction, damping and com_offset")
     W_used = [d.W for d in data]
     used_cols = np.ones(structure.size + n_x)  # 0 for the columns left out below
     if coulomb:  # the per-wheel Coulomb columns replace the rolling one
@@ -548,7 +598,7 @@ def _fit_core(
     n_eff = np.array([d.y.shape[0] * rows_info * d.noise_gain for d in data])
     scale = _typical_scale(structure, z_names, g)
     lower = np.array([LOWER_BOUND_REL.get(n, 0.0) * s for n, s in zip(z_names, scale)])
-    lower[[j for j, n in enumerate(z_names) if n == "delay"]] = -np.inf
+    lower[[j for j, n in enumerate(z_names) if n == "delay" or n in regressor.COM_NAMES]] = -np.inf  # signed
     # errors in the variables (identification.motion_noise): the moments the motion noise adds to [A | b]
     eiv = [None if d.noise_xx is None
            else noise_correction.noise_moments_z(d, used_cols, M, offset, in_names, n_base_x, k) for d in data]
@@ -654,8 +704,11 @@ def _fit_core(
         structure, g, z, cov_z, cond, linear_fn, fixed=fixed, dof=dof, level=level, max_rel_stderr=max_rel_stderr,
         bound_active=bound_active,
     )
-    parameters.update(_direct_estimates(extra_names, z, cov_z, cond, active, len(base_free), dof, level,
-                                        max_rel_stderr))
+    parameters.update(_direct_estimates(extra_names[: n_x - len(com)], z, cov_z, cond, active, len(base_free), dof,
+                                        level, max_rel_stderr))
+    if com:
+        parameters.update(_com_estimates(z, cov_z, cond, len(base_free) + n_x - len(com), linear_fn, fixed, g, dof,
+                                         level))
     motor_names = [n for n in in_names if n != "delay"]
     parameters.update(_direct_estimates(motor_names, z, cov_z, cond, active, n_base_x, dof, level, max_rel_stderr))
     if coulomb:
@@ -904,6 +957,7 @@ def fit_least_squares(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    com_offset: bool = False,
     delay=0.0,
     delay_bounds=DELAY_BOUNDS,
     zero_power=None,
@@ -974,6 +1028,15 @@ def fit_least_squares(
             linear, bounded at 0 and reported in ``parameters`` (``d_x``, ``d_y``
             [N s/m], ``d_beta`` [N m s/rad]). Off by default: on a log without
             sideways sliding or turning it competes with the rolling friction.
+        com_offset: also fit the centre of mass's offset from S (rigid model, off by default): the
+            first moments ``m_pc_c_x``, ``m_pc_c_y`` [kg m] enter the inverse dynamics linearly
+            (:func:`identification.regressor.com_columns`), unbounded (any sign), reported in
+            ``parameters`` with their intervals, and with them ``c_x``, ``c_y`` [m] (the first moment
+            over ``m_pc``, delta method) where ``m_pc`` is determined (or fixed). A first moment is
+            "identifiable" when determined with a 95 % half-width of at most
+            :data:`COM_PRECISION_REL` of ``m_pc (s_x + s_y)`` (``c`` to within 5 % of the lever; a
+            relative rule is meaningless for a value that may be 0). The normal loads stay equal
+            (per-wheel friction differences are ``friction="coulomb"``'s).
         delay: the input delay [s] (the input acting at ``t`` is the one logged
             at ``t - delay``; default 0), or ``"auto"``: estimated by profiling
             the residual over ``delay_bounds`` (a grid of half the sample
@@ -1030,7 +1093,7 @@ def fit_least_squares(
     common = dict(model=model, fixed=fixed, spec=spec, sign=sign, slope=slope, weighting=weighting,
                   noise_sd=noise_sd, level=level, rtol=rtol, cond_warn=cond_warn, max_rel_stderr=max_rel_stderr,
                   covariance=covariance, block_s=block_s, friction=friction, shared_friction=shared_friction,
-                  damping=damping)
+                  damping=damping, com_offset=com_offset)
     if data is not None:
         if (isinstance(delay, str) or delay != 0.0) or zero_power is not None:
             raise ValueError("delay and zero_power apply to recordings, not to prepared data")
@@ -1068,7 +1131,7 @@ def fit_least_squares(
 
     base = [prepare(r, model, spec=spec, source=source, sign=sign, slope=slope, geometry=geometry,
                     name=f"recording {i}", hold=hold, friction=friction, shared_friction=shared_friction,
-                    damping=damping, delay=0.0, efficiency=efficiency, motion=m,
+                    damping=damping, com_offset=com_offset, delay=0.0, efficiency=efficiency, motion=m,
                     low_speed=low_speed, low_speed_margin=low_speed_margin)
             for i, (r, m) in enumerate(zip(recs, motions))]
 
@@ -1082,7 +1145,7 @@ def fit_least_squares(
             moments[key] = noise_correction.noise_xx(
                 recs[i], motions[i], sds[i], noise_draws, model=model, spec=spec, sign=sign, slope=slope,
                 geometry=geometry, hold=hold, friction=friction, shared_friction=shared_friction, damping=damping,
-                delay=d, zero_power=zp_i, efficiency=efficiency, keep=data_i.keep)
+                com_offset=com_offset, delay=d, zero_power=zp_i, efficiency=efficiency, keep=data_i.keep)
         return dataclasses.replace(data_i, noise_xx=moments[key])
 
     def prepared(d, zps, final=False):  # the motion's rows are the same at every delay and zero power: redo the inputs
@@ -1107,8 +1170,8 @@ def fit_least_squares(
         data_f = _with_delay_column(data_f, prepared, d_hat, chosen, est0, recs)
     assumed = _assumed_gain_data(recs, data_f, motions, model, geometry,
                                  dict(spec=spec, source=source, sign=sign, slope=slope, hold=hold, friction=friction,
-                                      shared_friction=shared_friction, damping=damping, efficiency=efficiency,
-                                      low_speed=low_speed, low_speed_margin=low_speed_margin), d_hat, chosen)
+                                      shared_friction=shared_friction, damping=damping, com_offset=com_offset,
+                                      efficiency=efficiency, low_speed=low_speed, low_speed_margin=low_speed_margin), d_hat, chosen)
     est = _fit_core(None, data=data_f, geometry=g, adequacy=False, assumed=assumed, **common)
     est = _finish(est, data_f, recs, d_hat, auto, profile, zp_report, (lo_d, hi_d), level, friction)
     noise_correction.report_noise(est, data_f, sds, motions, noise_draws)
@@ -1121,8 +1184,8 @@ def fit_least_squares(
 
         return noise_correction.noise_xx(
             recs[i], motions[i], sd, DRAWS, model=model, spec=spec, sign=sign, slope=slope, geometry=geometry,
-            hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, delay=d_hat,
-            zero_power=chosen[i] or "brake", efficiency=efficiency, keep=d.keep, min_share=-1.0)
+            hold=hold, friction=friction, shared_friction=shared_friction, damping=damping, com_offset=com_offset,
+            delay=d_hat, zero_power=chosen[i] or "brake", efficiency=efficiency, keep=d.keep, min_share=-1.0)
 
     _adequacy(est, data_f, recs, motions, sds, moments_at, noise_sd=noise_sd, motion_given=not isinstance(
         motion_noise, str), model=model, spec=spec, delay=d_hat, zero_power=chosen, efficiency=efficiency)

@@ -104,6 +104,7 @@ def prepare(
     friction: str = "rolling",
     shared_friction: bool = False,
     damping: str = "none",
+    com_offset: bool = False,
     delay: float = 0.0,
     zero_power: str | None = None,
     efficiency: float | None = None,
@@ -153,6 +154,8 @@ def prepare(
             or changes sign, are left out after the filter
             (:func:`identification.low_speed.low_speed_rows`; 0: none, the option off).
         low_speed_margin: and every row within this many seconds of one [s].
+        com_offset: add the columns of the first moments ``m_pc c_x, m_pc c_y`` (rigid model;
+            :func:`identification.regressor.com_columns`) after the damping's.
     """
     from . import actuation
 
@@ -192,7 +195,8 @@ def prepare(
         motion.t, known, motion.phi_dot, motion.phi_ddot, model, g,
         spec=spec, sign=sign, slope=slope, trim=motion.edge if trim is None else trim,
         source=motion.source, name=name, friction=friction, shared_friction=shared_friction, damping=damping,
-        input_columns=cols if act.names else None, input_names=act.names, missing=motion.missing,
+        com_offset=com_offset, input_columns=cols if act.names else None, input_names=act.names,
+        missing=motion.missing,
         exclude=slow,
     )
     info = {"input": act.describe(), "hold": hold, "delay": delay,
@@ -259,7 +263,8 @@ def centre_held_torques(tau) -> np.ndarray:
 def prepare_arrays(
     t, tau, phi_dot, phi_ddot, model, geometry, *, spec: FilterSpec = FilterSpec("none"), sign="smooth",
     slope=DEFAULT_SLOPE, trim: int = 0, source: str = "given", name: str = "", friction: str = "rolling",
-    shared_friction: bool = False, damping: str = "none", input_columns=None, input_names=(), missing=None,
+    shared_friction: bool = False, damping: str = "none", com_offset: bool = False, input_columns=None,
+    input_names=(), missing=None,
     exclude=None,
 ) -> RegressionData:
     """Regression rows from given wheel speeds and accelerations (e.g. exact ones).
@@ -275,6 +280,8 @@ def prepare_arrays(
         damping: ``"none"`` or ``"body"`` (:data:`identification.regressor.DAMPINGS`):
             the body-frame damping's columns (:func:`identification.regressor.damping_columns`)
             follow the friction family's.
+        com_offset: the first moments' columns (:func:`identification.regressor.com_columns`,
+            rigid model) follow the damping's.
         input_columns: (N, 4, m) input columns (the torque is ``tau + input_columns @ p``
             for the free input parameters ``p`` named ``input_names``), or ``None``.
         input_names: their names.
@@ -305,6 +312,8 @@ def prepare_arrays(
                                                                   sign=sign, slope=slope)], axis=2)
     if damping != "none":
         W_raw = np.concatenate([W_raw, regressor.damping_columns(g, phi_dot, damping)], axis=2)
+    if com_offset:
+        W_raw = np.concatenate([W_raw, regressor.com_columns(model, g, phi_dot, phi_ddot)], axis=2)
     y_raw = regressor.target(model, tau)
     U_raw = None
     if input_columns is not None:

@@ -250,3 +250,67 @@ def damping_columns(geometry: Mapping, phi_dot, damping: str) -> np.ndarray:
                                  [-1.0 / L, 1.0 / L, -1.0 / L, 1.0 / L]])
     V = w @ J_od.T  # (N, 3)
     return J_od.T[None, :, :] * V[:, None, :]
+
+
+COM_NAMES = ("m_pc_c_x", "m_pc_c_y")
+"""The first moments of mass about S [kg m], ``m_pc c_x`` and ``m_pc c_y`` (``RobotParams.c_x, c_y``: the
+centre of mass's offset from S in the body frame), fitted with ``com_offset=True`` (``--com-offset``)."""
+
+
+def com_names(com_offset: bool) -> tuple[str, ...]:
+    """Names of the first-moment coefficients: ``()`` or :data:`COM_NAMES`.
+
+    Args:
+        com_offset: whether the fit has the centre-of-mass offset.
+
+    Returns:
+        The names, in the columns' order ([kg m]).
+    """
+    return COM_NAMES if com_offset else ()
+
+
+@functools.partial(jax.jit, static_argnames=("geometry_items",))
+def _com_regressor(phi_dot, phi_ddot, *, geometry_items):
+    from mecjax.models import rigid
+
+    geometry = dict(geometry_items)
+    dtype = jnp.result_type(phi_dot)
+    base = LumpedParams.from_linear(jnp.array([1.0, 1.0, 0.0, 0.0], dtype), geometry).to_robot()
+
+    def tau_of(h, w, wd):  # m_pc = 1: c = h; no friction, and the offset's torques do not depend on the rest
+        p = base.replace(c_x=h[0], c_y=h[1])
+        return rigid.inverse_dynamics(p, w, wd)
+
+    jac = jax.jacfwd(tau_of)
+    h0 = jnp.zeros(2, dtype)
+    # the torques are linear in h: the Jacobian less the h = 0 torques' dependence (none) is the column pair
+    return jax.vmap(lambda w, wd: jac(h0, w, wd))(phi_dot, phi_ddot)
+
+
+def com_columns(model: str, geometry: Mapping, phi_dot, phi_ddot) -> np.ndarray:
+    """Regressor columns (N, 4, 2) of the first moments ``h = [m_pc c_x, m_pc c_y]`` [kg m].
+
+    The rigid model's inverse dynamics is linear in ``h`` (``mecjax.models.rigid``: the off-diagonal
+    inertia ``[-h_y, h_x]`` of the yaw acceleration and ``h_x dv_y/dt - h_y dv_x/dt`` in the yaw row, the
+    centripetal ``-beta_dot^2 h`` and the moment ``beta_dot (h . v)``), with columns that depend on the
+    motion only: the exact forward-mode Jacobian of ``rigid.inverse_dynamics`` with respect to ``h``
+    (written out by hand in the tests). They are minimum-norm torques ``J_od^T F_h``, in the range of
+    ``J``, so the rigid model's projection ``P`` leaves them unchanged.
+
+    Args:
+        model: ``"rigid"`` (the paper's model has no offset: refused).
+        geometry: known ``R, r, s_x, s_y`` [m] (and ``lateral_gain``).
+        phi_dot: (N, 4) wheel speeds [rad/s].
+        phi_ddot: (N, 4) wheel accelerations [rad/s^2].
+
+    Returns:
+        (N, 4, 2) float columns [m/s^2 times ... : N m per kg m].
+    """
+    check_model(model)
+    if model != "rigid":
+        raise ValueError("the centre-of-mass offset (com_offset, --com-offset) needs the rigid model: the paper's "
+                         "model has the centre of mass at S (fit model='rigid')")
+    g = check_geometry(geometry)
+    phi_dot = jnp.asarray(phi_dot)
+    phi_ddot = jnp.asarray(phi_ddot, dtype=phi_dot.dtype)
+    return np.asarray(_com_regressor(phi_dot, phi_ddot, geometry_items=tuple(sorted(g.items()))))
