@@ -107,7 +107,7 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
             rel = 100.0 * (pe.value - tv) / tv if (tv and np.isfinite(pe.value)) else None
             row += f" {_fmt(tv)} {'-' if rel is None else f'{rel:+.3g} %':>10s}"
         lines.append(row + f"  [{UNITS[name]}]")
-    for name, pe in estimate.parameters.items():  # the friction family's coefficients, the body damping
+    for name, pe in estimate.parameters.items():  # the friction family's coefficients, the body damping, the offset
         if name in REPORTED:
             continue
         ci = f"[{_fmt(pe.ci95[0]).strip()}, {_fmt(pe.ci95[1]).strip()}]" if np.isfinite(pe.value) else "-"
@@ -116,7 +116,8 @@ def table(estimate: Estimate, truth: dict | None = None, *, show_warnings: bool 
             flag += " (at bound)"
         from .actuation import UNITS as _INPUT_UNITS
 
-        unit = {"d_x": "N s/m", "d_y": "N s/m", "d_beta": "N m s/rad", **_INPUT_UNITS}.get(
+        unit = {"d_x": "N s/m", "d_y": "N s/m", "d_beta": "N m s/rad", "m_pc_c_x": "kg m", "m_pc_c_y": "kg m",
+                "c_x": "m", "c_y": "m", **_INPUT_UNITS}.get(
             name, "N m s/rad" if name.startswith("b") else "N m")
         lines.append(f"{name:10s} {_fmt(pe.value)} {_fmt(pe.stderr)} {ci:>25s}  {flag:12s}" + ("" if not truth else " " * 23)
                      + f"  [{unit}]")

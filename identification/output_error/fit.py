@@ -33,6 +33,22 @@ __all__ = ["fit_output_error"]
 NOISE_AUTO_SOURCE = "residuals of a first fit"
 
 
+COM_OFFSET_REFUSED = ("output error does not fit the centre-of-mass offset (com_offset, --com-offset) yet: use least "
+                      "squares (method ls) for it")
+
+
+def _has_com_offset(init) -> bool:
+    """Whether a start value carries a centre-of-mass offset output error would otherwise drop."""
+    from mecjax.params import RobotParams
+
+    if isinstance(init, RobotParams):
+        return any(v is not None and float(v) != 0.0 for v in (init.c_x, init.c_y))
+    params = getattr(init, "parameters", None)
+    if isinstance(params, dict):
+        return "m_pc_c_x" in params
+    return isinstance(init, dict) and any(k in init for k in ("c_x", "c_y", "m_pc_c_x", "m_pc_c_y"))
+
+
 def fit_output_error(
     recordings,
     model: str = "rigid",
@@ -56,6 +72,7 @@ def fit_output_error(
     shared_friction: bool = False,
     damping: str = "none",
     delay=None,
+    com_offset: bool = False,
 ) -> Estimate:
     """Fit the model's parameters to recorded motion by simulation error.
 
@@ -148,6 +165,9 @@ def fit_output_error(
             ``sigma^2 / C''`` of the profile's curvature (the variance factor ``sigma^2``), and
             its variance is added to the other parameters' covariance through the slope of their
             optimum in the delay (``extra["delay"]["method"]`` says so).
+        com_offset: not supported yet: ``True``, or an ``init`` with a centre-of-mass offset (a
+            least-squares estimate fitted with ``com_offset=True``, a ``RobotParams`` with a non-zero
+            ``c_x``/``c_y``), raises ``ValueError`` rather than fit without it (least squares fits it).
 
     Current and duty recordings are simulated through their actuator
     (:mod:`identification.output_error.inputs`): ``tau = k_i i`` or the DC
@@ -186,6 +206,8 @@ def fit_output_error(
         parameter at its start value) and ``extra["values"]`` the same names at the end,
         which :func:`identification.fitted.fitted_system` turns into the simulated system.
     """
+    if com_offset or _has_com_offset(init):
+        raise ValueError(COM_OFFSET_REFUSED)
     if isinstance(weights, str):
         if weights != NOISE_AUTO:
             raise ValueError(f"weights must be a dict of noise sds per motion group, None or {NOISE_AUTO!r}, "

@@ -72,6 +72,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="body-frame damping of the platform, for both estimators: none, or body (the rollers' viscous "
                         "resistance -diag(d_x, d_y, d_beta) [v_x, v_y, beta_dot], identified >= 0; needs sideways "
                         "or turning motion; default: none)")
+    p.add_argument("--com-offset", action="store_true",
+                   help="also fit the centre of mass's offset from the platform centre S (rigid model, least squares "
+                        "only): the first moments m_pc_c_x, m_pc_c_y [kg m] and c_x, c_y [m]")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="a known value (SI), e.g. --fix m_pc=3.6 --fix I_k=5e-4; repeatable")
     p.add_argument("--validate", nargs="+", action="extend", default=[], metavar="HELDOUT",
@@ -320,6 +323,7 @@ def fit(recs, args, *, method: str | None = None, init=None, progress: bool = Fa
                                                friction=friction,
                                                shared_friction=getattr(args, "shared_friction", False),
                                                damping=getattr(args, "damping", "none"),
+                                               com_offset=getattr(args, "com_offset", False),
                                                delay=parse_delay(getattr(args, "delay", "0")),
                                                low_speed=low_speed.DEFAULT_LOW_SPEED if slow is None else slow,
                                                low_speed_margin=low_speed.DEFAULT_MARGIN_S if margin is None else margin)
@@ -544,6 +548,11 @@ def run(args) -> int:
     per_method = 2 + bool(args.validate) + (not args.no_figures)
     stages = Stages("identify", 2 + len(methods) * per_method + (args.method == "both"), quiet=quiet)
     parse_fixed(args.fix)  # bad --fix: fail before any work
+    if getattr(args, "com_offset", False):
+        if args.method != "ls":
+            raise UsageError("--com-offset: output error does not fit the centre-of-mass offset yet; use --method ls")
+        if args.model != "rigid":
+            raise UsageError("--com-offset needs --model rigid: the paper's model has the centre of mass at S")
     gain_choice = parse_lateral_gain(getattr(args, "lateral_gain", None))
     if getattr(args, "noise", None):
         if args.method == "ls":
