@@ -400,6 +400,8 @@ def synthetic_recording(family, duration, seed, noise_free=False):
     tau = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
     state0 = exc.initial_state(p)
     truth = {"m_pc": float(p.m_pc), "I_pc": float(p.I_pc), "I_k": float(p.I_k), "f": float(p.f)}
+    # the centre of mass's offset from S [m] (for fits with com_offset): the com_offset family's, else at S
+    truth["c_x"], truth["c_y"] = COM_OFFSET if family == "com_offset" else (0.0, 0.0)
     geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
     meta = {"source": f"mismatch study: rigid model + {family}", "hold": "zoh", "sample_rate_hz": RATE,
             "mismatch_study": {"kind": "synthetic", "name": family, "duration": duration}}
@@ -480,13 +482,17 @@ def lateral_gain_for(rec, choice):
     return fit_rec, {"value": value, "source": source, "measured": measured}
 
 
-def fit_one(estimator, rec, truth, friction="rolling"):
+def fit_one(estimator, rec, truth, friction="rolling", com_offset=False):
     """One fit at default settings (but for the friction law), rigid model.
 
     Args:
         estimator: ``"ls"`` (``fit_least_squares``) or ``"oe"`` (``fit_output_error``).
         rec: the recording (its geometry's lateral gain is the fits': :func:`lateral_gain_for`).
         truth: ``{m_pc, I_pc, I_k, f}`` (SI).
+        com_offset: least squares also fits the centre-of-mass offset (``com_offset=True``; output
+            error refuses it: its rows then hold the refusal as their error); the row's ``com`` then has
+            ``c_x, c_y`` [m] with ``truth`` (``truth["c_x"]``, ``truth["c_y"]``), ``value``, ``stderr``,
+            ``ci95``, ``identifiable``, ``covered``.
         friction: the fits' friction law (:data:`mecjax.friction.FRICTION_FAMILIES`; default
             ``"rolling"``, the estimators' default). With ``"coulomb"`` or ``"coulomb-viscous"`` the
             estimators report ``f`` as the equivalent rolling coefficient ``mean(tau_c) / N``, which is
@@ -510,13 +516,14 @@ def fit_one(estimator, rec, truth, friction="rolling"):
         warnings.simplefilter("always")
         try:
             if estimator == "ls":
-                est = fit_least_squares(rec, model="rigid", friction=friction)
+                est = fit_least_squares(rec, model="rigid", friction=friction, com_offset=com_offset)
             else:
-                est = fit_output_error(rec, model="rigid", friction=friction)
+                est = fit_output_error(rec, model="rigid", friction=friction, com_offset=com_offset)
             error = None
         except Exception as exc:  # a failure is a result of the study, not a crash of it
             est, error = None, f"{type(exc).__name__}: {exc}"
-    row = {"estimator": estimator, "friction": friction, "seconds": time.perf_counter() - t0, "error": error,
+    row = {"estimator": estimator, "friction": friction, "com_offset": bool(com_offset),
+           "seconds": time.perf_counter() - t0, "error": error,
            "python_warnings": [str(w.message) for w in caught]}
     if est is None:
         row.update(warned=True, warnings=[error], params={})
@@ -552,6 +559,14 @@ def fit_one(estimator, rec, truth, friction="rolling"):
                friction_coefficients={k: {"value": _num(est.parameters[k].value),
                                           "stderr": _num(est.parameters[k].stderr)}
                                       for k in regressor.friction_names(friction) if k in est.parameters})
+    if com_offset:
+        row["com"] = {}
+        for k in ("c_x", "c_y"):
+            pe, tr = est.parameters[k], truth.get(k)
+            lo, hi = float(pe.ci95[0]), float(pe.ci95[1])
+            row["com"][k] = {"truth": tr, "value": _num(pe.value), "stderr": _num(pe.stderr), "ci95": [_num(lo), _num(hi)],
+                             "identifiable": bool(pe.identifiable),
+                             "covered": None if tr is None else bool(lo <= tr <= hi)}
     return row
 
 
@@ -564,7 +579,7 @@ def _num(x):
 
 
 def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progress=True, lateral_gain=None,
-        noise_free=False, friction="rolling"):
+        noise_free=False, friction="rolling", com_offset=False):
     """All fits of the study.
 
     Args:
@@ -576,6 +591,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
         lateral_gain: the fits' lateral gain, :func:`lateral_gain_for`'s ``choice``.
         noise_free: logs without sensor noise.
         friction: the fits' friction law (:func:`fit_one`).
+        com_offset: least squares also fits the centre-of-mass offset (:func:`fit_one`).
 
     Returns:
         The list of :func:`fit_one` rows (one per window and estimator) with ``source, case,
@@ -591,7 +607,9 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
             errs = " ".join(f"{k} {100 * row['params'][k]['rel_error']:+.2f}%" if row["params"].get(k, {}).get("rel_error")
                             is not None else f"{k} n/a" for k in PARAMS)
             cov = sum(bool(row["params"].get(k, {}).get("covered")) for k in PARAMS)
-            print(f"[mismatch] {case} {row['estimator']}: {errs} cover {cov}/4 warned {row['warned']} "
+            com = "".join(f" {k} {100 * c['value']:.2f} cm" + ("" if c["covered"] else "!")
+                          for k, c in (row.get("com") or {}).items() if c["value"] is not None)
+            print(f"[mismatch] {case} {row['estimator']}: {errs}{com} cover {cov}/4 warned {row['warned']} "
                   f"{row['seconds']:.1f} s", file=sys.stderr, flush=True)
 
     if mj_names:
@@ -601,7 +619,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
             for T, start, win in windows(recs[name], setting.windows):
                 win, gain = lateral_gain_for(win, lateral_gain)
                 for est in estimators:
-                    row = fit_one(est, win, truth, friction)
+                    row = fit_one(est, win, truth, friction, com_offset)
                     row.update(source="mujoco", case=name, window_s=T, start_s=start, seed=None, lateral_gain=gain)
                     rows.append(row)
                     log(row, f"mujoco/{name} {T:g}s@{start:g}")
@@ -610,7 +628,7 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
             rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed, noise_free)
             rec, gain = lateral_gain_for(rec, lateral_gain)
             for est in estimators:
-                row = fit_one(est, rec, truth, friction)
+                row = fit_one(est, rec, truth, friction, com_offset)
                 row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed,
                            lateral_gain=gain)
                 rows.append(row)
@@ -715,7 +733,8 @@ def markdown(summary, info) -> str:
 
 def _friction_note(info) -> str:
     law = info.get("friction", "rolling")
-    return "" if law == "rolling" else f", fits with `friction={law!r}`"
+    note = "" if law == "rolling" else f", fits with `friction={law!r}`"
+    return note + (", least squares with `com_offset=True`" if info.get("com_offset") else "")
 
 
 def comparison(summary, baseline_summary) -> str:
@@ -836,6 +855,9 @@ def main(argv=None) -> int:
                         help="the fits' friction law (default rolling, the estimators' default): coulomb models "
                              "per-wheel friction (the friction_per_wheel family, com_offset's shifted loads), "
                              "coulomb-viscous also the viscous family")
+    parser.add_argument("--com-offset", action="store_true",
+                        help="least squares also fits the centre of mass's offset from S (identify --com-offset; "
+                             "output error refuses it)")
     args = parser.parse_args(argv)
     from mecjax.cli import exit_status
     from mecjax.outputs import Outputs, in_folder
@@ -884,14 +906,14 @@ def main(argv=None) -> int:
                 if not 0.5 <= gain <= 1.5:
                     raise ValueError(f"--lateral-gain must be 'auto' or a number in [0.5, 1.5], got {gain}")
             rows = run(setting, save, tuple(args.estimators), args.recordings, args.only, lateral_gain=gain,
-                       noise_free=args.noise_free, friction=args.friction)
+                       noise_free=args.noise_free, friction=args.friction, com_offset=args.com_offset)
             runtime = time.perf_counter() - t0
             summary = summarise(rows)
             info = {"mode": "quick" if args.quick else "full", "date": datetime.date.today().isoformat(),
                     "commit": _commit(), "runtime_s": runtime, "setting": dataclasses.asdict(setting),
                     "families": FAMILY_TEXT, "mujoco_excitations": MUJOCO_TEXT,
                     "lateral_gain": args.lateral_gain or "geometry", "noise_free": args.noise_free, "friction": args.friction,
-                    "recordings": args.recordings or str(out / RECORDINGS)}
+                    "com_offset": args.com_offset, "recordings": args.recordings or str(out / RECORDINGS)}
             text = markdown(summary, info) + _changes(summary, args.baseline)
             outs.path(out / OUTPUTS[1]).write_text(text)
             plot(rows, summary, out, outs)

@@ -69,6 +69,8 @@ class FittedSystem:
         friction: ``"rolling"``, ``"coulomb"`` or ``"coulomb-viscous"``, as the fit's parameters show.
         shared_friction: one Coulomb (viscous) coefficient for all wheels.
         damping: ``"none"`` or ``"body"``.
+        com_offset: whether the fit has the centre-of-mass offset (least squares' ``com_offset=True``): then
+            ``params`` carries ``c_x``, ``c_y`` and ``theta`` ends with the first moments ``m_pc_c_x, m_pc_c_y``.
         theta: the regression coefficients ``[base parameters; friction family; body damping]`` (p,) for
             :func:`identification.least_squares.prepare`'s ``W`` with the same ``friction``,
             ``shared_friction``, ``damping`` (the rolling column's coefficient 0 with Coulomb friction).
@@ -87,6 +89,7 @@ class FittedSystem:
     shared_friction: bool
     damping: str
     theta: np.ndarray
+    com_offset: bool = False
 
     def recording(self, recording):
         """``recording`` with its sidecar ``motor`` replaced by the fitted one (a torque input: unchanged)."""
@@ -108,6 +111,7 @@ class FittedSystem:
             "model": self.model,
             "friction": self.friction, "shared_friction": self.shared_friction, "damping": self.damping,
             "f": float(self.params.f),
+            **({"c_x": float(self.params.c_x), "c_y": float(self.params.c_y)} if self.com_offset else {}),
             "losses": None if losses is None else {k: np.asarray(getattr(losses, k), float).tolist()
                                                    for k in ("tau_c", "b", "d")},
             "motor": self.motor, "motor_fitted": dict(self.motor_fitted), "zero_power_source": self.zero_power_source,
@@ -326,6 +330,13 @@ def fitted_system(estimate, recording, *, geometry=None, values=None) -> FittedS
     if friction != "rolling":  # the Coulomb moments replace N f
         params = params.replace(f=0.0)
         theta[list(base_parameters(estimate.model).names).index("m_pc_f")] = 0.0
+    com = "m_pc_c_x" in estimate.parameters  # the centre-of-mass offset (least squares' com_offset=True)
+    if com:
+        c = [float(estimate.parameters[k].value) for k in ("c_x", "c_y")]
+        if not all(np.isfinite(c)):
+            raise ValueError("cannot simulate: the centre-of-mass offset c_x, c_y is not determined by the fit")
+        params = params.replace(c_x=c[0], c_y=c[1])
+        coef = list(coef) + [float(estimate.parameters[k].value) for k in ("m_pc_c_x", "m_pc_c_y")]
     motor, fitted, zp_source = fitted_motor(estimate, recording)
     f = (estimate.fit or {}).get("filter")
     spec = FilterSpec(**f) if isinstance(f, dict) else FilterSpec()
@@ -333,7 +344,7 @@ def fitted_system(estimate, recording, *, geometry=None, values=None) -> FittedS
         model=estimate.model, params=params, motor=motor, motor_fitted=fitted, zero_power_source=zp_source,
         delay=fitted_delay(estimate), sign=str(extra.get("sign", "smooth")),
         slope=float(extra.get("slope", DEFAULT_SLOPE)), spec=spec, friction=friction, shared_friction=shared,
-        damping=damping, theta=np.concatenate([theta, np.asarray(coef, dtype=np.float64)]))
+        damping=damping, theta=np.concatenate([theta, np.asarray(coef, dtype=np.float64)]), com_offset=com)
 
 
 def torque_recording(system: FittedSystem, recording, *, spec: FilterSpec | None = None, source: str = "auto"):

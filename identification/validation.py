@@ -142,7 +142,7 @@ def validate(
         data = least_squares.prepare(system.recording(recording), model, spec=spec, source=source, sign=sign,
                                      slope=slope, geometry=geometry, friction=system.friction,
                                      shared_friction=system.shared_friction, damping=system.damping,
-                                     delay=system.delay,
+                                     com_offset=system.com_offset, delay=system.delay,
                                      zero_power=(system.motor or {}).get("zero_power"))
         theta = system.theta
     tau_pred = data.W @ theta
