@@ -400,8 +400,6 @@ def synthetic_recording(family, duration, seed, noise_free=False):
     tau = np.asarray(exc.torque_samples(p, jnp.asarray(t), model="rigid"))
     state0 = exc.initial_state(p)
     truth = {"m_pc": float(p.m_pc), "I_pc": float(p.I_pc), "I_k": float(p.I_k), "f": float(p.f)}
-    # the centre of mass's offset from S [m] (for fits with com_offset): the com_offset family's, else at S
-    truth["c_x"], truth["c_y"] = COM_OFFSET if family == "com_offset" else (0.0, 0.0)
     geometry = {k: float(getattr(p, k)) for k in ("R", "r", "s_x", "s_y", "g")}
     meta = {"source": f"mismatch study: rigid model + {family}", "hold": "zoh", "sample_rate_hz": RATE,
             "mismatch_study": {"kind": "synthetic", "name": family, "duration": duration}}
@@ -627,6 +625,8 @@ def run(setting, save=None, estimators=ESTIMATORS, reuse=None, only=None, progre
         for seed in range(setting.seeds):
             rec, truth = synthetic_recording(fam, setting.synthetic_duration, seed, noise_free)
             rec, gain = lateral_gain_for(rec, lateral_gain)
+            if com_offset:  # the centre of mass's offset from S [m]: the com_offset family's, else at S
+                truth = dict(truth, **dict(zip(("c_x", "c_y"), COM_OFFSET if fam == "com_offset" else (0.0, 0.0))))
             for est in estimators:
                 row = fit_one(est, rec, truth, friction, com_offset)
                 row.update(source="synthetic", case=fam, window_s=setting.synthetic_duration, start_s=0.0, seed=seed,
