@@ -204,6 +204,8 @@ class RobotParams:
             g=9.81,
             losses=None,
             lateral_gain=1.0,
+            c_x=None,
+            c_y=None,
         )
         return cls._preset(values, overrides)
 
@@ -250,6 +252,8 @@ class RobotParams:
             g=9.81,
             losses=None,
             lateral_gain=1.0,
+            c_x=None,
+            c_y=None,
         )
         return cls._preset(values, overrides)
 

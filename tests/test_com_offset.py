@@ -193,3 +193,12 @@ def test_bad_offsets_and_the_paper_model_are_refused():
     # zero is no offset, for the paper model too; and the dict names the fields given
     mecjax.params.check_for_model(p.replace(c_x=0.0, c_y=0.0), "paper")
     assert p.to_dict()["c_y"] == -0.008 and "c_x" not in mecjax.RobotParams.paper().to_dict()
+
+
+def test_params_json_gives_the_offset(tmp_path):
+    from mecjax.cli.simulate import _params
+
+    path = tmp_path / "p.json"
+    path.write_text('{"c_x": 0.01, "c_y": -0.02}')
+    p = _params(path)
+    assert (p.c_x, p.c_y) == (0.01, -0.02) and mecjax.RobotParams.competition(c_y=0.03).c_y == 0.03
