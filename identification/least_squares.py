@@ -241,9 +241,9 @@ def _com_estimates(z, cov_z, cond, first, linear_fn, fixed, g, dof, level) -> di
         gc = (grad - v / m_pc * gm) / m_pc  # d(h / m_pc)/dz
         se_c = math.sqrt(max(float(gc @ cov_z @ gc), 0.0))
         vc = v / m_pc
-        out[c_name] = ParameterEstimate(vc, se_c, (vc - q * se_c, vc + q * se_c), ok and q * se_c <= COM_PRECISION_REL * L,
-                                        note=note.replace("kg m above", "kg m (of m_pc c) above") if note else
-                                        f"{h_name} / m_pc")
+        ok_c = ok and q * se_c <= COM_PRECISION_REL * L
+        note_c = note.replace("kg m above", "kg m (of m_pc c) above") if note else f"{h_name} / m_pc"
+        out[c_name] = ParameterEstimate(vc, se_c, (vc - q * se_c, vc + q * se_c), ok_c, note=note_c)
     return out
 
 

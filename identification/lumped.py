@@ -42,6 +42,9 @@ class LumpedParams:
             (default 1; values may be traced).
         parts: known parts of the totals (``m_p`` or ``m_k``, ``I_pzp`` or ``I_kzp``);
             the others follow from the totals, unknown pairs get :data:`NOMINAL_SPLIT`.
+        first_moments: ``None`` (the centre of mass at S), or ``(m_pc c_x, m_pc c_y)`` [kg m], the first
+            moments of mass about S of the rigid model's centre-of-mass offset (``RobotParams.c_x, c_y``);
+            linear in the models like ``q`` (least squares' ``com_offset``).
     """
 
     m_pc: Any
@@ -50,6 +53,7 @@ class LumpedParams:
     m_pc_f: Any
     geometry: Mapping
     parts: Mapping = dataclasses.field(default_factory=dict)
+    first_moments: Any = None
 
     @property
     def f(self):
@@ -88,9 +92,12 @@ class LumpedParams:
         Returns:
             :class:`LumpedParams` with ``m_pc = m_p + 4 m_k``, ``I_pc = I_pzp + 4 I_kzp``, ``m_pc_f = m_pc f``.
         """
+        from mecjax.params import com_offset, has_com_offset
+
         geometry = {k: getattr(params, k) for k in GEOMETRY}
         parts = {"m_p": params.m_p, "m_k": params.m_k, "I_pzp": params.I_pzp, "I_kzp": params.I_kzp}
-        return cls(params.m_pc, params.I_pc, params.I_k, params.m_pc * params.f, geometry, parts)
+        h = tuple(params.m_pc * c for c in com_offset(params)) if has_com_offset(params) else None
+        return cls(params.m_pc, params.I_pc, params.I_k, params.m_pc * params.f, geometry, parts, h)
 
     def _split(self, total, a, b):
         if a in self.parts and b in self.parts:
@@ -106,10 +113,13 @@ class LumpedParams:
 
         Returns:
             ``RobotParams`` with the geometry, ``I_k``, ``f = m_pc_f / m_pc`` and the
-            parts of ``m_pc``, ``I_pc`` (known ones, else :data:`NOMINAL_SPLIT`).
+            parts of ``m_pc``, ``I_pc`` (known ones, else :data:`NOMINAL_SPLIT`), and ``c_x, c_y =
+            first_moments / m_pc`` when :attr:`first_moments` is given.
         """
         m_p, m_k = self._split(self.m_pc, "m_p", "m_k")
         I_pzp, I_kzp = self._split(self.I_pc, "I_pzp", "I_kzp")
         g = self.geometry
         return RobotParams(R=g["R"], r=g["r"], s_x=g["s_x"], s_y=g["s_y"], g=g["g"], m_p=m_p, m_k=m_k, I_k=self.I_k,
-                           I_pzp=I_pzp, I_kzp=I_kzp, f=self.f, lateral_gain=g.get("lateral_gain", 1.0))
+                           I_pzp=I_pzp, I_kzp=I_kzp, f=self.f, lateral_gain=g.get("lateral_gain", 1.0),
+                           **({} if self.first_moments is None else
+                              {"c_x": self.first_moments[0] / self.m_pc, "c_y": self.first_moments[1] / self.m_pc}))

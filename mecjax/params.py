@@ -267,7 +267,8 @@ class RobotParams:
 
     def to_dict(self) -> dict:
         """Field name -> value (as stored) of the scalar fields :data:`FIELDS` (``losses`` is not among them),
-        ``lateral_gain`` unless it is the ideal wheel's ``1.0`` and ``c_x``, ``c_y`` unless ``None`` (so a paper robot's dict is the paper's eleven
+        ``lateral_gain`` unless it is the ideal wheel's ``1.0`` and ``c_x``, ``c_y`` unless ``None``
+        (so a paper robot's dict is the paper's eleven
         fields, and ``RobotParams(**p.to_dict())`` rebuilds ``p`` but for its losses)."""
         out = {name: getattr(self, name) for name in FIELDS}
         if not _is_ideal_wheel(self.lateral_gain):

@@ -60,7 +60,8 @@ def rows():
 
 def _fit(p, t, tau, w, wd, com_offset, friction="rolling"):
     d = prepare_arrays(t, tau, w, wd, "rigid", _geometry(p), slope=SLOPE, com_offset=com_offset, friction=friction)
-    return fit_least_squares(None, data=[d], geometry=_geometry(p), slope=SLOPE, com_offset=com_offset, friction=friction)
+    return fit_least_squares(None, data=[d], geometry=_geometry(p), slope=SLOPE, com_offset=com_offset,
+                             friction=friction)
 
 
 def test_noise_free_newton_euler_rows_give_the_offset(rows):
@@ -74,6 +75,14 @@ def test_noise_free_newton_euler_rows_give_the_offset(rows):
         assert pe.ci95[0] <= pe.value <= pe.ci95[1] and pe.stderr < 1e-9  # (noise-free: an interval of rounding)
     assert est.parameters["m_pc_c_x"].value == pytest.approx(float(p.m_pc) * C[0], rel=1e-6)
     assert est.parameters["m_pc_c_y"].identifiable
+    # the lumped parameters carry the first moments both ways (h = m_pc c, c = h / m_pc)
+    from identification.lumped import LumpedParams
+
+    lp = LumpedParams.from_robot(p.replace(c_x=C[0], c_y=C[1]))
+    assert lp.first_moments[0] == pytest.approx(float(p.m_pc) * C[0], rel=1e-15)
+    back = lp.to_robot()
+    assert (float(back.c_x), float(back.c_y)) == pytest.approx(C, rel=1e-14)
+    assert LumpedParams.from_robot(p).first_moments is None and LumpedParams.from_robot(p).to_robot().c_x is None
 
 
 def test_without_the_flag_the_same_rows_bias_the_yaw_inertia(rows):
