@@ -89,8 +89,20 @@ def _regressor(params, exc, t, model, sign="smooth", slope=10.0):
     return _regressor_jit(params, exc, jnp.asarray(t), jnp.asarray(T_inv), model, sign, slope)
 
 
+@functools.partial(jax.jit, static_argnames=("sign",))
+def _com_regressor_jit(params, exc, t, sign, slope):
+    """``d tau_k / d h`` (M, 4, 2) of the first moments ``h = m_pc (c_x, c_y)`` [kg m] (rigid model)."""
+    m = params.m_pc
+
+    def torques(h):
+        return exc.torque_samples(params.replace(c_x=h[0] / m, c_y=h[1] / m), t, model="rigid", sign=sign,
+                                  slope=slope)
+
+    return jax.jacfwd(torques)(jnp.zeros(2, jnp.result_type(exc.a, float)))
+
+
 def fisher_information(params: RobotParams, exc, *, model: str = "rigid", t=None, noise_sd: float = 1.0,
-                       sign: str = "smooth", slope: float = 10.0, relative: bool = True):
+                       sign: str = "smooth", slope: float = 10.0, relative: bool = True, com_offset: bool = False):
     """Fisher information of the base parameters carried by an excitation.
 
     Args:
@@ -103,12 +115,17 @@ def fisher_information(params: RobotParams, exc, *, model: str = "rigid", t=None
         relative: information about the *relative* base parameters
             ``theta_i / theta_i0`` (dimensionless, so ``log det`` does not
             depend on units); otherwise about ``theta`` itself.
+        com_offset: also the first moments ``m_pc_c_x, m_pc_c_y`` [kg m] of the centre-of-mass
+            offset (rigid model; least squares' ``com_offset``), relative to ``m_pc (s_x + s_y) / 10``
+            (an offset may be 0) with ``relative``.
 
     Returns:
         ``(F, names)``: ``F`` (p, p) for the base parameters ``names`` that a
         no-slip motion determines (:func:`design_names`).
     """
     check_model(model)
+    if com_offset and model != "rigid":
+        raise ValueError("com_offset needs the rigid model: the paper's model has the centre of mass at S")
     t = jnp.asarray(exc.grid() if t is None else t)
     Y, theta0 = _regressor(params, exc, t, model, sign, slope)
     names = bp.base_parameters(model).names
@@ -116,8 +133,17 @@ def fisher_information(params: RobotParams, exc, *, model: str = "rigid", t=None
     Y = Y[..., jnp.asarray(keep)]
     if relative:
         Y = Y * theta0[jnp.asarray(keep)]
-    Y = Y.reshape(-1, len(keep)) / noise_sd
-    return Y.T @ Y, design_names(model)
+    names = design_names(model)
+    if com_offset:
+        from .regressor import COM_NAMES
+
+        Yh = _com_regressor_jit(params, exc, t, sign, slope)
+        if relative:
+            Yh = Yh * (params.m_pc * (params.s_x + params.s_y) / 10.0)
+        Y = jnp.concatenate([Y, Yh], axis=-1)
+        names = names + COM_NAMES
+    Y = Y.reshape(-1, len(names)) / noise_sd
+    return Y.T @ Y, names
 
 
 def _criterion(F, criterion):

@@ -112,3 +112,26 @@ def test_paper_model_output_error_and_cli_refuse_the_offset(rows, tmp_path, caps
                        (["--model", "paper"], "needs --model rigid")):
         assert main(["identify", str(path), "--out", str(tmp_path / "o"), "--com-offset", *extra]) == 2
         assert why in capsys.readouterr().err
+
+
+def test_design_information_of_the_first_moments():
+    """The excitation design's Fisher information gains the first moments' block: the Newton-Euler columns."""
+    from identification import design
+    from mecjax import excitation
+
+    p = mecjax.RobotParams.paper()
+    exc = excitation.fourier_body_velocity(2, 2.0, seed=3, v_max=0.4, beta_dot_max=1.0, a_max=0.8, beta_ddot_max=2.0)
+    t = jnp.linspace(0.0, 2.0, 60)
+    F, names = design.fisher_information(p, exc, t=t, relative=False, com_offset=True)
+    assert names == ("m_e", "m_pc", "I_e", "m_pc_f", "m_pc_c_x", "m_pc_c_y")
+    v, v_dot = (np.asarray(x) for x in jax.jit(jax.vmap(exc.velocity_and_rate))(t))
+    Jod = np.asarray(kinematics.J_od(p))
+    H = np.zeros((2, 2))
+    for (v_x, v_y, b), (a_x, a_y, bd) in zip(v, v_dot):
+        cols = Jod.T @ np.array([[-b * b, bd, a_y + b * v_x], [-bd, -b * b, -(a_x - b * v_y)]]).T
+        H += cols.T @ cols
+    np.testing.assert_allclose(F[4:, 4:], H, rtol=1e-10)
+    d = np.sqrt(np.diag(np.asarray(F)))
+    assert np.all(np.linalg.eigvalsh(np.asarray(F) / np.outer(d, d)) > 1e-6)  # all six determined (it turns)
+    with pytest.raises(ValueError, match="rigid model"):
+        design.fisher_information(p, exc, t=t, model="paper", com_offset=True)
