@@ -230,7 +230,7 @@ def test_friction_law_reaches_the_fits(ms, monkeypatch, estimator):
 
     monkeypatch.setattr(identification, "fit_least_squares" if estimator == "ls" else "fit_output_error", fake)
     row = ms.fit_one(estimator, "the recording", truth, friction="coulomb-viscous")
-    assert seen == {"rec": "the recording", "model": "rigid", "friction": "coulomb-viscous"}
+    assert seen == {"rec": "the recording", "model": "rigid", "friction": "coulomb-viscous", "com_offset": False}
     assert row["friction"] == "coulomb-viscous" and row["error"] is None
     assert row["friction_coefficients"] == {
         k: {"value": values[k], "stderr": pytest.approx(0.02 * values[k])} for k in
