@@ -195,3 +195,47 @@ def delay_variance(curvature: float, sigma2: float, segment_slopes=None, input_s
     g = np.asarray(segment_slopes, dtype=np.float64)
     robust = float(np.sum(g**2) / curvature**2)
     return max(robust, model), f"cluster-robust sandwich over {g.size} segments along the profile (at least the {what})"
+
+
+# The prior standard deviation of a held direction in its log coordinate (a factor e either way): the range a
+# direction the data do not determine is taken to span about its start, where the data's own information on it is
+# smaller still (e.g. a direction with no information at all).
+HELD_PRIOR_LOG_SD = 1.0
+
+
+def held_share(curvature: float, cross, info_held, sigma2: float, prior_sd: float = HELD_PRIOR_LOG_SD) -> tuple:
+    r"""The delay's variance [s^2] from the directions the fit held at their start.
+
+    The profile ``C(d)`` is taken with the held directions ``h`` (log coordinates) fixed at their start, so
+    ``sigma^2 / C''`` is the delay's variance *given* ``h``, and the delay takes up the start's error
+    through ``s = dd*/dh = -C_hd / C''`` (``C_hd`` the cross derivative of the profile in ``h`` and ``d``,
+    by the envelope theorem the slope along the profile of the cost's gradient in the held directions). By the
+    law of total variance the delay's marginal variance adds ``s^T Sigma_h s``, ``Sigma_h`` the held
+    directions' variance: their information from the data with the free directions, the initial states and
+    the delay profiled out, ``F_hh - C_hd C_hd^T / C''`` (at the variance factor ``sigma^2``), plus a prior of
+    ``prior_sd`` in each (the range a held start spans: the data's own information on a held direction is
+    small, or none): ``Sigma_h = ((F_hh - C_hd C_hd^T / C'') / sigma^2 + I / prior_sd^2)^-1``. For a jointly
+    Gaussian estimate this is exactly the delay's marginal variance of the joint information
+    ``[[F_hh + sigma^2 I / prior_sd^2, C_hd], [C_hd^T, C'']] / sigma^2``.
+
+    Args:
+        curvature: the profile's ``C''`` [1/s^2] (with ``h`` held).
+        cross: ``C_hd`` (h,) [1/s] per held direction.
+        info_held: ``F_hh`` (h, h), the held directions' Gauss-Newton information with every other variable
+            (free directions and initial states) profiled out (a Schur complement).
+        sigma2: the variance factor; prior_sd: the held directions' prior sd (log coordinate).
+
+    Returns:
+        ``(var, s, Sigma_h)``: the share [s^2] (0 without held directions), ``dd*/dh`` (h,) [s] and
+        ``Sigma_h`` (h, h).
+    """
+    cross = np.asarray(cross, dtype=np.float64).reshape(-1)
+    h = cross.size
+    if h == 0 or not (math.isfinite(curvature) and curvature > 0):
+        return 0.0, np.zeros(h), np.zeros((h, h))
+    F = np.asarray(info_held, dtype=np.float64).reshape(h, h) - np.outer(cross, cross) / curvature
+    e, V = np.linalg.eigh(0.5 * (F + F.T))
+    e = np.clip(e, 0.0, None)  # information is never negative (rounding, a non-quadratic profile)
+    Sigma = (V / (e / sigma2 + 1.0 / prior_sd**2)) @ V.T
+    s = -cross / curvature
+    return float(s @ Sigma @ s), s, Sigma

@@ -441,6 +441,7 @@ def _fit(
         prof, recs, x, ev, n_more, input_var = _profile_delay(x, ev, x0, recs_in, recs, act.grids, delay_info,
                                                               delay_range, layout, opts, coords, S_ref, method)
         n_eval += n_more
+        held_terms = _delay_held_terms(prof, held, ev, layout.p)
     elapsed = time.perf_counter() - t_start
     if not converged:
         warn.append(f"the {method} optimiser stopped after {len(trace) - 1} iterations without meeting the tolerances")
@@ -470,7 +471,7 @@ def _fit(
         opts, coords, x, S_ref, constant=(assumed_constants.assumed_lateral_gain([r.geometry for r in recs_in], model)
                                      if with_assumed else None),
         delay_slope=None if prof is None else (prof.slope[: layout.p], prof.curvature, prof.segment_slopes,
-                                               input_var),
+                                               input_var, held_terms),
     )
     if prof is not None:
         delay_info = _delay_report(delay_info, prof, est)
@@ -602,6 +603,29 @@ def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, lay
     return prof, recs_b, x_b, ev_b, count[0], _delay_input_variance(prof, x_b, recs_b, layout, opts, coords, S_ref)
 
 
+def _delay_held_terms(prof, held, ev, p):
+    """What the delay's share of the held directions needs (:func:`.delay_profile.held_share`): ``(C_hd (h,),
+    F_hh (h, h), H (p, h))`` with ``H`` an orthonormal basis of the directions ``held`` (p, h) the fit held at
+    their start, ``C_hd`` the slope along the profile of the cost's gradient in them (the three curvature points;
+    the envelope theorem: the profile's cross derivative in ``h`` and the delay) and ``F_hh`` their Gauss-Newton
+    information at the optimum ``ev`` with the free directions and the initial states profiled out (Schur
+    complements); ``None`` without held directions or curvature points."""
+    from . import delay_profile
+    from .parameterisation import _marginal_information
+
+    held = np.asarray(held, dtype=np.float64)
+    if held.ndim != 2 or held.shape[1] == 0 or len(prof.points) != 3 or ev.A is None:
+        return None
+    H = np.linalg.qr(held)[0]
+    E = _complement(H, p)
+    cross = delay_profile.profile_slope(prof, [H.T @ np.asarray(pt[3].g, dtype=np.float64)[:p]
+                                               for _, pt in prof.points])
+    F = _marginal_information(ev.A, p)
+    Fhe = H.T @ F @ E
+    F_hh = H.T @ F @ H - Fhe @ np.linalg.pinv(E.T @ F @ E, rcond=1e-13, hermitian=True) @ Fhe.T
+    return np.asarray(cross), 0.5 * (F_hh + F_hh.T), H
+
+
 def _delay_input_variance(prof, x, recs, layout, opts, coords, S_ref):
     """The variance [1/s^2] the recorded input's known noise gives the profile's slope ``dC/dd = r^T dr/dd`` at
     the delay found (``x`` the optimum there, ``recs`` its sub-steps): ``dr/dd`` is the residuals' slope along
@@ -641,6 +665,14 @@ def _delay_report(delay_info, prof, est):
         bounds=list(prof.bounds),
         profile={"delays": list(prof.delays), "cost": list(prof.costs), "curvature": prof.curvature},
     )
+    held = est.extra.get("delay_held")
+    if held is not None:  # the delay's standard error given the held directions, and their share
+        out["held_directions"] = {
+            "count": len(held["sensitivity_s"]),
+            "stderr_given_held": math.sqrt(held["variance_given_held"]) if ok else math.nan,
+            "variance_share": held["variance_share"], "sensitivity_s": held["sensitivity_s"],
+            "held_sd_log": [math.sqrt(max(v, 0.0)) for v in np.diag(held["held_variance_log"])],
+            "prior_log_sd": held["prior_log_sd"], "method": held["method"]}
     n_warn = len(est.warnings)
     if not ok:
         est.warnings.append("output error: the delay is not determined by this data (the cost's profile over the "
@@ -728,7 +760,7 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
     if delay_slope is not None:
         from .delay_profile import delay_variance
 
-        dz, curvature, seg, input_var = delay_slope
+        dz, curvature, seg, input_var, held_terms = (tuple(delay_slope) + (None,))[:5]
         delay_var, delay_kind = delay_variance(curvature, sigma2, seg, input_var)
         info = dict(info, delay_input_score_variance=input_var)
         if np.isfinite(delay_var):
@@ -736,8 +768,27 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
             E = coords.free_dirs
             if E is not None:  # the held directions stay held
                 dz = E @ (E.T @ dz)
+            # the other parameters' covariance takes the delay's variance given the held directions (their own
+            # dependence on the held directions is another sensitivity, not the delay's)
             cov_z = cov_z + delay_var * np.outer(dz, dz)
             cov_kind += "; plus the estimated delay's variance through the slope of the optimum in the delay"
+            if held_terms is not None:  # the delay takes up the held directions' error: its marginal variance
+                from .delay_profile import HELD_PRIOR_LOG_SD, held_share
+
+                cross, F_hh, H = held_terms
+                share, sens, Sigma_h = held_share(curvature, cross, F_hh, sigma2)
+                info = dict(info, delay_held={
+                    "variance_given_held": delay_var, "variance_share": share, "sensitivity_s": sens.tolist(),
+                    "held_variance_log": Sigma_h.tolist(), "held_directions_log": H.tolist(),
+                    "prior_log_sd": HELD_PRIOR_LOG_SD,
+                    "method": "law of total variance: (dd/dh) Sigma_h (dd/dh)^T, dd/dh = -C_hd / C'' from the slope "
+                              "along the profile of the cost's gradient in the held directions, Sigma_h their "
+                              "information with the rest and the delay profiled out plus a prior of log-sd "
+                              f"{HELD_PRIOR_LOG_SD:g}"})
+                if share > 0:
+                    delay_var = delay_var + share
+                    delay_kind += (f"; plus the {H.shape[1]} held direction(s)' uncertainty through the delay's "
+                                   "sensitivity to them (the profile holds them at their start)")
     cov_stat, dz_dc = cov_z, None
     if constant is not None:
         dz_dc = _assumed_sensitivity(constant, ev, recs, layout, opts, coords, x, S_ref)
