@@ -216,3 +216,64 @@ def test_input_noise_of_the_delay_matches_finite_differences_of_the_input(logs, 
         e = rng.normal(size=v0.shape)
         fd = (projection(v0 + eps * e) - projection(v0 - eps * e)) / (2 * eps)
         assert fd == pytest.approx(float(g @ e), rel=1e-4)
+
+
+def _linear_profile_problem(prior_sd):
+    """A linear least-squares problem in three log-parameters ``z`` (the second, ``z_1``, plays ``log I_k``),
+    two initial states and the delay ``d``: residuals ``r = J x + j d - y``. Returns ``(J, j, y, inner)``,
+    ``inner(h)`` the delay profile's inner fit with ``z_1`` held at ``h`` (the other variables solved exactly),
+    returning what :func:`fit._profile_delay`'s inner fits return (an ``_Eval`` with the full gradient ``J^T r``
+    and normal matrix ``J^T J``)."""
+    rng = np.random.default_rng(5)
+    n, nv, p = 40, 5, 3
+    J = rng.normal(size=(n, nv))
+    J[:, 1] *= 0.05  # the held direction: weakly determined
+    j = rng.normal(size=n) * 10.0 + 400.0 * J[:, 1]  # [1/s] the delay's column, correlated with z_1
+    y = J @ np.array([0.1, -0.3, 0.2, 0.5, -0.4]) + j * 0.02 + rng.normal(0.0, 0.1, n)
+    free = [0, 2, 3, 4]
+
+    def inner_at(h):
+        def inner(d, x_warm, distance):
+            x = np.zeros(nv)
+            x[1] = h
+            x[free] = np.linalg.lstsq(J[:, free], y - j * d - J[:, 1] * h, rcond=None)[0]
+            r = J @ x + j * d - y
+            ev = normal_equations._Eval(0.5 * float(r @ r), J.T @ J, J.T @ r, [r])
+            return ev.cost, x, None, ev, None
+        return inner
+
+    return J, j, y, p, inner_at
+
+
+def test_held_direction_widens_the_delay_by_its_variance_through_the_delays_sensitivity():
+    """The delay's profile holds the directions the fit held (``I_k`` at its start): its curvature gives the
+    delay's variance *given* them, as if they were known. :func:`fit._delay_held_terms` and
+    :func:`delay_profile.held_share` add their share, checked on a linear problem (exact Gaussian) against two
+    independent computations: the sensitivity ``dd*/dh`` against the profile searched again with the held value
+    moved +-0.05 either way, and the total variance against the delay's entry of the inverse of the joint
+    information over every variable and the delay (the held direction with its prior). The interval is wider
+    than with the held value known (the profile's curvature alone)."""
+    prior_sd = 0.4
+    J, j, y, p, inner_at = _linear_profile_problem(prior_sd)
+    h0, s2 = 0.0, 0.01
+    prof = delay_profile.profile(inner_at(h0), (0.0, 0.05), 0.02, (0.0, 0.1), xatol=1e-9)
+    held = np.eye(p)[:, [1]]
+    cross, F_hh, H = fit._delay_held_terms(prof, held, prof.best[3], p)
+    share, sens, Sigma_h = delay_profile.held_share(prof.curvature, cross, F_hh, s2, prior_sd=prior_sd)
+    # refits at the held value moved: the delay's sensitivity
+    dh = 0.05
+    moved = [delay_profile.profile(inner_at(h0 + e), (0.0, 0.05), 0.02, (0.0, 0.1), xatol=1e-9).value
+             for e in (dh, -dh)]
+    assert abs(H[1, 0]) == pytest.approx(1.0)  # H spans z_1 (its sign is the QR's)
+    assert sens[0] * H[1, 0] == pytest.approx((moved[0] - moved[1]) / (2 * dh), rel=1e-4)
+    # the joint information over (x, d), the held direction with its prior: the delay's marginal variance
+    K = np.column_stack([J, j])
+    info = K.T @ K
+    info[1, 1] += s2 / prior_sd**2
+    exact = s2 * np.linalg.inv(info)[-1, -1]
+    given = s2 / prof.curvature
+    assert given + share == pytest.approx(exact, rel=1e-6)
+    assert share > 0.5 * given  # widened: the held direction matters here
+    # nothing held: nothing added
+    assert delay_profile.held_share(prof.curvature, np.zeros(0), np.zeros((0, 0)), s2)[0] == 0.0
+    assert fit._delay_held_terms(prof, np.zeros((p, 0)), prof.best[3], p) is None
