@@ -165,6 +165,7 @@ def score_parameters(result: dict, truth: dict) -> dict:
             "value": p["value"], "truth": t,
             "rel_error": (p["value"] - t) / t if t else math.nan,
             "covered": None if lo is None or hi is None else bool(lo <= t <= hi),
+            "stderr": p.get("stderr"), "ci95": None if lo is None or hi is None else [lo, hi],
         }
     if no_truth:
         out["_no_truth"] = no_truth

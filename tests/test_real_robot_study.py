@@ -24,6 +24,7 @@ def test_scores_against_the_truth_by_hand():
     assert set(s) == {"I_pc", "f", "_no_truth"} and s["_no_truth"] == ["tau_c1"]
     assert s["I_pc"]["rel_error"] == pytest.approx(0.04) and s["I_pc"]["covered"] is False
     assert s["f"]["rel_error"] == pytest.approx(0.005) and s["f"]["covered"] is True
+    assert s["I_pc"]["ci95"] == [0.255, 0.265] and s["I_pc"]["stderr"] is None  # the interval kept, for diagnosis
     d = study.score_delay({"delay": {"value": 0.021, "ci95": [0.019, 0.023], "stderr": 0.001}})
     assert set(d) == {"value", "error", "covered", "ci95", "stderr"} and d["covered"] is True
     assert d["error"] == pytest.approx(0.001) and d["ci95"] == [0.019, 0.023] and d["stderr"] == 0.001

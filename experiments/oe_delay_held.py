@@ -1,0 +1,91 @@
+"""Output error's delay and the directions it holds at their start (``I_k`` on issue 13's 40 Hz duty logs,
+``experiments/real_robot_study.py``'s ``voltage-40Hz``).
+
+Two ways to make the delay's interval count a held direction were compared:
+
+* ``widen`` (what ``fit_output_error`` does): the profile holds them; the delay's variance adds their
+  variance through the delay's sensitivity to them (``extra["delay_held"]``, result.json's
+  ``delay.held_directions``);
+* ``free``: every direction free in the profile's inner fits (``fit._profile_delay`` given coordinates with
+  no held direction, patched here: not an option of the fit), so the profile's curvature is the delay's
+  marginal one.
+
+Usage::
+
+    python experiments/oe_delay_held.py widen --seeds 1,8 --json out.json
+    python experiments/oe_delay_held.py free --seeds 2,8,11,12,16 --json out.json
+
+Prints one line per seed (delay error and standard error [ms], covered; ``I_k`` as reported) and writes each
+seed's row (the study's scores, result.json's ``delay`` and ``I_k``, the warnings) to ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import real_robot_study as study  # noqa: E402
+
+
+def _free_profile():
+    """Patch ``fit._profile_delay`` to run its inner fits with every direction free."""
+    from identification.output_error import fit
+
+    original = fit._profile_delay
+
+    def free(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts, coords, S_ref, method):
+        return original(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts,
+                        dataclasses.replace(coords, free_dirs=None), S_ref, method)
+
+    fit._profile_delay = free
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("how", choices=("widen", "free"))
+    parser.add_argument("--seeds", default="2,8,11,12,16")
+    parser.add_argument("--variant", default="voltage-40Hz", choices=tuple(study.VARIANTS))
+    parser.add_argument("--duration", type=float, default=30.0, help="fit log length [s]")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    caps = study.capabilities()
+    caps["k-step prediction (identify --horizons)"] = False  # the delay and the parameters only
+    if args.how == "free":
+        _free_profile()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in (int(s) for s in args.seeds.split(",")):
+            t0 = time.perf_counter()
+            row = study.run_seed(args.variant, seed, Path(tmp), duration=args.duration, held_duration=2.0,
+                                 method="both", caps=caps)
+            row["how"] = args.how
+            if row["status"] != "ok":
+                print(seed, row["status"], row.get("reason"), flush=True)
+                rows.append(row)
+                continue
+            res = json.loads((Path(tmp) / f"{args.variant}-{seed}" / "output-error" / "result.json").read_text())
+            row["I_k_report"] = res["parameters"].get("I_k")
+            sidecar = json.loads((Path(tmp) / f"{args.variant}-{seed}-fit.json").read_text())
+            row["I_k_truth"] = true_ik = study.truth_values(sidecar)["I_k"]
+            row["warnings"] = res.get("warnings")
+            rows.append(row)
+            o, ik = row["delay"], row["I_k_report"] or {}
+            held = (row["delay_report"] or {}).get("held_directions") or {}
+            print(f"seed {seed} ({time.perf_counter() - t0:.0f} s): delay {1e3 * o['error']:+.2f} ms (se "
+                  f"{1e3 * o['stderr']:.2f}, given held {1e3 * held.get('stderr_given_held', float('nan')):.2f}, "
+                  f"covered {o['covered']}); I_k {ik.get('value', float('nan')) / true_ik - 1:+.1%} (sd "
+                  f"{ik.get('stderr', float('nan')) / max(ik.get('value') or 1, 1e-30):.1%}, identifiable "
+                  f"{ik.get('identifiable')}, ci95 {ik.get('ci95')})", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
