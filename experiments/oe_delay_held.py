@@ -40,10 +40,64 @@ def _free_profile():
     original = fit._profile_delay
 
     def free(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts, coords, S_ref, method):
-        return original(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts,
-                        dataclasses.replace(coords, free_dirs=None), S_ref, method)
+        free_coords = dataclasses.replace(coords, free_dirs=None)
+        # the fit at the start delay, continued with every direction free (the profile's first point)
+        x, ev, *_ = fit._levenberg_marquardt(x, recs, layout, opts, free_coords, S_ref, ev)
+        return original(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, layout, opts, free_coords, S_ref,
+                        method)
 
     fit._profile_delay = free
+
+
+_ESTIMATES = []
+
+
+def _keep_estimates():
+    """Patch ``fit._make_estimate`` to keep each output-error estimate (its held directions and covariance)."""
+    from identification.output_error import fit
+
+    original = fit._make_estimate
+
+    def keep(*args, **kwargs):
+        est = original(*args, **kwargs)
+        _ESTIMATES.append(est)
+        return est
+
+    fit._make_estimate = keep
+
+
+def _held_summary(est) -> dict:
+    """The held directions' loadings on the log coordinates (largest first) and the log-sd of ``log I_k`` in
+    the reported covariance."""
+    import numpy as np
+
+    names = list(est.extra.get("free") or [])
+    H = np.asarray(est.extra.get("held_directions"))
+    out = {"names": names, "held": []}
+    if H.ndim == 2:
+        for c in range(H.shape[1]):
+            order = np.argsort(-np.abs(H[:, c]))[:3]
+            out["held"].append({names[j]: round(float(H[j, c]), 3) for j in order})
+    if "log I_k" in names:
+        j = names.index("log I_k")
+        out["log_I_k_sd"] = float(np.sqrt(np.asarray(est.extra["cov_log"])[j, j]))
+        if H.ndim == 2 and H.shape[1]:
+            # from the Cramer-Rao bound (all non-null directions free): the information F, then log I_k's sd with
+            # the held directions known (conditional), its sensitivity to them and their own sd from the data
+            s2 = float(est.extra["variance_factor"])
+            F = np.linalg.pinv(np.asarray(est.extra["cramer_rao_log"]), rcond=1e-12, hermitian=True)
+            Hq = np.linalg.qr(H)[0]
+            u, sv, _ = np.linalg.svd(Hq, full_matrices=True)
+            E = u[:, Hq.shape[1]:]
+            Fee = E.T @ F @ E
+            cond = s2 * E @ np.linalg.pinv(Fee, hermitian=True) @ E.T
+            T = -E @ np.linalg.pinv(Fee, hermitian=True) @ E.T @ F @ Hq
+            Fh = Hq.T @ F @ Hq - Hq.T @ F @ E @ np.linalg.pinv(Fee, hermitian=True) @ E.T @ F @ Hq
+            out["log_I_k_sd_model_all_free"] = float(np.sqrt(s2 * np.linalg.pinv(F, hermitian=True)[j, j]))
+            out["log_I_k_sd_given_held"] = float(np.sqrt(cond[j, j]))
+            out["log_I_k_per_held"] = [float(v) for v in T[j]]
+            out["held_sd_from_data"] = [float(v) for v in np.sqrt(s2 * np.diag(np.linalg.pinv(Fh, hermitian=True)))]
+    return out
 
 
 def main(argv=None) -> int:
@@ -58,6 +112,7 @@ def main(argv=None) -> int:
     caps["k-step prediction (identify --horizons)"] = False  # the delay and the parameters only
     if args.how == "free":
         _free_profile()
+    _keep_estimates()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in (int(s) for s in args.seeds.split(",")):
@@ -71,6 +126,8 @@ def main(argv=None) -> int:
                 continue
             res = json.loads((Path(tmp) / f"{args.variant}-{seed}" / "output-error" / "result.json").read_text())
             row["I_k_report"] = res["parameters"].get("I_k")
+            row["held_summary"] = _held_summary(_ESTIMATES[-1]) if _ESTIMATES else None
+            _ESTIMATES.clear()
             sidecar = json.loads((Path(tmp) / f"{args.variant}-{seed}-fit.json").read_text())
             row["I_k_truth"] = true_ik = study.truth_values(sidecar)["I_k"]
             row["warnings"] = res.get("warnings")
@@ -81,7 +138,8 @@ def main(argv=None) -> int:
                   f"{1e3 * o['stderr']:.2f}, given held {1e3 * held.get('stderr_given_held', float('nan')):.2f}, "
                   f"covered {o['covered']}); I_k {ik.get('value', float('nan')) / true_ik - 1:+.1%} (sd "
                   f"{ik.get('stderr', float('nan')) / max(ik.get('value') or 1, 1e-30):.1%}, identifiable "
-                  f"{ik.get('identifiable')}, ci95 {ik.get('ci95')})", flush=True)
+                  f"{ik.get('identifiable')}, ci95 {ik.get('ci95')}); held {row['held_summary']['held']}",
+                  flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1, default=float))
     return 0

@@ -32,6 +32,13 @@ three inner fits ``CURVATURE_STEP`` apart (a parabola through them). The
 other parameters' covariance at fixed delay is the conditional one; their
 marginal covariance adds ``(dz*/dd) var(d) (dz*/dd)^T`` (exact for a jointly
 Gaussian estimate: ``Sigma_zd / Sigma_dd = dz*/dd``).
+
+Held directions. The inner fits hold the directions the fit holds at their start
+(a wheel inertia ``I_k`` a 40 Hz odometry log hardly determines), so ``C''`` is the
+delay's curvature *given* them, and the delay takes up their start's error (issue
+13's 40 Hz study: a 3 ms miss at a 0.7 ms standard error). :func:`held_share`
+adds their variance through the delay's sensitivity to them (the law of total
+variance), from the same three curvature points: no further fit.
 """
 
 from __future__ import annotations
