@@ -252,14 +252,16 @@ def test_held_direction_widens_the_delay_by_its_variance_through_the_delays_sens
     independent computations: the sensitivity ``dd*/dh`` against the profile searched again with the held value
     moved +-0.05 either way, and the total variance against the delay's entry of the inverse of the joint
     information over every variable and the delay (the held direction with its prior). The interval is wider
-    than with the held value known (the profile's curvature alone)."""
+    than with the held value known (the profile's curvature alone). With the start off (0.3), the start's offset
+    the data see against the held direction's step to the joint optimum with the prior (an augmented
+    least-squares solve), and its part of the share."""
     prior_sd = 0.4
     J, j, y, p, inner_at = _linear_profile_problem(prior_sd)
     h0, s2 = 0.0, 0.01
     prof = delay_profile.profile(inner_at(h0), (0.0, 0.05), 0.02, (0.0, 0.1), xatol=1e-9)
     held = np.eye(p)[:, [1]]
-    cross, F_hh, H = fit._delay_held_terms(prof, held, prof.best[3], p)
-    share, sens, Sigma_h = delay_profile.held_share(prof.curvature, cross, F_hh, s2, prior_sd=prior_sd)
+    cross, F_hh, H, grad = fit._delay_held_terms(prof, held, prof.best[3], p)
+    share, sens, Sigma_h, _, _ = delay_profile.held_share(prof.curvature, cross, F_hh, s2, prior_sd=prior_sd)
     # refits at the held value moved: the delay's sensitivity
     dh = 0.05
     moved = [delay_profile.profile(inner_at(h0 + e), (0.0, 0.05), 0.02, (0.0, 0.1), xatol=1e-9).value
@@ -274,6 +276,18 @@ def test_held_direction_widens_the_delay_by_its_variance_through_the_delays_sens
     given = s2 / prof.curvature
     assert given + share == pytest.approx(exact, rel=1e-6)
     assert share > 0.5 * given  # widened: the held direction matters here
+    # the start's offset the data see: the held direction's step to the joint optimum of every variable and the
+    # delay with the prior about the start (an augmented least-squares solve)
+    h0 = 0.3
+    prof = delay_profile.profile(inner_at(h0), (0.0, 0.05), 0.02, (0.0, 0.1), xatol=1e-9)
+    cross, F_hh, H, grad = fit._delay_held_terms(prof, held, prof.best[3], p)
+    total, sens, Sigma_h, delta, part = delay_profile.held_share(prof.curvature, cross, F_hh, s2, prior_sd=prior_sd,
+                                                                 gradient=grad)
+    row = np.zeros(K.shape[1])
+    row[1] = np.sqrt(s2) / prior_sd
+    joint = np.linalg.lstsq(np.vstack([K, row]), np.append(y, row[1] * h0), rcond=None)[0]
+    assert delta[0] * H[1, 0] == pytest.approx(joint[1] - h0, rel=1e-6)
+    assert part == pytest.approx((sens[0] * delta[0]) ** 2) and total == pytest.approx(share + part, rel=1e-6)
     # nothing held: nothing added
-    assert delay_profile.held_share(prof.curvature, np.zeros(0), np.zeros((0, 0)), s2)[0] == 0.0
+    assert delay_profile.held_share(prof.curvature, np.zeros(0), np.zeros((0, 0)), s2, gradient=np.zeros(0))[0] == 0.0
     assert fit._delay_held_terms(prof, np.zeros((p, 0)), prof.best[3], p) is None

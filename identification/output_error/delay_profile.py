@@ -210,20 +210,25 @@ def delay_variance(curvature: float, sigma2: float, segment_slopes=None, input_s
 HELD_PRIOR_LOG_SD = 1.0
 
 
-def held_share(curvature: float, cross, info_held, sigma2: float, prior_sd: float = HELD_PRIOR_LOG_SD) -> tuple:
+def held_share(curvature: float, cross, info_held, sigma2: float, prior_sd: float = HELD_PRIOR_LOG_SD,
+               gradient=None) -> tuple:
     r"""The delay's variance [s^2] from the directions the fit held at their start.
 
-    The profile ``C(d)`` is taken with the held directions ``h`` (log coordinates) fixed at their start, so
-    ``sigma^2 / C''`` is the delay's variance *given* ``h``, and the delay takes up the start's error
-    through ``s = dd*/dh = -C_hd / C''`` (``C_hd`` the cross derivative of the profile in ``h`` and ``d``,
-    by the envelope theorem the slope along the profile of the cost's gradient in the held directions). By the
-    law of total variance the delay's marginal variance adds ``s^T Sigma_h s``, ``Sigma_h`` the held
-    directions' variance: their information from the data with the free directions, the initial states and
-    the delay profiled out, ``F_hh - C_hd C_hd^T / C''`` (at the variance factor ``sigma^2``), plus a prior of
-    ``prior_sd`` in each (the range a held start spans: the data's own information on a held direction is
-    small, or none): ``Sigma_h = ((F_hh - C_hd C_hd^T / C'') / sigma^2 + I / prior_sd^2)^-1``. For a jointly
-    Gaussian estimate this is exactly the delay's marginal variance of the joint information
-    ``[[F_hh + sigma^2 I / prior_sd^2, C_hd], [C_hd^T, C'']] / sigma^2``.
+    The profile ``C(d)`` is taken with the held directions ``h`` (log coordinates) fixed at their start
+    ``h_0``, so ``sigma^2 / C''`` is the delay's variance *given* ``h``, and the delay takes up the start's
+    error ``h_0 - h`` through ``s = dd*/dh = -C_hd / C''`` (``C_hd`` the cross derivative of the profile in
+    ``h`` and ``d``, by the envelope theorem the slope along the profile of the cost's gradient in the held
+    directions). The delay's mean square error therefore adds ``s^T M s``, ``M = E[(h_0 - h)(h_0 - h)^T]``.
+
+    ``M`` from the data: the held directions' variance ``Sigma_h``, their information with the free
+    directions, the initial states and the delay profiled out, ``F_hh - C_hd C_hd^T / C''`` (at the variance
+    factor ``sigma^2``), plus a prior of ``prior_sd`` about the start in each (the data's own information on a
+    held direction is small, or none): ``Sigma_h = ((F_hh - C_hd C_hd^T / C'') / sigma^2 + I / prior_sd^2)^-1``;
+    with the cost's ``gradient`` in the held directions at the optimum also the start's offset the data see,
+    ``delta = -Sigma_h gradient / sigma^2`` (the Gauss-Newton step of the held directions, the rest profiled
+    out, with that prior), so ``M = Sigma_h + delta delta^T``. Without ``gradient`` (``M = Sigma_h``) the total
+    ``sigma^2 / C'' + s^T Sigma_h s`` is exactly the delay's marginal variance of the joint information
+    ``[[F_hh + sigma^2 I / prior_sd^2, C_hd], [C_hd^T, C'']] / sigma^2`` (Gaussian, the law of total variance).
 
     Args:
         curvature: the profile's ``C''`` [1/s^2] (with ``h`` held).
@@ -231,18 +236,23 @@ def held_share(curvature: float, cross, info_held, sigma2: float, prior_sd: floa
         info_held: ``F_hh`` (h, h), the held directions' Gauss-Newton information with every other variable
             (free directions and initial states) profiled out (a Schur complement).
         sigma2: the variance factor; prior_sd: the held directions' prior sd (log coordinate).
+        gradient: (h,) the cost's gradient in the held directions at the optimum, the free directions' part
+            profiled out (``g_h - F_hf F_ff^-1 g_f``), or ``None``.
 
     Returns:
-        ``(var, s, Sigma_h)``: the share [s^2] (0 without held directions), ``dd*/dh`` (h,) [s] and
-        ``Sigma_h`` (h, h).
+        ``(var, s, Sigma_h, delta, var_offset)``: the share [s^2] (``s^T (Sigma_h + delta delta^T) s``; 0 without
+        held directions), ``dd*/dh`` (h,) [s], ``Sigma_h`` (h, h), ``delta`` (h,) (zeros without ``gradient``)
+        and ``(s^T delta)^2`` [s^2], the offset's part of the share.
     """
     cross = np.asarray(cross, dtype=np.float64).reshape(-1)
     h = cross.size
     if h == 0 or not (math.isfinite(curvature) and curvature > 0):
-        return 0.0, np.zeros(h), np.zeros((h, h))
+        return 0.0, np.zeros(h), np.zeros((h, h)), np.zeros(h), 0.0
     F = np.asarray(info_held, dtype=np.float64).reshape(h, h) - np.outer(cross, cross) / curvature
     e, V = np.linalg.eigh(0.5 * (F + F.T))
     e = np.clip(e, 0.0, None)  # information is never negative (rounding, a non-quadratic profile)
     Sigma = (V / (e / sigma2 + 1.0 / prior_sd**2)) @ V.T
     s = -cross / curvature
-    return float(s @ Sigma @ s), s, Sigma
+    delta = np.zeros(h) if gradient is None else -Sigma @ np.asarray(gradient, dtype=np.float64).reshape(h) / sigma2
+    var_offset = float(s @ delta) ** 2
+    return float(s @ Sigma @ s) + var_offset, s, Sigma, delta, var_offset

@@ -605,11 +605,11 @@ def _profile_delay(x, ev, x0, recs_in, recs, grids, delay_info, delay_range, lay
 
 def _delay_held_terms(prof, held, ev, p):
     """What the delay's share of the held directions needs (:func:`.delay_profile.held_share`): ``(C_hd (h,),
-    F_hh (h, h), H (p, h))`` with ``H`` an orthonormal basis of the directions ``held`` (p, h) the fit held at
+    F_hh (h, h), H (p, h), g_h (h,))`` with ``H`` an orthonormal basis of the directions ``held`` (p, h) the fit held at
     their start, ``C_hd`` the slope along the profile of the cost's gradient in them (the three curvature points;
     the envelope theorem: the profile's cross derivative in ``h`` and the delay) and ``F_hh`` their Gauss-Newton
     information at the optimum ``ev`` with the free directions and the initial states profiled out (Schur
-    complements); ``None`` without held directions or curvature points."""
+    complements), ``g_h`` the cost's gradient in them with the same profiled out; ``None`` without held directions or curvature points."""
     from . import delay_profile
     from .parameterisation import _marginal_information
 
@@ -620,10 +620,17 @@ def _delay_held_terms(prof, held, ev, p):
     E = _complement(H, p)
     cross = delay_profile.profile_slope(prof, [H.T @ np.asarray(pt[3].g, dtype=np.float64)[:p]
                                                for _, pt in prof.points])
-    F = _marginal_information(ev.A, p)
+    A = np.asarray(ev.A, dtype=np.float64)
+    F = _marginal_information(A, p)
     Fhe = H.T @ F @ E
-    F_hh = H.T @ F @ H - Fhe @ np.linalg.pinv(E.T @ F @ E, rcond=1e-13, hermitian=True) @ Fhe.T
-    return np.asarray(cross), 0.5 * (F_hh + F_hh.T), H
+    Fee_inv = np.linalg.pinv(E.T @ F @ E, rcond=1e-13, hermitian=True)
+    F_hh = H.T @ F @ H - Fhe @ Fee_inv @ Fhe.T
+    # the gradient in the held directions with the free ones and the initial states profiled out (the
+    # states' part of the gradient, ~0 at the optimum, taken out as _marginal_information takes out their block)
+    g = np.asarray(ev.g, dtype=np.float64)
+    g_t = g[:p] - A[:p, p:] @ np.linalg.lstsq(A[p:, p:], g[p:], rcond=1e-13)[0] if A.shape[0] > p else g[:p]
+    grad = H.T @ g_t - Fhe @ Fee_inv @ (E.T @ g_t)
+    return np.asarray(cross), 0.5 * (F_hh + F_hh.T), H, grad
 
 
 def _delay_input_variance(prof, x, recs, layout, opts, coords, S_ref):
@@ -670,7 +677,8 @@ def _delay_report(delay_info, prof, est):
         out["held_directions"] = {
             "count": len(held["sensitivity_s"]),
             "stderr_given_held": math.sqrt(held["variance_given_held"]) if ok else math.nan,
-            "variance_share": held["variance_share"], "sensitivity_s": held["sensitivity_s"],
+            "variance_share": held["variance_share"], "variance_share_offset": held["variance_share_offset"],
+            "start_offset_log": held["start_offset_log"], "sensitivity_s": held["sensitivity_s"],
             "held_sd_log": [math.sqrt(max(v, 0.0)) for v in np.diag(held["held_variance_log"])],
             "prior_log_sd": held["prior_log_sd"], "method": held["method"]}
     n_warn = len(est.warnings)
@@ -775,16 +783,20 @@ def _make_estimate(model, z, values, fixed_all, ev, layout, n_obs, recs, S_fit, 
             if held_terms is not None:  # the delay takes up the held directions' error: its marginal variance
                 from .delay_profile import HELD_PRIOR_LOG_SD, held_share
 
-                cross, F_hh, H = held_terms
-                share, sens, Sigma_h = held_share(curvature, cross, F_hh, sigma2)
+                cross, F_hh, H, grad = held_terms
+                share, sens, Sigma_h, offset, share_offset = held_share(curvature, cross, F_hh, sigma2,
+                                                                        gradient=grad)
                 info = dict(info, delay_held={
-                    "variance_given_held": delay_var, "variance_share": share, "sensitivity_s": sens.tolist(),
-                    "held_variance_log": Sigma_h.tolist(), "held_directions_log": H.tolist(),
-                    "prior_log_sd": HELD_PRIOR_LOG_SD,
-                    "method": "law of total variance: (dd/dh) Sigma_h (dd/dh)^T, dd/dh = -C_hd / C'' from the slope "
+                    "variance_given_held": delay_var, "variance_share": share,
+                    "variance_share_offset": share_offset, "sensitivity_s": sens.tolist(),
+                    "held_variance_log": Sigma_h.tolist(), "start_offset_log": offset.tolist(),
+                    "held_directions_log": H.tolist(), "prior_log_sd": HELD_PRIOR_LOG_SD,
+                    "method": "the held starts' mean square error through the delay's sensitivity to them: "
+                              "(dd/dh) (Sigma_h + delta delta^T) (dd/dh)^T, dd/dh = -C_hd / C'' from the slope "
                               "along the profile of the cost's gradient in the held directions, Sigma_h their "
                               "information with the rest and the delay profiled out plus a prior of log-sd "
-                              f"{HELD_PRIOR_LOG_SD:g}"})
+                              f"{HELD_PRIOR_LOG_SD:g}, delta the start's offset the data see (a Gauss-Newton step "
+                              "of the held directions)"})
                 if share > 0:
                     delay_var = delay_var + share
                     delay_kind += (f"; plus the {H.shape[1]} held direction(s)' uncertainty through the delay's "
