@@ -291,3 +291,27 @@ def test_held_direction_widens_the_delay_by_its_variance_through_the_delays_sens
     # nothing held: nothing added
     assert delay_profile.held_share(prof.curvature, np.zeros(0), np.zeros((0, 0)), s2, gradient=np.zeros(0))[0] == 0.0
     assert fit._delay_held_terms(prof, np.zeros((p, 0)), prof.best[3], p) is None
+
+
+def test_a_parameter_mostly_in_a_held_direction_is_not_identifiable():
+    """Issue 13's 40 Hz logs: the fit held a direction 0.94 ``log I_k`` (0.34 ``log I_pc``) and reported ``I_k``
+    identifiable at +80 % with the all-free covariance's 13 % standard error about the start's value. A
+    parameter whose log coordinate lies more than HELD_SHARE (0.5) in the held directions is not identifiable
+    and is reported held at its start; one lying less in them (``I_pc``, 0.34) keeps its call. The information
+    is large (every parameter determined with all directions free), so only the held share decides."""
+    from types import SimpleNamespace
+
+    from identification.result import ParameterEstimate
+
+    names = ("log m_pc", "log I_pc", "log I_k", "log m_pc_f")
+    h = np.array([0.0, -0.34, 0.94, 0.0])
+    held = (h / np.linalg.norm(h))[:, None]
+    params = {n: ParameterEstimate(1.0, 0.01, (0.98, 1.02), True) for n in ("m_pc", "I_pc", "I_k", "f")}
+    est = SimpleNamespace(parameters=dict(params), extra={})
+    ev = SimpleNamespace(A=np.eye(4) * 1e6)
+    est = fit._determined_only_given_held(est, ev, 4, 1.0, held, names)
+    assert not est.parameters["I_k"].identifiable and "held at the start" in est.parameters["I_k"].note
+    assert all(est.parameters[n].identifiable for n in ("m_pc", "I_pc", "f"))
+    start = {"m_pc": 13.0, "I_pc": 0.25, "I_k": 3e-4, "f": 0.004}
+    est = fit._held_at_start(est, start, {"I_k": "least squares"}, held, names)
+    assert est.extra["held_at_start"] == {"I_k": {"start": 3e-4, "source": "least squares"}}

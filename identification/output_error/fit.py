@@ -475,14 +475,17 @@ def _fit(
     )
     if prof is not None:
         delay_info = _delay_report(delay_info, prof, est)
-    est = _held_at_start(_at_zero(est, start), start, start_from, held, coords.names)
-    est = _determined_only_given_held(est, ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
+    est = _determined_only_given_held(_at_zero(est, start), ev, layout.p, 2.0 * ev.cost / dof, held, coords.names)
+    est = _held_at_start(est, start, start_from, held, coords.names)
     return _with_inputs_report(est, act, delay_info)
 
 
 def _determined_only_given_held(est, ev, p, s2, held, names):
-    """``est`` with each of ``m_pc, I_pc, I_k, f`` reported identifiable only because the fit held other
-    directions (e.g. ``m_pc`` from ``m_e = m_pc + 4 I_k / rho^2`` with ``I_k`` held on a straight line)
+    """``est`` with each of ``m_pc, I_pc, I_k, f`` whose log coordinate lies more than :data:`HELD_SHARE` in the
+    held directions ``held`` reported as not identifiable (the fit kept it at its start: issue 13's 40 Hz logs
+    held a direction 0.94-0.97 ``log I_k`` and reported ``I_k`` identifiable at +80 % with a 13 % standard
+    error, the all-free covariance about the start's value), and each reported identifiable only because the
+    fit held other directions (e.g. ``m_pc`` from ``m_e = m_pc + 4 I_k / rho^2`` with ``I_k`` held on a straight line)
     reported as not identifiable: with every direction free, the information ``ev.A`` (at the variance factor
     ``s2``) must determine its logarithm to :data:`REL_SD_MAX` (a 95 % interval narrower than the value)."""
     import math
@@ -491,6 +494,18 @@ def _determined_only_given_held(est, ev, p, s2, held, names):
 
     if not np.shape(held)[1] or ev.A is None:
         return est
+    H = np.linalg.qr(np.asarray(held, dtype=np.float64))[0]
+    for name in PHYSICAL:  # its log coordinate mostly in the held directions: its value is (near) the start's
+        pe = est.parameters.get(name)
+        coord = "log m_pc_f" if name == "f" else f"log {name}"
+        if pe is None or pe.fixed or not pe.identifiable or coord not in names:
+            continue
+        share = float(np.linalg.norm(H[names.index(coord)]))
+        if share > HELD_SHARE:
+            note = (f"not determined by this data: its log coordinate lies {share:.2f} in the directions held at the "
+                    "start, so its value is the start's, whatever the interval with them free")
+            est.parameters[name] = dataclasses.replace(pe, identifiable=False, note=note + (f"; {pe.note}" if pe.note
+                                                                                          else ""))
     F = _marginal_information(np.asarray(ev.A, dtype=np.float64), p)
     e, V = np.linalg.eigh(0.5 * (F + F.T))
     ok = e > INFO_RTOL * max(float(e.max()), 1e-300)
