@@ -58,18 +58,23 @@ def _keep_estimates():
 
     original = fit._make_estimate
 
-    def keep(*args, **kwargs):
-        est = original(*args, **kwargs)
-        _ESTIMATES.append(est)
+    def keep(model, z, values, fixed_all, ev, layout, *args, **kwargs):
+        est = original(model, z, values, fixed_all, ev, layout, *args, **kwargs)
+        _ESTIMATES.append((est, ev, layout.p))
         return est
 
     fit._make_estimate = keep
 
 
-def _held_summary(est) -> dict:
-    """The held directions' loadings on the log coordinates (largest first) and the log-sd of ``log I_k`` in
-    the reported covariance."""
+def _held_summary(kept) -> dict:
+    """The held directions' loadings on the log coordinates (largest first), the log-sd of ``log I_k`` in
+    the reported covariance, with the held directions known, and its shift per unit of each held direction
+    and along the start's offset the data see (``fit._delay_held_terms``' gradient, ``held_share``'s step)."""
     import numpy as np
+
+    from identification.output_error import delay_profile, fit
+
+    est, ev, p = kept
 
     names = list(est.extra.get("free") or [])
     H = np.asarray(est.extra.get("held_directions"))
@@ -97,6 +102,15 @@ def _held_summary(est) -> dict:
             out["log_I_k_sd_given_held"] = float(np.sqrt(cond[j, j]))
             out["log_I_k_per_held"] = [float(v) for v in T[j]]
             out["held_sd_from_data"] = [float(v) for v in np.sqrt(s2 * np.diag(np.linalg.pinv(Fh, hermitian=True)))]
+            # the start's offset the data see (no delay profiled out here) and log I_k's shift along it
+            prof = delay_profile.DelayProfile(0.0, 0.0, 1.0, np.zeros(p), None, None, [], [], (0, 1), False,
+                                              tuple((q, (0.0, None, None, ev, None)) for q in (-1.0, 0.0, 1.0)))
+            _, F_hh, Hh, grad = fit._delay_held_terms(prof, H, ev, p)
+            Sig = np.linalg.inv(F_hh / s2 + np.eye(F_hh.shape[0]) / delay_profile.HELD_PRIOR_LOG_SD**2)
+            delta = -Sig @ grad / s2
+            T2 = -E @ np.linalg.pinv(Fee, hermitian=True) @ E.T @ F @ Hh
+            out["start_offset_log"] = [float(v) for v in delta]
+            out["log_I_k_shift_along_offset"] = float(T2[j] @ delta)
     return out
 
 
@@ -126,7 +140,10 @@ def main(argv=None) -> int:
                 continue
             res = json.loads((Path(tmp) / f"{args.variant}-{seed}" / "output-error" / "result.json").read_text())
             row["I_k_report"] = res["parameters"].get("I_k")
-            row["held_summary"] = _held_summary(_ESTIMATES[-1]) if _ESTIMATES else None
+            try:
+                row["held_summary"] = _held_summary(_ESTIMATES[-1]) if _ESTIMATES else None
+            except Exception as exc:  # noqa: BLE001 - a diagnosis; the row is kept
+                row["held_summary"] = {"error": repr(exc), "held": []}
             _ESTIMATES.clear()
             sidecar = json.loads((Path(tmp) / f"{args.variant}-{seed}-fit.json").read_text())
             row["I_k_truth"] = true_ik = study.truth_values(sidecar)["I_k"]
