@@ -117,6 +117,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import warnings
 from typing import Mapping, Sequence
 
@@ -1157,11 +1158,12 @@ def fit_least_squares(
         return _fit_core(None, data=prepared(d, zps), geometry=g, ss_only=True, **common)
 
     d0 = lo_d if auto and not (lo_d <= 0.0 <= hi_d) else (0.0 if auto else float(delay))
-    chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d0, zps))
+    tie = "coast" if friction == "coulomb-viscous" else "brake"
+    chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d0, zps), tie)
     profile = None
     if auto:
         d_hat, profile = _profile_delay(lambda d: ss_of(d, chosen), recs, lo_d, hi_d)
-        chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d_hat, zps))
+        chosen, zp_report = _choose_zero_power(recs, zp, lambda zps: ss_of(d_hat, zps), tie)
     else:
         d_hat = float(delay)
     data_f = prepared(d_hat, chosen, final=True)
@@ -1247,8 +1249,15 @@ def _zero_power_choices(recs, zero_power) -> list:
     return zps
 
 
-def _choose_zero_power(recs, zps, ss_of) -> tuple[list, list]:
-    """Choose brake or coast for each duty recording that does not say, by the smaller residual."""
+def _choose_zero_power(recs, zps, ss_of, tie="brake") -> tuple[list, list]:
+    """Choose brake or coast for each duty recording that does not say, by the smaller residual.
+
+    Where the two residuals are within 1 % (not determined), the choice is ``tie``, not the smaller of
+    two residuals that may differ only by rounding (the choice would then depend on how the program
+    was compiled): ``"coast"`` where viscous friction is fitted (braking is coasting with the viscous
+    friction ``b_emf`` added: coasting keeps the columns apart and carries the sum in ``b``), else
+    ``"brake"``.
+    """
     from . import actuation
 
     chosen = [z or "brake" for z in zps]
@@ -1269,9 +1278,9 @@ def _choose_zero_power(recs, zps, ss_of) -> tuple[list, list]:
             trial = list(chosen)
             trial[i] = mode
             ss[mode] = ss_of(trial)
-        best = min(ss, key=ss.get)
-        chosen[i] = best
         close = abs(ss["brake"] - ss["coast"]) <= 0.01 * max(ss.values())
+        best = tie if close else min(ss, key=ss.get)
+        chosen[i] = best
         report.append({"value": best, "given": False, "residual_ss": ss,
                        "note": ("brake and coast fit the data equally well (residuals within 1 %): not determined"
                                 if close else "chosen by the smaller least-squares residual")})
@@ -1379,6 +1388,14 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
             "only their sum is determined, and braking is the same as coasting with the viscous friction b_emf added, "
             "so zero_power is not determined either (give the motor constants or zero_power, or fit "
             "friction='coulomb')")
+        tied = [r for r in zp_report if r is not None and not r.get("given") and "not determined" in r.get("note", "")]
+        if tied:  # coasting chosen on the tie: b carries the sum b + b_emf, neither is determined alone
+            for name in [n for n in est.parameters if n == "b_emf" or re.fullmatch(r"b(_\d)?", n)]:
+                pe = est.parameters[name]
+                est.parameters[name] = dataclasses.replace(
+                    pe, identifiable=False,
+                    note="only b + b_emf is determined (zero_power is not: coasting assumed, so b carries the sum)"
+                         + (f"; {pe.note}" if pe.note else ""))
     # per-recording reports
     for i, (d, rep) in enumerate(zip(data, est.fit["recordings"])):
         rep.update({k: v for k, v in d.info.items() if k != "zero_power"})

@@ -211,8 +211,11 @@ def test_viscous_friction_competes_with_back_emf():
     # the truth brakes (b_emf = 0.071, no viscous friction); coasting with b = b_emf explains it as well
     b, b_emf = est.parameters["b"].value, est.parameters["b_emf"].value
     assert abs((b + b_emf) / truth["b_emf"] - 1.0) < 0.1
-    assert not (est.parameters["b_emf"].identifiable and est.parameters["b"].identifiable)
-    assert "not determined" in est.fit["recordings"][0]["zero_power"]["note"]
+    # neither is determined alone, whatever the rounding of the two equal residuals: the tie is coasting
+    assert not est.parameters["b_emf"].identifiable and not est.parameters["b"].identifiable
+    assert all("only b + b_emf is determined" in est.parameters[n].note for n in ("b", "b_emf"))
+    zp = est.fit["recordings"][0]["zero_power"]
+    assert "not determined" in zp["note"] and zp["value"] == "coast"
 
 
 def test_cli_delay_auto_writes_the_delay(tmp_path, duty_log):
