@@ -125,7 +125,9 @@ def fisher_information(params: RobotParams, exc, *, model: str = "rigid", t=None
     """
     check_model(model)
     if com_offset and model != "rigid":
-        raise ValueError("com_offset needs the rigid model: the paper's model has the centre of mass at S")
+        from .regressor import COM_NEEDS_RIGID
+
+        raise ValueError(COM_NEEDS_RIGID)
     t = jnp.asarray(exc.grid() if t is None else t)
     Y, theta0 = _regressor(params, exc, t, model, sign, slope)
     names = bp.base_parameters(model).names

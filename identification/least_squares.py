@@ -117,7 +117,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import warnings
 from typing import Mapping, Sequence
 
@@ -507,8 +506,7 @@ def _fit_core(
     T = structure.transform(g)
     sub = substitution(fixed)
     if com_offset and model != "rigid":
-        raise ValueError("the centre-of-mass offset (com_offset, --com-offset) needs the rigid model: the paper's "
-                         "model has the centre of mass at S (fit model='rigid')")
+        raise ValueError(regressor.COM_NEEDS_RIGID)
     com = regressor.com_names(com_offset)
     extra_names = regressor.friction_names(friction, shared_friction) + regressor.damping_names(damping) + com
     n_x = len(extra_names)
@@ -1390,7 +1388,9 @@ def _finish(est, data, recs, d_hat, auto, profile, zp_report, bounds, level, fri
             "friction='coulomb')")
         tied = [r for r in zp_report if r is not None and not r.get("given") and "not determined" in r.get("note", "")]
         if tied:  # coasting chosen on the tie: b carries the sum b + b_emf, neither is determined alone
-            for name in [n for n in est.parameters if n == "b_emf" or re.fullmatch(r"b(_\d)?", n)]:
+            viscous = [n for n in (*regressor.friction_names(friction, True), *regressor.friction_names(friction))
+                       if not n.startswith("tau_c")]
+            for name in [n for n in (*viscous, "b_emf") if n in est.parameters]:
                 pe = est.parameters[name]
                 est.parameters[name] = dataclasses.replace(
                     pe, identifiable=False,

@@ -253,6 +253,8 @@ def damping_columns(geometry: Mapping, phi_dot, damping: str) -> np.ndarray:
 
 
 COM_NAMES = ("m_pc_c_x", "m_pc_c_y")
+COM_NEEDS_RIGID = ("the centre-of-mass offset (com_offset, --com-offset) needs the rigid model: the paper's model "
+                   "has the centre of mass at S (fit model='rigid')")
 """The first moments of mass about S [kg m], ``m_pc c_x`` and ``m_pc c_y`` (``RobotParams.c_x, c_y``: the
 centre of mass's offset from S in the body frame), fitted with ``com_offset=True`` (``--com-offset``)."""
 
@@ -304,12 +306,11 @@ def com_columns(model: str, geometry: Mapping, phi_dot, phi_ddot) -> np.ndarray:
         phi_ddot: (N, 4) wheel accelerations [rad/s^2].
 
     Returns:
-        (N, 4, 2) float columns [m/s^2 times ... : N m per kg m].
+        (N, 4, 2) float columns [N m per kg m].
     """
     check_model(model)
     if model != "rigid":
-        raise ValueError("the centre-of-mass offset (com_offset, --com-offset) needs the rigid model: the paper's "
-                         "model has the centre of mass at S (fit model='rigid')")
+        raise ValueError(COM_NEEDS_RIGID)
     g = check_geometry(geometry)
     phi_dot = jnp.asarray(phi_dot)
     phi_ddot = jnp.asarray(phi_ddot, dtype=phi_dot.dtype)

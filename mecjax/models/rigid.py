@@ -320,10 +320,10 @@ def body_inverse_dynamics(params, v_body, v_body_dot, sign="smooth", slope=DEFAU
         (4,) driving torques [N m].
     """
     phi_dot = kinematics.inverse(params, v_body)
-    F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
-    if has_com_offset(params):  # the off-diagonal inertia of the first moments (mass_matrix)
-        h_x, h_y = first_moments(params)
-        F = F + jnp.stack([-h_y * v_body_dot[2], h_x * v_body_dot[2], h_x * v_body_dot[1] - h_y * v_body_dot[0]])
+    if has_com_offset(params):  # the first moments' off-diagonal inertia: the full M_V
+        F = matvec(mass_matrix(params), v_body_dot) + coriolis(params, v_body)
+    else:
+        F = body_mass_diagonal(params) * v_body_dot + coriolis(params, v_body)
     fr = rolling_friction_moment(params, phi_dot, sign, slope)
     if params.losses is not None:  # tau_loss; its body damping part J_od^T D V lies in range(J)
         fr = fr + _losses.loss_moments(params, phi_dot, sign, slope)
